@@ -1,0 +1,200 @@
+//! The typed training configuration: every field documented with its default, unknown keys
+//! rejected. Defaults depend on the environment ([`TrainConfig::for_env`]); a user's config file
+//! overlays them (the CLI merges the file over these defaults before deserialising, so unknown
+//! keys fail there). The full config is saved beside every checkpoint.
+
+use serde::{Deserialize, Serialize};
+
+use crate::env::EnvKind;
+use crate::error::CoreError;
+use crate::net::NetConfig;
+use crate::net::backend::Backend;
+use crate::net::loss::LossConfig;
+use crate::search::SearchConfig;
+
+/// Which learner to train.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algo {
+    /// Sampled MuZero on clean observations.
+    Smuzero,
+}
+
+impl Algo {
+    /// Parses a CLI name.
+    pub fn parse(name: &str) -> Result<Self, CoreError> {
+        match name {
+            "smuzero" => Ok(Self::Smuzero),
+            other => Err(CoreError::InvalidConfig {
+                field: "algo",
+                value: other.to_string(),
+                reason: "known algorithms: smuzero",
+            }),
+        }
+    }
+
+    /// The CLI name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Smuzero => "smuzero",
+        }
+    }
+}
+
+/// Everything a training run needs. See each field for its default.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// The environment.
+    pub env: EnvKind,
+    /// The learner.
+    pub algo: Algo,
+    /// Seed of every random stream (environments, search, replay sampling, weights).
+    pub seed: u64,
+    /// Budget of environment steps (all collectors together).
+    pub env_steps: u64,
+    /// Parallel in-process environments collecting with one batched search (default 8).
+    pub num_envs: usize,
+    /// Learner batch size (default 256).
+    pub batch_size: usize,
+    /// Adam learning rate (default 3e-3).
+    pub learning_rate: f64,
+    /// Coupled L2 weight decay added to the gradient (default 1e-4, LightZero's).
+    pub weight_decay: f32,
+    /// Global gradient-norm clip (default 0.5; 0 disables).
+    pub grad_clip_norm: f32,
+    /// Unroll steps K (default 5).
+    pub unroll_steps: usize,
+    /// n of the n-step value target (default 5).
+    pub td_steps: usize,
+    /// Replay capacity in steps (default 100,000).
+    pub replay_capacity: usize,
+    /// Learner updates per collected environment step (default 0.25).
+    pub updates_per_env_step: f32,
+    /// Steps in replay before the first update (default 2,000).
+    pub min_replay_steps: usize,
+    /// Environment steps collected per iteration while the learner updates (default 256).
+    pub steps_per_iteration: usize,
+    /// Environment steps between metric lines and evaluations (default 5,000).
+    pub log_interval: u64,
+    /// Greedy evaluation episodes per log line (default 10; 0 disables).
+    pub eval_episodes: usize,
+    /// Visit-count temperatures for the first half, the third quarter and the last quarter of
+    /// training (default [1.0, 0.5, 0.25], MuZero's schedule).
+    pub temperatures: [f32; 3],
+    /// CPU backend (default flex).
+    pub backend: Backend,
+    /// Search settings.
+    pub search: SearchConfig,
+    /// Network sizes.
+    pub net: NetConfig,
+    /// Loss weights.
+    pub loss: LossConfig,
+}
+
+impl TrainConfig {
+    /// The defaults for `env` (K, supports and simulations from the released configuration).
+    pub fn for_env(env: EnvKind, seed: u64, env_steps: u64) -> Self {
+        let mut search = SearchConfig::default();
+        let mut net = NetConfig::default();
+        match env {
+            EnvKind::Cartpole => {
+                search.num_sampled_actions = 2;
+                net.value_support_range = 25;
+                net.reward_support_range = 2;
+            }
+            EnvKind::Pendulum => {
+                search.num_sampled_actions = 20;
+                net.value_support_range = 60;
+                net.reward_support_range = 5;
+            }
+        }
+        Self {
+            env,
+            algo: Algo::Smuzero,
+            seed,
+            env_steps,
+            num_envs: 8,
+            batch_size: 256,
+            learning_rate: 3e-3,
+            weight_decay: 1e-4,
+            grad_clip_norm: 0.5,
+            unroll_steps: 5,
+            td_steps: 5,
+            replay_capacity: 100_000,
+            updates_per_env_step: 0.25,
+            min_replay_steps: 2_000,
+            steps_per_iteration: 256,
+            log_interval: 5_000,
+            eval_episodes: 10,
+            temperatures: [1.0, 0.5, 0.25],
+            backend: Backend::Flex,
+            search,
+            net,
+            loss: LossConfig::default(),
+        }
+    }
+
+    /// Rejects values no run can use.
+    pub fn validate(&self) -> Result<(), CoreError> {
+        self.search.validate()?;
+        self.net.validate()?;
+        let positive = [
+            ("num_envs", self.num_envs),
+            ("batch_size", self.batch_size),
+            ("unroll_steps", self.unroll_steps),
+            ("td_steps", self.td_steps),
+            ("replay_capacity", self.replay_capacity),
+            ("steps_per_iteration", self.steps_per_iteration),
+        ];
+        for (field, v) in positive {
+            if v == 0 {
+                return Err(CoreError::InvalidConfig {
+                    field,
+                    value: "0".into(),
+                    reason: "must be >= 1",
+                });
+            }
+        }
+        if self.env_steps == 0 {
+            return Err(CoreError::InvalidConfig {
+                field: "env_steps",
+                value: "0".into(),
+                reason: "must be >= 1",
+            });
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return Err(CoreError::InvalidConfig {
+                field: "learning_rate",
+                value: self.learning_rate.to_string(),
+                reason: "must be finite and > 0",
+            });
+        }
+        if !(self.updates_per_env_step.is_finite() && self.updates_per_env_step >= 0.0) {
+            return Err(CoreError::InvalidConfig {
+                field: "updates_per_env_step",
+                value: self.updates_per_env_step.to_string(),
+                reason: "must be finite and >= 0",
+            });
+        }
+        if self.log_interval == 0 {
+            return Err(CoreError::InvalidConfig {
+                field: "log_interval",
+                value: "0".into(),
+                reason: "must be >= 1",
+            });
+        }
+        Ok(())
+    }
+
+    /// The visit temperature at `progress` ∈ [0, 1] of the budget.
+    pub fn temperature(&self, progress: f64) -> f32 {
+        if progress < 0.5 {
+            self.temperatures[0]
+        } else if progress < 0.75 {
+            self.temperatures[1]
+        } else {
+            self.temperatures[2]
+        }
+    }
+}

@@ -1,0 +1,89 @@
+//! Native environments with gymnasium-exact dynamics (CartPole-v1, Pendulum-v1) behind one
+//! trait, so the trainer runs many of them in-process without Python.
+//!
+//! Exactness against gymnasium 1.4 is proven by golden-trajectory tests
+//! (`tests/golden_envs.rs`, fixtures made by `scripts/gen_golden_trajectories.py`).
+
+mod cartpole;
+mod pendulum;
+
+pub use cartpole::CartPole;
+pub use pendulum::Pendulum;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::CoreError;
+use crate::rng::CoreRng;
+use crate::space::{Action, ActionSpace};
+
+/// What one environment step returns.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Step {
+    /// Observation after the step.
+    pub obs: Vec<f32>,
+    /// Reward of the transition (f64 as gymnasium computes it).
+    pub reward: f64,
+    /// The MDP reached a terminal state.
+    pub terminated: bool,
+    /// The episode was cut by the time limit.
+    pub truncated: bool,
+}
+
+/// A single-agent episodic environment.
+pub trait Environment: Send {
+    /// Length of the observation vector.
+    fn observation_dim(&self) -> usize;
+    /// The action space.
+    fn action_space(&self) -> ActionSpace;
+    /// Starts a new episode with randomness from `rng`; returns the first observation.
+    fn reset(&mut self, rng: &mut CoreRng) -> Vec<f32>;
+    /// Applies `action` (normalised continuous part, see [`crate::space`]).
+    fn step(&mut self, action: &Action) -> Result<Step, CoreError>;
+    /// Time limit of an episode in steps.
+    fn max_episode_steps(&self) -> u32;
+}
+
+/// The environments the core ships natively.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EnvKind {
+    /// gymnasium CartPole-v1: 4-d observation, 2 discrete actions, 500-step limit.
+    Cartpole,
+    /// gymnasium Pendulum-v1: 3-d observation, 1-d torque in [-2, 2], 200-step limit.
+    Pendulum,
+}
+
+impl EnvKind {
+    /// Parses a CLI name (`cartpole`, `pendulum`, or the gymnasium ids).
+    pub fn parse(name: &str) -> Result<Self, CoreError> {
+        match name.to_ascii_lowercase().as_str() {
+            "cartpole" | "cartpole-v1" => Ok(Self::Cartpole),
+            "pendulum" | "pendulum-v1" => Ok(Self::Pendulum),
+            _ => Err(CoreError::UnknownEnv(name.to_string())),
+        }
+    }
+
+    /// The short name used in configs and results.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Cartpole => "cartpole",
+            Self::Pendulum => "pendulum",
+        }
+    }
+
+    /// The gymnasium id this environment reproduces.
+    pub fn gym_id(self) -> &'static str {
+        match self {
+            Self::Cartpole => "CartPole-v1",
+            Self::Pendulum => "Pendulum-v1",
+        }
+    }
+
+    /// A fresh environment of this kind.
+    pub fn make(self) -> Box<dyn Environment> {
+        match self {
+            Self::Cartpole => Box::new(CartPole::new()),
+            Self::Pendulum => Box::new(Pendulum::new()),
+        }
+    }
+}

@@ -1,0 +1,76 @@
+//! The core crate's one error type. Variants carry the numbers that explain them.
+
+use thiserror::Error;
+
+/// Everything that can go wrong inside the core, for callers to report or map to exit codes.
+#[derive(Debug, Error, PartialEq)]
+pub enum CoreError {
+    /// A vector's length does not match what the environment, space or network expects.
+    #[error("{what}: expected length {expected}, got {got}")]
+    DimensionMismatch {
+        /// What was being checked.
+        what: &'static str,
+        /// The length required.
+        expected: usize,
+        /// The length received.
+        got: usize,
+    },
+    /// A value that must be finite was NaN or infinite.
+    #[error("{what}: element {index} is not finite ({value})")]
+    NonFinite {
+        /// What was being checked.
+        what: &'static str,
+        /// Index of the first offending element.
+        index: usize,
+        /// The offending value.
+        value: f64,
+    },
+    /// A perturbation budget that is negative, NaN or infinite.
+    #[error("invalid perturbation budget eps = {0}: it must be finite and >= 0")]
+    InvalidEpsilon(f64),
+    /// A discrete action index outside its dimension's range.
+    #[error("discrete action {index} out of range for dimension {dim} with {choices} choices")]
+    ActionOutOfRange {
+        /// Discrete dimension.
+        dim: usize,
+        /// The index given.
+        index: i64,
+        /// The number of choices in that dimension.
+        choices: usize,
+    },
+    /// A configuration value outside its valid range.
+    #[error("invalid configuration: {field} = {value} ({reason})")]
+    InvalidConfig {
+        /// The configuration field.
+        field: &'static str,
+        /// The value given, formatted.
+        value: String,
+        /// Why it is rejected.
+        reason: &'static str,
+    },
+    /// An environment name that the core does not know.
+    #[error("unknown environment '{0}' (known: cartpole, pendulum)")]
+    UnknownEnv(String),
+    /// Reading a tensor back from the backend failed.
+    #[error("tensor readback failed: {0}")]
+    Backend(String),
+}
+
+/// Checks that `v` has length `expected` and only finite values.
+pub fn check_vector(what: &'static str, v: &[f32], expected: usize) -> Result<(), CoreError> {
+    if v.len() != expected {
+        return Err(CoreError::DimensionMismatch {
+            what,
+            expected,
+            got: v.len(),
+        });
+    }
+    if let Some((index, value)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+        return Err(CoreError::NonFinite {
+            what,
+            index,
+            value: f64::from(*value),
+        });
+    }
+    Ok(())
+}

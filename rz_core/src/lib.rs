@@ -1,0 +1,20 @@
+//! Pure core of RobustZero: the Sampled MuZero learner and everything it needs that is not an
+//! adapter — environments, action spaces, the categorical value support, sampled MCTS over a
+//! model trait, burn networks and losses, replay with n-step targets, observation perturbations
+//! and the training loop. Nothing here touches ROS, files, threads of other crates or async
+//! runtimes; the `rz_train` CLI, the ROS nodes and the bag tools sit on top.
+
+pub mod config;
+pub mod env;
+pub mod error;
+pub mod net;
+pub mod perturb;
+pub mod policy;
+pub mod replay;
+pub mod rng;
+pub mod search;
+pub mod space;
+pub mod support;
+pub mod train;
+
+pub use error::CoreError;

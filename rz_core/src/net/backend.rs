@@ -1,0 +1,58 @@
+//! Which burn device the core computes on. `flex` (pure-Rust CPU) is the default; the design
+//! card's `ndarray` backend is kept behind the `ndarray` cargo feature and compared in the
+//! benchmark.
+
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+
+use crate::error::CoreError;
+
+/// A CPU backend choice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Backend {
+    /// burn-flex, the default.
+    #[default]
+    Flex,
+    /// burn-ndarray (deprecated upstream in burn 0.22; needs the `ndarray` feature).
+    Ndarray,
+}
+
+impl Backend {
+    /// Parses `flex` or `ndarray`.
+    pub fn parse(name: &str) -> Result<Self, CoreError> {
+        match name {
+            "flex" => Ok(Self::Flex),
+            "ndarray" => Ok(Self::Ndarray),
+            other => Err(CoreError::InvalidConfig {
+                field: "backend",
+                value: other.to_string(),
+                reason: "expected flex or ndarray",
+            }),
+        }
+    }
+
+    /// The name used in configs and benchmark output.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Flex => "flex",
+            Self::Ndarray => "ndarray",
+        }
+    }
+
+    /// The inference device of this backend.
+    pub fn device(self) -> Result<Device, CoreError> {
+        match self {
+            Self::Flex => Ok(Device::flex()),
+            #[cfg(feature = "ndarray")]
+            #[allow(deprecated)]
+            Self::Ndarray => Ok(Device::ndarray()),
+            #[cfg(not(feature = "ndarray"))]
+            Self::Ndarray => Err(CoreError::InvalidConfig {
+                field: "backend",
+                value: "ndarray".into(),
+                reason: "this build lacks the `ndarray` feature (cargo build --features rz_core/ndarray)",
+            }),
+        }
+    }
+}

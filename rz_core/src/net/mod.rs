@@ -1,0 +1,207 @@
+//! The three MuZero networks as burn modules: representation h, dynamics g (with reward head)
+//! and prediction f (policy and value heads), MLPs with LayerNorm.
+//!
+//! Values and rewards are categorical over a [`Support`] of transformed scalars. The policy
+//! head's output follows the layout in [`crate::policy`]. [`infer::BurnModel`] adapts a network
+//! to the search's [`crate::search::Model`] trait; [`loss`] holds the training objective.
+
+pub mod backend;
+pub mod grad;
+pub mod infer;
+pub mod loss;
+
+use burn::module::Module;
+use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+use crate::error::CoreError;
+use crate::space::ActionSpace;
+use crate::support::Support;
+
+fn default_latent() -> usize {
+    128
+}
+fn default_hidden() -> usize {
+    128
+}
+fn default_head_hidden() -> usize {
+    128
+}
+fn default_value_range() -> u32 {
+    50
+}
+fn default_reward_range() -> u32 {
+    5
+}
+
+/// Network sizes. Stored in every checkpoint's config so evaluation rebuilds the same shapes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetConfig {
+    /// Width of the latent state (default 128).
+    #[serde(default = "default_latent")]
+    pub latent_dim: usize,
+    /// Hidden width of the representation and dynamics MLPs (default 128).
+    #[serde(default = "default_hidden")]
+    pub hidden: usize,
+    /// Hidden width of the reward, value and policy heads (default 128).
+    #[serde(default = "default_head_hidden")]
+    pub head_hidden: usize,
+    /// Value support range R: 2R+1 bins over h(value) (default 50, i.e. |value| up to ~2,600).
+    #[serde(default = "default_value_range")]
+    pub value_support_range: u32,
+    /// Reward support range (default 5, |reward| up to ~35).
+    #[serde(default = "default_reward_range")]
+    pub reward_support_range: u32,
+}
+
+impl Default for NetConfig {
+    fn default() -> Self {
+        Self {
+            latent_dim: default_latent(),
+            hidden: default_hidden(),
+            head_hidden: default_head_hidden(),
+            value_support_range: default_value_range(),
+            reward_support_range: default_reward_range(),
+        }
+    }
+}
+
+impl NetConfig {
+    /// The value support.
+    pub fn value_support(&self) -> Support {
+        Support {
+            range: self.value_support_range,
+        }
+    }
+    /// The reward support.
+    pub fn reward_support(&self) -> Support {
+        Support {
+            range: self.reward_support_range,
+        }
+    }
+
+    /// Rejects zero widths.
+    pub fn validate(&self) -> Result<(), CoreError> {
+        for (field, v) in [
+            ("net.latent_dim", self.latent_dim),
+            ("net.hidden", self.hidden),
+            ("net.head_hidden", self.head_hidden),
+        ] {
+            if v == 0 {
+                return Err(CoreError::InvalidConfig {
+                    field,
+                    value: "0".into(),
+                    reason: "must be >= 1",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Everything needed to build a network: sizes plus the task's observation and action shapes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NetSpec {
+    /// Network sizes.
+    pub config: NetConfig,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// The action space.
+    pub action_space: ActionSpace,
+}
+
+/// A linear layer followed by LayerNorm.
+#[derive(Module, Debug)]
+pub struct LinearNorm {
+    linear: Linear,
+    norm: LayerNorm,
+}
+
+impl LinearNorm {
+    fn new(d_in: usize, d_out: usize, device: &Device) -> Self {
+        Self {
+            linear: LinearConfig::new(d_in, d_out).init(device),
+            norm: LayerNormConfig::new(d_out).init(device),
+        }
+    }
+
+    /// # Shapes
+    /// `[B, d_in] -> [B, d_out]`
+    fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        self.norm.forward(self.linear.forward(x))
+    }
+}
+
+/// h, g and f of MuZero with their heads.
+#[derive(Module, Debug)]
+pub struct MuZeroNet {
+    repr_hidden: LinearNorm,
+    repr_out: LinearNorm,
+    dyn_hidden: LinearNorm,
+    dyn_out: Linear,
+    dyn_norm: LayerNorm,
+    reward_hidden: LinearNorm,
+    reward_out: Linear,
+    pred_hidden: LinearNorm,
+    value_out: Linear,
+    policy_out: Linear,
+}
+
+impl MuZeroNet {
+    /// A freshly initialised network for `spec` on `device`.
+    pub fn new(spec: &NetSpec, device: &Device) -> Self {
+        let c = &spec.config;
+        let (l, h, hh) = (c.latent_dim, c.hidden, c.head_hidden);
+        let a = spec.action_space.encoding_dim();
+        Self {
+            repr_hidden: LinearNorm::new(spec.obs_dim, h, device),
+            repr_out: LinearNorm::new(h, l, device),
+            dyn_hidden: LinearNorm::new(l + a, h, device),
+            dyn_out: LinearConfig::new(h, l).init(device),
+            dyn_norm: LayerNormConfig::new(l).init(device),
+            reward_hidden: LinearNorm::new(l, hh, device),
+            reward_out: LinearConfig::new(hh, c.reward_support().bins()).init(device),
+            pred_hidden: LinearNorm::new(l, hh, device),
+            value_out: LinearConfig::new(hh, c.value_support().bins()).init(device),
+            policy_out: LinearConfig::new(hh, spec.action_space.policy_dim()).init(device),
+        }
+    }
+
+    /// Representation h(o).
+    ///
+    /// # Shapes
+    /// `obs: [B, obs_dim] -> latent: [B, latent_dim]`
+    pub fn represent(&self, obs: Tensor<2>) -> Tensor<2> {
+        self.repr_out.forward(relu(self.repr_hidden.forward(obs)))
+    }
+
+    /// Dynamics g(s, a): the next latent (residual, LayerNorm'd) and the reward logits.
+    ///
+    /// # Shapes
+    /// `latent: [B, latent_dim]`, `action: [B, encoding_dim]` ->
+    /// `([B, latent_dim], [B, reward_bins])`
+    pub fn dynamics(&self, latent: Tensor<2>, action: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let x = Tensor::cat(vec![latent.clone(), action], 1);
+        let delta = self.dyn_out.forward(relu(self.dyn_hidden.forward(x)));
+        let next = self.dyn_norm.forward(latent + delta);
+        let reward = self
+            .reward_out
+            .forward(relu(self.reward_hidden.forward(next.clone())));
+        (next, reward)
+    }
+
+    /// Prediction f(s): policy parameters and value logits.
+    ///
+    /// # Shapes
+    /// `latent: [B, latent_dim] -> ([B, policy_dim], [B, value_bins])`
+    pub fn predict(&self, latent: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let x = relu(self.pred_hidden.forward(latent));
+        (
+            self.policy_out.forward(x.clone()),
+            self.value_out.forward(x),
+        )
+    }
+}

@@ -1,0 +1,424 @@
+//! Replay of finished episodes and the construction of unrolled training batches with n-step
+//! value targets (SPEC section 1: td_steps 5, discount 0.997, unroll 5).
+//!
+//! Positions past an episode's end are absorbing when it terminated (value and reward target 0,
+//! policy masked) and masked out when it was truncated, except that the n-step target of a
+//! truncated episode bootstraps from the value predicted for its final observation.
+
+use rand::RngExt;
+use std::collections::VecDeque;
+
+use crate::rng::CoreRng;
+use crate::space::ActionSpace;
+use crate::support::Support;
+
+/// One finished episode as collected.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Episode {
+    /// Observations the agent searched from (perturbed ones under attack), `T × obs_dim`.
+    pub obs: Vec<f32>,
+    /// The clean observations, `T × obs_dim`, when they differ from `obs` (robust training).
+    pub clean_obs: Option<Vec<f32>>,
+    /// Continuous part of each action taken, `T × dc`, normalised.
+    pub act_c: Vec<f32>,
+    /// Discrete part of each action taken, `T × dd`.
+    pub act_d: Vec<u32>,
+    /// Reward of each transition, `T`.
+    pub rewards: Vec<f32>,
+    /// Search root value at each step, `T`.
+    pub root_values: Vec<f32>,
+    /// Sampled root children per step: continuous parts `T × K × dc` (zero padded).
+    pub child_c: Vec<f32>,
+    /// Discrete parts `T × K × dd` (zero padded).
+    pub child_d: Vec<u32>,
+    /// Visit distribution over the children `T × K` (0 on padding).
+    pub child_policy: Vec<f32>,
+    /// The last transition entered a terminal state.
+    pub terminated: bool,
+    /// Value predicted for the observation after the last step (bootstrap when truncated).
+    pub final_value: f32,
+}
+
+impl Episode {
+    /// Number of steps.
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// Whether the episode has no step.
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    /// Undiscounted return.
+    pub fn episode_return(&self) -> f64 {
+        self.rewards.iter().map(|&r| f64::from(r)).sum()
+    }
+
+    /// The n-step value target at position `i` (0 ≤ i ≤ T), and whether it is trained.
+    pub fn value_target(&self, i: usize, td_steps: usize, discount: f32) -> (f32, bool) {
+        let t = self.len();
+        if i >= t {
+            return if self.terminated {
+                (0.0, true)
+            } else if i == t {
+                (self.final_value, true)
+            } else {
+                (0.0, false)
+            };
+        }
+        let end = i + td_steps;
+        let mut z = 0.0f32;
+        let mut g = 1.0f32;
+        for j in i..end.min(t) {
+            z += g * self.rewards[j];
+            g *= discount;
+        }
+        if end < t {
+            z += g * self.root_values[end];
+        } else if !self.terminated {
+            z += g * self.final_value;
+        }
+        (z, true)
+    }
+}
+
+/// Dimensions of a batch.
+#[derive(Clone, Copy, Debug)]
+pub struct BatchShape {
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Unroll steps U.
+    pub unroll: usize,
+    /// K, sampled children per step.
+    pub k: usize,
+    /// n of the n-step target.
+    pub td_steps: usize,
+    /// Discount γ.
+    pub discount: f32,
+}
+
+/// A CPU training batch; layouts are documented per field (row-major).
+#[derive(Clone, Debug, Default)]
+pub struct TrainBatch {
+    /// B.
+    pub batch: usize,
+    /// U.
+    pub unroll: usize,
+    /// K.
+    pub k: usize,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Action encoding width.
+    pub enc_dim: usize,
+    /// Continuous action width.
+    pub dc: usize,
+    /// Discrete action width.
+    pub dd: usize,
+    /// Value bins.
+    pub value_bins: usize,
+    /// Reward bins.
+    pub reward_bins: usize,
+    /// `[B, obs_dim]` observations searched from.
+    pub obs: Vec<f32>,
+    /// `[B, obs_dim]` clean observations (empty unless every sampled episode has them).
+    pub clean_obs: Vec<f32>,
+    /// `[B, U, enc_dim]` encoded actions.
+    pub actions: Vec<f32>,
+    /// `[B, U+1, value_bins]` two-hot value targets.
+    pub value_target: Vec<f32>,
+    /// `[B, U+1]`
+    pub value_mask: Vec<f32>,
+    /// `[B, U, reward_bins]` two-hot reward targets (reward of the transition into step k+1).
+    pub reward_target: Vec<f32>,
+    /// `[B, U]`
+    pub reward_mask: Vec<f32>,
+    /// `[B, U+1, K, dc]` atanh of the sampled children's continuous parts.
+    pub policy_u: Vec<f32>,
+    /// `[B, U+1, K, dd]` sampled children's discrete parts.
+    pub policy_d: Vec<u32>,
+    /// `[B, U+1, K]` visit distributions.
+    pub policy_target: Vec<f32>,
+    /// `[B, U+1]`
+    pub policy_mask: Vec<f32>,
+    /// Scalar value targets `[B, U+1]` (for logging).
+    pub value_scalar: Vec<f32>,
+}
+
+/// A FIFO buffer of episodes bounded by a total number of steps.
+#[derive(Debug, Default)]
+pub struct ReplayBuffer {
+    episodes: VecDeque<Episode>,
+    steps: usize,
+    capacity: usize,
+    /// Cumulative step counts for sampling, rebuilt on change.
+    cumulative: Vec<usize>,
+    total_added: usize,
+}
+
+impl ReplayBuffer {
+    /// A buffer holding at most `capacity` steps (oldest episodes evicted first).
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            capacity,
+            ..Self::default()
+        }
+    }
+
+    /// Steps currently stored.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// Episodes currently stored.
+    pub fn episodes(&self) -> usize {
+        self.episodes.len()
+    }
+
+    /// Steps ever added.
+    pub fn total_added(&self) -> usize {
+        self.total_added
+    }
+
+    /// Adds a finished episode (empty ones are ignored).
+    pub fn push(&mut self, ep: Episode) {
+        if ep.is_empty() {
+            return;
+        }
+        self.steps += ep.len();
+        self.total_added += ep.len();
+        self.episodes.push_back(ep);
+        while self.steps > self.capacity && self.episodes.len() > 1 {
+            if let Some(old) = self.episodes.pop_front() {
+                self.steps -= old.len();
+            }
+        }
+        self.cumulative.clear();
+        let mut acc = 0;
+        for e in &self.episodes {
+            acc += e.len();
+            self.cumulative.push(acc);
+        }
+    }
+
+    /// Samples `batch` positions uniformly over stored steps and builds the unrolled batch.
+    /// Returns `None` while the buffer is empty.
+    pub fn sample(
+        &self,
+        batch: usize,
+        shape: BatchShape,
+        space: &ActionSpace,
+        value_support: Support,
+        reward_support: Support,
+        rng: &mut CoreRng,
+    ) -> Option<TrainBatch> {
+        if self.steps == 0 {
+            return None;
+        }
+        let positions: Vec<(usize, usize)> = (0..batch)
+            .map(|_| {
+                let r = rng.random_range(0..self.steps);
+                let e = self.cumulative.partition_point(|&c| c <= r);
+                let start = if e == 0 { 0 } else { self.cumulative[e - 1] };
+                (e, r - start)
+            })
+            .collect();
+        Some(build_batch(
+            &positions
+                .iter()
+                .map(|&(e, i)| (&self.episodes[e], i))
+                .collect::<Vec<_>>(),
+            shape,
+            space,
+            value_support,
+            reward_support,
+        ))
+    }
+}
+
+/// Builds the unrolled batch for the given (episode, position) pairs.
+pub fn build_batch(
+    items: &[(&Episode, usize)],
+    shape: BatchShape,
+    space: &ActionSpace,
+    value_support: Support,
+    reward_support: Support,
+) -> TrainBatch {
+    let (u, k, o) = (shape.unroll, shape.k, shape.obs_dim);
+    let (dc, dd, enc) = (
+        space.continuous_dim(),
+        space.discrete_dim(),
+        space.encoding_dim(),
+    );
+    let (vb, rb) = (value_support.bins(), reward_support.bins());
+    let n = items.len();
+    let mut b = TrainBatch {
+        batch: n,
+        unroll: u,
+        k,
+        obs_dim: o,
+        enc_dim: enc,
+        dc,
+        dd,
+        value_bins: vb,
+        reward_bins: rb,
+        obs: Vec::with_capacity(n * o),
+        actions: vec![0.0; n * u * enc],
+        value_target: vec![0.0; n * (u + 1) * vb],
+        value_mask: vec![0.0; n * (u + 1)],
+        reward_target: vec![0.0; n * u * rb],
+        reward_mask: vec![0.0; n * u],
+        policy_u: vec![0.0; n * (u + 1) * k * dc],
+        policy_d: vec![0; n * (u + 1) * k * dd],
+        policy_target: vec![0.0; n * (u + 1) * k],
+        policy_mask: vec![0.0; n * (u + 1)],
+        value_scalar: vec![0.0; n * (u + 1)],
+        ..TrainBatch::default()
+    };
+    let all_clean = items.iter().all(|(e, _)| e.clean_obs.is_some());
+    let zeros_c = vec![0.0f32; dc];
+    let zeros_d = vec![0u32; dd];
+    for (row, &(ep, i)) in items.iter().enumerate() {
+        let t = ep.len();
+        b.obs.extend_from_slice(&ep.obs[i * o..(i + 1) * o]);
+        if all_clean && let Some(clean) = &ep.clean_obs {
+            b.clean_obs.extend_from_slice(&clean[i * o..(i + 1) * o]);
+        }
+        for step in 0..=u {
+            let p = i + step;
+            let s = row * (u + 1) + step;
+            let (z, trained) = ep.value_target(p, shape.td_steps, shape.discount);
+            if trained {
+                value_support.encode_into(f64::from(z), &mut b.value_target[s * vb..(s + 1) * vb]);
+                b.value_mask[s] = 1.0;
+                b.value_scalar[s] = z;
+            }
+            if p < t {
+                b.policy_mask[s] = 1.0;
+                b.policy_target[s * k..(s + 1) * k]
+                    .copy_from_slice(&ep.child_policy[p * k..(p + 1) * k]);
+                for c in 0..k {
+                    for d in 0..dc {
+                        let a = ep.child_c[(p * k + c) * dc + d]
+                            .clamp(-crate::policy::ATANH_CLAMP, crate::policy::ATANH_CLAMP);
+                        b.policy_u[(s * k + c) * dc + d] = a.atanh();
+                    }
+                    b.policy_d[(s * k + c) * dd..(s * k + c + 1) * dd]
+                        .copy_from_slice(&ep.child_d[(p * k + c) * dd..(p * k + c + 1) * dd]);
+                }
+            }
+            if step < u {
+                let s2 = row * u + step;
+                let (ac, ad) = if p < t {
+                    (
+                        &ep.act_c[p * dc..(p + 1) * dc],
+                        &ep.act_d[p * dd..(p + 1) * dd],
+                    )
+                } else {
+                    (&zeros_c[..], &zeros_d[..])
+                };
+                space.encode_into(ac, ad, &mut b.actions[s2 * enc..(s2 + 1) * enc]);
+                let rslot = &mut b.reward_target[s2 * rb..(s2 + 1) * rb];
+                if p < t {
+                    reward_support.encode_into(f64::from(ep.rewards[p]), rslot);
+                    b.reward_mask[s2] = 1.0;
+                } else if ep.terminated {
+                    reward_support.encode_into(0.0, rslot);
+                    b.reward_mask[s2] = 1.0;
+                }
+            }
+        }
+    }
+    b
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn episode(rewards: &[f32], values: &[f32], terminated: bool, final_value: f32) -> Episode {
+        Episode {
+            rewards: rewards.to_vec(),
+            root_values: values.to_vec(),
+            terminated,
+            final_value,
+            ..Episode::default()
+        }
+    }
+
+    #[test]
+    fn n_step_targets_by_hand() {
+        // rewards 1..=6, values 10*i, γ = 0.5, n = 2.
+        let ep = episode(
+            &[1., 2., 3., 4., 5., 6.],
+            &[0., 10., 20., 30., 40., 50.],
+            true,
+            99.0,
+        );
+        // z_0 = 1 + 0.5*2 + 0.25*v_2 = 1 + 1 + 5 = 7
+        assert_eq!(ep.value_target(0, 2, 0.5), (7.0, true));
+        // z_3 = 4 + 0.5*5 + 0.25*v_5 = 4 + 2.5 + 12.5 = 19
+        assert_eq!(ep.value_target(3, 2, 0.5), (19.0, true));
+        // z_4 = 5 + 0.5*6, terminal: no bootstrap
+        assert_eq!(ep.value_target(4, 2, 0.5), (8.0, true));
+        // z_5 = 6
+        assert_eq!(ep.value_target(5, 2, 0.5), (6.0, true));
+        // absorbing after termination
+        assert_eq!(ep.value_target(6, 2, 0.5), (0.0, true));
+        assert_eq!(ep.value_target(9, 2, 0.5), (0.0, true));
+    }
+
+    #[test]
+    fn truncated_episodes_bootstrap_from_the_final_value() {
+        let ep = episode(&[1., 2., 3.], &[0., 10., 20.], false, 8.0);
+        // z_2 = 3 + 0.5 * 8
+        assert_eq!(ep.value_target(2, 2, 0.5), (7.0, true));
+        // z_1 = 2 + 0.5*3 + 0.25*8
+        assert_eq!(ep.value_target(1, 2, 0.5), (5.5, true));
+        assert_eq!(ep.value_target(3, 2, 0.5), (8.0, true));
+        assert!(!ep.value_target(4, 2, 0.5).1);
+    }
+
+    #[test]
+    fn buffer_evicts_oldest_and_samples_in_range() {
+        let mut buf = ReplayBuffer::new(5);
+        let mk = |t: usize| Episode {
+            obs: vec![0.0; t],
+            act_d: vec![0; t],
+            rewards: vec![1.0; t],
+            root_values: vec![0.0; t],
+            child_d: vec![0; t],
+            child_policy: vec![1.0; t],
+            terminated: true,
+            ..Episode::default()
+        };
+        buf.push(mk(3));
+        buf.push(mk(3));
+        assert_eq!(buf.steps(), 3, "the first episode was evicted");
+        buf.push(mk(2));
+        assert_eq!(buf.steps(), 5);
+        let space = ActionSpace::discrete(2);
+        let shape = BatchShape {
+            obs_dim: 1,
+            unroll: 2,
+            k: 1,
+            td_steps: 2,
+            discount: 0.9,
+        };
+        let mut rng = crate::rng::stream(0, 0, 0);
+        let b = buf
+            .sample(
+                64,
+                shape,
+                &space,
+                Support { range: 3 },
+                Support { range: 2 },
+                &mut rng,
+            )
+            .expect("non-empty");
+        assert_eq!(b.obs.len(), 64);
+        assert_eq!(b.actions.len(), 64 * 2 * 2);
+        // every step-0 policy target is trained
+        assert!((0..64).all(|r| b.policy_mask[r * 3] == 1.0));
+    }
+}

@@ -1,0 +1,288 @@
+//! The batched sampled-MCTS loop: expand roots, then per simulation select one leaf per tree,
+//! evaluate all leaves in one recurrent call, expand them and back the values up.
+
+use super::tree::{Forest, UNEXPANDED};
+use super::{Inference, Model, RootResult, SearchConfig, SearchOptions};
+use crate::error::CoreError;
+use crate::policy::{SampledChildren, dirichlet, sample_children};
+use crate::rng::CoreRng;
+use crate::space::ActionSpace;
+
+/// Reusable buffers of the search: one arena serves every call with the same or smaller shape
+/// without allocating.
+#[derive(Debug, Default)]
+pub struct SearchArena {
+    forest: Forest,
+    /// Per tree: the current simulation's path, `B × (N + 2)` node indices.
+    paths: Vec<u32>,
+    path_len: Vec<usize>,
+    batch_latent: Vec<f32>,
+    batch_actions: Vec<f32>,
+    inference: Inference,
+    children: SampledChildren,
+    noise: Vec<f32>,
+}
+
+/// Runs one sampled MCTS per row of `obs` (`[batch, obs_dim]`) and writes one [`RootResult`]
+/// per tree into `out`.
+///
+/// The model is called once for the roots (batch B) and once per simulation (batch B).
+#[allow(clippy::too_many_arguments)]
+pub fn search<M: Model + ?Sized>(
+    model: &mut M,
+    obs: &[f32],
+    batch: usize,
+    config: &SearchConfig,
+    options: SearchOptions,
+    rng: &mut CoreRng,
+    arena: &mut SearchArena,
+    out: &mut Vec<RootResult>,
+) -> Result<(), CoreError> {
+    config.validate()?;
+    if batch == 0 {
+        out.clear();
+        return Ok(());
+    }
+    let space = model.action_space().clone();
+    let latent_dim = model.latent_dim();
+    let (dc, dd) = (space.continuous_dim(), space.discrete_dim());
+    let enc = space.encoding_dim();
+    let k = config.num_sampled_actions as usize;
+    let sims = config.num_simulations as usize;
+    let node_cap = 1 + k * (sims + 1);
+    let max_path = sims + 2;
+    let a = arena;
+    a.forest
+        .reset(batch, node_cap, sims + 1, latent_dim, dc, dd);
+    a.paths.resize(batch * max_path, 0);
+    a.path_len.resize(batch, 0);
+    a.batch_latent.resize(batch * latent_dim, 0.0);
+    a.batch_actions.resize(batch * enc, 0.0);
+
+    model.initial(obs, batch, &mut a.inference)?;
+    check_inference(&a.inference, batch, latent_dim, space.policy_dim())?;
+    let pdim = space.policy_dim();
+    out.resize_with(batch, RootResult::default);
+    for (b, res) in out.iter_mut().enumerate() {
+        let root = a.forest.root(b);
+        a.forest.store_latent(
+            b,
+            root,
+            &a.inference.latent[b * latent_dim..(b + 1) * latent_dim],
+        );
+        let params = &a.inference.policy[b * pdim..(b + 1) * pdim];
+        expand(
+            &mut a.forest,
+            &space,
+            config,
+            rng,
+            &mut a.children,
+            b,
+            root,
+            params,
+        );
+        if options.add_exploration_noise && config.root_exploration_fraction > 0.0 {
+            add_root_noise(&mut a.forest, config, rng, &mut a.noise, root);
+        }
+        res.predicted_value = a.inference.value[b];
+    }
+
+    for _ in 0..sims {
+        for b in 0..batch {
+            let path = &mut a.paths[b * max_path..(b + 1) * max_path];
+            let len = select_path(&a.forest, config, b, path);
+            a.path_len[b] = len;
+            let leaf = path[len - 1] as usize;
+            let parent = path[len - 2] as usize;
+            a.batch_latent[b * latent_dim..(b + 1) * latent_dim]
+                .copy_from_slice(a.forest.latent(parent));
+            space.encode_into(
+                &a.forest.act_c[leaf * dc..(leaf + 1) * dc],
+                &a.forest.act_d[leaf * dd..(leaf + 1) * dd],
+                &mut a.batch_actions[b * enc..(b + 1) * enc],
+            );
+        }
+        model.recurrent(&a.batch_latent, &a.batch_actions, batch, &mut a.inference)?;
+        check_inference(&a.inference, batch, latent_dim, pdim)?;
+        for b in 0..batch {
+            let path = &a.paths[b * max_path..b * max_path + a.path_len[b]];
+            let leaf = path[path.len() - 1] as usize;
+            a.forest.store_latent(
+                b,
+                leaf,
+                &a.inference.latent[b * latent_dim..(b + 1) * latent_dim],
+            );
+            a.forest.reward[leaf] = a.inference.reward[b];
+            let params = &a.inference.policy[b * pdim..(b + 1) * pdim];
+            expand(
+                &mut a.forest,
+                &space,
+                config,
+                rng,
+                &mut a.children,
+                b,
+                leaf,
+                params,
+            );
+            backup(
+                &mut a.forest,
+                config.discount,
+                b,
+                path,
+                a.inference.value[b],
+            );
+        }
+    }
+
+    for (b, res) in out.iter_mut().enumerate() {
+        let root = a.forest.root(b);
+        let first = a.forest.first_child[root] as usize;
+        let n = a.forest.num_children[root] as usize;
+        res.num_children = n;
+        res.continuous.clear();
+        res.continuous
+            .extend_from_slice(&a.forest.act_c[first * dc..(first + n) * dc]);
+        res.discrete.clear();
+        res.discrete
+            .extend_from_slice(&a.forest.act_d[first * dd..(first + n) * dd]);
+        res.visits.clear();
+        res.visits
+            .extend_from_slice(&a.forest.visits[first..first + n]);
+        let total: u32 = res.visits.iter().sum();
+        res.policy.clear();
+        res.policy
+            .extend(res.visits.iter().map(|&v| v as f32 / total.max(1) as f32));
+        res.value = a.forest.q(root);
+    }
+    Ok(())
+}
+
+fn check_inference(
+    inf: &Inference,
+    batch: usize,
+    latent: usize,
+    pdim: usize,
+) -> Result<(), CoreError> {
+    let checks = [
+        ("model latent output", inf.latent.len(), batch * latent),
+        ("model reward output", inf.reward.len(), batch),
+        ("model value output", inf.value.len(), batch),
+        ("model policy output", inf.policy.len(), batch * pdim),
+    ];
+    for (what, got, expected) in checks {
+        if got != expected {
+            return Err(CoreError::DimensionMismatch {
+                what,
+                expected,
+                got,
+            });
+        }
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn expand(
+    forest: &mut Forest,
+    space: &ActionSpace,
+    config: &SearchConfig,
+    rng: &mut CoreRng,
+    children: &mut SampledChildren,
+    b: usize,
+    node: usize,
+    params: &[f32],
+) {
+    sample_children(
+        space,
+        params,
+        config.num_sampled_actions as usize,
+        config.prior,
+        rng,
+        children,
+    );
+    let (dc, dd) = (forest.dc, forest.dd);
+    let first = b * forest.node_cap + forest.used[b];
+    forest.used[b] += children.count;
+    forest.first_child[node] = first as u32;
+    forest.num_children[node] = children.count as u32;
+    for c in 0..children.count {
+        let id = first + c;
+        forest.prior[id] = children.prior[c];
+        forest.act_c[id * dc..(id + 1) * dc]
+            .copy_from_slice(&children.continuous[c * dc..(c + 1) * dc]);
+        forest.act_d[id * dd..(id + 1) * dd]
+            .copy_from_slice(&children.discrete[c * dd..(c + 1) * dd]);
+    }
+}
+
+fn add_root_noise(
+    forest: &mut Forest,
+    config: &SearchConfig,
+    rng: &mut CoreRng,
+    noise: &mut Vec<f32>,
+    root: usize,
+) {
+    let first = forest.first_child[root] as usize;
+    let n = forest.num_children[root] as usize;
+    noise.resize(n, 0.0);
+    dirichlet(config.root_dirichlet_alpha, rng, noise);
+    let f = config.root_exploration_fraction;
+    for (c, eta) in noise.iter().enumerate() {
+        let p = &mut forest.prior[first + c];
+        *p = (1.0 - f) * *p + f * eta;
+    }
+}
+
+/// Walks from tree `b`'s root by pUCT to the first unexpanded node; writes the path and
+/// returns its length (≥ 2: the root is always expanded).
+fn select_path(forest: &Forest, config: &SearchConfig, b: usize, path: &mut [u32]) -> usize {
+    let mut node = forest.root(b);
+    let mut len = 0;
+    loop {
+        path[len] = node as u32;
+        len += 1;
+        if forest.first_child[node] == UNEXPANDED {
+            return len;
+        }
+        node = select_child(forest, config, b, node);
+    }
+}
+
+/// pUCT (MuZero): Q normalised by the tree's min-max bounds (0 for unvisited children) plus
+/// P · sqrt(N) / (1 + n) · (c1 + ln((N + c2 + 1) / c2)). Ties go to the lower index.
+fn select_child(forest: &Forest, config: &SearchConfig, b: usize, node: usize) -> usize {
+    let first = forest.first_child[node] as usize;
+    let n = forest.num_children[node] as usize;
+    let parent_visits = forest.visits[node] as f32;
+    let pb_c =
+        ((parent_visits + config.pb_c_base + 1.0) / config.pb_c_base).ln() + config.pb_c_init;
+    let explore = pb_c * parent_visits.sqrt();
+    let mut best = first;
+    let mut best_score = f32::NEG_INFINITY;
+    for c in first..first + n {
+        let visits = forest.visits[c];
+        let value_score = if visits > 0 {
+            forest.normalise(b, forest.reward[c] + config.discount * forest.q(c))
+        } else {
+            0.0
+        };
+        let score = value_score + forest.prior[c] * explore / (1.0 + visits as f32);
+        if score > best_score {
+            best_score = score;
+            best = c;
+        }
+    }
+    best
+}
+
+fn backup(forest: &mut Forest, discount: f32, b: usize, path: &[u32], leaf_value: f32) {
+    let mut g = leaf_value;
+    for &node in path.iter().rev() {
+        let node = node as usize;
+        forest.value_sum[node] += g;
+        forest.visits[node] += 1;
+        let q = forest.reward[node] + discount * forest.q(node);
+        forest.update_bounds(b, q);
+        g = forest.reward[node] + discount * g;
+    }
+}

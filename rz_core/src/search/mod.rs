@@ -1,0 +1,202 @@
+//! Sampled MCTS (Hubert et al. 2021) as a function: `(model, roots, config) -> output`, batched
+//! over B independent trees, in the style of DeepMind's mctx.
+//!
+//! The model sits behind the [`Model`] trait whose outputs are plain vectors, so the search is
+//! tested with hand-checkable fake models (see `tests/search_bandit.rs`) and runs unchanged on
+//! the burn networks. One call runs B trees: every simulation selects one leaf per tree and
+//! evaluates all B leaves with one batched recurrent inference.
+
+mod mcts;
+mod tree;
+
+pub use mcts::{SearchArena, search};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::CoreError;
+use crate::policy::PriorMode;
+use crate::space::ActionSpace;
+
+/// What the model returns for a batch of B states. Reused between calls to avoid allocation.
+#[derive(Clone, Debug, Default)]
+pub struct Inference {
+    /// Latent states, `B × latent_dim`, row-major.
+    pub latent: Vec<f32>,
+    /// Predicted reward of the transition into each state (0 for initial inference), `B`.
+    pub reward: Vec<f32>,
+    /// Predicted value of each state (scalar, untransformed), `B`.
+    pub value: Vec<f32>,
+    /// Policy parameters of each state, `B × policy_dim` (layout in [`crate::policy`]).
+    pub policy: Vec<f32>,
+}
+
+/// The learned model the search plans with.
+pub trait Model {
+    /// Width of one latent state.
+    fn latent_dim(&self) -> usize;
+    /// The action space the policy parameters describe.
+    fn action_space(&self) -> &ActionSpace;
+    /// Representation + prediction: h(o) and f(h(o)).
+    ///
+    /// # Shapes
+    /// `obs`: `[batch, obs_dim]` row-major. Fills `out` with `batch` rows.
+    fn initial(&mut self, obs: &[f32], batch: usize, out: &mut Inference) -> Result<(), CoreError>;
+    /// Dynamics + prediction: g(s, a) and f(s').
+    ///
+    /// # Shapes
+    /// `latent`: `[batch, latent_dim]`; `actions`: `[batch, encoding_dim]` (see
+    /// [`ActionSpace::encode_into`]). Fills `out` with `batch` rows.
+    fn recurrent(
+        &mut self,
+        latent: &[f32],
+        actions: &[f32],
+        batch: usize,
+        out: &mut Inference,
+    ) -> Result<(), CoreError>;
+}
+
+fn default_simulations() -> u32 {
+    50
+}
+fn default_sampled() -> u32 {
+    20
+}
+fn default_discount() -> f32 {
+    0.997
+}
+fn default_pb_c_base() -> f32 {
+    19652.0
+}
+fn default_pb_c_init() -> f32 {
+    1.25
+}
+fn default_alpha() -> f32 {
+    0.3
+}
+fn default_fraction() -> f32 {
+    0.25
+}
+
+/// Search settings. Defaults are the released RobustZero configuration's (Pendulum's K = 20).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SearchConfig {
+    /// Simulations per search (default 50).
+    #[serde(default = "default_simulations")]
+    pub num_simulations: u32,
+    /// K, actions sampled at every expanded node (default 20; CartPole uses 2).
+    #[serde(default = "default_sampled")]
+    pub num_sampled_actions: u32,
+    /// Discount γ used in backups (default 0.997).
+    #[serde(default = "default_discount")]
+    pub discount: f32,
+    /// pUCT c2 (default 19652, MuZero).
+    #[serde(default = "default_pb_c_base")]
+    pub pb_c_base: f32,
+    /// pUCT c1 (default 1.25, MuZero).
+    #[serde(default = "default_pb_c_init")]
+    pub pb_c_init: f32,
+    /// Dirichlet α of the root exploration noise (default 0.3).
+    #[serde(default = "default_alpha")]
+    pub root_dirichlet_alpha: f32,
+    /// Weight of the root noise in the root priors (default 0.25; 0 disables it).
+    #[serde(default = "default_fraction")]
+    pub root_exploration_fraction: f32,
+    /// How sampled children get their priors (default `uniform`, β̂/β·π with β = π).
+    #[serde(default)]
+    pub prior: PriorMode,
+}
+
+impl Default for SearchConfig {
+    fn default() -> Self {
+        Self {
+            num_simulations: default_simulations(),
+            num_sampled_actions: default_sampled(),
+            discount: default_discount(),
+            pb_c_base: default_pb_c_base(),
+            pb_c_init: default_pb_c_init(),
+            root_dirichlet_alpha: default_alpha(),
+            root_exploration_fraction: default_fraction(),
+            prior: PriorMode::Uniform,
+        }
+    }
+}
+
+impl SearchConfig {
+    /// Rejects settings the search cannot run with.
+    pub fn validate(&self) -> Result<(), CoreError> {
+        let bad = |field, value: String, reason| {
+            Err(CoreError::InvalidConfig {
+                field,
+                value,
+                reason,
+            })
+        };
+        if self.num_simulations == 0 {
+            return bad("num_simulations", "0".into(), "must be >= 1");
+        }
+        if self.num_sampled_actions == 0 {
+            return bad("num_sampled_actions", "0".into(), "must be >= 1");
+        }
+        if !(self.discount > 0.0 && self.discount <= 1.0) {
+            return bad("discount", self.discount.to_string(), "must be in (0, 1]");
+        }
+        if !(0.0..=1.0).contains(&self.root_exploration_fraction) {
+            return bad(
+                "root_exploration_fraction",
+                self.root_exploration_fraction.to_string(),
+                "must be in [0, 1]",
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Per-call options that are not part of the stored configuration.
+#[derive(Clone, Copy, Debug)]
+pub struct SearchOptions {
+    /// Mix Dirichlet noise into the root priors (collection), or not (evaluation, deployment).
+    pub add_exploration_noise: bool,
+}
+
+/// The result of searching one root.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RootResult {
+    /// Number of sampled root children (≤ K).
+    pub num_children: usize,
+    /// Children's continuous parts, `num_children × dc`.
+    pub continuous: Vec<f32>,
+    /// Children's discrete parts, `num_children × dd`.
+    pub discrete: Vec<u32>,
+    /// Visit count of each child.
+    pub visits: Vec<u32>,
+    /// The improved policy: visit fractions over the sampled children (sums to 1).
+    pub policy: Vec<f32>,
+    /// Mean backed-up value of the root.
+    pub value: f32,
+    /// The network's value prediction at the root before search.
+    pub predicted_value: f32,
+}
+
+impl RootResult {
+    /// Index of the most visited child (ties: the lowest index), the greedy evaluation choice.
+    pub fn most_visited(&self) -> usize {
+        (0..self.num_children).fold(0, |b, i| {
+            if self.visits[i] > self.visits[b] {
+                i
+            } else {
+                b
+            }
+        })
+    }
+
+    /// The continuous part of child `i`.
+    pub fn child_continuous(&self, i: usize, dc: usize) -> &[f32] {
+        &self.continuous[i * dc..(i + 1) * dc]
+    }
+
+    /// The discrete part of child `i`.
+    pub fn child_discrete(&self, i: usize, dd: usize) -> &[u32] {
+        &self.discrete[i * dd..(i + 1) * dd]
+    }
+}

@@ -1,0 +1,162 @@
+//! `rz_train bench`: search, self-play, learner and network-forward throughput in the
+//! Pendulum setting (K = 20, 50 simulations, learner batch 256), written as JSON. Each figure
+//! runs for a fixed wall-clock slice so the whole benchmark stays under 30 s.
+
+use burn::module::Module;
+use serde::Serialize;
+use std::time::{Duration, Instant};
+
+use crate::error::TrainError;
+use rz_core::config::TrainConfig;
+use rz_core::env::EnvKind;
+use rz_core::net::MuZeroNet;
+use rz_core::net::backend::Backend;
+use rz_core::net::infer::BurnModel;
+use rz_core::perturb::NoAttack;
+use rz_core::replay::ReplayBuffer;
+use rz_core::rng::stream;
+use rz_core::search::{Inference, Model, SearchArena, SearchOptions, search};
+use rz_core::train::{Collector, Learner, net_spec};
+
+/// The benchmark's output.
+#[derive(Debug, Serialize)]
+pub struct BenchReport {
+    /// Simulations per second, one tree per search call.
+    pub mcts_sims_per_s_batch1: f64,
+    /// Simulations per second (all trees counted), 16 trees per call.
+    pub mcts_sims_per_s_batch16: f64,
+    /// Environment steps per second of the 8-environment collector (search included).
+    pub selfplay_env_steps_per_s: f64,
+    /// Learner updates per second at batch 256, unroll 5.
+    pub learner_updates_per_s: f64,
+    /// Median µs of one recurrent inference (dynamics + prediction) at batch 1.
+    pub net_forward_us_batch1: f64,
+    /// Median µs of one recurrent inference at batch 16.
+    pub net_forward_us_batch16: f64,
+    /// Backend name.
+    pub backend: String,
+    /// Latent width.
+    pub latent: usize,
+    /// Hidden and head width.
+    pub hidden: usize,
+    /// Sampled actions per node.
+    pub k: u32,
+    /// Simulations per search.
+    pub simulations: u32,
+    /// Build profile of this binary.
+    pub profile: String,
+}
+
+fn timed<F: FnMut() -> Result<u64, TrainError>>(
+    slice: Duration,
+    mut f: F,
+) -> Result<f64, TrainError> {
+    let start = Instant::now();
+    let mut work = 0u64;
+    while start.elapsed() < slice {
+        work += f()?;
+    }
+    Ok(work as f64 / start.elapsed().as_secs_f64())
+}
+
+/// Runs the benchmark with the given backend, latent width and time slice per figure.
+pub fn run(backend: Backend, latent: usize, slice: Duration) -> Result<BenchReport, TrainError> {
+    let mut cfg = TrainConfig::for_env(EnvKind::Pendulum, 0, 1_000_000);
+    cfg.backend = backend;
+    cfg.net.latent_dim = latent;
+    cfg.net.hidden = latent;
+    cfg.net.head_hidden = latent;
+    let spec = net_spec(&cfg);
+    let device = backend.device()?;
+    let train_device = device.clone().autodiff();
+    let net = MuZeroNet::new(&spec, &train_device);
+    let mut model = BurnModel::new(net.valid(), spec.clone(), device);
+    let search_cfg = cfg.search.clone();
+    let sims = u64::from(search_cfg.num_simulations);
+    let mut rng = stream(1, 0, 0);
+    let mut arena = SearchArena::default();
+    let mut out = Vec::new();
+    let mut mcts = |batch: usize| -> Result<f64, TrainError> {
+        let obs: Vec<f32> = (0..batch * spec.obs_dim)
+            .map(|i| ((i % 7) as f32 - 3.0) * 0.3)
+            .collect();
+        timed(slice, || {
+            search(
+                &mut model,
+                &obs,
+                batch,
+                &search_cfg,
+                SearchOptions {
+                    add_exploration_noise: true,
+                },
+                &mut rng,
+                &mut arena,
+                &mut out,
+            )?;
+            Ok(sims * batch as u64)
+        })
+    };
+    let b1 = mcts(1)?;
+    let b16 = mcts(16)?;
+
+    let mut forward = |batch: usize| -> Result<f64, TrainError> {
+        let l = vec![0.1f32; batch * latent];
+        let a = vec![0.2f32; batch * spec.action_space.encoding_dim()];
+        let mut inf = Inference::default();
+        let mut samples = Vec::new();
+        let start = Instant::now();
+        while start.elapsed() < slice / 2 {
+            let t = Instant::now();
+            model.recurrent(&l, &a, batch, &mut inf)?;
+            samples.push(t.elapsed().as_secs_f64() * 1e6);
+        }
+        samples.sort_by(f64::total_cmp);
+        Ok(samples[samples.len() / 2])
+    };
+    let fwd1 = forward(1)?;
+    let fwd16 = forward(16)?;
+
+    let mut collector = Collector::new(
+        EnvKind::Pendulum,
+        8,
+        0,
+        search_cfg.num_sampled_actions as usize,
+        |_| Box::new(NoAttack),
+    );
+    let mut buffer = ReplayBuffer::new(100_000);
+    let selfplay = timed(slice, || {
+        for ep in collector.collect(&mut model, &search_cfg, 64, 1.0)? {
+            buffer.push(ep);
+        }
+        Ok(64)
+    })?;
+    // Make sure the learner has data even if the slice was too short for a whole episode.
+    while buffer.steps() == 0 {
+        for ep in collector.collect(&mut model, &search_cfg, 256, 1.0)? {
+            buffer.push(ep);
+        }
+    }
+    let mut learner = Learner::new(net, spec.clone(), train_device, &cfg, stream(2, 0, 0));
+    let updates = timed(slice * 2, || {
+        learner.update(&buffer, &cfg)?;
+        Ok(1)
+    })?;
+    Ok(BenchReport {
+        mcts_sims_per_s_batch1: b1,
+        mcts_sims_per_s_batch16: b16,
+        selfplay_env_steps_per_s: selfplay,
+        learner_updates_per_s: updates,
+        net_forward_us_batch1: fwd1,
+        net_forward_us_batch16: fwd16,
+        backend: backend.name().into(),
+        latent,
+        hidden: latent,
+        k: search_cfg.num_sampled_actions,
+        simulations: search_cfg.num_simulations,
+        profile: if cfg!(debug_assertions) {
+            "dev (opt-level 3, debug assertions)".into()
+        } else {
+            "release".into()
+        },
+    })
+}

@@ -1,0 +1,111 @@
+//! Config files: a JSON object merged key by key over the typed defaults of the chosen
+//! environment, then deserialised with unknown keys rejected.
+
+use serde_json::Value;
+use std::path::Path;
+
+use crate::error::{TrainError, io};
+use rz_core::config::TrainConfig;
+
+/// Recursively overlays `patch` onto `base` (objects merge, everything else replaces).
+pub fn merge(base: &mut Value, patch: &Value) {
+    match (base, patch) {
+        (Value::Object(b), Value::Object(p)) => {
+            for (k, v) in p {
+                match b.get_mut(k) {
+                    Some(slot) => merge(slot, v),
+                    None => {
+                        b.insert(k.clone(), v.clone());
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v.clone(),
+    }
+}
+
+/// `defaults` with the JSON object in `text` laid over it; `origin` names the source in errors.
+pub fn overlay(
+    defaults: &TrainConfig,
+    text: &str,
+    origin: &Path,
+) -> Result<TrainConfig, TrainError> {
+    let json_err = |e: serde_json::Error| TrainError::Json {
+        path: origin.to_path_buf(),
+        message: e.to_string(),
+    };
+    let patch: Value = serde_json::from_str(text).map_err(json_err)?;
+    if !patch.is_object() {
+        return Err(TrainError::Json {
+            path: origin.to_path_buf(),
+            message: "the config must be a JSON object".into(),
+        });
+    }
+    let mut base = serde_json::to_value(defaults).map_err(json_err)?;
+    merge(&mut base, &patch);
+    let cfg: TrainConfig = serde_json::from_value(base).map_err(json_err)?;
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+/// Reads a config file and overlays it on `defaults`.
+pub fn load_overlay(defaults: &TrainConfig, path: &Path) -> Result<TrainConfig, TrainError> {
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    overlay(defaults, &text, path)
+}
+
+/// Reads a complete config (as saved beside a checkpoint).
+pub fn load_full(path: &Path) -> Result<TrainConfig, TrainError> {
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    let cfg: TrainConfig = serde_json::from_str(&text).map_err(|e| TrainError::Json {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rz_core::env::EnvKind;
+
+    fn defaults() -> TrainConfig {
+        TrainConfig::for_env(EnvKind::Cartpole, 0, 1000)
+    }
+
+    #[test]
+    fn overlay_changes_only_named_fields() {
+        let cfg = overlay(
+            &defaults(),
+            r#"{"batch_size": 32, "search": {"num_simulations": 8}}"#,
+            Path::new("x"),
+        )
+        .expect("valid");
+        assert_eq!(cfg.batch_size, 32);
+        assert_eq!(cfg.search.num_simulations, 8);
+        assert_eq!(cfg.search.num_sampled_actions, 2, "nested defaults kept");
+        assert_eq!(cfg.learning_rate, 3e-3);
+    }
+
+    #[test]
+    fn unknown_keys_are_rejected_at_every_level() {
+        for text in [
+            r#"{"bach_size": 32}"#,
+            r#"{"search": {"num_simulation": 8}}"#,
+            r#"{"net": {"latent": 3}}"#,
+        ] {
+            let err = overlay(&defaults(), text, Path::new("cfg.json")).expect_err("unknown key");
+            assert!(err.to_string().contains("unknown field"), "{err}");
+        }
+    }
+
+    #[test]
+    fn bad_values_are_rejected() {
+        let err =
+            overlay(&defaults(), r#"{"num_envs": 0}"#, Path::new("c")).expect_err("zero envs");
+        assert!(err.to_string().contains("num_envs"));
+        assert!(overlay(&defaults(), r#"{"env_steps": -5}"#, Path::new("c")).is_err());
+        assert!(overlay(&defaults(), "[1, 2]", Path::new("c")).is_err());
+    }
+}

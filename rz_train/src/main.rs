@@ -1,0 +1,212 @@
+//! `rz_train`: train, evaluate, benchmark and plot RobustZero / Sampled MuZero agents.
+//! Errors print as one line and exit with status 1 (2 for usage errors, from clap).
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::time::Duration;
+
+use rz_core::config::{Algo, TrainConfig};
+use rz_core::env::EnvKind;
+use rz_core::net::backend::Backend;
+use rz_core::perturb::Epsilon;
+use rz_train::{bench, configfile, eval, plot, train};
+
+#[derive(Parser)]
+#[command(
+    name = "rz_train",
+    version,
+    about = "Train and evaluate RobustZero / Sampled MuZero agents"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train an agent; writes OUT/config.json, OUT/checkpoint/, OUT/metrics.jsonl, OUT/learning_curve.png.
+    Train {
+        /// cartpole | pendulum
+        #[arg(long)]
+        env: Option<String>,
+        /// smuzero
+        #[arg(long, default_value = "smuzero")]
+        algo: String,
+        /// Environment-step budget.
+        #[arg(long, allow_negative_numbers = true)]
+        env_steps: Option<i64>,
+        /// Seed of every random stream.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Run folder.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// JSON file overlaid on the environment's defaults (unknown keys are errors).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Continue the killed run in this folder (its config.json is reused).
+        #[arg(long, conflicts_with_all = ["env", "config", "out"])]
+        resume: Option<PathBuf>,
+    },
+    /// Evaluate a checkpoint greedily over N episodes.
+    Eval {
+        /// Run folder with config.json and checkpoint/.
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(long, default_value_t = 50, allow_negative_numbers = true)]
+        episodes: i64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// none | uniform | gaussian
+        #[arg(long, default_value = "none")]
+        attack: String,
+        /// l_inf budget of the attack (raw observation units).
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        eps: f64,
+        /// Where to write the JSON report.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+    /// Measure search, self-play, learner and forward throughput (Pendulum setting).
+    Bench {
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Latent width (and hidden width) of the benchmarked network.
+        #[arg(long, default_value_t = 128)]
+        latent: usize,
+        /// flex | ndarray
+        #[arg(long, default_value = "flex")]
+        backend: String,
+        /// Seconds per figure (the total is about 6x this).
+        #[arg(long, default_value_t = 3.0)]
+        slice_s: f64,
+    },
+    /// Plot the evaluation curves of several run folders into one PNG.
+    Curves {
+        /// Output PNG.
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value = "greedy evaluation return")]
+        title: String,
+        /// Run folders.
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+    },
+    /// Write OUT/learning_curve.png from a run folder's metrics.jsonl.
+    Plot {
+        #[arg(long)]
+        run: PathBuf,
+    },
+}
+
+fn main() {
+    let cli = Cli::parse();
+    if let Err(e) = dispatch(cli) {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn dispatch(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Train {
+            env,
+            algo,
+            env_steps,
+            seed,
+            out,
+            config,
+            resume,
+        } => {
+            if let Some(dir) = resume {
+                let cfg = configfile::load_full(&dir.join("config.json"))?;
+                return train::run(cfg, &dir, true).context("resuming training");
+            }
+            let env = EnvKind::parse(
+                env.as_deref()
+                    .context("--env is required (cartpole | pendulum)")?,
+            )?;
+            let algo = Algo::parse(&algo)?;
+            let steps = env_steps.context("--env-steps is required")?;
+            if steps <= 0 {
+                bail!("--env-steps must be positive, got {steps}");
+            }
+            let out = out.context("--out is required")?;
+            let mut cfg = TrainConfig::for_env(env, seed, steps as u64);
+            cfg.algo = algo;
+            if let Some(path) = config {
+                cfg = configfile::load_overlay(&cfg, &path)?;
+                // The CLI's own flags win over the file for the run's identity.
+                cfg.env = env;
+                cfg.algo = algo;
+                cfg.seed = seed;
+                cfg.env_steps = steps as u64;
+            }
+            cfg.validate()?;
+            train::run(cfg, &out, false)?;
+            eprintln!("trained: {}", out.display());
+            Ok(())
+        }
+        Command::Eval {
+            checkpoint,
+            episodes,
+            seed,
+            attack,
+            eps,
+            json,
+        } => {
+            if episodes <= 0 {
+                bail!("--episodes must be positive, got {episodes}");
+            }
+            let eps = Epsilon::new(eps)?;
+            let report = eval::run(&checkpoint, episodes as usize, seed, &attack, eps)?;
+            println!(
+                "{} {} | attack {} eps {} | {} episodes: {:.2} ± {:.2}",
+                report.env,
+                report.algo,
+                report.attack,
+                report.eps,
+                report.episodes,
+                report.mean,
+                report.std
+            );
+            if let Some(path) = json {
+                eval::write(&report, &path)?;
+            }
+            Ok(())
+        }
+        Command::Bench {
+            json,
+            latent,
+            backend,
+            slice_s,
+        } => {
+            if latent == 0 {
+                bail!("--latent must be positive");
+            }
+            if !(slice_s.is_finite() && slice_s > 0.0) {
+                bail!("--slice-s must be positive, got {slice_s}");
+            }
+            let backend = Backend::parse(&backend)?;
+            let report = bench::run(backend, latent, Duration::from_secs_f64(slice_s))?;
+            let text = serde_json::to_string_pretty(&report)?;
+            println!("{text}");
+            if let Some(path) = json {
+                std::fs::write(&path, text + "\n")
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            Ok(())
+        }
+        Command::Curves { out, title, runs } => {
+            plot::eval_curves(&runs, &out, &title)?;
+            eprintln!("wrote {}", out.display());
+            Ok(())
+        }
+        Command::Plot { run } => {
+            plot::learning_curve(&run)?;
+            eprintln!("wrote {}", run.join("learning_curve.png").display());
+            Ok(())
+        }
+    }
+}

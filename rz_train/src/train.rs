@@ -1,0 +1,162 @@
+//! `rz_train train`: runs a [`Trainer`] to its budget with a progress bar, a metrics line
+//! (JSON) per log interval, a checkpoint at every interval and at the end, and a learning-curve
+//! plot. `--resume` reloads weights, optimiser and counters from the run folder.
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use serde::Serialize;
+use std::io::Write;
+use std::path::Path;
+use std::time::Instant;
+
+use crate::checkpoint::{load_agent, load_optimizer, save, save_config};
+use crate::error::{TrainError, io};
+use rz_core::config::TrainConfig;
+use rz_core::train::{Trainer, UpdateStats};
+
+/// One line of `metrics.jsonl`.
+#[derive(Debug, Serialize)]
+pub struct MetricsLine {
+    /// Environment steps so far.
+    pub env_steps: u64,
+    /// Learner updates so far.
+    pub updates: u64,
+    /// Seconds since this process started training.
+    pub wall_s: f64,
+    /// Mean loss parts over the interval's updates (absent before learning starts).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub loss: Option<LossLine>,
+    /// Mean return of collector episodes finished in the interval (with exploration).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub collect_return: Option<f64>,
+    /// Mean greedy evaluation return.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub eval_return: Option<f64>,
+    /// Its standard deviation.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub eval_std: Option<f64>,
+    /// Evaluation episodes.
+    pub eval_episodes: usize,
+}
+
+/// Loss parts as logged.
+#[derive(Debug, Serialize)]
+pub struct LossLine {
+    /// Weighted total.
+    pub total: f32,
+    /// Value cross-entropy.
+    pub value: f32,
+    /// Reward cross-entropy.
+    pub reward: f32,
+    /// Policy cross-entropy.
+    pub policy: f32,
+    /// Policy entropy.
+    pub entropy: f32,
+    /// Global gradient norm before clipping.
+    pub grad_norm: f32,
+}
+
+impl From<UpdateStats> for LossLine {
+    fn from(s: UpdateStats) -> Self {
+        Self {
+            total: s.total,
+            value: s.value,
+            reward: s.reward,
+            policy: s.policy,
+            entropy: s.entropy,
+            grad_norm: s.grad_norm,
+        }
+    }
+}
+
+/// Mean and (population) standard deviation.
+pub fn mean_std(v: &[f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+/// The seed of the in-training evaluations (fixed per run so the curve compares like with like).
+pub fn eval_seed(cfg: &TrainConfig) -> u64 {
+    cfg.seed.wrapping_add(1_000_003)
+}
+
+/// Trains `cfg` into `out`, or continues the run in `out` when `resume` is set.
+pub fn run(cfg: TrainConfig, out: &Path, resume: bool) -> Result<(), TrainError> {
+    let mut trainer = Trainer::new(cfg)?;
+    if resume {
+        let agent = load_agent(out, &trainer.train_device()?)?;
+        let optim = load_optimizer(out)?;
+        trainer.restore(agent.net, optim, agent.state.env_steps, agent.state.updates)?;
+    } else {
+        save_config(out, trainer.config())?;
+    }
+    let cfg = trainer.config().clone();
+    let metrics_path = out.join("metrics.jsonl");
+    let mut metrics = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&metrics_path)
+        .map_err(io(&metrics_path))?;
+    let bar = ProgressBar::with_draw_target(Some(cfg.env_steps), ProgressDrawTarget::stderr());
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} env steps {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_position(trainer.env_steps());
+    let start = Instant::now();
+    let mut next_log = (trainer.env_steps() / cfg.log_interval + 1) * cfg.log_interval;
+    let mut stats = Vec::new();
+    let mut returns = Vec::new();
+    while !trainer.finished() {
+        let report = trainer.iterate()?;
+        stats.extend(report.stats);
+        returns.extend(report.returns);
+        bar.set_position(report.env_steps);
+        let last = trainer.finished();
+        if report.env_steps >= next_log || last {
+            next_log = (report.env_steps / cfg.log_interval + 1) * cfg.log_interval;
+            let (eval_return, eval_std) = if cfg.eval_episodes > 0 {
+                let outcome = trainer.evaluate(cfg.eval_episodes, eval_seed(&cfg))?;
+                let (m, s) = mean_std(&outcome.returns);
+                (Some(m), Some(s))
+            } else {
+                (None, None)
+            };
+            let line = MetricsLine {
+                env_steps: report.env_steps,
+                updates: report.updates,
+                wall_s: start.elapsed().as_secs_f64(),
+                loss: UpdateStats::mean(&stats).map(LossLine::from),
+                collect_return: (!returns.is_empty()).then(|| mean_std(&returns).0),
+                eval_return,
+                eval_std,
+                eval_episodes: cfg.eval_episodes,
+            };
+            let text = serde_json::to_string(&line).map_err(|e| TrainError::Json {
+                path: metrics_path.clone(),
+                message: e.to_string(),
+            })?;
+            writeln!(metrics, "{text}").map_err(io(&metrics_path))?;
+            bar.set_message(format!(
+                "eval {:.1} | loss {:.3}",
+                eval_return.unwrap_or(f64::NAN),
+                line.loss.as_ref().map_or(f32::NAN, |l| l.total)
+            ));
+            if !bar.is_hidden() {
+                bar.println(&text);
+            } else {
+                eprintln!("{text}");
+            }
+            stats.clear();
+            returns.clear();
+            save(out, &trainer)?;
+        }
+    }
+    bar.finish();
+    crate::plot::learning_curve(out)?;
+    Ok(())
+}

@@ -1,0 +1,312 @@
+//! End-to-end tests of the `rz_train` binary: a tiny train + eval + resume on CartPole, the
+//! determinism of training and evaluation, and clear one-line errors for bad input.
+//! The learning targets themselves are measured by `scripts/reproduce_core_results.sh`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_rz_train"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("rz_train_cli_{}_{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}
+
+const TINY: &str = r#"{"num_envs": 4, "batch_size": 32, "min_replay_steps": 200, "steps_per_iteration": 64,
+  "log_interval": 300, "eval_episodes": 2, "search": {"num_simulations": 8},
+  "net": {"latent_dim": 32, "hidden": 32, "head_hidden": 32}}"#;
+
+fn train(dir: &Path, steps: u32, seed: u32) -> Output {
+    let cfg = dir.join("tiny.json");
+    std::fs::write(&cfg, TINY).expect("write config");
+    bin()
+        .args([
+            "train",
+            "--env",
+            "cartpole",
+            "--algo",
+            "smuzero",
+            "--env-steps",
+            &steps.to_string(),
+        ])
+        .args(["--seed", &seed.to_string(), "--out"])
+        .arg(dir.join("run"))
+        .arg("--config")
+        .arg(&cfg)
+        .output()
+        .expect("runs")
+}
+
+fn assert_ok(out: &Output) {
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).expect("read")).expect("json")
+}
+
+fn metrics_without_wall(run: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .expect("metrics")
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).expect("json line");
+            v.as_object_mut().expect("object").remove("wall_s");
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn train_eval_resume_smoke() {
+    let dir = tmp("smoke");
+    let out = train(&dir, 600, 3);
+    assert_ok(&out);
+    let run = dir.join("run");
+    for f in [
+        "config.json",
+        "metrics.jsonl",
+        "learning_curve.png",
+        "checkpoint/model.bpk",
+        "checkpoint/optimizer.bpk",
+        "checkpoint/state.json",
+    ] {
+        assert!(run.join(f).is_file(), "missing {f}");
+    }
+    let cfg = json(&run.join("config.json"));
+    assert_eq!(
+        cfg["search"]["num_simulations"], 8,
+        "the file's overlay is saved"
+    );
+    assert_eq!(
+        cfg["search"]["num_sampled_actions"], 2,
+        "env defaults are saved"
+    );
+    let lines = metrics_without_wall(&run);
+    assert!(lines.len() >= 2);
+    assert!(
+        lines.last().expect("line")["eval_return"]
+            .as_f64()
+            .expect("eval")
+            .is_finite()
+    );
+
+    let eval_json = dir.join("eval.json");
+    let out = bin()
+        .args(["eval", "--checkpoint"])
+        .arg(&run)
+        .args(["--episodes", "3", "--seed", "7", "--json"])
+        .arg(&eval_json)
+        .output()
+        .expect("runs");
+    assert_ok(&out);
+    let report = json(&eval_json);
+    assert_eq!(report["env"], "cartpole");
+    assert_eq!(report["algo"], "smuzero");
+    assert_eq!(report["episodes"], 3);
+    assert_eq!(report["attack"], "none");
+    assert_eq!(report["eps"], 0.0);
+    assert_eq!(report["returns"].as_array().expect("returns").len(), 3);
+    assert!(report["mean"].as_f64().expect("mean").is_finite());
+    assert!(String::from_utf8_lossy(&out.stdout).contains("±"));
+
+    // Same seed, same returns; under uniform noise the applied perturbation stays in the ball.
+    let again = dir.join("eval2.json");
+    assert_ok(
+        &bin()
+            .args(["eval", "--checkpoint"])
+            .arg(&run)
+            .args(["--episodes", "3", "--seed", "7", "--json"])
+            .arg(&again)
+            .output()
+            .expect("runs"),
+    );
+    assert_eq!(json(&again)["returns"], report["returns"]);
+    let noisy = dir.join("noisy.json");
+    assert_ok(
+        &bin()
+            .args(["eval", "--checkpoint"])
+            .arg(&run)
+            .args([
+                "--episodes",
+                "2",
+                "--attack",
+                "uniform",
+                "--eps",
+                "0.1",
+                "--json",
+            ])
+            .arg(&noisy)
+            .output()
+            .expect("runs"),
+    );
+    let n = json(&noisy);
+    assert!(n["max_linf_observed"].as_f64().expect("linf") <= 0.1 + 1e-7);
+    assert!(n["max_linf_observed"].as_f64().expect("linf") > 0.0);
+
+    // Resume: extend the budget in the saved config and continue from the checkpoint.
+    let mut cfg = cfg;
+    cfg["env_steps"] = serde_json::json!(900);
+    std::fs::write(run.join("config.json"), cfg.to_string()).expect("write");
+    let out = bin()
+        .args(["train", "--resume"])
+        .arg(&run)
+        .output()
+        .expect("runs");
+    assert_ok(&out);
+    let state = json(&run.join("checkpoint/state.json"));
+    assert!(state["env_steps"].as_u64().expect("steps") >= 900);
+    assert!(
+        metrics_without_wall(&run).len() > lines.len(),
+        "resumed run appends metrics"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn training_is_deterministic_given_the_seed() {
+    let (a, b) = (tmp("det_a"), tmp("det_b"));
+    assert_ok(&train(&a, 500, 11));
+    assert_ok(&train(&b, 500, 11));
+    assert_eq!(
+        metrics_without_wall(&a.join("run")),
+        metrics_without_wall(&b.join("run"))
+    );
+    let _ = std::fs::remove_dir_all(&a);
+    let _ = std::fs::remove_dir_all(&b);
+}
+
+fn assert_one_line_error(out: &Output, needle: &str) {
+    assert!(!out.status.success(), "expected failure");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(needle), "stderr lacks {needle:?}: {err}");
+    assert!(!err.contains("panicked"), "panic: {err}");
+    assert!(err.trim().lines().count() <= 2, "not a short error: {err}");
+}
+
+#[test]
+fn bad_input_gives_clear_errors() {
+    let dir = tmp("bad");
+    let out = dir.join("o");
+    let o = out.to_str().expect("utf8");
+    assert_one_line_error(
+        &bin()
+            .args([
+                "train",
+                "--env",
+                "mountaincar",
+                "--env-steps",
+                "10",
+                "--out",
+                o,
+            ])
+            .output()
+            .expect("runs"),
+        "unknown environment",
+    );
+    assert_one_line_error(
+        &bin()
+            .args([
+                "train",
+                "--env",
+                "cartpole",
+                "--algo",
+                "dqn",
+                "--env-steps",
+                "10",
+                "--out",
+                o,
+            ])
+            .output()
+            .expect("runs"),
+        "algo",
+    );
+    assert_one_line_error(
+        &bin()
+            .args([
+                "train",
+                "--env",
+                "cartpole",
+                "--env-steps",
+                "-5",
+                "--out",
+                o,
+            ])
+            .output()
+            .expect("runs"),
+        "positive",
+    );
+    let cfg = dir.join("bad.json");
+    std::fs::write(&cfg, r#"{"search": {"num_simulation": 3}}"#).expect("write");
+    assert_one_line_error(
+        &bin()
+            .args([
+                "train",
+                "--env",
+                "cartpole",
+                "--env-steps",
+                "10",
+                "--out",
+                o,
+                "--config",
+            ])
+            .arg(&cfg)
+            .output()
+            .expect("runs"),
+        "unknown field `num_simulation`",
+    );
+    assert_one_line_error(
+        &bin()
+            .args(["eval", "--checkpoint", "/nonexistent/run"])
+            .output()
+            .expect("runs"),
+        "no such directory",
+    );
+    assert_one_line_error(
+        &bin()
+            .args(["eval", "--checkpoint", o, "--eps", "-1"])
+            .output()
+            .expect("runs"),
+        "eps",
+    );
+    assert_one_line_error(
+        &bin()
+            .args(["eval", "--checkpoint", o, "--eps", "NaN"])
+            .output()
+            .expect("runs"),
+        "eps",
+    );
+
+    // A corrupt checkpoint: a real run whose weights file is truncated.
+    assert_ok(&train(&dir, 300, 1));
+    let run = dir.join("run");
+    let model = run.join("checkpoint/model.bpk");
+    let bytes = std::fs::read(&model).expect("read");
+    std::fs::write(&model, &bytes[..bytes.len() / 3]).expect("truncate");
+    assert_one_line_error(
+        &bin()
+            .args(["eval", "--checkpoint"])
+            .arg(&run)
+            .output()
+            .expect("runs"),
+        "weights",
+    );
+    std::fs::write(run.join("config.json"), "{ not json").expect("write");
+    assert_one_line_error(
+        &bin()
+            .args(["eval", "--checkpoint"])
+            .arg(&run)
+            .output()
+            .expect("runs"),
+        "config.json",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
