@@ -10,6 +10,7 @@ use crate::error::CoreError;
 use crate::net::NetConfig;
 use crate::net::backend::Backend;
 use crate::net::loss::LossConfig;
+use crate::robust::RobustConfig;
 use crate::search::SearchConfig;
 
 /// Which learner to train.
@@ -18,6 +19,13 @@ use crate::search::SearchConfig;
 pub enum Algo {
     /// Sampled MuZero on clean observations.
     Smuzero,
+    /// S-MuZero trained on the worst-case buffer only (perturbed by the learned adversary),
+    /// no consistency term.
+    SmuzeroWorst,
+    /// S-MuZero trained on the random-case buffer only (uniform noise), no consistency term.
+    SmuzeroRandom,
+    /// RobustZero (SPEC section 2): both buffers, consistency loss, adaptive w1 and w2.
+    Robustzero,
 }
 
 impl Algo {
@@ -25,10 +33,13 @@ impl Algo {
     pub fn parse(name: &str) -> Result<Self, CoreError> {
         match name {
             "smuzero" => Ok(Self::Smuzero),
+            "smuzero-worst" => Ok(Self::SmuzeroWorst),
+            "smuzero-random" => Ok(Self::SmuzeroRandom),
+            "robustzero" => Ok(Self::Robustzero),
             other => Err(CoreError::InvalidConfig {
                 field: "algo",
                 value: other.to_string(),
-                reason: "known algorithms: smuzero",
+                reason: "known algorithms: smuzero, smuzero-worst, smuzero-random, robustzero",
             }),
         }
     }
@@ -37,7 +48,15 @@ impl Algo {
     pub fn name(self) -> &'static str {
         match self {
             Self::Smuzero => "smuzero",
+            Self::SmuzeroWorst => "smuzero-worst",
+            Self::SmuzeroRandom => "smuzero-random",
+            Self::Robustzero => "robustzero",
         }
+    }
+
+    /// Whether the algorithm collects under the worst-case (learned) attacker.
+    pub fn uses_worst_case(self) -> bool {
+        matches!(self, Self::SmuzeroWorst | Self::Robustzero)
     }
 }
 
@@ -90,6 +109,9 @@ pub struct TrainConfig {
     pub net: NetConfig,
     /// Loss weights.
     pub loss: LossConfig,
+    /// RobustZero settings (used by `robustzero` and the perturbed S-MuZero baselines).
+    #[serde(default)]
+    pub robust: RobustConfig,
 }
 
 impl TrainConfig {
@@ -132,6 +154,7 @@ impl TrainConfig {
             search,
             net,
             loss: LossConfig::default(),
+            robust: RobustConfig::for_env(env),
         }
     }
 
@@ -177,6 +200,7 @@ impl TrainConfig {
                 reason: "must be finite and >= 0",
             });
         }
+        self.robust.validate()?;
         if self.log_interval == 0 {
             return Err(CoreError::InvalidConfig {
                 field: "log_interval",

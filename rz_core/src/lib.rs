@@ -12,6 +12,7 @@ pub mod perturb;
 pub mod policy;
 pub mod replay;
 pub mod rng;
+pub mod robust;
 pub mod search;
 pub mod space;
 pub mod support;

@@ -15,7 +15,9 @@ use std::path::{Path, PathBuf};
 use crate::configfile::load_full;
 use crate::error::{TrainError, io};
 use rz_core::config::TrainConfig;
+use rz_core::net::consistency::Consistency;
 use rz_core::net::{MuZeroNet, NetSpec};
+use rz_core::robust::AdaptiveWeights;
 use rz_core::train::Trainer;
 
 /// Format version of `state.json`.
@@ -33,6 +35,9 @@ pub struct CheckpointState {
     pub updates: u64,
     /// The network's shapes.
     pub spec: NetSpec,
+    /// RobustZero's adaptive weights when saved (absent for S-MuZero runs).
+    #[serde(default)]
+    pub weights: Option<AdaptiveWeights>,
 }
 
 /// A loaded agent.
@@ -70,10 +75,16 @@ pub fn save(dir: &Path, trainer: &Trainer) -> Result<(), TrainError> {
     let learner = trainer.learner();
     let model = tmp.join("model.bpk");
     learner
-        .net()
+        .muzero()
         .clone()
         .save_file(&model)
         .map_err(|e| ckpt_err(&model, format!("writing weights: {e:?}")))?;
+    if let Some(ctr) = learner.consistency() {
+        let path = tmp.join("consistency.bpk");
+        ctr.clone()
+            .save_file(&path)
+            .map_err(|e| ckpt_err(&path, format!("writing projector/predictor: {e:?}")))?;
+    }
     let optim = learner.optimizer_bytes()?;
     let optim_path = tmp.join("optimizer.bpk");
     std::fs::write(&optim_path, &optim[..]).map_err(io(&optim_path))?;
@@ -82,8 +93,9 @@ pub fn save(dir: &Path, trainer: &Trainer) -> Result<(), TrainError> {
         &CheckpointState {
             format: FORMAT,
             env_steps: trainer.env_steps(),
-            updates: learner.updates(),
+            updates: trainer.updates(),
             spec: trainer.spec().clone(),
+            weights: learner.weights(),
         },
     )?;
     let dest = dir.join("checkpoint");
@@ -133,6 +145,19 @@ pub fn load_agent(dir: &Path, device: &Device) -> Result<Agent, TrainError> {
         .try_load_file(&model)
         .map_err(|e| ckpt_err(&model, format!("unreadable or mismatched weights: {e:?}")))?;
     Ok(Agent { config, state, net })
+}
+
+/// The saved projector/predictor of a RobustZero run in `dir`, if present.
+pub fn load_consistency(dir: &Path, agent: &Agent, device: &Device) -> Result<Option<Consistency>, TrainError> {
+    let path = dir.join("checkpoint").join("consistency.bpk");
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let r = &agent.config.robust;
+    Consistency::new(agent.state.spec.config.latent_dim, r.projector_dim, r.predictor_hidden, device)
+        .try_load_file(&path)
+        .map(Some)
+        .map_err(|e| ckpt_err(&path, format!("unreadable or mismatched projector/predictor: {e:?}")))
 }
 
 /// The saved optimiser state of the run in `dir`.

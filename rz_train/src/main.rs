@@ -10,6 +10,7 @@ use rz_core::config::{Algo, TrainConfig};
 use rz_core::env::EnvKind;
 use rz_core::net::backend::Backend;
 use rz_core::perturb::Epsilon;
+use rz_core::robust::Ablation;
 use rz_train::{bench, configfile, eval, plot, train};
 
 #[derive(Parser)]
@@ -30,9 +31,18 @@ enum Command {
         /// cartpole | pendulum
         #[arg(long)]
         env: Option<String>,
-        /// smuzero
+        /// smuzero | smuzero-worst | smuzero-random | robustzero
         #[arg(long, default_value = "smuzero")]
         algo: String,
+        /// RobustZero ablation: cl | w1 | w2 | only-wc | only-rc
+        #[arg(long)]
+        ablation: Option<String>,
+        /// Worst-case attacker used while collecting (smuzero-worst, robustzero).
+        #[arg(long)]
+        adversary: Option<String>,
+        /// l_inf budget of the training attackers (raw units; default per env config: 0.2).
+        #[arg(long, allow_negative_numbers = true)]
+        eps: Option<f64>,
         /// Environment-step budget.
         #[arg(long, allow_negative_numbers = true)]
         env_steps: Option<i64>,
@@ -113,6 +123,9 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Train {
             env,
             algo,
+            ablation,
+            adversary,
+            eps,
             env_steps,
             seed,
             out,
@@ -121,7 +134,11 @@ fn dispatch(cli: Cli) -> Result<()> {
         } => {
             if let Some(dir) = resume {
                 let cfg = configfile::load_full(&dir.join("config.json"))?;
-                return train::run(cfg, &dir, true).context("resuming training");
+                let wc = match adversary.as_deref() {
+                    Some(spec) => Some(train::worst_case_factory(spec, Epsilon::new(cfg.robust.eps)?)?),
+                    None => None,
+                };
+                return train::run(cfg, wc, &dir, true).context("resuming training");
             }
             let env = EnvKind::parse(
                 env.as_deref()
@@ -143,8 +160,21 @@ fn dispatch(cli: Cli) -> Result<()> {
                 cfg.seed = seed;
                 cfg.env_steps = steps as u64;
             }
+            if let Some(a) = ablation {
+                if algo != Algo::Robustzero {
+                    bail!("--ablation applies to --algo robustzero only");
+                }
+                cfg.robust.ablation = Some(Ablation::parse(&a)?);
+            }
+            if let Some(e) = eps {
+                cfg.robust.eps = Epsilon::new(e)?.get();
+            }
             cfg.validate()?;
-            train::run(cfg, &out, false)?;
+            let wc = match adversary.as_deref() {
+                Some(spec) => Some(train::worst_case_factory(spec, Epsilon::new(cfg.robust.eps)?)?),
+                None => None,
+            };
+            train::run(cfg, wc, &out, false)?;
             eprintln!("trained: {}", out.display());
             Ok(())
         }

@@ -8,10 +8,10 @@ use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
-use crate::checkpoint::{load_agent, load_optimizer, save, save_config};
+use crate::checkpoint::{load_agent, load_consistency, load_optimizer, save, save_config};
 use crate::error::{TrainError, io};
 use rz_core::config::TrainConfig;
-use rz_core::train::{Trainer, UpdateStats};
+use rz_core::train::{AttackerFactory, RobustStats, Trainer, UpdateStats};
 
 /// One line of `metrics.jsonl`.
 #[derive(Debug, Serialize)]
@@ -25,6 +25,9 @@ pub struct MetricsLine {
     /// Mean loss parts over the interval's updates (absent before learning starts).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub loss: Option<LossLine>,
+    /// Mean RobustZero statistics over the interval's updates (robustzero runs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robust: Option<RobustLine>,
     /// Mean return of collector episodes finished in the interval (with exploration).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub collect_return: Option<f64>,
@@ -53,6 +56,45 @@ pub struct LossLine {
     pub entropy: f32,
     /// Global gradient norm before clipping.
     pub grad_norm: f32,
+}
+
+/// RobustZero's logged quantities: w1, w2, both consistency losses, ‖∇θ‖ and ‖θ‖.
+#[derive(Debug, Serialize)]
+pub struct RobustLine {
+    /// L' = L̃ + w1·L̂.
+    pub total: f32,
+    /// L̃ (worst-case loss incl. c3·L̃_ctr).
+    pub loss_wc: f32,
+    /// L̂ (random-case loss incl. c3·L̂_ctr).
+    pub loss_rc: f32,
+    /// L̃_ctr.
+    pub ctr_wc: f32,
+    /// L̂_ctr.
+    pub ctr_rc: f32,
+    /// w1.
+    pub w1: f32,
+    /// w2.
+    pub w2: f32,
+    /// ‖∇θ L'‖₂.
+    pub grad_norm_theta: f32,
+    /// ‖θ‖₂.
+    pub param_norm_theta: f32,
+}
+
+impl From<RobustStats> for RobustLine {
+    fn from(s: RobustStats) -> Self {
+        Self {
+            total: s.total,
+            loss_wc: s.loss_wc,
+            loss_rc: s.loss_rc,
+            ctr_wc: s.ctr_wc,
+            ctr_rc: s.ctr_rc,
+            w1: s.w1,
+            w2: s.w2,
+            grad_norm_theta: s.grad_norm_theta,
+            param_norm_theta: s.param_norm_theta,
+        }
+    }
 }
 
 impl From<UpdateStats> for LossLine {
@@ -84,13 +126,17 @@ pub fn eval_seed(cfg: &TrainConfig) -> u64 {
     cfg.seed.wrapping_add(1_000_003)
 }
 
-/// Trains `cfg` into `out`, or continues the run in `out` when `resume` is set.
-pub fn run(cfg: TrainConfig, out: &Path, resume: bool) -> Result<(), TrainError> {
-    let mut trainer = Trainer::new(cfg)?;
+/// Trains `cfg` into `out` (collecting under `worst_case` where the algorithm needs it), or
+/// continues the run in `out` when `resume` is set.
+pub fn run(cfg: TrainConfig, worst_case: Option<AttackerFactory>, out: &Path, resume: bool) -> Result<(), TrainError> {
+    let mut trainer = Trainer::new(cfg, worst_case)?;
     if resume {
-        let agent = load_agent(out, &trainer.train_device()?)?;
+        let device = trainer.train_device()?;
+        let agent = load_agent(out, &device)?;
+        let ctr = load_consistency(out, &agent, &device)?;
         let optim = load_optimizer(out)?;
-        trainer.restore(agent.net, optim, agent.state.env_steps, agent.state.updates)?;
+        let (steps, updates, weights) = (agent.state.env_steps, agent.state.updates, agent.state.weights);
+        trainer.restore(agent.net, ctr, optim, weights, steps, updates)?;
     } else {
         save_config(out, trainer.config())?;
     }
@@ -110,10 +156,12 @@ pub fn run(cfg: TrainConfig, out: &Path, resume: bool) -> Result<(), TrainError>
     let start = Instant::now();
     let mut next_log = (trainer.env_steps() / cfg.log_interval + 1) * cfg.log_interval;
     let mut stats = Vec::new();
+    let mut robust = Vec::new();
     let mut returns = Vec::new();
     while !trainer.finished() {
         let report = trainer.iterate()?;
         stats.extend(report.stats);
+        robust.extend(report.robust);
         returns.extend(report.returns);
         bar.set_position(report.env_steps);
         let last = trainer.finished();
@@ -131,6 +179,7 @@ pub fn run(cfg: TrainConfig, out: &Path, resume: bool) -> Result<(), TrainError>
                 updates: report.updates,
                 wall_s: start.elapsed().as_secs_f64(),
                 loss: UpdateStats::mean(&stats).map(LossLine::from),
+                robust: RobustStats::mean(&robust).map(RobustLine::from),
                 collect_return: (!returns.is_empty()).then(|| mean_std(&returns).0),
                 eval_return,
                 eval_std,
@@ -144,7 +193,7 @@ pub fn run(cfg: TrainConfig, out: &Path, resume: bool) -> Result<(), TrainError>
             bar.set_message(format!(
                 "eval {:.1} | loss {:.3}",
                 eval_return.unwrap_or(f64::NAN),
-                line.loss.as_ref().map_or(f32::NAN, |l| l.total)
+                line.loss.as_ref().map(|l| l.total).or(line.robust.as_ref().map(|r| r.total)).unwrap_or(f32::NAN)
             ));
             if !bar.is_hidden() {
                 bar.println(&text);
@@ -152,6 +201,7 @@ pub fn run(cfg: TrainConfig, out: &Path, resume: bool) -> Result<(), TrainError>
                 eprintln!("{text}");
             }
             stats.clear();
+            robust.clear();
             returns.clear();
             save(out, &trainer)?;
         }
@@ -159,4 +209,15 @@ pub fn run(cfg: TrainConfig, out: &Path, resume: bool) -> Result<(), TrainError>
     bar.finish();
     crate::plot::learning_curve(out)?;
     Ok(())
+}
+
+/// The worst-case attacker factory for `--adversary SPEC`. Today SPEC is a noise mode
+/// (`uniform` | `gaussian`): a stand-in that is NOT a worst case, for wiring and tests only;
+/// learned adversaries (`ppo:DIR`, `ddpg:DIR`) are resolved by the attackers module.
+pub fn worst_case_factory(spec: &str, eps: rz_core::perturb::Epsilon) -> Result<AttackerFactory, TrainError> {
+    let mode = spec.to_string();
+    rz_core::perturb::noise_attacker(&mode, eps)?;
+    Ok(Box::new(move |_| {
+        rz_core::perturb::noise_attacker(&mode, eps).expect("mode validated when the factory was built")
+    }))
 }

@@ -6,6 +6,7 @@
 //! to the search's [`crate::search::Model`] trait; [`loss`] holds the training objective.
 
 pub mod backend;
+pub mod consistency;
 pub mod grad;
 pub mod infer;
 pub mod loss;

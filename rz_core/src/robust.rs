@@ -1,0 +1,266 @@
+//! RobustZero's additions to the learner (SPEC section 2, paper Eq. 6–13), as pure settings and
+//! scalar rules: the adaptive weight w1 from the worst-case consistency loss, the adaptive decay
+//! w2 from gradient and parameter norms, their 0.1/0.9 smoothing, and the ablation switches.
+//! The tensor side (projector, predictor, consistency loss) is in [`crate::net::consistency`],
+//! the update in [`crate::train::robust`].
+
+use serde::{Deserialize, Serialize};
+
+use crate::env::EnvKind;
+use crate::error::CoreError;
+use crate::perturb::Epsilon;
+
+/// The paper's ablations, each a switch.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Ablation {
+    /// /cl: no projector/predictor and no consistency term. With no L̃_ctr to derive it from,
+    /// w1 is held at 1 (our choice; the paper does not say).
+    Cl,
+    /// /w1: w1 fixed to 1.
+    W1,
+    /// /w2: w2 fixed to `w2_fixed`.
+    W2,
+    /// −D_RC: the worst-case buffer only.
+    OnlyWc,
+    /// −D_WC: the random-case buffer only.
+    OnlyRc,
+}
+
+impl Ablation {
+    /// Parses a CLI name (`cl`, `w1`, `w2`, `only-wc`, `only-rc`).
+    pub fn parse(name: &str) -> Result<Self, CoreError> {
+        match name {
+            "cl" => Ok(Self::Cl),
+            "w1" => Ok(Self::W1),
+            "w2" => Ok(Self::W2),
+            "only-wc" => Ok(Self::OnlyWc),
+            "only-rc" => Ok(Self::OnlyRc),
+            other => Err(CoreError::InvalidConfig {
+                field: "ablation",
+                value: other.to_string(),
+                reason: "expected cl, w1, w2, only-wc or only-rc",
+            }),
+        }
+    }
+}
+
+fn c3() -> f32 {
+    0.5
+}
+fn lambda1() -> f32 {
+    1.0
+}
+fn lambda2() -> f32 {
+    5e-6
+}
+fn two() -> f32 {
+    2.0
+}
+fn proj() -> usize {
+    128
+}
+fn pred() -> usize {
+    64
+}
+fn eps() -> f64 {
+    0.2
+}
+
+/// RobustZero's settings (defaults: the released configuration, the paper's factor 2).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobustConfig {
+    /// l_inf budget of both attackers during training (raw observation units; default 0.2).
+    #[serde(default = "eps")]
+    pub eps: f64,
+    /// c3, weight of the consistency loss in L̃ and L̂ (default 0.5).
+    #[serde(default = "c3")]
+    pub c3: f32,
+    /// λ1 of Eq. 7 (default 1).
+    #[serde(default = "lambda1")]
+    pub lambda1: f32,
+    /// λ2 of Eq. 10 (default 5e-6, the released CartPole/Pendulum value).
+    #[serde(default = "lambda2")]
+    pub lambda2: f32,
+    /// The factor in front of Eq. 7's sigmoid (default 2, the paper's; the released code uses 1).
+    #[serde(default = "two")]
+    pub w1_scale: f32,
+    /// w2 under the `w2` ablation (default 5e-6, the paper's Pendulum value).
+    #[serde(default = "lambda2")]
+    pub w2_fixed: f32,
+    /// Output width of the projector P1 (default 128).
+    #[serde(default = "proj")]
+    pub projector_dim: usize,
+    /// Hidden width of the predictor P2 (default 64).
+    #[serde(default = "pred")]
+    pub predictor_hidden: usize,
+    /// An ablation, or none for full RobustZero.
+    #[serde(default)]
+    pub ablation: Option<Ablation>,
+}
+
+impl Default for RobustConfig {
+    fn default() -> Self {
+        Self {
+            eps: eps(),
+            c3: c3(),
+            lambda1: lambda1(),
+            lambda2: lambda2(),
+            w1_scale: two(),
+            w2_fixed: lambda2(),
+            projector_dim: proj(),
+            predictor_hidden: pred(),
+            ablation: None,
+        }
+    }
+}
+
+impl RobustConfig {
+    /// Defaults for `env` (both classic-control tasks use the same values).
+    pub fn for_env(_env: EnvKind) -> Self {
+        Self::default()
+    }
+
+    /// Rejects invalid values.
+    pub fn validate(&self) -> Result<(), CoreError> {
+        Epsilon::new(self.eps)?;
+        for (field, v) in [
+            ("robust.c3", self.c3),
+            ("robust.lambda1", self.lambda1),
+            ("robust.lambda2", self.lambda2),
+            ("robust.w1_scale", self.w1_scale),
+            ("robust.w2_fixed", self.w2_fixed),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(CoreError::InvalidConfig {
+                    field,
+                    value: v.to_string(),
+                    reason: "must be finite and >= 0",
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether the worst-case buffer D_WC is trained on.
+    pub fn uses_wc(&self) -> bool {
+        self.ablation != Some(Ablation::OnlyRc)
+    }
+
+    /// Whether the random-case buffer D_RC is trained on.
+    pub fn uses_rc(&self) -> bool {
+        self.ablation != Some(Ablation::OnlyWc)
+    }
+
+    /// Whether the consistency term (P1, P2) is part of the loss.
+    pub fn uses_consistency(&self) -> bool {
+        self.ablation != Some(Ablation::Cl)
+    }
+}
+
+/// Eq. 7 before smoothing: `scale · 1 / (1 + exp(λ1 (L̃_ctr + 1)))`.
+pub fn w1_raw(l_ctr_wc: f32, lambda1: f32, scale: f32) -> f32 {
+    scale / (1.0 + (lambda1 * (l_ctr_wc + 1.0)).exp())
+}
+
+/// Eq. 10 before smoothing: `λ2 ‖∇θ L'‖₂ / ‖θ‖₂` (0 when θ = 0).
+pub fn w2_raw(grad_norm_theta: f32, param_norm_theta: f32, lambda2: f32) -> f32 {
+    if param_norm_theta > 0.0 {
+        lambda2 * grad_norm_theta / param_norm_theta
+    } else {
+        0.0
+    }
+}
+
+/// Eq. 12 / 13: `0.1 · previous + 0.9 · new`.
+pub fn smooth(previous: f32, new: f32) -> f32 {
+    0.1 * previous + 0.9 * new
+}
+
+/// The adaptive weights' state across updates (Algorithm 2 starts both at 0).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct AdaptiveWeights {
+    /// Current w1.
+    pub w1: f32,
+    /// Current w2.
+    pub w2: f32,
+}
+
+impl AdaptiveWeights {
+    /// Advances w1 from this update's worst-case consistency loss (Eq. 7 then Eq. 12), honouring
+    /// the ablations; returns the w1 to use now.
+    pub fn next_w1(&mut self, cfg: &RobustConfig, l_ctr_wc: Option<f32>) -> f32 {
+        self.w1 = match (cfg.ablation, l_ctr_wc) {
+            (Some(Ablation::W1 | Ablation::Cl), _) | (_, None) => 1.0,
+            (_, Some(l)) => smooth(self.w1, w1_raw(l, cfg.lambda1, cfg.w1_scale)),
+        };
+        self.w1
+    }
+
+    /// Advances w2 from ‖∇θ L'‖ and ‖θ‖ (Eq. 10 then Eq. 13), honouring the `w2` ablation.
+    pub fn next_w2(&mut self, cfg: &RobustConfig, grad_norm_theta: f32, param_norm_theta: f32) -> f32 {
+        self.w2 = if cfg.ablation == Some(Ablation::W2) {
+            cfg.w2_fixed
+        } else {
+            smooth(self.w2, w2_raw(grad_norm_theta, param_norm_theta, cfg.lambda2))
+        };
+        self.w2
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn w1_at_the_ends_of_the_consistency_range() {
+        // L_ctr = −1 (perfect agreement): 2 · 1/(1 + e^0) = 1.
+        assert!((w1_raw(-1.0, 1.0, 2.0) - 1.0).abs() < 1e-7);
+        // L_ctr = 1: 2 / (1 + e^{2λ1}).
+        for l1 in [0.5f32, 1.0, 3.0] {
+            assert!((w1_raw(1.0, l1, 2.0) - 2.0 / (1.0 + (2.0 * l1).exp())).abs() < 1e-7);
+        }
+        // The released code's factor 1 halves it.
+        assert!((w1_raw(-1.0, 1.0, 1.0) - 0.5).abs() < 1e-7);
+    }
+
+    #[test]
+    fn smoothing_recurrences_start_from_zero() {
+        let cfg = RobustConfig::default();
+        let mut w = AdaptiveWeights::default();
+        let a = w.next_w1(&cfg, Some(-1.0));
+        assert!((a - 0.9).abs() < 1e-6, "0.1·0 + 0.9·1");
+        let b = w.next_w1(&cfg, Some(-1.0));
+        assert!((b - (0.1 * 0.9 + 0.9)).abs() < 1e-6);
+        let w2a = w.next_w2(&cfg, 4.0, 2.0);
+        assert!((w2a - 0.9 * 5e-6 * 2.0).abs() < 1e-12);
+        let w2b = w.next_w2(&cfg, 4.0, 2.0);
+        assert!((w2b - (0.1 * w2a + 0.9 * 1e-5)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn ablations_fix_the_weights() {
+        let mut w = AdaptiveWeights::default();
+        let cfg = RobustConfig {
+            ablation: Some(Ablation::W1),
+            ..RobustConfig::default()
+        };
+        assert_eq!(w.next_w1(&cfg, Some(0.3)), 1.0);
+        let cfg = RobustConfig {
+            ablation: Some(Ablation::W2),
+            w2_fixed: 3e-6,
+            ..RobustConfig::default()
+        };
+        assert_eq!(w.next_w2(&cfg, 100.0, 1.0), 3e-6);
+        assert!(!RobustConfig { ablation: Some(Ablation::OnlyWc), ..RobustConfig::default() }.uses_rc());
+        assert!(!RobustConfig { ablation: Some(Ablation::OnlyRc), ..RobustConfig::default() }.uses_wc());
+        assert!(!RobustConfig { ablation: Some(Ablation::Cl), ..RobustConfig::default() }.uses_consistency());
+    }
+
+    #[test]
+    fn w2_is_lambda2_times_the_norm_ratio() {
+        assert!((w2_raw(3.0, 6.0, 1e-4) - 5e-5).abs() < 1e-12);
+        assert_eq!(w2_raw(3.0, 0.0, 1e-4), 0.0);
+    }
+}
