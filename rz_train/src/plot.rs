@@ -133,6 +133,7 @@ pub fn learning_curve(run: &Path) -> Result<(), TrainError> {
     }
     let cfg = crate::configfile::load_full(&run.join("config.json"))?;
     let title = format!("{} {} seed {}", cfg.algo.name(), cfg.env.name(), cfg.seed);
+    robust_curves(run, &text, &title)?;
     lines(
         &run.join("learning_curve.png"),
         &title,
@@ -147,6 +148,43 @@ pub fn learning_curve(run: &Path) -> Result<(), TrainError> {
                 label: "collector (exploring)".into(),
                 points: collect,
             },
+        ],
+    )
+}
+
+/// For RobustZero runs: `run/robust_weights.png` (w1, w2 scaled, both consistency losses)
+/// from the metrics' `robust` objects; nothing for other runs.
+fn robust_curves(run: &Path, metrics: &str, title: &str) -> Result<(), TrainError> {
+    let rows: Vec<serde_json::Value> = metrics
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v.get("robust").is_some())
+        .collect();
+    if rows.is_empty() {
+        return Ok(());
+    }
+    let series = |key: &str, scale: f64, label: &str| Series {
+        label: label.into(),
+        points: rows
+            .iter()
+            .filter_map(|v| Some((v["env_steps"].as_f64()?, v["robust"][key].as_f64()? * scale)))
+            .collect(),
+    };
+    let w2_max = rows
+        .iter()
+        .filter_map(|v| v["robust"]["w2"].as_f64())
+        .fold(0.0f64, f64::max);
+    let w2_scale = if w2_max > 0.0 { 1.0 / w2_max } else { 1.0 };
+    lines(
+        &run.join("robust_weights.png"),
+        &format!("{title}: adaptive weights"),
+        "environment steps",
+        "value",
+        &[
+            series("w1", 1.0, "w1"),
+            series("w2", w2_scale, &format!("w2 / {w2_max:.2e}")),
+            series("ctr_wc", 1.0, "L_ctr worst-case"),
+            series("ctr_rc", 1.0, "L_ctr random-case"),
         ],
     )
 }

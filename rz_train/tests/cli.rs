@@ -327,6 +327,7 @@ fn robustzero_smoke_logs_adaptive_weights() {
         .expect("runs");
     assert_ok(&out);
     assert!(run.join("checkpoint/consistency.bpk").is_file());
+    assert!(run.join("robust_weights.png").is_file());
     let lines = metrics_without_wall(&run);
     let robust = lines.iter().rev().find_map(|l| l.get("robust")).expect("robust stats logged");
     for key in ["w1", "w2", "ctr_wc", "ctr_rc", "grad_norm_theta", "param_norm_theta"] {
