@@ -11,7 +11,7 @@ use crate::error::CoreError;
 use crate::net::grad::clip_global_norm;
 use crate::net::loss::{BatchTensors, muzero_loss};
 use crate::net::{MuZeroNet, NetSpec};
-use crate::replay::{BatchShape, ReplayBuffer};
+use crate::replay::{BatchShape, ReplayBuffer, TrainBatch};
 use crate::rng::CoreRng;
 
 /// Loss parts and gradient norm of one update.
@@ -49,6 +49,26 @@ impl UpdateStats {
         }
         Some(m)
     }
+}
+
+/// Samples an unrolled batch of `cfg.batch_size` positions from `buffer` for `spec`'s network;
+/// `None` while the buffer is empty.
+pub fn sample_batch(buffer: &ReplayBuffer, spec: &NetSpec, cfg: &TrainConfig, rng: &mut CoreRng) -> Option<TrainBatch> {
+    let shape = BatchShape {
+        obs_dim: spec.obs_dim,
+        unroll: cfg.unroll_steps,
+        k: cfg.search.num_sampled_actions as usize,
+        td_steps: cfg.td_steps,
+        discount: cfg.search.discount,
+    };
+    buffer.sample(
+        cfg.batch_size,
+        shape,
+        &spec.action_space,
+        spec.config.value_support(),
+        spec.config.reward_support(),
+        rng,
+    )
 }
 
 /// Network, optimiser and sampling state of the learner.
@@ -122,26 +142,8 @@ impl Learner {
     }
 
     /// One Adam step on a fresh batch; `None` while replay is empty.
-    pub fn update(
-        &mut self,
-        buffer: &ReplayBuffer,
-        cfg: &TrainConfig,
-    ) -> Result<Option<UpdateStats>, CoreError> {
-        let shape = BatchShape {
-            obs_dim: self.spec.obs_dim,
-            unroll: cfg.unroll_steps,
-            k: cfg.search.num_sampled_actions as usize,
-            td_steps: cfg.td_steps,
-            discount: cfg.search.discount,
-        };
-        let Some(batch) = buffer.sample(
-            cfg.batch_size,
-            shape,
-            &self.spec.action_space,
-            self.spec.config.value_support(),
-            self.spec.config.reward_support(),
-            &mut self.rng,
-        ) else {
+    pub fn update(&mut self, buffer: &ReplayBuffer, cfg: &TrainConfig) -> Result<Option<UpdateStats>, CoreError> {
+        let Some(batch) = sample_batch(buffer, &self.spec, cfg, &mut self.rng) else {
             return Ok(None);
         };
         let tensors = BatchTensors::new(&batch, &self.device);

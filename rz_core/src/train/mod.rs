@@ -58,7 +58,7 @@ pub enum LearnerKind {
     /// S-MuZero loss on one buffer.
     Plain(Learner),
     /// RobustZero on two buffers.
-    Robust(RobustLearner),
+    Robust(Box<RobustLearner>),
 }
 
 impl LearnerKind {
@@ -181,7 +181,7 @@ impl Trainer {
                 let ctr = Consistency::new(spec.config.latent_dim, r.projector_dim, r.predictor_hidden, &train_device);
                 let net = RobustNet { mu, ctr };
                 (
-                    LearnerKind::Robust(RobustLearner::new(net, spec.clone(), train_device, rng)),
+                    LearnerKind::Robust(Box::new(RobustLearner::new(net, spec.clone(), train_device, rng))),
                     wc_factory.map(|f| make(f, 0)),
                     r.uses_rc().then(|| make(uniform, 7_777)),
                 )

@@ -14,7 +14,8 @@ use crate::net::consistency::RobustNet;
 use crate::net::grad::{clip_global_norm, grad_norm, param_norm};
 use crate::net::loss::{BatchTensors, muzero_loss};
 use crate::net::{MuZeroNet, NetSpec};
-use crate::replay::{BatchShape, ReplayBuffer, TrainBatch};
+use crate::replay::{ReplayBuffer, TrainBatch};
+use crate::train::learner::sample_batch;
 use crate::rng::CoreRng;
 use crate::robust::AdaptiveWeights;
 
@@ -157,24 +158,6 @@ impl RobustLearner {
         Ok(())
     }
 
-    fn sample(&mut self, buffer: &ReplayBuffer, cfg: &TrainConfig) -> Option<TrainBatch> {
-        let shape = BatchShape {
-            obs_dim: self.spec.obs_dim,
-            unroll: cfg.unroll_steps,
-            k: cfg.search.num_sampled_actions as usize,
-            td_steps: cfg.td_steps,
-            discount: cfg.search.discount,
-        };
-        buffer.sample(
-            cfg.batch_size,
-            shape,
-            &self.spec.action_space,
-            self.spec.config.value_support(),
-            self.spec.config.reward_support(),
-            &mut self.rng,
-        )
-    }
-
     /// The loss of one buffer's batch: S-MuZero loss + c3·L_ctr; returns (loss, L_ctr).
     fn branch(&self, net: &RobustNet, batch: &TrainBatch, cfg: &TrainConfig) -> (Tensor<1>, Option<Tensor<1>>) {
         let t = BatchTensors::new(batch, &self.device);
@@ -195,7 +178,7 @@ impl RobustLearner {
     pub fn update(&mut self, wc: &ReplayBuffer, rc: &ReplayBuffer, cfg: &TrainConfig) -> Result<Option<RobustStats>, CoreError> {
         let r = &cfg.robust;
         let batch_wc = if r.uses_wc() {
-            match self.sample(wc, cfg) {
+            match sample_batch(wc, &self.spec, cfg, &mut self.rng) {
                 Some(b) => Some(b),
                 None => return Ok(None),
             }
@@ -203,7 +186,7 @@ impl RobustLearner {
             None
         };
         let batch_rc = if r.uses_rc() {
-            match self.sample(rc, cfg) {
+            match sample_batch(rc, &self.spec, cfg, &mut self.rng) {
                 Some(b) => Some(b),
                 None => return Ok(None),
             }
