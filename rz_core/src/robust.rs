@@ -199,11 +199,19 @@ impl AdaptiveWeights {
     }
 
     /// Advances w2 from ‖∇θ L'‖ and ‖θ‖ (Eq. 10 then Eq. 13), honouring the `w2` ablation.
-    pub fn next_w2(&mut self, cfg: &RobustConfig, grad_norm_theta: f32, param_norm_theta: f32) -> f32 {
+    pub fn next_w2(
+        &mut self,
+        cfg: &RobustConfig,
+        grad_norm_theta: f32,
+        param_norm_theta: f32,
+    ) -> f32 {
         self.w2 = if cfg.ablation == Some(Ablation::W2) {
             cfg.w2_fixed
         } else {
-            smooth(self.w2, w2_raw(grad_norm_theta, param_norm_theta, cfg.lambda2))
+            smooth(
+                self.w2,
+                w2_raw(grad_norm_theta, param_norm_theta, cfg.lambda2),
+            )
         };
         self.w2
     }
@@ -253,9 +261,27 @@ mod tests {
             ..RobustConfig::default()
         };
         assert_eq!(w.next_w2(&cfg, 100.0, 1.0), 3e-6);
-        assert!(!RobustConfig { ablation: Some(Ablation::OnlyWc), ..RobustConfig::default() }.uses_rc());
-        assert!(!RobustConfig { ablation: Some(Ablation::OnlyRc), ..RobustConfig::default() }.uses_wc());
-        assert!(!RobustConfig { ablation: Some(Ablation::Cl), ..RobustConfig::default() }.uses_consistency());
+        assert!(
+            !RobustConfig {
+                ablation: Some(Ablation::OnlyWc),
+                ..RobustConfig::default()
+            }
+            .uses_rc()
+        );
+        assert!(
+            !RobustConfig {
+                ablation: Some(Ablation::OnlyRc),
+                ..RobustConfig::default()
+            }
+            .uses_wc()
+        );
+        assert!(
+            !RobustConfig {
+                ablation: Some(Ablation::Cl),
+                ..RobustConfig::default()
+            }
+            .uses_consistency()
+        );
     }
 
     #[test]

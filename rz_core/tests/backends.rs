@@ -30,8 +30,19 @@ fn exercise(backend: Backend) {
     let mut model = BurnModel::new(net.valid(), spec.clone(), device);
     let mut out = Vec::new();
     let obs = vec![0.5f32; 3 * 3];
-    search(&mut model, &obs, 3, &cfg.search, SearchOptions { add_exploration_noise: true }, &mut stream(0, 0, 0), &mut SearchArena::default(), &mut out)
-        .expect("search");
+    search(
+        &mut model,
+        &obs,
+        3,
+        &cfg.search,
+        SearchOptions {
+            add_exploration_noise: true,
+        },
+        &mut stream(0, 0, 0),
+        &mut SearchArena::default(),
+        &mut out,
+    )
+    .expect("search");
     assert_eq!(out.len(), 3);
     for r in &out {
         assert_eq!(r.visits.iter().sum::<u32>(), 6);
@@ -41,13 +52,19 @@ fn exercise(backend: Backend) {
     let mut collector = Collector::new(EnvKind::Pendulum, 2, 0, 4, |_| Box::new(NoAttack));
     let mut buffer = ReplayBuffer::new(10_000);
     while buffer.steps() == 0 {
-        for ep in collector.collect(&mut model, &cfg.search, 100, 1.0).expect("collect") {
+        for ep in collector
+            .collect(&mut model, &cfg.search, 100, 1.0)
+            .expect("collect")
+        {
             buffer.push(ep);
         }
     }
     let mut learner = Learner::new(net, spec, train, &cfg, stream(1, 0, 0));
     for _ in 0..3 {
-        let s = learner.update(&buffer, &cfg).expect("update").expect("data");
+        let s = learner
+            .update(&buffer, &cfg)
+            .expect("update")
+            .expect("data");
         assert!(s.total.is_finite() && s.grad_norm.is_finite(), "{s:?}");
     }
 }

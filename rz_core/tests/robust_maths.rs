@@ -24,11 +24,20 @@ fn device() -> Device {
 
 fn net(device: &Device) -> RobustNet {
     let spec = NetSpec {
-        config: NetConfig { latent_dim: 8, hidden: 8, head_hidden: 8, value_support_range: 3, reward_support_range: 2 },
+        config: NetConfig {
+            latent_dim: 8,
+            hidden: 8,
+            head_hidden: 8,
+            value_support_range: 3,
+            reward_support_range: 2,
+        },
         obs_dim: 3,
         action_space: ActionSpace::discrete(2),
     };
-    RobustNet { mu: MuZeroNet::new(&spec, device), ctr: Consistency::new(8, 6, 5, device) }
+    RobustNet {
+        mu: MuZeroNet::new(&spec, device),
+        ctr: Consistency::new(8, 6, 5, device),
+    }
 }
 
 fn obs(v: Vec<f32>, device: &Device) -> Tensor<2> {
@@ -44,11 +53,15 @@ fn collect<M: Module>(m: &M, g: &GradientsParams) -> HashMap<ParamId, Vec<f32>> 
     impl ModuleVisitor for C<'_> {
         fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
             if let Some(t) = self.g.get::<D>(p.id) {
-                self.out.insert(p.id, t.into_data().try_into_vec::<f32>().expect("f32"));
+                self.out
+                    .insert(p.id, t.into_data().try_into_vec::<f32>().expect("f32"));
             }
         }
     }
-    let mut c = C { g, out: HashMap::new() };
+    let mut c = C {
+        g,
+        out: HashMap::new(),
+    };
     m.visit(&mut c);
     c.out
 }
@@ -60,7 +73,10 @@ fn max_diff(a: &HashMap<ParamId, Vec<f32>>, b: &HashMap<ParamId, Vec<f32>>) -> f
             if vb.len() != va.len() {
                 return f32::INFINITY;
             }
-            va.iter().zip(vb).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+            va.iter()
+                .zip(vb)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f32::max)
         })
         .fold(0.0, f32::max)
 }
@@ -73,24 +89,39 @@ fn stop_gradient_stops_the_clean_branch() {
     let clean = vec![0.0, -0.5, 0.35, 1.0, 0.1, -0.6];
 
     // (a) the loss as training computes it.
-    let la = n.ctr.loss(n.mu.represent(obs(perturbed.clone(), &d)), n.mu.represent(obs(clean.clone(), &d)));
+    let la = n.ctr.loss(
+        n.mu.represent(obs(perturbed.clone(), &d)),
+        n.mu.represent(obs(clean.clone(), &d)),
+    );
     let ga = collect(&n, &GradientsParams::from_grads(la.backward(), &n));
 
     // (b) the target precomputed by an inference copy and fed in as plain data.
     let (mu_v, ctr_v) = (n.mu.valid(), n.ctr.valid());
     let target = ctr_v.project(mu_v.represent(obs(clean.clone(), &Device::flex())));
     let target = Tensor::<2>::from_data(target.into_data(), &d);
-    let lb = negative_cosine(n.ctr.predict(n.ctr.project(n.mu.represent(obs(perturbed.clone(), &d)))), target);
+    let lb = negative_cosine(
+        n.ctr
+            .predict(n.ctr.project(n.mu.represent(obs(perturbed.clone(), &d)))),
+        target,
+    );
     let gb = collect(&n, &GradientsParams::from_grads(lb.backward(), &n));
-    assert!(max_diff(&ga, &gb) < 1e-5, "detached target differs from a constant target: {}", max_diff(&ga, &gb));
+    assert!(
+        max_diff(&ga, &gb) < 1e-5,
+        "detached target differs from a constant target: {}",
+        max_diff(&ga, &gb)
+    );
 
     // (c) without the stop-gradient the representation's gradients change: the test can fail.
     let lc = negative_cosine(
-        n.ctr.predict(n.ctr.project(n.mu.represent(obs(perturbed, &d)))),
+        n.ctr
+            .predict(n.ctr.project(n.mu.represent(obs(perturbed, &d)))),
         n.ctr.project(n.mu.represent(obs(clean, &d))),
     );
     let gc = collect(&n, &GradientsParams::from_grads(lc.backward(), &n));
-    assert!(max_diff(&ga, &gc) > 1e-4, "gradient through the clean branch should differ");
+    assert!(
+        max_diff(&ga, &gc) > 1e-4,
+        "gradient through the clean branch should differ"
+    );
 }
 
 #[test]
@@ -104,7 +135,11 @@ fn decay_touches_theta_and_not_phi() {
     let phi_before = collect(&n.ctr, &grads);
     assert!(!phi_before.is_empty() && !theta_before.is_empty());
     add_decay(&n.mu, &mut grads, 0.5);
-    assert_eq!(collect(&n.ctr, &grads), phi_before, "φ's gradients are untouched");
+    assert_eq!(
+        collect(&n.ctr, &grads),
+        phi_before,
+        "φ's gradients are untouched"
+    );
     // θ's gradients gained 0.5·θ.
     struct Check<'a> {
         before: &'a HashMap<ParamId, Vec<f32>>,
@@ -113,14 +148,25 @@ fn decay_touches_theta_and_not_phi() {
     }
     impl ModuleVisitor for Check<'_> {
         fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-            let (Some(b), Some(a)) = (self.before.get(&p.id), self.after.get(&p.id)) else { return };
-            let theta = p.val().inner().into_data().try_into_vec::<f32>().expect("f32");
+            let (Some(b), Some(a)) = (self.before.get(&p.id), self.after.get(&p.id)) else {
+                return;
+            };
+            let theta = p
+                .val()
+                .inner()
+                .into_data()
+                .try_into_vec::<f32>()
+                .expect("f32");
             for ((a, b), t) in a.iter().zip(b).zip(theta) {
                 self.worst = self.worst.max((a - (b + 0.5 * t)).abs());
             }
         }
     }
-    let mut c = Check { before: &theta_before, after: collect(&n.mu, &grads), worst: 0.0 };
+    let mut c = Check {
+        before: &theta_before,
+        after: collect(&n.mu, &grads),
+        worst: 0.0,
+    };
     n.mu.visit(&mut c);
     assert!(c.worst < 1e-5, "decayed gradient off by {}", c.worst);
 }
@@ -135,7 +181,13 @@ fn w2_from_a_hand_made_gradient() {
     let grads = GradientsParams::from_grads(loss.backward(), &layer);
     let g = grad_norm(&layer, &grads);
     assert!((g - 5.0).abs() < 1e-5, "‖C‖ = 5, got {g}");
-    let w = layer.weight.val().inner().into_data().try_into_vec::<f32>().expect("f32");
+    let w = layer
+        .weight
+        .val()
+        .inner()
+        .into_data()
+        .try_into_vec::<f32>()
+        .expect("f32");
     let theta = w.iter().map(|x| x * x).sum::<f32>().sqrt();
     assert!((param_norm(&layer) - theta).abs() < 1e-5);
     let w2 = w2_raw(g, param_norm(&layer), 1e-4);

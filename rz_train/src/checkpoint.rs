@@ -148,16 +148,30 @@ pub fn load_agent(dir: &Path, device: &Device) -> Result<Agent, TrainError> {
 }
 
 /// The saved projector/predictor of a RobustZero run in `dir`, if present.
-pub fn load_consistency(dir: &Path, agent: &Agent, device: &Device) -> Result<Option<Consistency>, TrainError> {
+pub fn load_consistency(
+    dir: &Path,
+    agent: &Agent,
+    device: &Device,
+) -> Result<Option<Consistency>, TrainError> {
     let path = dir.join("checkpoint").join("consistency.bpk");
     if !path.is_file() {
         return Ok(None);
     }
     let r = &agent.config.robust;
-    Consistency::new(agent.state.spec.config.latent_dim, r.projector_dim, r.predictor_hidden, device)
-        .try_load_file(&path)
-        .map(Some)
-        .map_err(|e| ckpt_err(&path, format!("unreadable or mismatched projector/predictor: {e:?}")))
+    Consistency::new(
+        agent.state.spec.config.latent_dim,
+        r.projector_dim,
+        r.predictor_hidden,
+        device,
+    )
+    .try_load_file(&path)
+    .map(Some)
+    .map_err(|e| {
+        ckpt_err(
+            &path,
+            format!("unreadable or mismatched projector/predictor: {e:?}"),
+        )
+    })
 }
 
 /// The saved optimiser state of the run in `dir`.

@@ -135,7 +135,10 @@ fn dispatch(cli: Cli) -> Result<()> {
             if let Some(dir) = resume {
                 let cfg = configfile::load_full(&dir.join("config.json"))?;
                 let wc = match adversary.as_deref() {
-                    Some(spec) => Some(train::worst_case_factory(spec, Epsilon::new(cfg.robust.eps)?)?),
+                    Some(spec) => Some(train::worst_case_factory(
+                        spec,
+                        Epsilon::new(cfg.robust.eps)?,
+                    )?),
                     None => None,
                 };
                 return train::run(cfg, wc, &dir, true).context("resuming training");
@@ -171,7 +174,10 @@ fn dispatch(cli: Cli) -> Result<()> {
             }
             cfg.validate()?;
             let wc = match adversary.as_deref() {
-                Some(spec) => Some(train::worst_case_factory(spec, Epsilon::new(cfg.robust.eps)?)?),
+                Some(spec) => Some(train::worst_case_factory(
+                    spec,
+                    Epsilon::new(cfg.robust.eps)?,
+                )?),
                 None => None,
             };
             train::run(cfg, wc, &out, false)?;

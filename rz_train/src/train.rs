@@ -128,14 +128,23 @@ pub fn eval_seed(cfg: &TrainConfig) -> u64 {
 
 /// Trains `cfg` into `out` (collecting under `worst_case` where the algorithm needs it), or
 /// continues the run in `out` when `resume` is set.
-pub fn run(cfg: TrainConfig, worst_case: Option<AttackerFactory>, out: &Path, resume: bool) -> Result<(), TrainError> {
+pub fn run(
+    cfg: TrainConfig,
+    worst_case: Option<AttackerFactory>,
+    out: &Path,
+    resume: bool,
+) -> Result<(), TrainError> {
     let mut trainer = Trainer::new(cfg, worst_case)?;
     if resume {
         let device = trainer.train_device()?;
         let agent = load_agent(out, &device)?;
         let ctr = load_consistency(out, &agent, &device)?;
         let optim = load_optimizer(out)?;
-        let (steps, updates, weights) = (agent.state.env_steps, agent.state.updates, agent.state.weights);
+        let (steps, updates, weights) = (
+            agent.state.env_steps,
+            agent.state.updates,
+            agent.state.weights,
+        );
         trainer.restore(agent.net, ctr, optim, weights, steps, updates)?;
     } else {
         save_config(out, trainer.config())?;
@@ -193,7 +202,11 @@ pub fn run(cfg: TrainConfig, worst_case: Option<AttackerFactory>, out: &Path, re
             bar.set_message(format!(
                 "eval {:.1} | loss {:.3}",
                 eval_return.unwrap_or(f64::NAN),
-                line.loss.as_ref().map(|l| l.total).or(line.robust.as_ref().map(|r| r.total)).unwrap_or(f32::NAN)
+                line.loss
+                    .as_ref()
+                    .map(|l| l.total)
+                    .or(line.robust.as_ref().map(|r| r.total))
+                    .unwrap_or(f32::NAN)
             ));
             if !bar.is_hidden() {
                 bar.println(&text);
@@ -214,10 +227,14 @@ pub fn run(cfg: TrainConfig, worst_case: Option<AttackerFactory>, out: &Path, re
 /// The worst-case attacker factory for `--adversary SPEC`. Today SPEC is a noise mode
 /// (`uniform` | `gaussian`): a stand-in that is NOT a worst case, for wiring and tests only;
 /// learned adversaries (`ppo:DIR`, `ddpg:DIR`) are resolved by the attackers module.
-pub fn worst_case_factory(spec: &str, eps: rz_core::perturb::Epsilon) -> Result<AttackerFactory, TrainError> {
+pub fn worst_case_factory(
+    spec: &str,
+    eps: rz_core::perturb::Epsilon,
+) -> Result<AttackerFactory, TrainError> {
     let mode = spec.to_string();
     rz_core::perturb::noise_attacker(&mode, eps)?;
     Ok(Box::new(move |_| {
-        rz_core::perturb::noise_attacker(&mode, eps).expect("mode validated when the factory was built")
+        rz_core::perturb::noise_attacker(&mode, eps)
+            .expect("mode validated when the factory was built")
     }))
 }

@@ -318,7 +318,17 @@ fn robustzero_smoke_logs_adaptive_weights() {
     std::fs::write(&cfg, TINY).expect("write config");
     let run = dir.join("run");
     let out = bin()
-        .args(["train", "--env", "cartpole", "--algo", "robustzero", "--adversary", "gaussian", "--eps", "0.1"])
+        .args([
+            "train",
+            "--env",
+            "cartpole",
+            "--algo",
+            "robustzero",
+            "--adversary",
+            "gaussian",
+            "--eps",
+            "0.1",
+        ])
         .args(["--env-steps", "700", "--seed", "2", "--out"])
         .arg(&run)
         .arg("--config")
@@ -329,8 +339,19 @@ fn robustzero_smoke_logs_adaptive_weights() {
     assert!(run.join("checkpoint/consistency.bpk").is_file());
     assert!(run.join("robust_weights.png").is_file());
     let lines = metrics_without_wall(&run);
-    let robust = lines.iter().rev().find_map(|l| l.get("robust")).expect("robust stats logged");
-    for key in ["w1", "w2", "ctr_wc", "ctr_rc", "grad_norm_theta", "param_norm_theta"] {
+    let robust = lines
+        .iter()
+        .rev()
+        .find_map(|l| l.get("robust"))
+        .expect("robust stats logged");
+    for key in [
+        "w1",
+        "w2",
+        "ctr_wc",
+        "ctr_rc",
+        "grad_norm_theta",
+        "param_norm_theta",
+    ] {
         assert!(robust[key].as_f64().expect(key).is_finite(), "{key}");
     }
     let ctr = robust["ctr_wc"].as_f64().expect("ctr");
@@ -339,11 +360,28 @@ fn robustzero_smoke_logs_adaptive_weights() {
     let state = json(&run.join("checkpoint/state.json"));
     assert!(state["weights"]["w2"].as_f64().expect("w2") > 0.0);
     // The agent evaluates like any other checkpoint.
-    assert_ok(&bin().args(["eval", "--checkpoint"]).arg(&run).args(["--episodes", "2"]).output().expect("runs"));
+    assert_ok(
+        &bin()
+            .args(["eval", "--checkpoint"])
+            .arg(&run)
+            .args(["--episodes", "2"])
+            .output()
+            .expect("runs"),
+    );
 
     // An ablation run with one buffer, and the error without an adversary.
     let out = bin()
-        .args(["train", "--env", "cartpole", "--algo", "robustzero", "--ablation", "only-rc", "--eps", "0.1"])
+        .args([
+            "train",
+            "--env",
+            "cartpole",
+            "--algo",
+            "robustzero",
+            "--ablation",
+            "only-rc",
+            "--eps",
+            "0.1",
+        ])
         .args(["--env-steps", "400", "--out"])
         .arg(dir.join("only_rc"))
         .arg("--config")
@@ -352,11 +390,39 @@ fn robustzero_smoke_logs_adaptive_weights() {
         .expect("runs");
     assert_ok(&out);
     assert_one_line_error(
-        &bin().args(["train", "--env", "cartpole", "--algo", "smuzero-worst", "--env-steps", "10", "--out"]).arg(dir.join("x")).output().expect("runs"),
+        &bin()
+            .args([
+                "train",
+                "--env",
+                "cartpole",
+                "--algo",
+                "smuzero-worst",
+                "--env-steps",
+                "10",
+                "--out",
+            ])
+            .arg(dir.join("x"))
+            .output()
+            .expect("runs"),
         "adversary",
     );
     assert_one_line_error(
-        &bin().args(["train", "--env", "cartpole", "--algo", "robustzero", "--ablation", "w3", "--env-steps", "10", "--out"]).arg(dir.join("y")).output().expect("runs"),
+        &bin()
+            .args([
+                "train",
+                "--env",
+                "cartpole",
+                "--algo",
+                "robustzero",
+                "--ablation",
+                "w3",
+                "--env-steps",
+                "10",
+                "--out",
+            ])
+            .arg(dir.join("y"))
+            .output()
+            .expect("runs"),
         "ablation",
     );
     let _ = std::fs::remove_dir_all(&dir);

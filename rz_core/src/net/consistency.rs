@@ -36,8 +36,9 @@ impl Consistency {
     /// # Shapes
     /// `[B, latent_dim] -> [B, proj_dim]`
     pub fn project(&self, latent: Tensor<2>) -> Tensor<2> {
-        self.proj_out
-            .forward(relu(self.proj_norm.forward(self.proj_hidden.forward(latent))))
+        self.proj_out.forward(relu(
+            self.proj_norm.forward(self.proj_hidden.forward(latent)),
+        ))
     }
 
     /// P2.

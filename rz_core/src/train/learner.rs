@@ -53,7 +53,12 @@ impl UpdateStats {
 
 /// Samples an unrolled batch of `cfg.batch_size` positions from `buffer` for `spec`'s network;
 /// `None` while the buffer is empty.
-pub fn sample_batch(buffer: &ReplayBuffer, spec: &NetSpec, cfg: &TrainConfig, rng: &mut CoreRng) -> Option<TrainBatch> {
+pub fn sample_batch(
+    buffer: &ReplayBuffer,
+    spec: &NetSpec,
+    cfg: &TrainConfig,
+    rng: &mut CoreRng,
+) -> Option<TrainBatch> {
     let shape = BatchShape {
         obs_dim: spec.obs_dim,
         unroll: cfg.unroll_steps,
@@ -142,7 +147,11 @@ impl Learner {
     }
 
     /// One Adam step on a fresh batch; `None` while replay is empty.
-    pub fn update(&mut self, buffer: &ReplayBuffer, cfg: &TrainConfig) -> Result<Option<UpdateStats>, CoreError> {
+    pub fn update(
+        &mut self,
+        buffer: &ReplayBuffer,
+        cfg: &TrainConfig,
+    ) -> Result<Option<UpdateStats>, CoreError> {
         let Some(batch) = sample_batch(buffer, &self.spec, cfg, &mut self.rng) else {
             return Ok(None);
         };

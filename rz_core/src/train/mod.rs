@@ -56,7 +56,7 @@ pub fn net_spec(cfg: &TrainConfig) -> NetSpec {
 /// The learner of a run.
 pub enum LearnerKind {
     /// S-MuZero loss on one buffer.
-    Plain(Learner),
+    Plain(Box<Learner>),
     /// RobustZero on two buffers.
     Robust(Box<RobustLearner>),
 }
@@ -143,7 +143,13 @@ impl Trainer {
         let k = cfg.search.num_sampled_actions as usize;
         let eps = Epsilon::new(cfg.robust.eps)?;
         let make = |attacker: AttackerFactory, offset: u64| Stream {
-            collector: Collector::new(cfg.env, cfg.num_envs, cfg.seed.wrapping_add(offset), k, |i| attacker(i)),
+            collector: Collector::new(
+                cfg.env,
+                cfg.num_envs,
+                cfg.seed.wrapping_add(offset),
+                k,
+                |i| attacker(i),
+            ),
             buffer: ReplayBuffer::new(cfg.replay_capacity),
         };
         let uniform: AttackerFactory = Box::new(move |_| Box::new(UniformNoise(eps)));
@@ -164,24 +170,56 @@ impl Trainer {
         let (learner, wc, rc) = match cfg.algo {
             Algo::Smuzero => {
                 let none: AttackerFactory = Box::new(|_| Box::new(NoAttack));
-                (LearnerKind::Plain(Learner::new(mu, spec.clone(), train_device, &cfg, rng)), None, Some(make(none, 0)))
+                (
+                    LearnerKind::Plain(Box::new(Learner::new(
+                        mu,
+                        spec.clone(),
+                        train_device,
+                        &cfg,
+                        rng,
+                    ))),
+                    None,
+                    Some(make(none, 0)),
+                )
             }
             Algo::SmuzeroRandom => (
-                LearnerKind::Plain(Learner::new(mu, spec.clone(), train_device, &cfg, rng)),
+                LearnerKind::Plain(Box::new(Learner::new(
+                    mu,
+                    spec.clone(),
+                    train_device,
+                    &cfg,
+                    rng,
+                ))),
                 None,
                 Some(make(uniform, 0)),
             ),
             Algo::SmuzeroWorst => (
-                LearnerKind::Plain(Learner::new(mu, spec.clone(), train_device, &cfg, rng)),
+                LearnerKind::Plain(Box::new(Learner::new(
+                    mu,
+                    spec.clone(),
+                    train_device,
+                    &cfg,
+                    rng,
+                ))),
                 wc_factory.map(|f| make(f, 0)),
                 None,
             ),
             Algo::Robustzero => {
                 let r = &cfg.robust;
-                let ctr = Consistency::new(spec.config.latent_dim, r.projector_dim, r.predictor_hidden, &train_device);
+                let ctr = Consistency::new(
+                    spec.config.latent_dim,
+                    r.projector_dim,
+                    r.predictor_hidden,
+                    &train_device,
+                );
                 let net = RobustNet { mu, ctr };
                 (
-                    LearnerKind::Robust(Box::new(RobustLearner::new(net, spec.clone(), train_device, rng))),
+                    LearnerKind::Robust(Box::new(RobustLearner::new(
+                        net,
+                        spec.clone(),
+                        train_device,
+                        rng,
+                    ))),
                     wc_factory.map(|f| make(f, 0)),
                     r.uses_rc().then(|| make(uniform, 7_777)),
                 )
@@ -246,9 +284,12 @@ impl Trainer {
     ) -> Result<(), CoreError> {
         match (&mut self.learner, ctr) {
             (LearnerKind::Plain(l), _) => l.restore(mu, optim, updates)?,
-            (LearnerKind::Robust(l), Some(ctr)) => {
-                l.restore(RobustNet { mu, ctr }, optim, weights.unwrap_or_default(), updates)?
-            }
+            (LearnerKind::Robust(l), Some(ctr)) => l.restore(
+                RobustNet { mu, ctr },
+                optim,
+                weights.unwrap_or_default(),
+                updates,
+            )?,
             (LearnerKind::Robust(_), None) => {
                 return Err(CoreError::InvalidConfig {
                     field: "checkpoint",
@@ -277,12 +318,16 @@ impl Trainer {
         let cfg = &self.cfg;
         let streams = usize::from(self.wc.is_some()) + usize::from(self.rc.is_some());
         let remaining = cfg.env_steps.saturating_sub(self.env_steps) as usize;
-        let per_stream = cfg.steps_per_iteration.min(remaining.max(1)).div_ceil(streams);
+        let per_stream = cfg
+            .steps_per_iteration
+            .min(remaining.max(1))
+            .div_ceil(streams);
         let temperature = cfg.temperature(self.env_steps as f64 / cfg.env_steps as f64);
         // Each stream collects per_stream rounded up to whole batched steps.
         let taken = per_stream.div_ceil(cfg.num_envs) * cfg.num_envs * streams;
         let n_updates = if self.replay_steps() * streams >= cfg.min_replay_steps {
-            let learnable = self.env_steps.saturating_sub(cfg.min_replay_steps as u64) + taken as u64;
+            let learnable =
+                self.env_steps.saturating_sub(cfg.min_replay_steps as u64) + taken as u64;
             let target = (f64::from(cfg.updates_per_env_step) * learnable as f64) as u64;
             target.saturating_sub(self.learner.updates())
         } else {
@@ -314,7 +359,11 @@ impl Trainer {
                         l.update(buffer, cfg).map(|s| s.map(|s| plain.push(s)))
                     }
                     LearnerKind::Robust(l) => l
-                        .update(wc_buffer.unwrap_or(&empty), rc_buffer.unwrap_or(&empty), cfg)
+                        .update(
+                            wc_buffer.unwrap_or(&empty),
+                            rc_buffer.unwrap_or(&empty),
+                            cfg,
+                        )
                         .map(|s| s.map(|s| robust.push(s))),
                 };
                 match step {
@@ -357,7 +406,14 @@ impl Trainer {
 
     /// Greedy evaluation of the current weights on clean observations.
     pub fn evaluate(&mut self, episodes: usize, seed: u64) -> Result<EvalOutcome, CoreError> {
-        evaluate(&mut self.actor, self.cfg.env, episodes, seed, &self.cfg.search, |_| Box::new(NoAttack))
+        evaluate(
+            &mut self.actor,
+            self.cfg.env,
+            episodes,
+            seed,
+            &self.cfg.search,
+            |_| Box::new(NoAttack),
+        )
     }
 }
 
@@ -369,6 +425,10 @@ fn split(s: &mut Option<Stream>) -> (Option<&mut Collector>, Option<&ReplayBuffe
 }
 
 /// Builds the search model of a trained network (used by evaluation and the nodes).
-pub fn inference_model(net: MuZeroNet, spec: NetSpec, backend: crate::net::backend::Backend) -> Result<BurnModel, CoreError> {
+pub fn inference_model(
+    net: MuZeroNet,
+    spec: NetSpec,
+    backend: crate::net::backend::Backend,
+) -> Result<BurnModel, CoreError> {
     Ok(BurnModel::new(net, spec, backend.device()?))
 }

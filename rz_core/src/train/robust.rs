@@ -15,9 +15,9 @@ use crate::net::grad::{clip_global_norm, grad_norm, param_norm};
 use crate::net::loss::{BatchTensors, muzero_loss};
 use crate::net::{MuZeroNet, NetSpec};
 use crate::replay::{ReplayBuffer, TrainBatch};
-use crate::train::learner::sample_batch;
 use crate::rng::CoreRng;
 use crate::robust::AdaptiveWeights;
+use crate::train::learner::sample_batch;
 
 /// What one RobustZero update measured (logged every interval).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -120,7 +120,9 @@ impl RobustLearner {
 
     /// θ and φ.
     pub fn net(&self) -> &RobustNet {
-        self.net.as_ref().expect("the network is only taken inside update")
+        self.net
+            .as_ref()
+            .expect("the network is only taken inside update")
     }
 
     /// An inference copy of θ.
@@ -146,7 +148,13 @@ impl RobustLearner {
     }
 
     /// Restores θ, φ, optimiser state, weights and counter.
-    pub fn restore(&mut self, net: RobustNet, optim: Bytes, weights: AdaptiveWeights, updates: u64) -> Result<(), CoreError> {
+    pub fn restore(
+        &mut self,
+        net: RobustNet,
+        optim: Bytes,
+        weights: AdaptiveWeights,
+        updates: u64,
+    ) -> Result<(), CoreError> {
         self.optim = self
             .optim
             .clone()
@@ -159,13 +167,22 @@ impl RobustLearner {
     }
 
     /// The loss of one buffer's batch: S-MuZero loss + c3·L_ctr; returns (loss, L_ctr).
-    fn branch(&self, net: &RobustNet, batch: &TrainBatch, cfg: &TrainConfig) -> (Tensor<1>, Option<Tensor<1>>) {
+    fn branch(
+        &self,
+        net: &RobustNet,
+        batch: &TrainBatch,
+        cfg: &TrainConfig,
+    ) -> (Tensor<1>, Option<Tensor<1>>) {
         let t = BatchTensors::new(batch, &self.device);
         let out = muzero_loss(&net.mu, &self.spec, &t, &cfg.loss);
         if !cfg.robust.uses_consistency() {
             return (out.total, None);
         }
-        let clean = if batch.clean_obs.is_empty() { &batch.obs } else { &batch.clean_obs };
+        let clean = if batch.clean_obs.is_empty() {
+            &batch.obs
+        } else {
+            &batch.clean_obs
+        };
         let clean = Tensor::<2>::from_data(
             burn::tensor::TensorData::new(clean.clone(), [batch.batch, batch.obs_dim]),
             &self.device,
@@ -175,7 +192,12 @@ impl RobustLearner {
     }
 
     /// One update; `None` while a buffer the configuration trains on is empty.
-    pub fn update(&mut self, wc: &ReplayBuffer, rc: &ReplayBuffer, cfg: &TrainConfig) -> Result<Option<RobustStats>, CoreError> {
+    pub fn update(
+        &mut self,
+        wc: &ReplayBuffer,
+        rc: &ReplayBuffer,
+        cfg: &TrainConfig,
+    ) -> Result<Option<RobustStats>, CoreError> {
         let r = &cfg.robust;
         let batch_wc = if r.uses_wc() {
             match sample_batch(wc, &self.spec, cfg, &mut self.rng) {
@@ -239,7 +261,9 @@ impl RobustLearner {
         let mut grads = GradientsParams::from_grads(total.backward(), &net);
         stats.grad_norm_theta = grad_norm(&net.mu, &grads);
         stats.param_norm_theta = param_norm(&net.mu);
-        let w2 = self.weights.next_w2(r, stats.grad_norm_theta, stats.param_norm_theta);
+        let w2 = self
+            .weights
+            .next_w2(r, stats.grad_norm_theta, stats.param_norm_theta);
         stats.w2 = w2;
         add_decay(&net.mu, &mut grads, w2);
         clip_global_norm(&net, &mut grads, cfg.grad_clip_norm);
