@@ -8,6 +8,7 @@
 use rz_core::CoreError;
 use rz_core::policy::PriorMode;
 use rz_core::rng::stream;
+use rz_core::search::UnvisitedValue;
 use rz_core::search::{
     Inference, Model, RootResult, SearchArena, SearchConfig, SearchOptions, search,
 };
@@ -67,6 +68,7 @@ fn config(sims: u32, k: u32) -> SearchConfig {
         num_sampled_actions: k,
         discount: 0.9,
         prior: PriorMode::Uniform,
+        unvisited_value: UnvisitedValue::Zero,
         ..SearchConfig::default()
     }
 }
@@ -240,4 +242,31 @@ fn model_with_wrong_output_size_is_an_error() {
             ..
         }
     ));
+}
+
+#[test]
+fn parent_mean_lets_unvisited_arms_compete() {
+    // Eight arms all paying 1 except arm 0 (0.9): with unvisited = 0 the first arm tried keeps
+    // every visit for a while; with the parent's mean Q the unvisited arms start level with the
+    // visited one, so many arms get tried early.
+    let mut table = vec![1.0f32; 8];
+    table[0] = 0.9;
+    let mut m = Bandit {
+        space: ActionSpace::discrete(8),
+        table: vec![table],
+    };
+    let zero = config(12, 8);
+    let mean = SearchConfig {
+        unvisited_value: UnvisitedValue::ParentMean,
+        ..zero.clone()
+    };
+    let tried = |r: &RootResult| r.visits.iter().filter(|&&v| v > 0).count();
+    let (rz, rm) = (run(&mut m, &[0.0], &zero), run(&mut m, &[0.0], &mean));
+    assert!(
+        tried(&rm[0]) > tried(&rz[0]),
+        "parent-mean tried {} arms, zero {}",
+        tried(&rm[0]),
+        tried(&rz[0])
+    );
+    assert_eq!(rm[0].visits.iter().sum::<u32>(), 12);
 }

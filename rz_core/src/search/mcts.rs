@@ -2,7 +2,7 @@
 //! evaluate all leaves in one recurrent call, expand them and back the values up.
 
 use super::tree::{Forest, UNEXPANDED};
-use super::{Inference, Model, RootResult, SearchConfig, SearchOptions};
+use super::{Inference, Model, RootResult, SearchConfig, SearchOptions, UnvisitedValue};
 use crate::error::CoreError;
 use crate::policy::{SampledChildren, dirichlet, sample_children};
 use crate::rng::CoreRng;
@@ -248,7 +248,8 @@ fn select_path(forest: &Forest, config: &SearchConfig, b: usize, path: &mut [u32
     }
 }
 
-/// pUCT (MuZero): Q normalised by the tree's min-max bounds (0 for unvisited children) plus
+/// pUCT (MuZero): Q normalised by the tree's min-max bounds (unvisited children: see
+/// [`UnvisitedValue`]) plus
 /// P · sqrt(N) / (1 + n) · (c1 + ln((N + c2 + 1) / c2)). Ties go to the lower index.
 fn select_child(forest: &Forest, config: &SearchConfig, b: usize, node: usize) -> usize {
     let first = forest.first_child[node] as usize;
@@ -257,6 +258,19 @@ fn select_child(forest: &Forest, config: &SearchConfig, b: usize, node: usize) -
     let pb_c =
         ((parent_visits + config.pb_c_base + 1.0) / config.pb_c_base).ln() + config.pb_c_init;
     let explore = pb_c * parent_visits.sqrt();
+    let unvisited = match config.unvisited_value {
+        UnvisitedValue::Zero => 0.0,
+        UnvisitedValue::ParentMean => {
+            let (mut sum, mut count) = (0.0f32, 0u32);
+            for c in first..first + n {
+                if forest.visits[c] > 0 {
+                    sum += forest.normalise(b, forest.reward[c] + config.discount * forest.q(c));
+                    count += 1;
+                }
+            }
+            if count > 0 { sum / count as f32 } else { 0.0 }
+        }
+    };
     let mut best = first;
     let mut best_score = f32::NEG_INFINITY;
     for c in first..first + n {
@@ -264,7 +278,7 @@ fn select_child(forest: &Forest, config: &SearchConfig, b: usize, node: usize) -
         let value_score = if visits > 0 {
             forest.normalise(b, forest.reward[c] + config.discount * forest.q(c))
         } else {
-            0.0
+            unvisited
         };
         let score = value_score + forest.prior[c] * explore / (1.0 + visits as f32);
         if score > best_score {

@@ -77,6 +77,20 @@ fn default_fraction() -> f32 {
     0.25
 }
 
+/// The pUCT value of a child that has not been visited yet.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum UnvisitedValue {
+    /// 0 after min-max normalisation: the worst value seen (MuZero's pseudocode). With K = 20
+    /// children this keeps re-visiting the first child tried; kept for configs that predate
+    /// the option (the default when the key is absent).
+    #[default]
+    Zero,
+    /// The mean normalised Q of the parent's visited children (EfficientZero / LightZero's
+    /// `parent_mean_q`), 0 if none is visited yet. What new runs use.
+    ParentMean,
+}
+
 /// Search settings. Defaults are the released RobustZero configuration's (Pendulum's K = 20).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -105,6 +119,9 @@ pub struct SearchConfig {
     /// How sampled children get their priors (default `uniform`, β̂/β·π with β = π).
     #[serde(default)]
     pub prior: PriorMode,
+    /// Value of unvisited children in pUCT (`zero` when absent; new configs use `parent-mean`).
+    #[serde(default)]
+    pub unvisited_value: UnvisitedValue,
 }
 
 impl Default for SearchConfig {
@@ -118,6 +135,7 @@ impl Default for SearchConfig {
             root_dirichlet_alpha: default_alpha(),
             root_exploration_fraction: default_fraction(),
             prior: PriorMode::Uniform,
+            unvisited_value: UnvisitedValue::ParentMean,
         }
     }
 }
