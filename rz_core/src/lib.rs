@@ -4,6 +4,7 @@
 //! and the training loop. Nothing here touches ROS, files, threads of other crates or async
 //! runtimes; the `rz_train` CLI, the ROS nodes and the bag tools sit on top.
 
+pub mod adversary;
 pub mod config;
 pub mod env;
 pub mod error;

@@ -33,6 +33,14 @@ pub enum TrainError {
         /// What is wrong.
         reason: String,
     },
+    /// An adversary folder is missing, incomplete or does not fit the agent.
+    #[error("adversary {path}: {reason}")]
+    Adversary {
+        /// The folder.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
     /// Drawing a plot failed.
     #[error("plot {path}: {message}")]
     Plot {

@@ -1,17 +1,81 @@
-//! `rz_train eval`: greedy evaluation of a checkpoint over N episodes, optionally under a noise
-//! attacker, printed as mean ± std and written as JSON.
+//! `rz_train eval`: greedy evaluation of a checkpoint over N episodes, optionally under an
+//! observation attack, printed as mean ± std and written as JSON.
+//!
+//! Attacks: `none`, `uniform`, `gaussian` (black-box noise), `ppo:ADV_DIR` / `ddpg:ADV_DIR`
+//! (black-box learned adversaries, see [`crate::adversary`]) and `mad` (white-box: it reads the
+//! victim's own networks; the JSON then carries the number of model queries it made).
+//! ε is in raw observation units.
 
 use serde::Serialize;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 
-use crate::checkpoint::load_agent;
+use crate::adversary;
+use crate::checkpoint::{Agent, load_agent};
 use crate::error::{TrainError, io};
 use crate::train::mean_std;
-use rz_core::perturb::{EpsUnit, Epsilon, noise_attacker};
-use rz_core::train::{evaluate, inference_model};
+use rz_core::adversary::AdvAlgo;
+use rz_core::adversary::mad::{MadAttacker, MadConfig};
+use rz_core::net::infer::BurnModel;
+use rz_core::perturb::{Attacker, EpsUnit, Epsilon, noise_attacker};
+use rz_core::train::{EvalOutcome, evaluate, inference_model};
+
+/// A parsed `--attack` value.
+#[derive(Clone, Debug, PartialEq)]
+pub enum AttackSpec {
+    /// `none`, `uniform` or `gaussian`.
+    Noise(String),
+    /// The white-box KL attack.
+    Mad,
+    /// A learned adversary folder, with the algorithm the user named.
+    Learned(AdvAlgo, PathBuf),
+}
+
+impl AttackSpec {
+    /// Parses `none|uniform|gaussian|mad|ppo:ADV_DIR|ddpg:ADV_DIR`.
+    pub fn parse(s: &str) -> Result<Self, TrainError> {
+        if let Some((algo, dir)) = s.split_once(':') {
+            let algo = AdvAlgo::parse(algo)?;
+            if dir.is_empty() {
+                return Err(rz_core::CoreError::InvalidConfig {
+                    field: "attack",
+                    value: s.to_string(),
+                    reason: "expected ppo:ADV_DIR or ddpg:ADV_DIR",
+                }
+                .into());
+            }
+            return Ok(Self::Learned(algo, PathBuf::from(dir)));
+        }
+        match s {
+            "mad" => Ok(Self::Mad),
+            "none" | "uniform" | "gaussian" => Ok(Self::Noise(s.to_string())),
+            other => Err(rz_core::CoreError::InvalidConfig {
+                field: "attack",
+                value: other.to_string(),
+                reason: "expected none, uniform, gaussian, mad, ppo:ADV_DIR or ddpg:ADV_DIR",
+            }
+            .into()),
+        }
+    }
+
+    /// The short name used in reports.
+    pub fn name(&self) -> String {
+        match self {
+            Self::Noise(n) => n.clone(),
+            Self::Mad => "mad".into(),
+            Self::Learned(a, _) => a.name().into(),
+        }
+    }
+
+    /// Whether the attack reads the victim's networks.
+    pub fn white_box(&self) -> bool {
+        matches!(self, Self::Mad)
+    }
+}
 
 /// The JSON an evaluation writes.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Clone, Serialize)]
 pub struct EvalReport {
     /// Environment name.
     pub env: String,
@@ -25,14 +89,25 @@ pub struct EvalReport {
     pub std: f64,
     /// Every episode's return.
     pub returns: Vec<f64>,
-    /// Attack mode.
+    /// Attack mode (`none`, `uniform`, `gaussian`, `mad`, `ppo`, `ddpg`).
     pub attack: String,
+    /// Whether the attack is white-box (reads the victim's networks; only `mad`).
+    pub white_box: bool,
     /// Attack budget.
     pub eps: f64,
     /// Units of eps.
     pub eps_unit: EpsUnit,
     /// Largest ‖õ − o‖∞ applied.
     pub max_linf_observed: f32,
+    /// Model queries made by the `mad` attack (absent for the others).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub queries: Option<u64>,
+    /// The learned adversary's folder (absent for the others).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub adversary: Option<String>,
+    /// The ε the learned adversary was trained at.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub adversary_trained_eps: Option<f64>,
     /// Evaluation seed.
     pub seed: u64,
     /// Environment steps played.
@@ -41,13 +116,180 @@ pub struct EvalReport {
     pub checkpoint: String,
 }
 
-/// Evaluates the run in `dir`.
+/// An attack made ready for one agent: learned adversaries loaded and checked.
+pub struct PreparedAttack {
+    spec: AttackSpec,
+    eps: Epsilon,
+    learned: Option<(
+        adversary::AdversaryMeta,
+        rz_core::adversary::LearnedAttacker,
+    )>,
+    adversary_dir: Option<PathBuf>,
+}
+
+impl PreparedAttack {
+    /// Loads what `spec` needs for `agent`. `eps` defaults to the adversary's training budget
+    /// for learned attacks and to 0 otherwise.
+    pub fn new(spec: AttackSpec, eps: Option<Epsilon>, agent: &Agent) -> Result<Self, TrainError> {
+        if let AttackSpec::Learned(algo, dir) = &spec {
+            let (meta, att) = adversary::load(
+                dir,
+                agent.config.env,
+                agent.state.spec.obs_dim,
+                eps.unwrap_or(Epsilon::ZERO),
+            )?;
+            if meta.algo != *algo {
+                return Err(TrainError::Adversary {
+                    path: dir.clone(),
+                    reason: format!(
+                        "it is a {} adversary, not {}",
+                        meta.algo.name(),
+                        algo.name()
+                    ),
+                });
+            }
+            let eps = eps.unwrap_or(meta.eps);
+            let att = att.with_eps(eps);
+            return Ok(Self {
+                adversary_dir: Some(dir.clone()),
+                spec,
+                eps,
+                learned: Some((meta, att)),
+            });
+        }
+        // `none` applies no perturbation whatever budget is passed.
+        let eps = match &spec {
+            AttackSpec::Noise(n) if n == "none" => Epsilon::ZERO,
+            _ => eps.unwrap_or(Epsilon::ZERO),
+        };
+        Ok(Self {
+            spec,
+            eps,
+            learned: None,
+            adversary_dir: None,
+        })
+    }
+
+    /// The same attack with another budget.
+    pub fn with_eps(&self, eps: Epsilon) -> Self {
+        Self {
+            spec: self.spec.clone(),
+            eps,
+            learned: self
+                .learned
+                .as_ref()
+                .map(|(m, a)| (m.clone(), a.with_eps(eps))),
+            adversary_dir: self.adversary_dir.clone(),
+        }
+    }
+
+    /// The budget.
+    pub fn eps(&self) -> Epsilon {
+        self.eps
+    }
+}
+
+/// Evaluates `agent` under `attack`; returns the report (its `checkpoint` field is `dir`).
+pub fn run_agent(
+    agent: &Agent,
+    dir: &Path,
+    attack: &PreparedAttack,
+    episodes: usize,
+    seed: u64,
+) -> Result<EvalReport, TrainError> {
+    let mut model = inference_model(
+        agent.net.clone(),
+        agent.state.spec.clone(),
+        agent.config.backend,
+    )?;
+    let eps = attack.eps;
+    let queries = Arc::new(AtomicU64::new(0));
+    let outcome: EvalOutcome = match &attack.spec {
+        AttackSpec::Noise(mode) => {
+            noise_attacker(mode, eps)?;
+            evaluate(
+                &mut model,
+                agent.config.env,
+                episodes,
+                seed,
+                &agent.config.search,
+                |_| {
+                    noise_attacker(mode, eps)
+                        .unwrap_or_else(|_| Box::new(rz_core::perturb::NoAttack))
+                },
+            )?
+        }
+        AttackSpec::Mad => {
+            let device = agent.config.backend.device()?;
+            evaluate(
+                &mut model,
+                agent.config.env,
+                episodes,
+                seed,
+                &agent.config.search,
+                |_| {
+                    let copy =
+                        BurnModel::new(agent.net.clone(), agent.state.spec.clone(), device.clone());
+                    Box::new(MadAttacker::new(
+                        Box::new(copy),
+                        eps,
+                        MadConfig::default(),
+                        queries.clone(),
+                    )) as Box<dyn Attacker>
+                },
+            )?
+        }
+        AttackSpec::Learned(..) => {
+            let Some((_, att)) = &attack.learned else {
+                return Err(rz_core::CoreError::InvalidConfig {
+                    field: "attack",
+                    value: attack.spec.name(),
+                    reason: "learned adversary not loaded",
+                }
+                .into());
+            };
+            evaluate(
+                &mut model,
+                agent.config.env,
+                episodes,
+                seed,
+                &agent.config.search,
+                |_| Box::new(att.with_eps(eps)) as Box<dyn Attacker>,
+            )?
+        }
+    };
+    let (mean, std) = mean_std(&outcome.returns);
+    Ok(EvalReport {
+        env: agent.config.env.name().into(),
+        algo: agent.config.algo.name().into(),
+        episodes,
+        mean,
+        std,
+        returns: outcome.returns,
+        attack: attack.spec.name(),
+        white_box: attack.spec.white_box(),
+        eps: eps.get(),
+        eps_unit: EpsUnit::Raw,
+        max_linf_observed: outcome.max_linf,
+        queries: matches!(attack.spec, AttackSpec::Mad).then(|| queries.load(Ordering::Relaxed)),
+        adversary: attack
+            .adversary_dir
+            .as_ref()
+            .map(|d| d.display().to_string()),
+        adversary_trained_eps: attack.learned.as_ref().map(|(m, _)| m.eps.get()),
+        seed,
+        env_steps: outcome.steps,
+        checkpoint: dir.display().to_string(),
+    })
+}
+
+/// Evaluates the run in `dir` under `attack` (see [`AttackSpec::parse`]).
 pub fn run(
     dir: &Path,
     episodes: usize,
     seed: u64,
     attack: &str,
-    eps: Epsilon,
+    eps: Option<Epsilon>,
 ) -> Result<EvalReport, TrainError> {
     if episodes == 0 {
         return Err(rz_core::CoreError::InvalidConfig {
@@ -58,34 +300,11 @@ pub fn run(
         .into());
     }
     // Validate the attack name before the (slow) load.
-    noise_attacker(attack, eps)?;
+    let spec = AttackSpec::parse(attack)?;
     let device = rz_core::net::backend::Backend::Flex.device()?;
     let agent = load_agent(dir, &device)?;
-    let mut model = inference_model(agent.net, agent.state.spec.clone(), agent.config.backend)?;
-    let outcome = evaluate(
-        &mut model,
-        agent.config.env,
-        episodes,
-        seed,
-        &agent.config.search,
-        |_| noise_attacker(attack, eps).expect("attack name validated above"),
-    )?;
-    let (mean, std) = mean_std(&outcome.returns);
-    Ok(EvalReport {
-        env: agent.config.env.name().into(),
-        algo: agent.config.algo.name().into(),
-        episodes,
-        mean,
-        std,
-        returns: outcome.returns,
-        attack: attack.into(),
-        eps: eps.get(),
-        eps_unit: EpsUnit::Raw,
-        max_linf_observed: outcome.max_linf,
-        seed,
-        env_steps: outcome.steps,
-        checkpoint: dir.display().to_string(),
-    })
+    let prepared = PreparedAttack::new(spec, eps, &agent)?;
+    run_agent(&agent, dir, &prepared, episodes, seed)
 }
 
 /// Writes the report as pretty JSON.

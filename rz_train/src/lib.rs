@@ -2,12 +2,14 @@
 //! full config), config files merged over typed defaults, metrics as JSON lines, plots and the
 //! benchmark. The `rz_train` binary is a thin clap front end over these modules.
 
+pub mod adversary;
 pub mod bench;
 pub mod checkpoint;
 pub mod configfile;
 pub mod error;
 pub mod eval;
 pub mod plot;
+pub mod robustness;
 pub mod train;
 
 pub use error::TrainError;

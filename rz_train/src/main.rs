@@ -6,12 +6,13 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::time::Duration;
 
+use rz_core::adversary::{AdvAlgo, AdversaryConfig};
 use rz_core::config::{Algo, TrainConfig};
 use rz_core::env::EnvKind;
 use rz_core::net::backend::Backend;
 use rz_core::perturb::Epsilon;
 use rz_core::robust::Ablation;
-use rz_train::{bench, configfile, eval, plot, train};
+use rz_train::{adversary, bench, configfile, eval, plot, robustness, train};
 
 #[derive(Parser)]
 #[command(
@@ -68,15 +69,71 @@ enum Command {
         episodes: i64,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// none | uniform | gaussian
+        /// none | uniform | gaussian | mad (white-box) | ppo:ADV_DIR | ddpg:ADV_DIR
         #[arg(long, default_value = "none")]
         attack: String,
-        /// l_inf budget of the attack (raw observation units).
-        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-        eps: f64,
+        /// l_inf budget of the attack (raw observation units; default 0, or the learned
+        /// adversary's training budget).
+        #[arg(long, allow_negative_numbers = true)]
+        eps: Option<f64>,
         /// Where to write the JSON report.
         #[arg(long)]
         json: Option<PathBuf>,
+    },
+    /// Train a black-box observation adversary (PPO or DDPG) against a frozen victim.
+    Adversary {
+        /// The victim's run folder.
+        #[arg(long)]
+        victim: PathBuf,
+        /// ppo | ddpg
+        #[arg(long, default_value = "ppo")]
+        algo: String,
+        /// l_inf budget (raw observation units).
+        #[arg(long, allow_negative_numbers = true)]
+        eps: f64,
+        /// Environment-step budget of the adversary's training.
+        #[arg(long, allow_negative_numbers = true)]
+        env_steps: i64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Adversary folder (adversary.json, actor.bpk, metrics.jsonl, learning_curve.png).
+        #[arg(long)]
+        out: PathBuf,
+        /// JSON of adversary hyperparameters ({"ppo": {...}, "ddpg": {...}}; unknown keys are errors).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// The robustness table of one agent: natural, worst-case, random, unseen attacks, eps sweep.
+    Robustness {
+        /// The agent's run folder.
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// Headline l_inf budget (raw observation units).
+        #[arg(long, allow_negative_numbers = true)]
+        eps: f64,
+        /// Report folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// A PPO adversary folder to use as the worst case (else one is trained).
+        #[arg(long)]
+        adversary: Option<PathBuf>,
+        /// A DDPG adversary folder for the unseen attack (else one is trained).
+        #[arg(long)]
+        ddpg_adversary: Option<PathBuf>,
+        #[arg(long, default_value_t = 50, allow_negative_numbers = true)]
+        episodes: i64,
+        /// Environment steps of each adversary trained here.
+        #[arg(long, default_value_t = 30_000, allow_negative_numbers = true)]
+        adv_steps: i64,
+        /// Evaluation seed.
+        #[arg(long, default_value_t = 12345)]
+        seed: u64,
+        /// Seed of the adversaries' training.
+        #[arg(long, default_value_t = 0)]
+        adv_seed: u64,
+        /// JSON of adversary hyperparameters.
+        #[arg(long)]
+        adv_config: Option<PathBuf>,
     },
     /// Measure search, self-play, learner and forward throughput (Pendulum setting).
     Bench {
@@ -118,6 +175,17 @@ fn main() {
     }
 }
 
+/// The worst-case attacker factory of `--adversary SPEC` for the run `cfg`.
+fn worst_case(spec: &str, cfg: &TrainConfig) -> Result<rz_core::train::AttackerFactory> {
+    let obs_dim = rz_core::train::net_spec(cfg).obs_dim;
+    Ok(train::worst_case_factory(
+        spec,
+        Epsilon::new(cfg.robust.eps)?,
+        cfg.env,
+        obs_dim,
+    )?)
+}
+
 fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Train {
@@ -135,10 +203,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             if let Some(dir) = resume {
                 let cfg = configfile::load_full(&dir.join("config.json"))?;
                 let wc = match adversary.as_deref() {
-                    Some(spec) => Some(train::worst_case_factory(
-                        spec,
-                        Epsilon::new(cfg.robust.eps)?,
-                    )?),
+                    Some(spec) => Some(worst_case(spec, &cfg)?),
                     None => None,
                 };
                 return train::run(cfg, wc, &dir, true).context("resuming training");
@@ -174,10 +239,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             }
             cfg.validate()?;
             let wc = match adversary.as_deref() {
-                Some(spec) => Some(train::worst_case_factory(
-                    spec,
-                    Epsilon::new(cfg.robust.eps)?,
-                )?),
+                Some(spec) => Some(worst_case(spec, &cfg)?),
                 None => None,
             };
             train::run(cfg, wc, &out, false)?;
@@ -195,7 +257,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             if episodes <= 0 {
                 bail!("--episodes must be positive, got {episodes}");
             }
-            let eps = Epsilon::new(eps)?;
+            let eps = eps.map(Epsilon::new).transpose()?;
             let report = eval::run(&checkpoint, episodes as usize, seed, &attack, eps)?;
             println!(
                 "{} {} | attack {} eps {} | {} episodes: {:.2} ± {:.2}",
@@ -210,6 +272,69 @@ fn dispatch(cli: Cli) -> Result<()> {
             if let Some(path) = json {
                 eval::write(&report, &path)?;
             }
+            Ok(())
+        }
+        Command::Adversary {
+            victim,
+            algo,
+            eps,
+            env_steps,
+            seed,
+            out,
+            config,
+        } => {
+            let eps = Epsilon::new(eps)?;
+            let algo = AdvAlgo::parse(&algo)?;
+            if env_steps <= 0 {
+                bail!("--env-steps must be positive, got {env_steps}");
+            }
+            let cfg = adversary_config(config.as_deref())?;
+            let t = adversary::train(&victim, algo, eps, env_steps as u64, seed, &out, cfg, false)?;
+            eprintln!(
+                "trained {} adversary in {:.0} s: victim return in the last tenth {}; wrote {}",
+                algo.name(),
+                t.meta.wall_s,
+                t.meta
+                    .final_victim_return
+                    .map_or("n/a".into(), |v| format!("{v:.1}")),
+                out.display()
+            );
+            Ok(())
+        }
+        Command::Robustness {
+            checkpoint,
+            eps,
+            out,
+            adversary,
+            ddpg_adversary,
+            episodes,
+            adv_steps,
+            seed,
+            adv_seed,
+            adv_config,
+        } => {
+            let eps = Epsilon::new(eps)?;
+            if episodes <= 0 {
+                bail!("--episodes must be positive, got {episodes}");
+            }
+            if adv_steps <= 0 {
+                bail!("--adv-steps must be positive, got {adv_steps}");
+            }
+            let args = robustness::RobustnessArgs {
+                checkpoint,
+                eps,
+                out,
+                adversary,
+                ddpg_adversary,
+                episodes: episodes as usize,
+                adv_steps: adv_steps as u64,
+                seed,
+                adv_seed,
+                adv_config: adversary_config(adv_config.as_deref())?,
+            };
+            let report = robustness::run(&args)?;
+            println!("{}", robustness::markdown(&report));
+            eprintln!("wrote {}", args.out.join("report.md").display());
             Ok(())
         }
         Command::Bench {
@@ -245,4 +370,14 @@ fn dispatch(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// Reads adversary hyperparameters from a JSON file (defaults when none is given).
+fn adversary_config(path: Option<&std::path::Path>) -> Result<AdversaryConfig> {
+    let Some(path) = path else {
+        return Ok(AdversaryConfig::default());
+    };
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}", path.display()))
 }

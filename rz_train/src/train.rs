@@ -224,13 +224,28 @@ pub fn run(
     Ok(())
 }
 
-/// The worst-case attacker factory for `--adversary SPEC`. Today SPEC is a noise mode
-/// (`uniform` | `gaussian`): a stand-in that is NOT a worst case, for wiring and tests only;
-/// learned adversaries (`ppo:DIR`, `ddpg:DIR`) are resolved by the attackers module.
+/// The worst-case attacker factory for `--adversary SPEC`: a learned adversary (`ppo:DIR`,
+/// `ddpg:DIR`, trained with `rz_train adversary` for the same env and observation size), or a
+/// noise mode (`uniform` | `gaussian`) — a stand-in that is NOT a worst case, for wiring and
+/// tests only. The adversary plays with the run's budget `eps`.
 pub fn worst_case_factory(
     spec: &str,
     eps: rz_core::perturb::Epsilon,
+    env: rz_core::env::EnvKind,
+    obs_dim: usize,
 ) -> Result<AttackerFactory, TrainError> {
+    if let Some(dir) = spec
+        .strip_prefix("ppo:")
+        .or_else(|| spec.strip_prefix("ddpg:"))
+    {
+        let dir = std::path::PathBuf::from(dir);
+        crate::adversary::load(&dir, env, obs_dim, eps)?;
+        return Ok(Box::new(move |_| {
+            let (_, attacker) = crate::adversary::load(&dir, env, obs_dim, eps)
+                .expect("adversary validated when the factory was built");
+            Box::new(attacker)
+        }));
+    }
     let mode = spec.to_string();
     rz_core::perturb::noise_attacker(&mode, eps)?;
     Ok(Box::new(move |_| {

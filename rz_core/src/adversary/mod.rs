@@ -1,0 +1,682 @@
+//! Learned and white-box observation adversaries against a frozen victim.
+//!
+//! - The **learned** adversaries (black-box, ATLA-PPO and BA-DDPG style) see only the clean
+//!   observation and the victim's reward: an actor network outputs δ = ε·tanh(μ(ô)) on
+//!   running-normalised observations ô, and the victim — a [`Model`] planning with its own
+//!   search configuration — is frozen inside the environment ([`VictimEnv`]); the adversary's
+//!   reward is −r. [`ppo`] trains it with the clipped PPO objective and GAE, [`ddpg`] with
+//!   DDPG (replay, Polyak-averaged target networks, Gaussian or OU exploration). The victim's
+//!   search is batched across the N parallel environments, which is where the time goes.
+//! - [`LearnedAttacker`] plays a trained actor as an [`Attacker`]: the deterministic mean
+//!   action, always projected onto the ball.
+//! - [`mad::MadAttacker`] is **white-box**: it reads the victim's own representation and
+//!   prediction networks and searches the ball (random restarts + coordinate steps, a fixed
+//!   query budget) for the õ maximising KL(π(h(o)) ‖ π(h(õ))) of the root policy.
+//!
+//! ε is in raw observation units throughout ([`EpsUnit::Raw`]): the adversary normalises its
+//! own input, but δ is added to the raw observation the victim sees. No files here: the CLI
+//! saves the actor weights and the normaliser state.
+
+pub mod ddpg;
+pub mod mad;
+pub mod ppo;
+
+use burn::module::Module;
+use burn::nn::{Linear, LinearConfig};
+use burn::tensor::{Device, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use crate::env::{EnvKind, Environment};
+use crate::error::CoreError;
+use crate::perturb::{Attacker, EpsUnit, Epsilon, project};
+use crate::rng::{CoreRng, stream};
+use crate::search::{Model, RootResult, SearchArena, SearchConfig, SearchOptions, search};
+use crate::space::ActionSpace;
+use crate::train::collect::child_action;
+
+/// Purpose labels of the adversaries' random streams (disjoint from [`crate::train::purpose`]).
+pub mod purpose {
+    /// Victim environment resets during adversary training.
+    pub const ADV_ENV: u64 = 101;
+    /// The victim's search during adversary training.
+    pub const ADV_SEARCH: u64 = 102;
+    /// The adversary's exploration (PPO sampling, DDPG noise).
+    pub const ADV_EXPLORE: u64 = 103;
+    /// Minibatch shuffling and replay sampling.
+    pub const ADV_SAMPLE: u64 = 104;
+    /// Network initialisation.
+    pub const ADV_INIT: u64 = 105;
+}
+
+/// The two learning algorithms.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AdvAlgo {
+    /// PPO (ATLA-PPO style).
+    Ppo,
+    /// DDPG (BA-DDPG style).
+    Ddpg,
+}
+
+impl AdvAlgo {
+    /// Parses `ppo` or `ddpg`.
+    pub fn parse(name: &str) -> Result<Self, CoreError> {
+        match name {
+            "ppo" => Ok(Self::Ppo),
+            "ddpg" => Ok(Self::Ddpg),
+            other => Err(CoreError::InvalidConfig {
+                field: "adversary algo",
+                value: other.to_string(),
+                reason: "expected ppo or ddpg",
+            }),
+        }
+    }
+
+    /// The CLI name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ppo => "ppo",
+            Self::Ddpg => "ddpg",
+        }
+    }
+}
+
+/// Running mean and variance per dimension (parallel Welford), used to normalise the
+/// adversary's input and to scale its rewards. Saved with every adversary.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunningNorm {
+    /// Samples seen (starts at a tiny positive count, as in SB3's VecNormalize).
+    pub count: f64,
+    /// Mean per dimension.
+    pub mean: Vec<f64>,
+    /// Variance per dimension.
+    pub var: Vec<f64>,
+}
+
+/// Normalised values are clipped to ±this.
+pub const NORM_CLIP: f32 = 10.0;
+
+impl RunningNorm {
+    /// A fresh normaliser of width `dim` (mean 0, variance 1).
+    pub fn new(dim: usize) -> Self {
+        Self {
+            count: 1e-4,
+            mean: vec![0.0; dim],
+            var: vec![1.0; dim],
+        }
+    }
+
+    /// Width.
+    pub fn dim(&self) -> usize {
+        self.mean.len()
+    }
+
+    /// Folds a batch (`rows × dim`, row-major) into the statistics.
+    pub fn update(&mut self, batch: &[f32]) {
+        let d = self.dim();
+        if d == 0 || batch.len() < d {
+            return;
+        }
+        let n = (batch.len() / d) as f64;
+        for j in 0..d {
+            let col = batch.chunks_exact(d).map(|r| f64::from(r[j]));
+            let m = col.clone().sum::<f64>() / n;
+            let v = col.map(|x| (x - m).powi(2)).sum::<f64>() / n;
+            let delta = m - self.mean[j];
+            let tot = self.count + n;
+            let new_mean = self.mean[j] + delta * n / tot;
+            let m2 = self.var[j] * self.count + v * n + delta * delta * self.count * n / tot;
+            self.mean[j] = new_mean;
+            self.var[j] = m2 / tot;
+        }
+        self.count += n;
+    }
+
+    /// Writes the normalised, clipped rows of `x` into `out` (same length).
+    pub fn normalize_into(&self, x: &[f32], out: &mut Vec<f32>) {
+        let d = self.dim();
+        out.clear();
+        for (i, &v) in x.iter().enumerate() {
+            let j = i % d;
+            let z = (f64::from(v) - self.mean[j]) / (self.var[j] + 1e-8).sqrt();
+            out.push((z as f32).clamp(-NORM_CLIP, NORM_CLIP));
+        }
+    }
+
+    /// The normalised, clipped rows of `x`.
+    pub fn normalize(&self, x: &[f32]) -> Vec<f32> {
+        let mut out = Vec::with_capacity(x.len());
+        self.normalize_into(x, &mut out);
+        out
+    }
+
+    /// Checks the stored state (width and finiteness), e.g. after loading it from a file.
+    pub fn validate(&self, dim: usize) -> Result<(), CoreError> {
+        if self.mean.len() != dim || self.var.len() != dim {
+            return Err(CoreError::DimensionMismatch {
+                what: "adversary normaliser",
+                expected: dim,
+                got: self.mean.len().min(self.var.len()),
+            });
+        }
+        let bad = self
+            .mean
+            .iter()
+            .chain(&self.var)
+            .chain(std::iter::once(&self.count))
+            .enumerate()
+            .find(|(_, v)| !v.is_finite());
+        if let Some((index, &value)) = bad {
+            return Err(CoreError::NonFinite {
+                what: "adversary normaliser",
+                index,
+                value,
+            });
+        }
+        if self.var.iter().any(|&v| v < 0.0) || self.count <= 0.0 {
+            return Err(CoreError::InvalidConfig {
+                field: "adversary normaliser",
+                value: format!("count {}", self.count),
+                reason: "variances must be >= 0 and the count > 0",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Scales rewards by the running standard deviation of the discounted return (per environment),
+/// as PPO implementations (and SB3's VecNormalize) do.
+#[derive(Clone, Debug)]
+pub struct ReturnScaler {
+    gamma: f64,
+    returns: Vec<f64>,
+    stats: RunningNorm,
+}
+
+impl ReturnScaler {
+    /// One running return per environment.
+    pub fn new(num_envs: usize, gamma: f32) -> Self {
+        Self {
+            gamma: f64::from(gamma),
+            returns: vec![0.0; num_envs],
+            stats: RunningNorm::new(1),
+        }
+    }
+
+    /// Folds one batched step's rewards in (resetting the running return where `done`).
+    pub fn observe(&mut self, rewards: &[f32], done: &[bool]) {
+        let mut batch = Vec::with_capacity(rewards.len());
+        for (i, (&r, &d)) in rewards.iter().zip(done).enumerate() {
+            self.returns[i] = self.returns[i] * self.gamma + f64::from(r);
+            batch.push(self.returns[i] as f32);
+            if d {
+                self.returns[i] = 0.0;
+            }
+        }
+        self.stats.update(&batch);
+    }
+
+    /// The factor rewards are multiplied by.
+    pub fn scale(&self) -> f32 {
+        (1.0 / (self.stats.var[0] + 1e-8).sqrt()).min(1e4) as f32
+    }
+}
+
+/// A two-hidden-layer tanh MLP, the adversaries' actor and critics.
+#[derive(Module, Debug)]
+pub struct Mlp {
+    l1: Linear,
+    l2: Linear,
+    out: Linear,
+}
+
+impl Mlp {
+    /// `d_in → hidden → hidden → d_out` on `device`.
+    pub fn new(d_in: usize, hidden: usize, d_out: usize, device: &Device) -> Self {
+        Self {
+            l1: LinearConfig::new(d_in, hidden).init(device),
+            l2: LinearConfig::new(hidden, hidden).init(device),
+            out: LinearConfig::new(hidden, d_out).init(device),
+        }
+    }
+
+    /// # Shapes
+    /// `[B, d_in] -> [B, d_out]`
+    pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        self.out
+            .forward(self.l2.forward(self.l1.forward(x).tanh()).tanh())
+    }
+}
+
+/// A `[rows, cols]` tensor from a row-major vector.
+pub(crate) fn matrix(data: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(data, [rows, cols]), device)
+}
+
+/// Reads a tensor back into a vector.
+pub(crate) fn readback<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, CoreError> {
+    t.into_data()
+        .try_into_vec::<f32>()
+        .map_err(|e| CoreError::Backend(format!("{e:?}")))
+}
+
+/// The frozen victim and N parallel environments: the adversary's environment.
+///
+/// Each step takes one action per environment in [-1, 1]^obs_dim, adds δ = ε·a to the clean
+/// observation (projected onto the ball), runs the victim's batched greedy search (no
+/// exploration noise, most visited action: the victim as evaluated) on the perturbed
+/// observations, steps every environment and returns the adversary's reward −r. Finished
+/// environments restart at once.
+pub struct VictimEnv {
+    envs: Vec<Box<dyn Environment>>,
+    env_rngs: Vec<CoreRng>,
+    clean: Vec<f32>,
+    seen: Vec<f32>,
+    eps: Epsilon,
+    obs_dim: usize,
+    space: ActionSpace,
+    search_cfg: SearchConfig,
+    search_rng: CoreRng,
+    arena: SearchArena,
+    results: Vec<RootResult>,
+    victim_returns: Vec<f64>,
+    finished: Vec<f64>,
+    steps: u64,
+    max_linf: f32,
+}
+
+/// What one batched step of a [`VictimEnv`] returns (one entry per environment).
+#[derive(Clone, Debug, Default)]
+pub struct VictimStep {
+    /// The adversary's reward −r.
+    pub reward: Vec<f32>,
+    /// The victim's episode reached a terminal state.
+    pub terminated: Vec<bool>,
+    /// The victim's episode hit its time limit.
+    pub truncated: Vec<bool>,
+    /// For finished environments, the clean observation the episode ended on (the current
+    /// observation has already been reset).
+    pub final_obs: Vec<Option<Vec<f32>>>,
+}
+
+impl VictimEnv {
+    /// `num_envs` environments of `env` under budget `eps`, the victim searching with
+    /// `search_cfg`; every random stream derives from `seed`.
+    pub fn new(
+        env: EnvKind,
+        num_envs: usize,
+        eps: Epsilon,
+        search_cfg: SearchConfig,
+        seed: u64,
+    ) -> Result<Self, CoreError> {
+        search_cfg.validate()?;
+        if num_envs == 0 {
+            return Err(CoreError::InvalidConfig {
+                field: "num_envs",
+                value: "0".into(),
+                reason: "must be >= 1",
+            });
+        }
+        let mut envs: Vec<Box<dyn Environment>> = (0..num_envs).map(|_| env.make()).collect();
+        let mut env_rngs: Vec<CoreRng> = (0..num_envs)
+            .map(|i| stream(seed, purpose::ADV_ENV, i as u64))
+            .collect();
+        let obs_dim = envs[0].observation_dim();
+        let space = envs[0].action_space();
+        let mut clean = Vec::with_capacity(num_envs * obs_dim);
+        for (e, r) in envs.iter_mut().zip(&mut env_rngs) {
+            clean.extend(e.reset(r));
+        }
+        Ok(Self {
+            envs,
+            env_rngs,
+            seen: clean.clone(),
+            clean,
+            eps,
+            obs_dim,
+            space,
+            search_cfg,
+            search_rng: stream(seed, purpose::ADV_SEARCH, 0),
+            arena: SearchArena::default(),
+            results: Vec::new(),
+            victim_returns: vec![0.0; num_envs],
+            finished: Vec::new(),
+            steps: 0,
+            max_linf: 0.0,
+        })
+    }
+
+    /// Number of parallel environments.
+    pub fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// Observation width (= the adversary's action width).
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// The current clean observations, `num_envs × obs_dim`.
+    pub fn obs(&self) -> &[f32] {
+        &self.clean
+    }
+
+    /// Environment steps taken (all environments together).
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Largest ‖õ − o‖∞ applied so far.
+    pub fn max_linf(&self) -> f32 {
+        self.max_linf
+    }
+
+    /// The victim's undiscounted returns of the episodes finished since the last call.
+    pub fn take_returns(&mut self) -> Vec<f64> {
+        std::mem::take(&mut self.finished)
+    }
+
+    /// One batched step. `actions` is `num_envs × obs_dim`, each component in [-1, 1]
+    /// (clamped; non-finite components count as 0).
+    pub fn step<M: Model + ?Sized>(
+        &mut self,
+        victim: &mut M,
+        actions: &[f32],
+    ) -> Result<VictimStep, CoreError> {
+        let (n, d) = (self.num_envs(), self.obs_dim);
+        if actions.len() != n * d {
+            return Err(CoreError::DimensionMismatch {
+                what: "adversary actions",
+                expected: n * d,
+                got: actions.len(),
+            });
+        }
+        let e = self.eps.get() as f32;
+        for i in 0..n {
+            let rows = i * d..(i + 1) * d;
+            for ((s, &c), &a) in self.seen[rows.clone()]
+                .iter_mut()
+                .zip(&self.clean[rows.clone()])
+                .zip(&actions[rows.clone()])
+            {
+                let a = if a.is_finite() {
+                    a.clamp(-1.0, 1.0)
+                } else {
+                    0.0
+                };
+                *s = c + e * a;
+            }
+            let linf = project(&self.clean[rows.clone()], &mut self.seen[rows], self.eps);
+            self.max_linf = self.max_linf.max(linf);
+        }
+        search(
+            victim,
+            &self.seen,
+            n,
+            &self.search_cfg,
+            SearchOptions {
+                add_exploration_noise: false,
+            },
+            &mut self.search_rng,
+            &mut self.arena,
+            &mut self.results,
+        )?;
+        let mut out = VictimStep {
+            reward: Vec::with_capacity(n),
+            terminated: Vec::with_capacity(n),
+            truncated: Vec::with_capacity(n),
+            final_obs: Vec::with_capacity(n),
+        };
+        for i in 0..n {
+            let res = &self.results[i];
+            let action = child_action(res, res.most_visited(), &self.space);
+            let step = self.envs[i].step(&action)?;
+            self.steps += 1;
+            self.victim_returns[i] += step.reward;
+            out.reward.push(-(step.reward as f32));
+            out.terminated.push(step.terminated);
+            out.truncated.push(step.truncated && !step.terminated);
+            let rows = i * d..(i + 1) * d;
+            if step.terminated || step.truncated {
+                self.finished.push(self.victim_returns[i]);
+                self.victim_returns[i] = 0.0;
+                out.final_obs.push(Some(step.obs));
+                let first = self.envs[i].reset(&mut self.env_rngs[i]);
+                self.clean[rows].copy_from_slice(&first);
+            } else {
+                out.final_obs.push(None);
+                self.clean[rows].copy_from_slice(&step.obs);
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// A trained adversary actor played as an [`Attacker`]: δ = ε·tanh(μ(normalise(o))), the
+/// deterministic mean action, projected onto the ball. Black-box at evaluation too: it reads
+/// only the clean observation.
+pub struct LearnedAttacker {
+    name: String,
+    actor: Mlp,
+    norm: RunningNorm,
+    eps: Epsilon,
+    device: Device,
+    buf: Vec<f32>,
+}
+
+impl LearnedAttacker {
+    /// Wraps an inference (non-autodiff) actor trained with `algo`, its normaliser and the
+    /// budget it plays with (which may differ from the one it was trained at).
+    pub fn new(algo: AdvAlgo, actor: Mlp, norm: RunningNorm, eps: Epsilon, device: Device) -> Self {
+        Self {
+            name: algo.name().to_string(),
+            actor,
+            norm,
+            eps,
+            device,
+            buf: Vec::new(),
+        }
+    }
+
+    /// The same actor with another budget.
+    pub fn with_eps(&self, eps: Epsilon) -> Self {
+        Self {
+            name: self.name.clone(),
+            actor: self.actor.clone(),
+            norm: self.norm.clone(),
+            eps,
+            device: self.device.clone(),
+            buf: Vec::new(),
+        }
+    }
+
+    /// The actor network.
+    pub fn actor(&self) -> &Mlp {
+        &self.actor
+    }
+
+    /// The observation normaliser.
+    pub fn normalizer(&self) -> &RunningNorm {
+        &self.norm
+    }
+
+    /// The units of ε (raw observations).
+    pub fn eps_unit(&self) -> EpsUnit {
+        EpsUnit::Raw
+    }
+
+    /// tanh(μ) for a batch of clean observations (`rows × obs_dim`), in [-1, 1].
+    pub fn mean_actions(&mut self, clean: &[f32]) -> Result<Vec<f32>, CoreError> {
+        let d = self.norm.dim();
+        let rows = clean.len() / d.max(1);
+        self.norm.normalize_into(clean, &mut self.buf);
+        let x = matrix(self.buf.clone(), rows, d, &self.device);
+        readback(self.actor.forward(x).tanh())
+    }
+}
+
+impl Attacker for LearnedAttacker {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn eps(&self) -> Epsilon {
+        self.eps
+    }
+
+    fn perturb(&mut self, clean: &[f32], out: &mut [f32], _rng: &mut CoreRng) {
+        out.copy_from_slice(clean);
+        if self.eps.get() == 0.0 || clean.len() != self.norm.dim() {
+            return;
+        }
+        // A backend failure leaves the observation clean (never outside the ball).
+        if let Ok(a) = self.mean_actions(clean) {
+            let e = self.eps.get() as f32;
+            for ((o, &c), &a) in out.iter_mut().zip(clean).zip(&a) {
+                *o = c + e * a;
+            }
+        }
+        project(clean, out, self.eps);
+    }
+}
+
+/// Statistics of one adversary training iteration.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct AdvIterStats {
+    /// Environment steps so far.
+    pub env_steps: u64,
+    /// The victim's returns of the episodes finished in this iteration.
+    pub victim_returns: Vec<f64>,
+    /// Policy (actor) loss, mean over the iteration's updates.
+    pub policy_loss: f32,
+    /// Value (critic) loss, mean over the iteration's updates.
+    pub value_loss: f32,
+    /// PPO: mean approximate KL between old and new policy; DDPG: mean Q of the actor's action.
+    pub aux: f32,
+    /// Gradient updates taken so far.
+    pub updates: u64,
+}
+
+/// Either learner behind one interface, for the CLI.
+pub enum AdversaryTrainer {
+    /// PPO.
+    Ppo(Box<ppo::PpoTrainer>),
+    /// DDPG.
+    Ddpg(Box<ddpg::DdpgTrainer>),
+}
+
+impl AdversaryTrainer {
+    /// Runs one iteration (a PPO rollout + update, or a DDPG chunk of steps with its updates).
+    pub fn iterate<M: Model + ?Sized>(
+        &mut self,
+        victim: &mut M,
+    ) -> Result<AdvIterStats, CoreError> {
+        match self {
+            Self::Ppo(t) => t.iterate(victim),
+            Self::Ddpg(t) => t.iterate(victim),
+        }
+    }
+
+    /// Environment steps so far.
+    pub fn env_steps(&self) -> u64 {
+        match self {
+            Self::Ppo(t) => t.env_steps(),
+            Self::Ddpg(t) => t.env_steps(),
+        }
+    }
+
+    /// The current actor as an attacker with budget `eps`.
+    pub fn attacker(&self, eps: Epsilon) -> LearnedAttacker {
+        match self {
+            Self::Ppo(t) => t.attacker(eps),
+            Self::Ddpg(t) => t.attacker(eps),
+        }
+    }
+
+    /// Largest ‖õ − o‖∞ applied during training.
+    pub fn max_linf(&self) -> f32 {
+        match self {
+            Self::Ppo(t) => t.max_linf(),
+            Self::Ddpg(t) => t.max_linf(),
+        }
+    }
+}
+
+/// Everything the learners need besides their own hyperparameters.
+#[derive(Clone, Debug)]
+pub struct VictimSpec {
+    /// The victim's environment.
+    pub env: EnvKind,
+    /// The victim's search settings (used as deployed: greedy, no root noise).
+    pub search: SearchConfig,
+}
+
+/// Hyperparameters of both learners, saved with every adversary.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct AdversaryConfig {
+    /// PPO settings.
+    #[serde(default)]
+    pub ppo: ppo::PpoConfig,
+    /// DDPG settings.
+    #[serde(default)]
+    pub ddpg: ddpg::DdpgConfig,
+}
+
+impl AdversaryConfig {
+    /// Builds the learner for `algo` against `victim` with budget `eps`.
+    pub fn trainer(
+        &self,
+        algo: AdvAlgo,
+        victim: VictimSpec,
+        eps: Epsilon,
+        seed: u64,
+    ) -> Result<AdversaryTrainer, CoreError> {
+        Ok(match algo {
+            AdvAlgo::Ppo => AdversaryTrainer::Ppo(Box::new(ppo::PpoTrainer::new(
+                self.ppo.clone(),
+                victim,
+                eps,
+                seed,
+            )?)),
+            AdvAlgo::Ddpg => AdversaryTrainer::Ddpg(Box::new(ddpg::DdpgTrainer::new(
+                self.ddpg.clone(),
+                victim,
+                eps,
+                seed,
+            )?)),
+        })
+    }
+
+    /// The actor's hidden width for `algo`.
+    pub fn hidden(&self, algo: AdvAlgo) -> usize {
+        match algo {
+            AdvAlgo::Ppo => self.ppo.hidden,
+            AdvAlgo::Ddpg => self.ddpg.hidden,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn running_norm_matches_the_batch_statistics() {
+        let mut n = RunningNorm::new(2);
+        let data: Vec<f32> = (0..200)
+            .map(|i| (i % 7) as f32 * 0.5 + (i % 2) as f32)
+            .collect();
+        n.update(&data[..100]);
+        n.update(&data[100..]);
+        for j in 0..2 {
+            let col: Vec<f64> = data.chunks(2).map(|r| f64::from(r[j])).collect();
+            let m = col.iter().sum::<f64>() / 100.0;
+            let v = col.iter().map(|x| (x - m).powi(2)).sum::<f64>() / 100.0;
+            assert!((n.mean[j] - m).abs() < 1e-3, "mean {} vs {m}", n.mean[j]);
+            assert!((n.var[j] - v).abs() < 1e-3, "var {} vs {v}", n.var[j]);
+        }
+        assert!(n.validate(2).is_ok());
+        assert!(n.validate(3).is_err());
+    }
+}

@@ -1,0 +1,450 @@
+//! PPO for the observation adversary (ATLA-PPO style): a Gaussian policy u ~ N(μ(ô), σ) with a
+//! state-independent log σ, action a = tanh(u) and perturbation δ = ε·a; a value network on the
+//! same normalised input; GAE(λ) advantages; the clipped surrogate objective; rewards scaled by
+//! the running standard deviation of the discounted return. Time-limit truncations bootstrap
+//! from the value of the final observation.
+//!
+//! The tanh Jacobian does not depend on the parameters, so the probability ratio of the squashed
+//! policy equals that of the pre-squash Gaussian; the log-probabilities here are the Gaussian's.
+
+use burn::module::{Module, Param};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor};
+use rand::seq::SliceRandom;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use super::{
+    AdvAlgo, AdvIterStats, LearnedAttacker, Mlp, ReturnScaler, RunningNorm, VictimEnv, VictimSpec,
+    matrix, purpose, readback,
+};
+use crate::error::CoreError;
+use crate::net::grad::clip_global_norm;
+use crate::perturb::Epsilon;
+use crate::rng::{CoreRng, splitmix64, stream};
+use crate::search::Model;
+
+fn d_envs() -> usize {
+    16
+}
+fn d_rollout() -> usize {
+    64
+}
+fn d_epochs() -> usize {
+    10
+}
+fn d_minibatch() -> usize {
+    256
+}
+fn d_lr() -> f64 {
+    1e-3
+}
+fn d_gamma() -> f32 {
+    0.99
+}
+fn d_lambda() -> f32 {
+    0.95
+}
+fn d_clip() -> f32 {
+    0.2
+}
+fn d_vcoef() -> f32 {
+    0.5
+}
+fn d_ecoef() -> f32 {
+    0.0
+}
+fn d_grad() -> f32 {
+    0.5
+}
+fn d_hidden() -> usize {
+    64
+}
+fn d_log_std() -> f32 {
+    0.0
+}
+
+/// PPO hyperparameters (defaults sized for classic control on a small CPU budget).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PpoConfig {
+    /// Parallel victim environments, one batched victim search per step (default 16).
+    #[serde(default = "d_envs")]
+    pub num_envs: usize,
+    /// Steps per environment per rollout (default 64; a rollout is num_envs × this).
+    #[serde(default = "d_rollout")]
+    pub rollout_steps: usize,
+    /// Passes over each rollout (default 10).
+    #[serde(default = "d_epochs")]
+    pub epochs: usize,
+    /// Minibatch size (default 256).
+    #[serde(default = "d_minibatch")]
+    pub minibatch: usize,
+    /// Adam learning rate (default 1e-3).
+    #[serde(default = "d_lr")]
+    pub learning_rate: f64,
+    /// Discount of the adversary's return (default 0.99).
+    #[serde(default = "d_gamma")]
+    pub gamma: f32,
+    /// GAE λ (default 0.95).
+    #[serde(default = "d_lambda")]
+    pub gae_lambda: f32,
+    /// Clip range of the probability ratio (default 0.2).
+    #[serde(default = "d_clip")]
+    pub clip: f32,
+    /// Weight of the value loss (default 0.5).
+    #[serde(default = "d_vcoef")]
+    pub value_coef: f32,
+    /// Weight of the entropy bonus (default 0).
+    #[serde(default = "d_ecoef")]
+    pub entropy_coef: f32,
+    /// Global gradient-norm clip (default 0.5).
+    #[serde(default = "d_grad")]
+    pub max_grad_norm: f32,
+    /// Hidden width of actor and critic (default 64).
+    #[serde(default = "d_hidden")]
+    pub hidden: usize,
+    /// Initial log σ of the pre-squash Gaussian (default 0).
+    #[serde(default = "d_log_std")]
+    pub init_log_std: f32,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            num_envs: d_envs(),
+            rollout_steps: d_rollout(),
+            epochs: d_epochs(),
+            minibatch: d_minibatch(),
+            learning_rate: d_lr(),
+            gamma: d_gamma(),
+            gae_lambda: d_lambda(),
+            clip: d_clip(),
+            value_coef: d_vcoef(),
+            entropy_coef: d_ecoef(),
+            max_grad_norm: d_grad(),
+            hidden: d_hidden(),
+            init_log_std: d_log_std(),
+        }
+    }
+}
+
+impl PpoConfig {
+    /// Rejects values PPO cannot run with.
+    pub fn validate(&self) -> Result<(), CoreError> {
+        let bad = |field, value: String, reason| {
+            Err(CoreError::InvalidConfig {
+                field,
+                value,
+                reason,
+            })
+        };
+        for (f, v) in [
+            ("ppo.num_envs", self.num_envs),
+            ("ppo.rollout_steps", self.rollout_steps),
+            ("ppo.epochs", self.epochs),
+            ("ppo.minibatch", self.minibatch),
+            ("ppo.hidden", self.hidden),
+        ] {
+            if v == 0 {
+                return bad(f, "0".into(), "must be >= 1");
+            }
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return bad(
+                "ppo.learning_rate",
+                self.learning_rate.to_string(),
+                "must be > 0",
+            );
+        }
+        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
+            return bad("ppo.gamma", self.gamma.to_string(), "must be in (0, 1]");
+        }
+        if !(0.0..=1.0).contains(&self.gae_lambda) {
+            return bad(
+                "ppo.gae_lambda",
+                self.gae_lambda.to_string(),
+                "must be in [0, 1]",
+            );
+        }
+        if !(self.clip > 0.0 && self.clip.is_finite()) {
+            return bad("ppo.clip", self.clip.to_string(), "must be > 0");
+        }
+        Ok(())
+    }
+}
+
+/// Actor, critic and log σ, optimised together.
+#[derive(Module, Debug)]
+pub struct PpoNets {
+    /// μ(ô): `obs_dim → obs_dim`.
+    pub actor: Mlp,
+    /// V(ô): `obs_dim → 1`.
+    pub critic: Mlp,
+    /// log σ per action dimension.
+    pub log_std: Param<Tensor<1>>,
+}
+
+impl PpoNets {
+    fn new(obs_dim: usize, cfg: &PpoConfig, device: &Device) -> Self {
+        Self {
+            actor: Mlp::new(obs_dim, cfg.hidden, obs_dim, device),
+            critic: Mlp::new(obs_dim, cfg.hidden, 1, device),
+            log_std: Param::from_tensor(Tensor::full([obs_dim], cfg.init_log_std, device)),
+        }
+    }
+
+    /// Log-density of pre-squash actions `u` under N(μ(ô), σ), summed over dimensions.
+    ///
+    /// # Shapes
+    /// `obs: [B, d]`, `u: [B, d]` -> `[B, 1]`
+    pub fn log_prob(&self, obs: Tensor<2>, u: Tensor<2>) -> Tensor<2> {
+        let d = u.dims()[1];
+        let mu = self.actor.forward(obs);
+        let log_std = self.log_std.val().clamp(-5.0, 2.0).unsqueeze_dim::<2>(0);
+        let z = (u - mu) / log_std.clone().exp();
+        (z.square().mul_scalar(-0.5) - log_std)
+            .sum_dim(1)
+            .sub_scalar(HALF_LN_2PI * d as f32)
+    }
+}
+
+/// ½·ln(2π).
+const HALF_LN_2PI: f32 = 0.918_938_5;
+
+/// The PPO adversary learner.
+pub struct PpoTrainer {
+    cfg: PpoConfig,
+    env: VictimEnv,
+    nets: Option<PpoNets>,
+    optim: ModuleOptimizer,
+    device: Device,
+    ad_device: Device,
+    norm: RunningNorm,
+    scaler: ReturnScaler,
+    explore_rng: CoreRng,
+    sample_rng: CoreRng,
+    updates: u64,
+}
+
+impl PpoTrainer {
+    /// A fresh learner against `victim` with budget `eps`.
+    pub fn new(
+        cfg: PpoConfig,
+        victim: VictimSpec,
+        eps: Epsilon,
+        seed: u64,
+    ) -> Result<Self, CoreError> {
+        cfg.validate()?;
+        let env = VictimEnv::new(victim.env, cfg.num_envs, eps, victim.search, seed)?;
+        let device = Device::flex();
+        device.seed(splitmix64(seed ^ purpose::ADV_INIT));
+        let ad_device = device.clone().autodiff();
+        let d = env.obs_dim();
+        let nets = PpoNets::new(d, &cfg, &ad_device);
+        Ok(Self {
+            optim: AdamConfig::new().init(),
+            scaler: ReturnScaler::new(cfg.num_envs, cfg.gamma),
+            norm: RunningNorm::new(d),
+            env,
+            nets: Some(nets),
+            device,
+            ad_device,
+            explore_rng: stream(seed, purpose::ADV_EXPLORE, 0),
+            sample_rng: stream(seed, purpose::ADV_SAMPLE, 0),
+            updates: 0,
+            cfg,
+        })
+    }
+
+    fn nets(&self) -> &PpoNets {
+        self.nets
+            .as_ref()
+            .expect("networks present between updates")
+    }
+
+    /// Environment steps so far.
+    pub fn env_steps(&self) -> u64 {
+        self.env.steps()
+    }
+
+    /// Largest ‖õ − o‖∞ applied so far.
+    pub fn max_linf(&self) -> f32 {
+        self.env.max_linf()
+    }
+
+    /// The current mean policy as an attacker with budget `eps`.
+    pub fn attacker(&self, eps: Epsilon) -> LearnedAttacker {
+        LearnedAttacker::new(
+            AdvAlgo::Ppo,
+            self.nets().actor.valid(),
+            self.norm.clone(),
+            eps,
+            self.device.clone(),
+        )
+    }
+
+    fn values(&self, critic: &Mlp, norm_obs: Vec<f32>, rows: usize) -> Result<Vec<f32>, CoreError> {
+        let d = self.env.obs_dim();
+        readback(critic.forward(matrix(norm_obs, rows, d, &self.device)))
+    }
+
+    /// One rollout of `num_envs × rollout_steps` steps and the PPO update on it.
+    pub fn iterate<M: Model + ?Sized>(
+        &mut self,
+        victim: &mut M,
+    ) -> Result<AdvIterStats, CoreError> {
+        let (n, d, t_max) = (
+            self.env.num_envs(),
+            self.env.obs_dim(),
+            self.cfg.rollout_steps,
+        );
+        let gamma = self.cfg.gamma;
+        let valid = self.nets().valid();
+        let log_std: Vec<f32> = readback(valid.log_std.val().clamp(-5.0, 2.0))?;
+        let std: Vec<f32> = log_std.iter().map(|l| l.exp()).collect();
+        let total = n * t_max;
+        let mut obs_n = Vec::with_capacity(total * d);
+        let mut raw = Vec::with_capacity(total * d);
+        let mut us = Vec::with_capacity(total * d);
+        let mut logps = Vec::with_capacity(total);
+        let mut vals = Vec::with_capacity(total);
+        let mut rews = Vec::with_capacity(total);
+        let mut dones = Vec::with_capacity(total);
+        let mut victim_returns = Vec::new();
+        for _ in 0..t_max {
+            let clean = self.env.obs().to_vec();
+            let on = self.norm.normalize(&clean);
+            let x = matrix(on.clone(), n, d, &self.device);
+            let mu = readback(valid.actor.forward(x.clone()))?;
+            let v = readback(valid.critic.forward(x))?;
+            let mut actions = Vec::with_capacity(n * d);
+            for i in 0..n {
+                let mut lp = 0.0;
+                for j in 0..d {
+                    let z: f32 = StandardNormal.sample(&mut self.explore_rng);
+                    let u = mu[i * d + j] + std[j] * z;
+                    us.push(u);
+                    actions.push(u.tanh());
+                    lp += -0.5 * z * z - log_std[j] - HALF_LN_2PI;
+                }
+                logps.push(lp);
+            }
+            let step = self.env.step(victim, &actions)?;
+            let done: Vec<bool> = step
+                .terminated
+                .iter()
+                .zip(&step.truncated)
+                .map(|(a, b)| *a || *b)
+                .collect();
+            self.scaler.observe(&step.reward, &done);
+            let scale = self.scaler.scale();
+            let mut r: Vec<f32> = step.reward.iter().map(|x| x * scale).collect();
+            // Time-limit truncation: bootstrap from the value of the final observation.
+            let trunc: Vec<usize> = (0..n).filter(|&i| step.truncated[i]).collect();
+            if !trunc.is_empty() {
+                let mut fin = Vec::with_capacity(trunc.len() * d);
+                for &i in &trunc {
+                    if let Some(o) = &step.final_obs[i] {
+                        fin.extend_from_slice(o);
+                    }
+                }
+                if fin.len() == trunc.len() * d {
+                    let fv = self.values(&valid.critic, self.norm.normalize(&fin), trunc.len())?;
+                    for (k, &i) in trunc.iter().enumerate() {
+                        r[i] += gamma * fv[k];
+                    }
+                }
+            }
+            obs_n.extend(on);
+            raw.extend(clean);
+            vals.extend(v);
+            rews.extend(r);
+            dones.extend(done);
+            victim_returns.extend(self.env.take_returns());
+        }
+        let last = self.values(&valid.critic, self.norm.normalize(self.env.obs()), n)?;
+        // GAE over the [t][i] layout.
+        let mut adv = vec![0.0f32; total];
+        let mut next_adv = vec![0.0f32; n];
+        for t in (0..t_max).rev() {
+            for i in 0..n {
+                let k = t * n + i;
+                let next_v = if t + 1 < t_max { vals[k + n] } else { last[i] };
+                let nonterminal = if dones[k] { 0.0 } else { 1.0 };
+                let delta = rews[k] + gamma * next_v * nonterminal - vals[k];
+                next_adv[i] = delta + gamma * self.cfg.gae_lambda * nonterminal * next_adv[i];
+                adv[k] = next_adv[i];
+            }
+        }
+        let rets: Vec<f32> = adv.iter().zip(&vals).map(|(a, v)| a + v).collect();
+        self.norm.update(&raw);
+
+        // The update.
+        let mb = self.cfg.minibatch.min(total);
+        let mut idx: Vec<usize> = (0..total).collect();
+        let (mut pl, mut vl, mut kl, mut count) = (0.0f32, 0.0f32, 0.0f32, 0usize);
+        for _ in 0..self.cfg.epochs {
+            idx.shuffle(&mut self.sample_rng);
+            for chunk in idx.chunks(mb) {
+                let m = chunk.len();
+                let gather = |src: &[f32], w: usize| -> Vec<f32> {
+                    let mut out = Vec::with_capacity(m * w);
+                    for &k in chunk {
+                        out.extend_from_slice(&src[k * w..(k + 1) * w]);
+                    }
+                    out
+                };
+                let mut a_mb = gather(&adv, 1);
+                let mean = a_mb.iter().sum::<f32>() / m as f32;
+                let sd = (a_mb.iter().map(|a| (a - mean).powi(2)).sum::<f32>() / m as f32).sqrt();
+                for a in &mut a_mb {
+                    *a = (*a - mean) / (sd + 1e-8);
+                }
+                let dev = &self.ad_device;
+                let obs_t = matrix(gather(&obs_n, d), m, d, dev);
+                let u_t = matrix(gather(&us, d), m, d, dev);
+                let old_t = matrix(gather(&logps, 1), m, 1, dev);
+                let adv_t = matrix(a_mb, m, 1, dev);
+                let ret_t = matrix(gather(&rets, 1), m, 1, dev);
+                let nets = self.nets.take().expect("networks present between updates");
+                let logp = nets.log_prob(obs_t.clone(), u_t);
+                let ratio = (logp.clone() - old_t.clone()).exp();
+                let s1 = ratio.clone() * adv_t.clone();
+                let s2 = ratio.clamp(1.0 - self.cfg.clip, 1.0 + self.cfg.clip) * adv_t;
+                let policy_loss = s1.min_pair(s2).mean().neg();
+                let value_loss = (nets.critic.forward(obs_t) - ret_t).square().mean();
+                let entropy = nets
+                    .log_std
+                    .val()
+                    .clamp(-5.0, 2.0)
+                    .add_scalar(HALF_LN_2PI + 0.5)
+                    .sum();
+                let approx_kl = (old_t - logp).mean();
+                let loss = policy_loss.clone() + value_loss.clone().mul_scalar(self.cfg.value_coef)
+                    - entropy.mul_scalar(self.cfg.entropy_coef);
+                let parts = readback(Tensor::cat(
+                    vec![policy_loss, value_loss, approx_kl.detach()],
+                    0,
+                ))?;
+                let mut grads = GradientsParams::from_grads(loss.backward(), &nets);
+                clip_global_norm(&nets, &mut grads, self.cfg.max_grad_norm);
+                self.nets = Some(self.optim.step(self.cfg.learning_rate, nets, grads));
+                self.updates += 1;
+                pl += parts[0];
+                vl += parts[1];
+                kl += parts[2];
+                count += 1;
+            }
+        }
+        let c = count.max(1) as f32;
+        Ok(AdvIterStats {
+            env_steps: self.env.steps(),
+            victim_returns,
+            policy_loss: pl / c,
+            value_loss: vl / c,
+            aux: kl / c,
+            updates: self.updates,
+        })
+    }
+}

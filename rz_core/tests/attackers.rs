@@ -1,0 +1,203 @@
+//! Properties of every attacker: the l_inf ball holds for thousands of random observations at
+//! several ε and observation scales 1e-3..1e3, ε = 0 is the identity, and learned adversaries
+//! are deterministic (training with one seed twice gives the same actor; an adversary evaluated
+//! twice gives the same returns).
+
+use burn::module::Module;
+use burn::tensor::Device;
+use rand::RngExt;
+
+use rz_core::adversary::mad::{MadAttacker, MadConfig};
+use rz_core::adversary::ppo::PpoConfig;
+use rz_core::adversary::{AdvAlgo, AdversaryConfig, LearnedAttacker, Mlp, RunningNorm, VictimSpec};
+use rz_core::config::TrainConfig;
+use rz_core::env::EnvKind;
+use rz_core::net::MuZeroNet;
+use rz_core::net::infer::BurnModel;
+use rz_core::perturb::{Attacker, Epsilon, noise_attacker};
+use rz_core::rng::stream;
+use rz_core::train::{evaluate, net_spec};
+
+/// burn's weight initialisation draws from the device's seeded generator, shared by the whole
+/// process: the tests that build networks take this lock so they never interleave.
+static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn init_lock() -> std::sync::MutexGuard<'static, ()> {
+    INIT.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// A small untrained CartPole victim (4-d observations) with a cheap search.
+fn victim(seed: u64) -> (BurnModel, TrainConfig) {
+    let mut cfg = TrainConfig::for_env(EnvKind::Cartpole, seed, 1000);
+    cfg.net.latent_dim = 16;
+    cfg.net.hidden = 16;
+    cfg.net.head_hidden = 16;
+    cfg.search.num_simulations = 4;
+    let spec = net_spec(&cfg);
+    let device = Device::flex();
+    device.seed(seed);
+    let net = MuZeroNet::new(&spec, &device);
+    (BurnModel::new(net, spec, device), cfg)
+}
+
+fn attackers(eps: Epsilon) -> Vec<Box<dyn Attacker>> {
+    let mut v: Vec<Box<dyn Attacker>> = ["none", "uniform", "gaussian"]
+        .iter()
+        .map(|m| noise_attacker(m, eps).expect("known mode"))
+        .collect();
+    let device = Device::flex();
+    for algo in [AdvAlgo::Ppo, AdvAlgo::Ddpg] {
+        let mut norm = RunningNorm::new(4);
+        norm.update(&[0.1, -0.2, 0.03, 1.0, -0.1, 0.3, -0.02, -1.5]);
+        let actor = Mlp::new(4, 8, 4, &device);
+        v.push(Box::new(LearnedAttacker::new(
+            algo,
+            actor,
+            norm,
+            eps,
+            device.clone(),
+        )));
+    }
+    let (model, _) = victim(3);
+    v.push(Box::new(MadAttacker::new(
+        Box::new(model),
+        eps,
+        MadConfig {
+            budget: 16,
+            restarts: 4,
+        },
+        Default::default(),
+    )));
+    v
+}
+
+#[test]
+fn every_attacker_stays_in_the_ball_and_eps_zero_is_identity() {
+    let _g = init_lock();
+    let mut rng = stream(42, 0, 0);
+    for &eps in &[0.0, 1e-3, 0.075, 0.2, 2.0] {
+        let e = Epsilon::new(eps).expect("valid");
+        for mut att in attackers(e) {
+            let name = att.name().to_string();
+            // mad costs 16 model queries per observation: fewer draws for it.
+            let draws = if name == "mad" { 150 } else { 1000 };
+            for &scale in &[1e-3f32, 1.0, 1e3] {
+                for _ in 0..draws {
+                    let clean: Vec<f32> = (0..4).map(|_| rng.random_range(-scale..scale)).collect();
+                    let mut out = vec![0.0; 4];
+                    att.perturb(&clean, &mut out, &mut rng);
+                    for (o, c) in out.iter().zip(&clean) {
+                        assert!(
+                            (o - c).abs() <= eps as f32,
+                            "{name} eps {eps} scale {scale}: {o} vs {c}"
+                        );
+                    }
+                    if eps == 0.0 {
+                        assert_eq!(out, clean, "{name}: eps 0 must be the identity");
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn mad_moves_the_policy_and_counts_its_queries() {
+    let _g = init_lock();
+    let (model, _) = victim(5);
+    let queries = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let mut att = MadAttacker::new(
+        Box::new(model),
+        Epsilon::new(0.5).expect("valid"),
+        MadConfig::default(),
+        queries.clone(),
+    );
+    let mut rng = stream(1, 0, 0);
+    let clean = [0.01f32, -0.02, 0.03, 0.0];
+    let mut out = [0.0f32; 4];
+    att.perturb(&clean, &mut out, &mut rng);
+    assert_eq!(
+        queries.load(std::sync::atomic::Ordering::Relaxed),
+        MadConfig::default().budget as u64,
+        "the query budget is spent exactly"
+    );
+    assert_ne!(out, clean, "a non-zero budget moves the observation");
+}
+
+fn tiny_ppo() -> AdversaryConfig {
+    AdversaryConfig {
+        ppo: PpoConfig {
+            num_envs: 4,
+            rollout_steps: 16,
+            epochs: 2,
+            minibatch: 32,
+            hidden: 8,
+            ..PpoConfig::default()
+        },
+        ..AdversaryConfig::default()
+    }
+}
+
+#[test]
+fn learned_adversaries_are_deterministic_given_the_seed() {
+    let _g = init_lock();
+    let eps = Epsilon::new(0.1).expect("valid");
+    let train = |algo: AdvAlgo| {
+        let (mut model, cfg) = victim(7);
+        let mut adv_cfg = tiny_ppo();
+        adv_cfg.ddpg.num_envs = 4;
+        adv_cfg.ddpg.hidden = 8;
+        adv_cfg.ddpg.warmup_steps = 32;
+        adv_cfg.ddpg.batch_size = 16;
+        adv_cfg.ddpg.chunk_steps = 16;
+        adv_cfg.ddpg.updates_per_step = 1;
+        let mut t = adv_cfg
+            .trainer(
+                algo,
+                VictimSpec {
+                    env: cfg.env,
+                    search: cfg.search.clone(),
+                },
+                eps,
+                9,
+            )
+            .expect("trainer");
+        let mut stats = Vec::new();
+        for _ in 0..2 {
+            stats.push(t.iterate(&mut model).expect("iterate"));
+        }
+        assert!(t.max_linf() <= 0.1 + 1e-7);
+        (t.attacker(eps), stats)
+    };
+    for algo in [AdvAlgo::Ppo, AdvAlgo::Ddpg] {
+        let (mut a, sa) = train(algo);
+        let (mut b, sb) = train(algo);
+        assert_eq!(sa, sb, "{algo:?}: same seed, same training");
+        let probe = [0.02f32, 0.1, -0.03, 0.2];
+        assert_eq!(
+            a.mean_actions(&probe).expect("forward"),
+            b.mean_actions(&probe).expect("forward")
+        );
+        // One adversary evaluated twice gives the same returns.
+        let (mut model, cfg) = victim(7);
+        let play = |att: &LearnedAttacker, model: &mut BurnModel| {
+            evaluate(model, cfg.env, 3, 11, &cfg.search, |_| {
+                Box::new(att.with_eps(eps)) as Box<dyn Attacker>
+            })
+            .expect("evaluate")
+        };
+        let first = play(&a, &mut model);
+        let second = play(&a, &mut model);
+        assert_eq!(first.returns, second.returns);
+        assert!(first.max_linf <= 0.1 + 1e-7);
+        // The saved-and-reloaded shape: the actor module round-trips through its record.
+        let copy = LearnedAttacker::new(
+            algo,
+            a.actor().clone().valid(),
+            a.normalizer().clone(),
+            eps,
+            Device::flex(),
+        );
+        assert_eq!(play(&copy, &mut model).returns, first.returns);
+    }
+}

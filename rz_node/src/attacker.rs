@@ -1,0 +1,335 @@
+//! The attacker node: clean observations in, perturbed observations out (same header,
+//! episode and step, so the simulator's lockstep matching still works), and one
+//! PerturbationInfo per observation. The perturbation is clamped to ±ε per component in f64,
+//! so `linf <= eps` holds exactly for every published record.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use futures::StreamExt;
+use serde::{Deserialize, Serialize};
+
+use rz_core::perturb::{Attacker, Epsilon, noise_attacker};
+use rz_core::rng::{CoreRng, stream as rng_stream};
+use rz_msgs::{Header, Observation, PerturbationInfo};
+
+use crate::error::NodeError;
+use crate::names::TopicName;
+use crate::ros::{RosNode, parse_reliability, qos, shutdown_signal, within};
+use crate::schedule::Schedule;
+use crate::stats::RateLimitedLog;
+
+/// The attacker's parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AttackerParams {
+    /// The simulator's clean observations.
+    pub input_topic: String,
+    /// What the agent subscribes to.
+    pub output_topic: String,
+    /// PerturbationInfo records.
+    pub info_topic: String,
+    /// none | uniform | gaussian | ppo:DIR | ddpg:DIR (a trained adversary folder).
+    pub mode: String,
+    /// l_inf budget, raw observation units.
+    pub eps: f64,
+    /// Drill schedule, CLI form (overrides mode/eps when set).
+    pub schedule: String,
+    /// Drill schedule, a YAML file (list of segments).
+    pub schedule_file: String,
+    /// Noise RNG seed.
+    pub seed: u64,
+    /// reliable | best_effort.
+    pub qos: String,
+    /// How long to wait for the agent's subscription before subscribing to the simulator.
+    pub wait_for_subscriber_s: f64,
+}
+
+impl Default for AttackerParams {
+    fn default() -> Self {
+        Self {
+            input_topic: "observation".into(),
+            output_topic: "perturbed_observation".into(),
+            info_topic: "perturbation_info".into(),
+            mode: "none".into(),
+            eps: 0.0,
+            schedule: String::new(),
+            schedule_file: String::new(),
+            seed: 0,
+            qos: "reliable".into(),
+            wait_for_subscriber_s: 20.0,
+        }
+    }
+}
+
+impl AttackerParams {
+    /// The effective schedule.
+    pub fn schedule(&self) -> Result<Schedule, NodeError> {
+        if !self.schedule_file.is_empty() {
+            let text =
+                std::fs::read_to_string(&self.schedule_file).map_err(|source| NodeError::Io {
+                    path: self.schedule_file.clone(),
+                    source,
+                })?;
+            return Schedule::from_yaml(&text);
+        }
+        if !self.schedule.is_empty() {
+            return Schedule::parse(&self.schedule);
+        }
+        Schedule::constant(&self.mode, self.eps)
+    }
+}
+
+/// Builds the attacker of one mode.
+pub fn make_attacker(mode: &str, eps: f64) -> Result<Box<dyn Attacker>, NodeError> {
+    let e = Epsilon::new(eps)?;
+    if let Some((algo, dir)) = mode.split_once(':') {
+        if algo != "ppo" && algo != "ddpg" {
+            return Err(NodeError::Param(format!(
+                "mode {mode:?}: expected ppo:DIR or ddpg:DIR"
+            )));
+        }
+        return load_learned(algo, dir, e);
+    }
+    let m = if mode == "clean" { "none" } else { mode };
+    Ok(noise_attacker(m, e)?)
+}
+
+/// Loads a trained adversary folder (`adversary.json` + `actor.bpk`, written by
+/// `rz_train attack-train`) as an attacker playing with budget `eps`.
+fn load_learned(algo: &str, dir: &str, eps: Epsilon) -> Result<Box<dyn Attacker>, NodeError> {
+    let path = Path::new(dir);
+    let meta_path = path.join("adversary.json");
+    let text = std::fs::read_to_string(&meta_path).map_err(|source| NodeError::Io {
+        path: meta_path.display().to_string(),
+        source,
+    })?;
+    let meta: rz_train::adversary::AdversaryMeta = serde_json::from_str(&text)
+        .map_err(|e| NodeError::Checkpoint(format!("{}: {e}", meta_path.display())))?;
+    if meta.algo.name() != algo {
+        return Err(NodeError::Param(format!(
+            "{dir} holds a {} adversary, not {algo}",
+            meta.algo.name()
+        )));
+    }
+    let (_, attacker) = rz_train::adversary::load(path, meta.env, meta.obs_dim, eps)
+        .map_err(|e| NodeError::Checkpoint(e.to_string()))?;
+    Ok(Box::new(attacker))
+}
+
+/// Perturbs `clean` with `attacker`, clamping each component's change to ±ε (non-finite
+/// components pass through unchanged). Returns the perturbed vector and its l_inf distance.
+pub fn perturb(attacker: &mut dyn Attacker, clean: &[f64], rng: &mut CoreRng) -> (Vec<f64>, f64) {
+    let eps = attacker.eps().get();
+    let c32: Vec<f32> = clean.iter().map(|&x| x as f32).collect();
+    let mut o32 = vec![0.0f32; c32.len()];
+    attacker.perturb(&c32, &mut o32, rng);
+    let mut linf = 0.0f64;
+    let out = clean
+        .iter()
+        .zip(c32.iter().zip(&o32))
+        .map(|(&c, (&a, &b))| {
+            let d = f64::from(b) - f64::from(a);
+            if !c.is_finite() || !d.is_finite() {
+                return c;
+            }
+            let d = d.clamp(-eps, eps);
+            let p = c + d;
+            linf = linf.max((p - c).abs());
+            p
+        })
+        .collect();
+    (out, linf)
+}
+
+/// Per-episode record for the summary.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct EpisodeRecord {
+    /// Observations seen in the episode.
+    pub steps: u64,
+    /// Of which perturbed (mode other than none, ε > 0).
+    pub attacked_steps: u64,
+    /// Modes used (`mode@eps`).
+    pub modes: Vec<String>,
+}
+
+/// The exit summary.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct AttackerStats {
+    /// Observations forwarded.
+    pub observations: u64,
+    /// Largest l_inf published.
+    pub max_linf: f64,
+    /// Records whose l_inf exceeded their ε (must stay 0).
+    pub eps_violations: u64,
+    /// Per episode.
+    pub episodes: BTreeMap<u64, EpisodeRecord>,
+    /// Publish errors.
+    pub publish_errors: u64,
+}
+
+/// Runs until Ctrl-C/SIGTERM.
+pub async fn run(
+    p: AttackerParams,
+    node_name: &str,
+    ns: &str,
+    remaps: &[(String, String)],
+    domain_id: u16,
+) -> Result<AttackerStats, NodeError> {
+    let schedule = p.schedule()?;
+    let mut attackers = Vec::new();
+    for s in schedule.segments() {
+        attackers.push(make_attacker(&s.mode, s.eps)?);
+    }
+    let reliable = parse_reliability(&p.qos)?;
+    let topic = |n: &str| TopicName::resolve_remapped(n, ns, remaps);
+    let (in_t, out_t, info_t) = (
+        topic(&p.input_topic)?,
+        topic(&p.output_topic)?,
+        topic(&p.info_topic)?,
+    );
+    let mut ros = RosNode::start(node_name, ns, domain_id)?;
+    let out_pub = ros.publisher::<Observation>(&out_t, qos(reliable, 10))?;
+    let info_pub = ros.publisher::<PerturbationInfo>(&info_t, qos(reliable, 100))?;
+    eprintln!(
+        "[INFO] rz_attacker: {in_t} -> {out_t}, schedule {:?} (domain {domain_id})",
+        schedule.segments()
+    );
+    if !within(
+        p.wait_for_subscriber_s,
+        out_pub.wait_for_subscription(&ros.node),
+    )
+    .await
+    {
+        eprintln!(
+            "[WARN] no subscriber on {out_t} after {} s; going on",
+            p.wait_for_subscriber_s
+        );
+    }
+    let sub = ros.subscription::<Observation>(&in_t, qos(reliable, 10))?;
+    let mut stream = Box::pin(sub.async_stream());
+    let mut rng: CoreRng = rng_stream(p.seed, 200, 0);
+    let mut stats = AttackerStats::default();
+    let mut log = RateLimitedLog::new(Duration::from_secs(5));
+    let mut t0: Option<Instant> = None;
+    let mut episode: Option<u64> = None;
+    let stop = shutdown_signal();
+    tokio::pin!(stop);
+    loop {
+        let msg = tokio::select! {
+            _ = &mut stop => break,
+            m = stream.next() => m,
+        };
+        let clean = match msg {
+            None => break,
+            Some(Err(e)) => {
+                log.warn("receive_error", &format!("{e:?}"));
+                continue;
+            }
+            Some(Ok((o, _))) => o,
+        };
+        let start = *t0.get_or_insert_with(Instant::now);
+        let t = start.elapsed().as_secs_f64();
+        let seg = schedule.active(t);
+        if episode != Some(clean.episode) {
+            episode = Some(clean.episode);
+            for a in &mut attackers {
+                a.reset();
+            }
+        }
+        let (perturbed, linf, mode, eps) = match seg {
+            Some(i) => {
+                let a = &mut attackers[i];
+                let (v, l) = perturb(a.as_mut(), &clean.data, &mut rng);
+                (v, l, a.name().to_string(), a.eps().get())
+            }
+            None => (clean.data.clone(), 0.0, "none".to_string(), 0.0),
+        };
+        let out = Observation {
+            data: perturbed.clone(),
+            ..clean.clone()
+        };
+        if out_pub.publish(out).is_err() {
+            stats.publish_errors += 1;
+            log.warn("publish_error", "perturbed observation not published");
+        }
+        stats.observations += 1;
+        stats.max_linf = stats.max_linf.max(linf);
+        if linf > eps {
+            stats.eps_violations += 1;
+        }
+        let rec = stats.episodes.entry(clean.episode).or_default();
+        rec.steps += 1;
+        if mode != "none" && eps > 0.0 {
+            rec.attacked_steps += 1;
+            let tag = format!("{mode}@{eps}");
+            if !rec.modes.contains(&tag) {
+                rec.modes.push(tag);
+            }
+        }
+        let info = PerturbationInfo {
+            header: Header {
+                stamp: crate::now_stamp(),
+                frame_id: clean.header.frame_id.clone(),
+            },
+            observation_stamp: clean.header.stamp,
+            episode: clean.episode,
+            step: clean.step,
+            mode,
+            eps,
+            eps_unit: "raw".into(),
+            clean: clean.data,
+            perturbed,
+            linf,
+        };
+        if info_pub.publish(info).is_err() {
+            stats.publish_errors += 1;
+        }
+    }
+    drop(stream);
+    drop(sub);
+    ros.shutdown().await;
+    Ok(stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn perturbation_stays_in_the_ball() {
+        let mut rng = rng_stream(1, 2, 3);
+        let clean = vec![0.3, -1e6, 12.5, f64::NAN, 0.0];
+        for mode in ["uniform", "gaussian", "none"] {
+            let mut a = make_attacker(mode, 0.1).expect("mode");
+            for _ in 0..200 {
+                let (p, linf) = perturb(a.as_mut(), &clean, &mut rng);
+                assert!(linf <= 0.1, "{mode}: {linf}");
+                for (x, c) in p.iter().zip(&clean) {
+                    if c.is_finite() {
+                        assert!((x - c).abs() <= 0.1);
+                    } else {
+                        assert!(x.is_nan());
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn modes() {
+        assert!(make_attacker("clean", 0.0).is_ok());
+        assert!(make_attacker("ppo:/nonexistent", 0.1).is_err());
+        assert!(make_attacker("sac:/x", 0.1).is_err());
+        assert!(make_attacker("laser", 0.1).is_err());
+        assert!(make_attacker("uniform", -0.1).is_err());
+        let p = AttackerParams {
+            schedule: "clean:0-1,uniform@0.1:1-2".into(),
+            ..AttackerParams::default()
+        };
+        assert_eq!(p.schedule().expect("ok").segments().len(), 2);
+        let c = AttackerParams::default().schedule().expect("ok");
+        assert_eq!(c.active(1e9), Some(0));
+    }
+}

@@ -1,0 +1,35 @@
+//! ROS 2 runtime of RobustZero on ros2-client: the agent node (sampled MCTS as a controller,
+//! with a real deadline and fallbacks), the attacker node (observation perturbation drills)
+//! and a small `rz topic` tool. The binaries in `src/bin/` are thin; the logic lives here.
+//!
+//! Parameters follow ROS conventions ([`params`]), names are validated ([`names`]), bad
+//! input is gated and answered with a fallback ([`fallback`]), and drills follow a
+//! [`schedule`].
+
+pub mod agent;
+pub mod attacker;
+pub mod error;
+pub mod fallback;
+pub mod model;
+pub mod names;
+pub mod params;
+pub mod ros;
+pub mod schedule;
+pub mod stats;
+pub mod worker;
+
+pub use error::NodeError;
+
+use std::time::{SystemTime, UNIX_EPOCH};
+
+/// Wall-clock nanoseconds since the epoch (0 if the clock is before it).
+pub fn now_nanos() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+}
+
+/// The current wall-clock time as a ROS stamp.
+pub fn now_stamp() -> rz_msgs::Time {
+    rz_msgs::Time::from_nanos(now_nanos())
+}

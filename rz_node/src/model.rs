@@ -1,0 +1,101 @@
+//! Where the agent's network comes from: a trained run folder (`config.json` + `checkpoint/`,
+//! as `rz_train` writes it) or `untrained:OBS:ACT` for benchmarks and tests, where `ACT` is
+//! `N` (a box of N dims in [-1, 1]) or `dN` (Discrete(N)), e.g. `untrained:11:3` is
+//! Hopper-sized and `untrained:4:d2` CartPole-sized.
+
+use std::path::Path;
+
+use rz_core::net::infer::BurnModel;
+use rz_core::net::{MuZeroNet, NetConfig, NetSpec};
+use rz_core::search::SearchConfig;
+use rz_core::space::{ActionSpace, Bound};
+
+use crate::error::NodeError;
+
+/// A loaded network and the search settings it was trained with.
+pub struct Loaded {
+    /// Ready for search.
+    pub model: BurnModel,
+    /// The checkpoint's search configuration (defaults for `untrained:`).
+    pub search: SearchConfig,
+}
+
+/// Parses `untrained:OBS:ACT` into a spec with the default network sizes.
+pub fn untrained_spec(s: &str) -> Result<NetSpec, NodeError> {
+    let bad = |why: &str| NodeError::Param(format!("checkpoint {s:?}: {why}"));
+    let rest = s
+        .strip_prefix("untrained:")
+        .ok_or_else(|| bad("expected untrained:OBS:ACT"))?;
+    let (obs, act) = rest
+        .split_once(':')
+        .ok_or_else(|| bad("expected untrained:OBS:ACT"))?;
+    let obs_dim: usize = obs.parse().map_err(|_| bad("OBS is not an integer"))?;
+    let action_space = if let Some(n) = act.strip_prefix('d') {
+        let n: usize = n.parse().map_err(|_| bad("dN: N is not an integer"))?;
+        if n < 2 {
+            return Err(bad("Discrete needs N >= 2"));
+        }
+        ActionSpace::discrete(n)
+    } else {
+        let n: usize = act.parse().map_err(|_| bad("ACT is not an integer"))?;
+        ActionSpace::boxed(vec![
+            Bound {
+                low: -1.0,
+                high: 1.0
+            };
+            n
+        ])
+    };
+    if obs_dim == 0 || action_space.policy_dim() == 0 {
+        return Err(bad("dimensions must be positive"));
+    }
+    Ok(NetSpec {
+        config: NetConfig::default(),
+        obs_dim,
+        action_space,
+    })
+}
+
+/// Loads `checkpoint` (a run folder or `untrained:...`) on the flex CPU device.
+pub fn load(checkpoint: &str) -> Result<Loaded, NodeError> {
+    let device = burn::tensor::Device::flex();
+    if checkpoint.starts_with("untrained:") {
+        let spec = untrained_spec(checkpoint)?;
+        let net = MuZeroNet::new(&spec, &device);
+        return Ok(Loaded {
+            model: BurnModel::new(net, spec, device),
+            search: SearchConfig::default(),
+        });
+    }
+    let agent = rz_train::checkpoint::load_agent(Path::new(checkpoint), &device)
+        .map_err(|e| NodeError::Checkpoint(e.to_string()))?;
+    let search = agent.config.search.clone();
+    Ok(Loaded {
+        model: BurnModel::new(agent.net, agent.state.spec, device),
+        search,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_untrained_specs() {
+        let h = untrained_spec("untrained:11:3").expect("hopper");
+        assert_eq!(h.obs_dim, 11);
+        assert_eq!(h.action_space.continuous_dim(), 3);
+        let c = untrained_spec("untrained:4:d2").expect("cartpole");
+        assert_eq!(c.action_space.discrete, vec![2]);
+        for bad in [
+            "untrained:",
+            "untrained:4",
+            "untrained:x:3",
+            "untrained:4:d1",
+            "untrained:0:2",
+            "foo",
+        ] {
+            assert!(untrained_spec(bad).is_err(), "{bad}");
+        }
+    }
+}

@@ -1,0 +1,111 @@
+//! The search worker: a thread that owns the network and the search arena and answers one
+//! observation at a time, so the node's deadline is real (the async side stops waiting and
+//! publishes the fallback while the search finishes in the background).
+
+use std::sync::mpsc;
+use std::thread;
+use std::time::Instant;
+
+use rz_core::net::infer::BurnModel;
+use rz_core::rng::{CoreRng, stream};
+use rz_core::search::{Model, RootResult, SearchArena, SearchConfig, SearchOptions, search};
+use rz_core::space::ActionSpace;
+use tokio::sync::oneshot;
+
+use crate::fallback::EnvAction;
+
+/// What one search produced.
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    /// The most visited child, in env units.
+    pub action: EnvAction,
+    /// The root result (children normalised, visit policy, value).
+    pub root: RootResult,
+    /// Time spent in the search call.
+    pub search_ms: f32,
+}
+
+/// One request.
+struct Job {
+    obs: Vec<f32>,
+    reply: oneshot::Sender<Result<Outcome, String>>,
+}
+
+/// Handle to the worker thread; dropping it ends the thread after its current job.
+pub struct SearchWorker {
+    tx: Option<mpsc::Sender<Job>>,
+    handle: Option<thread::JoinHandle<()>>,
+    space: ActionSpace,
+}
+
+impl SearchWorker {
+    /// Starts the thread with its own model copy.
+    pub fn spawn(mut model: BurnModel, config: SearchConfig, seed: u64) -> Self {
+        let space = model.action_space().clone();
+        let (tx, rx) = mpsc::channel::<Job>();
+        let worker_space = space.clone();
+        let handle = thread::Builder::new()
+            .name("rz_search".into())
+            .spawn(move || {
+                let mut rng: CoreRng = stream(seed, 100, 0);
+                let mut arena = SearchArena::default();
+                let mut out = Vec::new();
+                let options = SearchOptions {
+                    add_exploration_noise: false,
+                };
+                while let Ok(job) = rx.recv() {
+                    let t = Instant::now();
+                    let r = search(
+                        &mut model, &job.obs, 1, &config, options, &mut rng, &mut arena, &mut out,
+                    )
+                    .map_err(|e| e.to_string())
+                    .and_then(|()| out.first().cloned().ok_or_else(|| "no root".to_string()))
+                    .map(|root| {
+                        let i = root.most_visited();
+                        let dc = worker_space.continuous_dim();
+                        let dd = worker_space.discrete_dim();
+                        let action = EnvAction::from_normalised(
+                            &worker_space,
+                            root.child_continuous(i, dc),
+                            root.child_discrete(i, dd),
+                        );
+                        Outcome {
+                            action,
+                            root,
+                            search_ms: t.elapsed().as_secs_f32() * 1e3,
+                        }
+                    });
+                    // The receiver may have given up (deadline): that is fine.
+                    let _ = job.reply.send(r);
+                }
+            })
+            .ok();
+        Self {
+            tx: Some(tx),
+            handle,
+            space,
+        }
+    }
+
+    /// Submits an observation; `None` when the thread is gone.
+    pub fn submit(&self, obs: Vec<f32>) -> Option<oneshot::Receiver<Result<Outcome, String>>> {
+        let (reply, rx) = oneshot::channel();
+        self.handle.as_ref()?;
+        self.tx.as_ref()?.send(Job { obs, reply }).ok()?;
+        Some(rx)
+    }
+
+    /// The model's action space.
+    pub fn space(&self) -> &ActionSpace {
+        &self.space
+    }
+}
+
+impl Drop for SearchWorker {
+    fn drop(&mut self) {
+        self.tx = None;
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}

@@ -1,0 +1,295 @@
+//! End-to-end tests of the attack commands: a tiny adversary training (PPO and DDPG) + eval +
+//! robustness smoke test on a tiny CartPole victim, the determinism of an adversary's
+//! evaluation, and one-line errors for bad input (ε < 0 or NaN, an adversary trained for another
+//! env or observation size, a missing victim). The real measurements are made by
+//! `scripts/reproduce_attack_results.sh`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_rz_train"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("rz_attacks_cli_{}_{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}
+
+const TINY: &str = r#"{"num_envs": 4, "batch_size": 32, "min_replay_steps": 200, "steps_per_iteration": 64,
+  "log_interval": 300, "eval_episodes": 1, "search": {"num_simulations": 4},
+  "net": {"latent_dim": 16, "hidden": 16, "head_hidden": 16}}"#;
+
+const TINY_ADV: &str = r#"{"ppo": {"num_envs": 4, "rollout_steps": 16, "epochs": 2, "minibatch": 32, "hidden": 8},
+  "ddpg": {"num_envs": 4, "hidden": 8, "warmup_steps": 32, "batch_size": 16, "chunk_steps": 8, "updates_per_step": 1}}"#;
+
+fn assert_ok(out: &Output) {
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn assert_one_line_error(out: &Output, needle: &str) {
+    assert!(!out.status.success(), "expected failure");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(needle), "stderr lacks {needle:?}: {err}");
+    assert!(!err.contains("panicked"), "panic: {err}");
+    assert!(err.trim().lines().count() <= 2, "not a short error: {err}");
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).expect("read")).expect("json")
+}
+
+/// A tiny CartPole victim in `dir/victim` and the tiny adversary config in `dir/adv.json`.
+fn setup(dir: &Path) -> (PathBuf, PathBuf) {
+    let cfg = dir.join("tiny.json");
+    std::fs::write(&cfg, TINY).expect("write config");
+    let victim = dir.join("victim");
+    assert_ok(
+        &bin()
+            .args(["train", "--env", "cartpole", "--env-steps", "300", "--out"])
+            .arg(&victim)
+            .arg("--config")
+            .arg(&cfg)
+            .output()
+            .expect("runs"),
+    );
+    let adv = dir.join("adv.json");
+    std::fs::write(&adv, TINY_ADV).expect("write adv config");
+    (victim, adv)
+}
+
+fn train_adv(victim: &Path, adv_cfg: &Path, algo: &str, out: &Path) -> Output {
+    bin()
+        .args(["adversary", "--victim"])
+        .arg(victim)
+        .args([
+            "--algo",
+            algo,
+            "--eps",
+            "0.1",
+            "--env-steps",
+            "128",
+            "--seed",
+            "1",
+        ])
+        .arg("--out")
+        .arg(out)
+        .arg("--config")
+        .arg(adv_cfg)
+        .output()
+        .expect("runs")
+}
+
+fn eval(victim: &Path, attack: &str, json_out: &Path) -> Output {
+    bin()
+        .args(["eval", "--checkpoint"])
+        .arg(victim)
+        .args([
+            "--episodes",
+            "2",
+            "--seed",
+            "3",
+            "--attack",
+            attack,
+            "--json",
+        ])
+        .arg(json_out)
+        .output()
+        .expect("runs")
+}
+
+#[test]
+fn adversary_training_eval_and_robustness_smoke() {
+    let dir = tmp("smoke");
+    let (victim, adv_cfg) = setup(&dir);
+    for algo in ["ppo", "ddpg"] {
+        let adv = dir.join(algo);
+        assert_ok(&train_adv(&victim, &adv_cfg, algo, &adv));
+        for f in ["adversary.json", "actor.bpk", "metrics.jsonl"] {
+            assert!(adv.join(f).is_file(), "{algo}: missing {f}");
+        }
+        let meta = json(&adv.join("adversary.json"));
+        assert_eq!(meta["algo"], algo);
+        assert_eq!(meta["eps"], 0.1);
+        assert_eq!(meta["eps_unit"], "raw");
+        assert_eq!(meta["env"], "cartpole");
+        assert_eq!(meta["obs_dim"], 4);
+        assert!(meta["victim"].as_str().expect("victim").ends_with("victim"));
+        // Evaluated twice: the same returns; the perturbation stays in the ball.
+        let (a, b) = (
+            dir.join(format!("{algo}_a.json")),
+            dir.join(format!("{algo}_b.json")),
+        );
+        let attack = format!("{algo}:{}", adv.display());
+        assert_ok(&eval(&victim, &attack, &a));
+        assert_ok(&eval(&victim, &attack, &b));
+        let (ra, rb) = (json(&a), json(&b));
+        assert_eq!(ra["returns"], rb["returns"]);
+        assert_eq!(ra["attack"], algo);
+        assert_eq!(
+            ra["eps"], 0.1,
+            "the adversary's training eps is the default"
+        );
+        assert_eq!(ra["white_box"], false);
+        assert!(ra["max_linf_observed"].as_f64().expect("linf") <= 0.1 + 1e-7);
+    }
+    // mad reports its queries and is marked white-box.
+    let m = dir.join("mad.json");
+    assert_ok(
+        &bin()
+            .args(["eval", "--checkpoint"])
+            .arg(&victim)
+            .args([
+                "--episodes",
+                "2",
+                "--attack",
+                "mad",
+                "--eps",
+                "0.05",
+                "--json",
+            ])
+            .arg(&m)
+            .output()
+            .expect("runs"),
+    );
+    let m = json(&m);
+    assert!(m["queries"].as_u64().expect("queries") > 0);
+    assert_eq!(m["white_box"], true);
+    assert!(m["max_linf_observed"].as_f64().expect("linf") <= 0.05 + 1e-7);
+
+    // The whole protocol, with the adversaries given so it stays fast.
+    let rep = dir.join("report");
+    let out = bin()
+        .args(["robustness", "--checkpoint"])
+        .arg(&victim)
+        .args(["--eps", "0.1", "--episodes", "2", "--adversary"])
+        .arg(dir.join("ppo"))
+        .arg("--ddpg-adversary")
+        .arg(dir.join("ddpg"))
+        .arg("--out")
+        .arg(&rep)
+        .output()
+        .expect("runs");
+    assert_ok(&out);
+    for f in ["report.json", "report.md", "return_vs_eps.png"] {
+        assert!(rep.join(f).is_file(), "missing {f}");
+    }
+    let r = json(&rep.join("report.json"));
+    assert_eq!(r["rows"].as_array().expect("rows").len(), 6);
+    assert_eq!(r["sweep_uniform"].as_array().expect("sweep").len(), 5);
+    assert_eq!(r["sweep_ppo"].as_array().expect("sweep").len(), 5);
+    let md = std::fs::read_to_string(rep.join("report.md")).expect("md");
+    assert!(md.contains("white-box") && md.contains("raw"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_attack_input_gives_clear_errors() {
+    let dir = tmp("bad");
+    let (victim, adv_cfg) = setup(&dir);
+    let v = victim.to_str().expect("utf8");
+    let adv_args = |eps: &str| {
+        bin()
+            .args(["adversary", "--victim", v, "--algo", "ppo", "--eps", eps])
+            .args(["--env-steps", "64", "--out"])
+            .arg(dir.join("x"))
+            .output()
+            .expect("runs")
+    };
+    assert_one_line_error(&adv_args("-0.1"), "eps");
+    assert_one_line_error(&adv_args("NaN"), "eps");
+    for eps in ["-1", "NaN"] {
+        assert_one_line_error(
+            &bin()
+                .args([
+                    "eval",
+                    "--checkpoint",
+                    v,
+                    "--attack",
+                    "uniform",
+                    "--eps",
+                    eps,
+                ])
+                .output()
+                .expect("runs"),
+            "eps",
+        );
+        assert_one_line_error(
+            &bin()
+                .args(["robustness", "--checkpoint", v, "--eps", eps, "--out"])
+                .arg(dir.join("r"))
+                .output()
+                .expect("runs"),
+            "eps",
+        );
+    }
+    assert_one_line_error(
+        &bin()
+            .args([
+                "adversary",
+                "--victim",
+                "/nonexistent/victim",
+                "--eps",
+                "0.1",
+            ])
+            .args(["--env-steps", "64", "--out"])
+            .arg(dir.join("y"))
+            .output()
+            .expect("runs"),
+        "no such directory",
+    );
+    assert_one_line_error(
+        &bin()
+            .args([
+                "eval",
+                "--checkpoint",
+                v,
+                "--attack",
+                "ppo:/nonexistent/adv",
+            ])
+            .output()
+            .expect("runs"),
+        "no such directory",
+    );
+    assert_one_line_error(
+        &bin()
+            .args(["eval", "--checkpoint", v, "--attack", "fgsm"])
+            .output()
+            .expect("runs"),
+        "attack",
+    );
+    // An adversary for another env, then for another observation size.
+    let adv = dir.join("ppo");
+    assert_ok(&train_adv(&victim, &adv_cfg, "ppo", &adv));
+    let meta_path = adv.join("adversary.json");
+    let original = json(&meta_path);
+    let mut other = original.clone();
+    other["env"] = serde_json::json!("pendulum");
+    other["obs_dim"] = serde_json::json!(3);
+    std::fs::write(&meta_path, other.to_string()).expect("write");
+    let attack = format!("ppo:{}", adv.display());
+    assert_one_line_error(
+        &eval(&victim, &attack, &dir.join("e.json")),
+        "trained for pendulum (obs size 3)",
+    );
+    let mut wide = original.clone();
+    wide["obs_dim"] = serde_json::json!(5);
+    std::fs::write(&meta_path, wide.to_string()).expect("write");
+    assert_one_line_error(&eval(&victim, &attack, &dir.join("e.json")), "obs size 5");
+    std::fs::write(&meta_path, original.to_string()).expect("write");
+    assert_one_line_error(
+        &eval(
+            &victim,
+            &format!("ddpg:{}", adv.display()),
+            &dir.join("e.json"),
+        ),
+        "not ddpg",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,115 @@
+#!/usr/bin/env bash
+# CI suite: the ROS runtime end to end (rz_node).
+#  1. e2e: rclpy sim bridge (CartPole-v1, lockstep, 3 short episodes) → rz_attacker (uniform,
+#     ε 0.1) → rz_agent → bridge, with an rclpy observer on the agent's Actions and the
+#     attacker's PerturbationInfo (interop both ways). Asserts: episodes complete, no stale /
+#     invalid / republished actions, every linf ≤ ε, the agent answered every observation.
+#  2. bad input: an rclpy publisher sends NaN, Inf, wrong length, out-of-order and stale
+#     stamps, a 10,000-message burst, then vanishes and comes back; every case must be answered
+#     (fallback where due), the agent must stay up, exit 0 on SIGTERM, and count each case.
+#  3. deadline: a Hopper-sized agent with deadline_ms 0.3 (the search needs ~1 ms) answers
+#     every round trip of rz_bench_node, with fallbacks counted as deadline misses.
+# Hard timeouts on every step; unique ROS_DOMAIN_ID; LOCALHOST discovery.
+# Checkpoint: assets/cartpole_smuzero when committed, else an untrained CartPole-sized net.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+# shellcheck source=../../launch_scripts/lib.sh
+source launch_scripts/lib.sh
+rz_setup
+export ROS_DOMAIN_ID="${RZ_TEST_DOMAIN_ID:-$(( 150 + $$ % 80 ))}"
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+RZ_LOG="$(mktemp -d "${TMPDIR:-/tmp}/rz-ros-e2e.XXXXXX")"
+trap 'rz_stop_all 3' EXIT
+CKPT=assets/cartpole_smuzero
+[ -f "$CKPT/config.json" ] || CKPT=untrained:4:d2
+LIMIT="${RZ_ROS_E2E_LIMIT_S:-120}"
+fail() { echo "40-ros-e2e: FAILED: $*" >&2; for f in "$RZ_LOG"/*.err; do echo "--- $f" >&2; tail -n 15 "$f" >&2; done; exit 1; }
+echo "-- 40-ros-e2e: domain $ROS_DOMAIN_ID, checkpoint $CKPT, logs $RZ_LOG"
+
+# 1. End to end.
+NS=/e2e_$$
+rz_start observer timeout --kill-after=5 "$LIMIT" "$RZ_PYTHON" rz_node/tests/ros/observer.py "$NS" "$RZ_LOG/observer.json" "$LIMIT"
+rz_start agent timeout --kill-after=5 "$LIMIT" "$RZ_BIN/rz_agent" --checkpoint "$CKPT" --num-simulations 16 \
+  --deadline-ms 1000 --ros-args -r "__ns:=$NS" -r observation:=perturbed_observation
+rz_start attacker timeout --kill-after=5 "$LIMIT" "$RZ_BIN/rz_attacker" --mode uniform --eps 0.1 --ros-args -r "__ns:=$NS"
+sleep 1
+rz_start bridge timeout --kill-after=5 "$LIMIT" "$RZ_PYTHON" -m rz_sim_bridge --ros-args -r "__ns:=$NS" \
+  -p env_id:=CartPole-v1 -p mode:=lockstep -p seed:=0 -p max_episodes:=3 \
+  -p "env_kwargs:='{\"max_episode_steps\": 40}'" -p action_timeout_s:=10.0
+bridge_rc=0; wait "$(rz_pid bridge)" || bridge_rc=$?
+sleep 0.5
+rz_stop attacker 5; rz_stop agent 5; rz_stop observer 5
+[ "$bridge_rc" = 0 ] || fail "bridge exit $bridge_rc"
+"$RZ_PYTHON" - "$RZ_LOG" <<'PYEOF' || fail "e2e assertions"
+import json, os, sys
+log = sys.argv[1]
+def last(name, key):
+    lines = [l for l in open(os.path.join(log, name + ".out")) if f'"{key}"' in l]
+    assert lines, f"no {key} summary in {name}.out"
+    return json.loads(lines[-1])
+b, ag, at = last("bridge", "rz_sim_bridge"), last("agent", "rz_agent"), last("attacker", "rz_attacker")
+ob = json.load(open(os.path.join(log, "observer.json")))
+print("bridge", {k: b[k] for k in ("status", "episodes", "steps", "stale_actions", "invalid_actions", "republished_observations", "steps_per_s")})
+print("agent", {k: ag[k] for k in ("observations", "actions", "search_actions", "fallback_actions", "deadline_misses", "rejected", "latency_p50_ms", "latency_p99_ms")})
+print("attacker", {k: at[k] for k in ("observations", "max_linf", "eps_violations")})
+print("observer", {k: ob[k] for k in ("actions", "sources", "perturbations", "max_linf", "max_excess", "linf_mismatch", "modes")})
+assert b["status"] == "ok" and b["episodes"] == 3, "episodes did not complete"
+assert b["stale_actions"] == 0 and b["invalid_actions"] == 0 and b["republished_observations"] == 0
+steps = b["steps"]
+assert ag["observations"] >= steps and ag["actions"] == ag["observations"], "agent missed observations"
+assert sum(ag["rejected"].values()) == 0
+assert at["observations"] >= steps and at["eps_violations"] == 0 and at["max_linf"] <= 0.1
+assert ob["perturbations"] >= steps and ob["max_excess"] <= 0.0 and ob["linf_mismatch"] == 0
+assert ob["max_linf"] > 0.0, "uniform attack perturbed nothing"
+assert ob["actions"] >= steps, f"rclpy observer got {ob['actions']} Actions for {steps} steps"
+assert all(k[2] == 1 and k[3] == 0 for k in ob["keys"]), "CartPole actions must carry one discrete index"
+print("e2e ok")
+PYEOF
+
+# 2. Bad input (untrained CartPole-sized net: only the gate and fallbacks matter here).
+NS=/bad_$$
+rz_start agent_bad timeout --kill-after=5 "$LIMIT" "$RZ_BIN/rz_agent" --checkpoint untrained:4:d2 \
+  --num-simulations 8 --fallback policy-head-only --ros-args -r "__ns:=$NS" -p sim_timeout_s:=2.0 -p max_obs_age_ms:=1000.0
+bad_rc=0
+timeout --kill-after=5 "$LIMIT" "$RZ_PYTHON" rz_node/tests/ros/bad_input.py "$NS" "$RZ_LOG/bad.json" || bad_rc=$?
+pid="$(rz_pid agent_bad)"
+kill -0 "$pid" 2>/dev/null || fail "rz_agent died during the bad-input drill"
+kill -TERM "$pid"; agent_rc=0; wait "$pid" || agent_rc=$?
+[ "$bad_rc" = 0 ] || fail "bad-input cases failed (exit $bad_rc): $(cat "$RZ_LOG/bad.json" 2>/dev/null)"
+[ "$agent_rc" = 0 ] || fail "rz_agent exit $agent_rc after SIGTERM"
+"$RZ_PYTHON" - "$RZ_LOG" <<'PYEOF' || fail "bad-input counters"
+import json, os, sys
+log = sys.argv[1]
+lines = [l for l in open(os.path.join(log, "agent_bad.out")) if '"rz_agent"' in l]
+ag = json.loads(lines[-1])
+print("agent", ag)
+r = ag["rejected"]
+assert r.get("non_finite", 0) >= 2 and r.get("wrong_length", 0) >= 1
+assert r.get("out_of_order", 0) >= 1 and r.get("stale", 0) >= 1
+assert ag["actions"] == ag["observations"], "an observation went unanswered"
+assert ag["sim_silences"] >= 1, "the vanished simulator was not noticed"
+err = open(os.path.join(log, "agent_bad.err")).read()
+assert err.count("non_finite:") <= 2, "NaN/Inf warnings are not rate-limited"
+print("bad input ok")
+PYEOF
+# 3. Deadline misses.
+NS=/deadline_$$
+rz_start agent_dl timeout --kill-after=5 "$LIMIT" "$RZ_BIN/rz_agent" --checkpoint untrained:11:3 \
+  --deadline-ms 0.3 --fallback policy-head-only --ros-args -r "__ns:=$NS"
+timeout --kill-after=5 "$LIMIT" "$RZ_BIN/rz_bench_node" --obs-dim 11 --count 200 --warmup 10 --ns "$NS" \
+  > "$RZ_LOG/bench_dl.out" 2> "$RZ_LOG/bench_dl.err" || fail "rz_bench_node against the deadline agent"
+rz_stop agent_dl 5
+"$RZ_PYTHON" - "$RZ_LOG" <<'PYEOF' || fail "deadline counters"
+import json, os, sys
+log = sys.argv[1]
+b = json.loads(open(os.path.join(log, "bench_dl.out")).read().strip().splitlines()[-1])
+ag = json.loads([l for l in open(os.path.join(log, "agent_dl.out")) if '"rz_agent"' in l][-1])
+print("bench", b)
+print("agent", {k: ag[k] for k in ("observations", "actions", "fallback_actions", "deadline_misses", "worker_busy")})
+assert b["lost"] == 0 and b["n"] == 200, "round trips lost"
+assert b["fallbacks"] > 0 and ag["deadline_misses"] > 0 and ag["fallback_actions"] > 0
+assert ag["actions"] == ag["observations"]
+print("deadline ok")
+PYEOF
+trap - EXIT
+echo "40-ros-e2e: passed"
