@@ -167,43 +167,22 @@ impl Trainer {
         } else {
             None
         };
+        let plain = |mu, rng| {
+            LearnerKind::Plain(Box::new(Learner::new(
+                mu,
+                spec.clone(),
+                train_device.clone(),
+                &cfg,
+                rng,
+            )))
+        };
         let (learner, wc, rc) = match cfg.algo {
             Algo::Smuzero => {
                 let none: AttackerFactory = Box::new(|_| Box::new(NoAttack));
-                (
-                    LearnerKind::Plain(Box::new(Learner::new(
-                        mu,
-                        spec.clone(),
-                        train_device,
-                        &cfg,
-                        rng,
-                    ))),
-                    None,
-                    Some(make(none, 0)),
-                )
+                (plain(mu, rng), None, Some(make(none, 0)))
             }
-            Algo::SmuzeroRandom => (
-                LearnerKind::Plain(Box::new(Learner::new(
-                    mu,
-                    spec.clone(),
-                    train_device,
-                    &cfg,
-                    rng,
-                ))),
-                None,
-                Some(make(uniform, 0)),
-            ),
-            Algo::SmuzeroWorst => (
-                LearnerKind::Plain(Box::new(Learner::new(
-                    mu,
-                    spec.clone(),
-                    train_device,
-                    &cfg,
-                    rng,
-                ))),
-                wc_factory.map(|f| make(f, 0)),
-                None,
-            ),
+            Algo::SmuzeroRandom => (plain(mu, rng), None, Some(make(uniform, 0))),
+            Algo::SmuzeroWorst => (plain(mu, rng), wc_factory.map(|f| make(f, 0)), None),
             Algo::Robustzero => {
                 let r = &cfg.robust;
                 let ctr = Consistency::new(
