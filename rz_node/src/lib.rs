@@ -33,3 +33,27 @@ pub fn now_nanos() -> u64 {
 pub fn now_stamp() -> rz_msgs::Time {
     rz_msgs::Time::from_nanos(now_nanos())
 }
+
+/// Runs a node's async main on a multi-threaded tokio runtime with `worker_threads` workers.
+pub fn block_on<F: std::future::Future>(
+    worker_threads: usize,
+    fut: F,
+) -> std::io::Result<F::Output> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(worker_threads)
+        .enable_all()
+        .build()?;
+    Ok(rt.block_on(fut))
+}
+
+/// A node's exit summary as one JSON object tagged `{"<node>": "summary", ...}`.
+pub fn summary_json<T: serde::Serialize>(
+    node: &str,
+    stats: &T,
+) -> serde_json::Result<serde_json::Value> {
+    let mut v = serde_json::to_value(stats)?;
+    if let Some(m) = v.as_object_mut() {
+        m.insert(node.into(), "summary".into());
+    }
+    Ok(v)
+}

@@ -24,10 +24,10 @@ pub struct MetricsLine {
     pub wall_s: f64,
     /// Mean loss parts over the interval's updates (absent before learning starts).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub loss: Option<LossLine>,
+    pub loss: Option<UpdateStats>,
     /// Mean RobustZero statistics over the interval's updates (robustzero runs).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub robust: Option<RobustLine>,
+    pub robust: Option<RobustStats>,
     /// Mean return of collector episodes finished in the interval (with exploration).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub collect_return: Option<f64>,
@@ -39,75 +39,6 @@ pub struct MetricsLine {
     pub eval_std: Option<f64>,
     /// Evaluation episodes.
     pub eval_episodes: usize,
-}
-
-/// Loss parts as logged.
-#[derive(Debug, Serialize)]
-pub struct LossLine {
-    /// Weighted total.
-    pub total: f32,
-    /// Value cross-entropy.
-    pub value: f32,
-    /// Reward cross-entropy.
-    pub reward: f32,
-    /// Policy cross-entropy.
-    pub policy: f32,
-    /// Policy entropy.
-    pub entropy: f32,
-    /// Global gradient norm before clipping.
-    pub grad_norm: f32,
-}
-
-/// RobustZero's logged quantities: w1, w2, both consistency losses, ‖∇θ‖ and ‖θ‖.
-#[derive(Debug, Serialize)]
-pub struct RobustLine {
-    /// L' = L̃ + w1·L̂.
-    pub total: f32,
-    /// L̃ (worst-case loss incl. c3·L̃_ctr).
-    pub loss_wc: f32,
-    /// L̂ (random-case loss incl. c3·L̂_ctr).
-    pub loss_rc: f32,
-    /// L̃_ctr.
-    pub ctr_wc: f32,
-    /// L̂_ctr.
-    pub ctr_rc: f32,
-    /// w1.
-    pub w1: f32,
-    /// w2.
-    pub w2: f32,
-    /// ‖∇θ L'‖₂.
-    pub grad_norm_theta: f32,
-    /// ‖θ‖₂.
-    pub param_norm_theta: f32,
-}
-
-impl From<RobustStats> for RobustLine {
-    fn from(s: RobustStats) -> Self {
-        Self {
-            total: s.total,
-            loss_wc: s.loss_wc,
-            loss_rc: s.loss_rc,
-            ctr_wc: s.ctr_wc,
-            ctr_rc: s.ctr_rc,
-            w1: s.w1,
-            w2: s.w2,
-            grad_norm_theta: s.grad_norm_theta,
-            param_norm_theta: s.param_norm_theta,
-        }
-    }
-}
-
-impl From<UpdateStats> for LossLine {
-    fn from(s: UpdateStats) -> Self {
-        Self {
-            total: s.total,
-            value: s.value,
-            reward: s.reward,
-            policy: s.policy,
-            entropy: s.entropy,
-            grad_norm: s.grad_norm,
-        }
-    }
 }
 
 /// Mean and (population) standard deviation.
@@ -187,8 +118,8 @@ pub fn run(
                 env_steps: report.env_steps,
                 updates: report.updates,
                 wall_s: start.elapsed().as_secs_f64(),
-                loss: UpdateStats::mean(&stats).map(LossLine::from),
-                robust: RobustStats::mean(&robust).map(RobustLine::from),
+                loss: UpdateStats::mean(&stats),
+                robust: RobustStats::mean(&robust),
                 collect_return: (!returns.is_empty()).then(|| mean_std(&returns).0),
                 eval_return,
                 eval_std,

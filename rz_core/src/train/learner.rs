@@ -14,8 +14,8 @@ use crate::net::{MuZeroNet, NetSpec};
 use crate::replay::{BatchShape, ReplayBuffer, TrainBatch};
 use crate::rng::CoreRng;
 
-/// Loss parts and gradient norm of one update.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+/// Loss parts and gradient norm of one update (as logged in `metrics.jsonl`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct UpdateStats {
     /// Weighted total loss.
     pub total: f32,

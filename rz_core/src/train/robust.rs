@@ -19,8 +19,8 @@ use crate::rng::CoreRng;
 use crate::robust::AdaptiveWeights;
 use crate::train::learner::sample_batch;
 
-/// What one RobustZero update measured (logged every interval).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+/// What one RobustZero update measured (logged every interval in `metrics.jsonl`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct RobustStats {
     /// L' = L̃ + w1·L̂ (without the decay term).
     pub total: f32,

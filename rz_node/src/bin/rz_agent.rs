@@ -65,16 +65,9 @@ fn main() -> Result<()> {
         return Ok(());
     }
     let domain = domain_id_from_env()?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .context("tokio runtime")?;
-    let stats = rt.block_on(agent::run(params, &node, &ns, &ros.remaps, domain))?;
-    let mut v = serde_json::to_value(&stats)?;
-    if let Some(m) = v.as_object_mut() {
-        m.insert("rz_agent".into(), "summary".into());
-    }
+    let stats = rz_node::block_on(2, agent::run(params, &node, &ns, &ros.remaps, domain))
+        .context("tokio runtime")??;
+    let v = rz_node::summary_json("rz_agent", &stats)?;
     eprintln!(
         "[INFO] rz_agent: {} observations, {} actions ({} search, {} fallback), {} deadline misses, p50 {:.2} ms p99 {:.2} ms",
         stats.observations,

@@ -72,16 +72,9 @@ fn main() -> Result<()> {
         return Ok(());
     }
     let domain = domain_id_from_env()?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .context("tokio runtime")?;
-    let stats = rt.block_on(attacker::run(params, &node, &ns, &ros.remaps, domain))?;
-    let mut v = serde_json::to_value(&stats)?;
-    if let Some(m) = v.as_object_mut() {
-        m.insert("rz_attacker".into(), "summary".into());
-    }
+    let stats = rz_node::block_on(1, attacker::run(params, &node, &ns, &ros.remaps, domain))
+        .context("tokio runtime")??;
+    let v = rz_node::summary_json("rz_attacker", &stats)?;
     eprintln!(
         "[INFO] rz_attacker: {} observations, max linf {}, {} eps violations",
         stats.observations, stats.max_linf, stats.eps_violations
