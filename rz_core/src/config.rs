@@ -112,6 +112,86 @@ pub struct TrainConfig {
     /// RobustZero settings (used by `robustzero` and the perturbed S-MuZero baselines).
     #[serde(default)]
     pub robust: RobustConfig,
+    /// Offline retraining from recorded episodes instead of collecting (absent: online).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offline: Option<OfflineConfig>,
+}
+
+fn yes() -> bool {
+    true
+}
+fn reanalyse_steps() -> usize {
+    256
+}
+fn offline_updates_per_iteration() -> usize {
+    64
+}
+fn offline_log_interval() -> u64 {
+    500
+}
+
+/// Offline retraining (MuZero Unplugged style): the replay buffers are filled once from
+/// recorded episodes, nothing is collected, and Reanalyse re-searches the recorded
+/// observations with the current networks to refresh root values and policy targets.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OfflineConfig {
+    /// Learner updates to run: the budget of an offline run (replaces `env_steps`).
+    pub updates: u64,
+    /// Recompute root values and policy targets with the current model (default true; false
+    /// trains on the targets recorded with the episodes).
+    #[serde(default = "yes")]
+    pub reanalyse: bool,
+    /// Recorded steps re-searched per iteration, round robin over the data (default 256).
+    #[serde(default = "reanalyse_steps")]
+    pub reanalyse_steps_per_iteration: usize,
+    /// Learner updates per iteration (default 64).
+    #[serde(default = "offline_updates_per_iteration")]
+    pub updates_per_iteration: usize,
+    /// Updates between metric lines, evaluations and checkpoints (default 500).
+    #[serde(default = "offline_log_interval")]
+    pub log_interval_updates: u64,
+    /// The bag files the data came from, in load order (provenance; default empty).
+    #[serde(default)]
+    pub bags: Vec<String>,
+    /// The checkpoint the weights started from (default: none, fresh weights).
+    #[serde(default)]
+    pub init_checkpoint: Option<String>,
+}
+
+impl OfflineConfig {
+    /// An offline budget of `updates` with the documented defaults.
+    pub fn new(updates: u64) -> Self {
+        Self {
+            updates,
+            reanalyse: true,
+            reanalyse_steps_per_iteration: reanalyse_steps(),
+            updates_per_iteration: offline_updates_per_iteration(),
+            log_interval_updates: offline_log_interval(),
+            bags: Vec::new(),
+            init_checkpoint: None,
+        }
+    }
+
+    fn validate(&self) -> Result<(), CoreError> {
+        for (field, v) in [
+            ("offline.updates", self.updates),
+            (
+                "offline.updates_per_iteration",
+                self.updates_per_iteration as u64,
+            ),
+            ("offline.log_interval_updates", self.log_interval_updates),
+        ] {
+            if v == 0 {
+                return Err(CoreError::InvalidConfig {
+                    field,
+                    value: "0".into(),
+                    reason: "must be >= 1",
+                });
+            }
+        }
+        Ok(())
+    }
 }
 
 impl TrainConfig {
@@ -155,6 +235,7 @@ impl TrainConfig {
             net,
             loss: LossConfig::default(),
             robust: RobustConfig::for_env(env),
+            offline: None,
         }
     }
 
@@ -201,6 +282,9 @@ impl TrainConfig {
             });
         }
         self.robust.validate()?;
+        if let Some(o) = &self.offline {
+            o.validate()?;
+        }
         if self.log_interval == 0 {
             return Err(CoreError::InvalidConfig {
                 field: "log_interval",

@@ -180,6 +180,17 @@ impl ReplayBuffer {
         self.total_added
     }
 
+    /// The stored episode `i` (0 = oldest).
+    pub fn episode(&self, i: usize) -> Option<&Episode> {
+        self.episodes.get(i)
+    }
+
+    /// Mutable access to episode `i`, for Reanalyse: targets may change, lengths must not
+    /// (sampling relies on them).
+    pub fn episode_mut(&mut self, i: usize) -> Option<&mut Episode> {
+        self.episodes.get_mut(i)
+    }
+
     /// Adds a finished episode (empty ones are ignored).
     pub fn push(&mut self, ep: Episode) {
         if ep.is_empty() {

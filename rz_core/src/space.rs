@@ -93,6 +93,17 @@ impl ActionSpace {
         b.low + (normalised.clamp(-1.0, 1.0) + 1.0) * 0.5 * (b.high - b.low)
     }
 
+    /// Maps an environment-unit continuous component of dimension `d` to [-1, 1] (clamped),
+    /// the inverse of [`Self::to_env`].
+    pub fn from_env(&self, d: usize, value: f32) -> f32 {
+        let b = self.continuous[d];
+        let width = b.high - b.low;
+        if width <= 0.0 {
+            return 0.0;
+        }
+        ((value - b.low) / width * 2.0 - 1.0).clamp(-1.0, 1.0)
+    }
+
     /// Checks that `a` belongs to this space (lengths, finiteness, ranges).
     pub fn validate(&self, a: &Action) -> Result<(), CoreError> {
         crate::error::check_vector("action.continuous", &a.continuous, self.continuous.len())?;

@@ -41,6 +41,14 @@ pub enum TrainError {
         /// What is wrong.
         reason: String,
     },
+    /// A bag could not be written or read, or its content does not fit the run.
+    #[error("bag {path}: {message}")]
+    Bag {
+        /// The bag file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
     /// Drawing a plot failed.
     #[error("plot {path}: {message}")]
     Plot {

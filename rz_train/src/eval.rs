@@ -14,12 +14,13 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use crate::adversary;
 use crate::checkpoint::{Agent, load_agent};
 use crate::error::{TrainError, io};
+use crate::record::EvalRecorder;
 use crate::train::mean_std;
 use rz_core::adversary::AdvAlgo;
 use rz_core::adversary::mad::{MadAttacker, MadConfig};
 use rz_core::net::infer::BurnModel;
 use rz_core::perturb::{Attacker, EpsUnit, Epsilon, noise_attacker};
-use rz_core::train::{EvalOutcome, evaluate, inference_model};
+use rz_core::train::{EvalOutcome, EvalStep, evaluate_observed, inference_model};
 
 /// A parsed `--attack` value.
 #[derive(Clone, Debug, PartialEq)]
@@ -190,12 +191,14 @@ impl PreparedAttack {
 }
 
 /// Evaluates `agent` under `attack`; returns the report (its `checkpoint` field is `dir`).
+/// With `record`, every episode is also written to that MCAP bag (see [`crate::record`]).
 pub fn run_agent(
     agent: &Agent,
     dir: &Path,
     attack: &PreparedAttack,
     episodes: usize,
     seed: u64,
+    record: Option<&Path>,
 ) -> Result<EvalReport, TrainError> {
     let mut model = inference_model(
         agent.net.clone(),
@@ -204,10 +207,25 @@ pub fn run_agent(
     )?;
     let eps = attack.eps;
     let queries = Arc::new(AtomicU64::new(0));
+    let mut recorder = match record {
+        Some(path) => Some(EvalRecorder::create(
+            path,
+            agent.config.env,
+            agent.state.spec.action_space.clone(),
+            &attack.spec.name(),
+            eps.get(),
+        )?),
+        None => None,
+    };
+    let mut observe = |s: &EvalStep| {
+        if let Some(r) = recorder.as_mut() {
+            r.observe(s);
+        }
+    };
     let outcome: EvalOutcome = match &attack.spec {
         AttackSpec::Noise(mode) => {
             noise_attacker(mode, eps)?;
-            evaluate(
+            evaluate_observed(
                 &mut model,
                 agent.config.env,
                 episodes,
@@ -217,11 +235,12 @@ pub fn run_agent(
                     noise_attacker(mode, eps)
                         .unwrap_or_else(|_| Box::new(rz_core::perturb::NoAttack))
                 },
+                &mut observe,
             )?
         }
         AttackSpec::Mad => {
             let device = agent.config.backend.device()?;
-            evaluate(
+            evaluate_observed(
                 &mut model,
                 agent.config.env,
                 episodes,
@@ -237,6 +256,7 @@ pub fn run_agent(
                         queries.clone(),
                     )) as Box<dyn Attacker>
                 },
+                &mut observe,
             )?
         }
         AttackSpec::Learned(..) => {
@@ -248,16 +268,20 @@ pub fn run_agent(
                 }
                 .into());
             };
-            evaluate(
+            evaluate_observed(
                 &mut model,
                 agent.config.env,
                 episodes,
                 seed,
                 &agent.config.search,
                 |_| Box::new(att.with_eps(eps)) as Box<dyn Attacker>,
+                &mut observe,
             )?
         }
     };
+    if let Some(r) = recorder {
+        r.finish()?;
+    }
     let (mean, std) = mean_std(&outcome.returns);
     Ok(EvalReport {
         env: agent.config.env.name().into(),
@@ -290,6 +314,7 @@ pub fn run(
     seed: u64,
     attack: &str,
     eps: Option<Epsilon>,
+    record: Option<&Path>,
 ) -> Result<EvalReport, TrainError> {
     if episodes == 0 {
         return Err(rz_core::CoreError::InvalidConfig {
@@ -304,7 +329,7 @@ pub fn run(
     let device = rz_core::net::backend::Backend::Flex.device()?;
     let agent = load_agent(dir, &device)?;
     let prepared = PreparedAttack::new(spec, eps, &agent)?;
-    run_agent(&agent, dir, &prepared, episodes, seed)
+    run_agent(&agent, dir, &prepared, episodes, seed, record)
 }
 
 /// Writes the report as pretty JSON.

@@ -3,12 +3,14 @@
 //! benchmark. The `rz_train` binary is a thin clap front end over these modules.
 
 pub mod adversary;
+pub mod bagdata;
 pub mod bench;
 pub mod checkpoint;
 pub mod configfile;
 pub mod error;
 pub mod eval;
 pub mod plot;
+pub mod record;
 pub mod robustness;
 pub mod train;
 

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use rz_core::adversary::{AdvAlgo, AdversaryConfig};
-use rz_core::config::{Algo, TrainConfig};
+use rz_core::config::{Algo, OfflineConfig, TrainConfig};
 use rz_core::env::EnvKind;
 use rz_core::net::backend::Backend;
 use rz_core::perturb::Epsilon;
@@ -59,6 +59,22 @@ enum Command {
         /// Continue the killed run in this folder (its config.json is reused).
         #[arg(long, conflicts_with_all = ["env", "config", "out"])]
         resume: Option<PathBuf>,
+        /// Retrain offline from recorded MCAP bags (files, or folders of *.mcap) instead of
+        /// collecting: the replay is built from the bags and reanalysed with the current model.
+        #[arg(long, num_args = 1.., conflicts_with_all = ["env_steps", "adversary"])]
+        from_bags: Vec<PathBuf>,
+        /// Offline budget in learner updates (required with --from-bags).
+        #[arg(long, requires = "from_bags", allow_negative_numbers = true)]
+        updates: Option<i64>,
+        /// Start from this run's networks (with --from-bags); its config (sizes, search) is reused.
+        #[arg(long, requires = "from_bags")]
+        init: Option<PathBuf>,
+        /// Train on the targets recorded in the bags instead of reanalysing them.
+        #[arg(long, requires = "from_bags")]
+        no_reanalyse: bool,
+        /// The Observation topic the agent acted on, for bags without PerturbationInfo.
+        #[arg(long, requires = "from_bags")]
+        obs_topic: Option<String>,
     },
     /// Evaluate a checkpoint greedily over N episodes.
     Eval {
@@ -79,6 +95,10 @@ enum Command {
         /// Where to write the JSON report.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Record every episode into this MCAP bag (clean and perturbed observations,
+        /// attacker mode and eps, search info, actions, rewards).
+        #[arg(long)]
+        record: Option<PathBuf>,
     },
     /// Train a black-box observation adversary (PPO or DDPG) against a frozen victim.
     Adversary {
@@ -199,14 +219,40 @@ fn dispatch(cli: Cli) -> Result<()> {
             out,
             config,
             resume,
+            from_bags,
+            updates,
+            init,
+            no_reanalyse,
+            obs_topic,
         } => {
             if let Some(dir) = resume {
                 let cfg = configfile::load_full(&dir.join("config.json"))?;
+                if cfg.offline.is_some() {
+                    return train::run_offline(cfg, obs_topic.as_deref(), &dir, true)
+                        .context("resuming offline training");
+                }
                 let wc = match adversary.as_deref() {
                     Some(spec) => Some(worst_case(spec, &cfg)?),
                     None => None,
                 };
                 return train::run(cfg, wc, &dir, true).context("resuming training");
+            }
+            if !from_bags.is_empty() {
+                let offline = OfflineArgs {
+                    env,
+                    algo,
+                    ablation,
+                    eps,
+                    seed,
+                    out,
+                    config,
+                    from_bags,
+                    updates,
+                    init,
+                    no_reanalyse,
+                    obs_topic,
+                };
+                return offline_train(offline);
             }
             let env = EnvKind::parse(
                 env.as_deref()
@@ -253,12 +299,23 @@ fn dispatch(cli: Cli) -> Result<()> {
             attack,
             eps,
             json,
+            record,
         } => {
             if episodes <= 0 {
                 bail!("--episodes must be positive, got {episodes}");
             }
             let eps = eps.map(Epsilon::new).transpose()?;
-            let report = eval::run(&checkpoint, episodes as usize, seed, &attack, eps)?;
+            let report = eval::run(
+                &checkpoint,
+                episodes as usize,
+                seed,
+                &attack,
+                eps,
+                record.as_deref(),
+            )?;
+            if let Some(path) = &record {
+                eprintln!("recorded {} episodes: {}", report.episodes, path.display());
+            }
             println!(
                 "{} {} | attack {} eps {} | {} episodes: {:.2} ± {:.2}",
                 report.env,
@@ -373,6 +430,83 @@ fn dispatch(cli: Cli) -> Result<()> {
 }
 
 /// Reads adversary hyperparameters from a JSON file (defaults when none is given).
+/// The flags of an offline `train --from-bags` run.
+struct OfflineArgs {
+    env: Option<String>,
+    algo: String,
+    ablation: Option<String>,
+    eps: Option<f64>,
+    seed: u64,
+    out: Option<PathBuf>,
+    config: Option<PathBuf>,
+    from_bags: Vec<PathBuf>,
+    updates: Option<i64>,
+    init: Option<PathBuf>,
+    no_reanalyse: bool,
+    obs_topic: Option<String>,
+}
+
+fn offline_train(a: OfflineArgs) -> Result<()> {
+    let out = a.out.context("--out is required")?;
+    let updates = a
+        .updates
+        .context("--updates is required with --from-bags")?;
+    if updates <= 0 {
+        bail!("--updates must be positive, got {updates}");
+    }
+    let algo = Algo::parse(&a.algo)?;
+    let env = a.env.as_deref().map(EnvKind::parse).transpose()?;
+    let mut cfg = match &a.init {
+        Some(dir) => {
+            let cfg = configfile::load_full(&dir.join("config.json"))
+                .with_context(|| format!("--init {}", dir.display()))?;
+            if env.is_some_and(|e| e != cfg.env) {
+                bail!(
+                    "--env {} but --init {} is a {} run",
+                    a.env.unwrap_or_default(),
+                    dir.display(),
+                    cfg.env.name()
+                );
+            }
+            cfg
+        }
+        None => TrainConfig::for_env(
+            env.context("--env is required (cartpole | pendulum) unless --init names a run")?,
+            a.seed,
+            1,
+        ),
+    };
+    if let Some(path) = &a.config {
+        let (env, steps) = (cfg.env, cfg.env_steps);
+        cfg = configfile::load_overlay(&cfg, path)?;
+        cfg.env = env;
+        cfg.env_steps = steps;
+    }
+    cfg.algo = algo;
+    cfg.seed = a.seed;
+    cfg.robust.ablation = match a.ablation {
+        Some(ab) if algo != Algo::Robustzero => {
+            bail!("--ablation {ab} applies to --algo robustzero only")
+        }
+        Some(ab) => Some(Ablation::parse(&ab)?),
+        None if algo == Algo::Robustzero => cfg.robust.ablation,
+        None => None,
+    };
+    if let Some(e) = a.eps {
+        cfg.robust.eps = Epsilon::new(e)?.get();
+    }
+    let files = rz_train::bagdata::expand(&a.from_bags)?;
+    let mut offline = OfflineConfig::new(updates as u64);
+    offline.reanalyse = !a.no_reanalyse;
+    offline.bags = files.iter().map(|f| f.display().to_string()).collect();
+    offline.init_checkpoint = a.init.as_ref().map(|d| d.display().to_string());
+    cfg.offline = Some(offline);
+    cfg.validate()?;
+    train::run_offline(cfg, a.obs_topic.as_deref(), &out, false)?;
+    eprintln!("trained offline: {}", out.display());
+    Ok(())
+}
+
 fn adversary_config(path: Option<&std::path::Path>) -> Result<AdversaryConfig> {
     let Some(path) = path else {
         return Ok(AdversaryConfig::default());

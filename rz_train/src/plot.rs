@@ -112,6 +112,13 @@ pub fn lines(
 pub fn learning_curve(run: &Path) -> Result<(), TrainError> {
     let metrics = run.join("metrics.jsonl");
     let text = std::fs::read_to_string(&metrics).map_err(io(&metrics))?;
+    let cfg = crate::configfile::load_full(&run.join("config.json"))?;
+    // Offline runs progress in updates (their env_steps is the constant data size).
+    let (x_key, x_label) = if cfg.offline.is_some() {
+        ("updates", "learner updates (offline, from bags)")
+    } else {
+        ("env_steps", "environment steps")
+    };
     let mut eval = Vec::new();
     let mut collect = Vec::new();
     for (n, line) in text
@@ -123,7 +130,7 @@ pub fn learning_curve(run: &Path) -> Result<(), TrainError> {
             path: metrics.clone(),
             message: format!("line {}: {e}", n + 1),
         })?;
-        let x = v["env_steps"].as_f64().unwrap_or(f64::NAN);
+        let x = v[x_key].as_f64().unwrap_or(f64::NAN);
         if let Some(y) = v["eval_return"].as_f64() {
             eval.push((x, y));
         }
@@ -131,13 +138,12 @@ pub fn learning_curve(run: &Path) -> Result<(), TrainError> {
             collect.push((x, y));
         }
     }
-    let cfg = crate::configfile::load_full(&run.join("config.json"))?;
     let title = format!("{} {} seed {}", cfg.algo.name(), cfg.env.name(), cfg.seed);
     robust_curves(run, &text, &title)?;
     lines(
         &run.join("learning_curve.png"),
         &title,
-        "environment steps",
+        x_label,
         "episode return",
         &[
             Series {

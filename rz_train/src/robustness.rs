@@ -181,6 +181,7 @@ pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
             &prepared,
             args.episodes,
             args.seed,
+            None,
         )?;
         write(&r, &evals.join(file))?;
         eprintln!(

@@ -1,6 +1,7 @@
 //! `rz_train train`: runs a [`Trainer`] to its budget with a progress bar, a metrics line
 //! (JSON) per log interval, a checkpoint at every interval and at the end, and a learning-curve
 //! plot. `--resume` reloads weights, optimiser and counters from the run folder.
+//! [`run_offline`] does the same for `--from-bags` runs (budget in updates, data from bags).
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde::Serialize;
@@ -8,6 +9,7 @@ use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
+use crate::bagdata;
 use crate::checkpoint::{load_agent, load_consistency, load_optimizer, save, save_config};
 use crate::error::{TrainError, io};
 use rz_core::config::TrainConfig;
@@ -65,7 +67,70 @@ pub fn run(
     out: &Path,
     resume: bool,
 ) -> Result<(), TrainError> {
-    let mut trainer = Trainer::new(cfg, worst_case)?;
+    drive(Trainer::new(cfg, worst_case)?, out, resume)
+}
+
+/// Offline retraining: loads the episodes of the bags named in `cfg.offline.bags` (see
+/// [`bagdata`]), writes `out/offline_data.json`, starts from `cfg.offline.init_checkpoint`'s
+/// networks when set (fresh optimiser), and trains `cfg.offline.updates` updates with
+/// Reanalyse. `cfg.env_steps` becomes the number of recorded steps loaded.
+pub fn run_offline(
+    mut cfg: TrainConfig,
+    obs_topic: Option<&str>,
+    out: &Path,
+    resume: bool,
+) -> Result<(), TrainError> {
+    let off = cfg
+        .offline
+        .clone()
+        .ok_or(rz_core::CoreError::InvalidConfig {
+            field: "offline",
+            value: "none".into(),
+            reason: "not an offline run",
+        })?;
+    let files: Vec<std::path::PathBuf> = off.bags.iter().map(Into::into).collect();
+    let data = bagdata::load(
+        &files,
+        cfg.env,
+        cfg.search.num_sampled_actions as usize,
+        cfg.search.discount,
+        obs_topic,
+    )?;
+    cfg.env_steps = data.report.steps as u64;
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    let report_path = out.join("offline_data.json");
+    let text = serde_json::to_string_pretty(&data.report).map_err(|e| TrainError::Json {
+        path: report_path.clone(),
+        message: e.to_string(),
+    })?;
+    std::fs::write(&report_path, text + "\n").map_err(io(&report_path))?;
+    eprintln!(
+        "offline data: {} episodes, {} steps ({} worst-case, {} random-case), mean return {:.1}",
+        data.report.episodes,
+        data.report.steps,
+        data.report.worst_case_episodes,
+        data.report.random_case_episodes,
+        data.report.mean_return
+    );
+    let mut trainer = Trainer::offline(cfg, data.worst_case, data.random_case)?;
+    if let (false, Some(dir)) = (resume, off.init_checkpoint.as_deref()) {
+        let dir = Path::new(dir);
+        let device = trainer.train_device()?;
+        let agent = load_agent(dir, &device)?;
+        if agent.state.spec != *trainer.spec() {
+            return Err(TrainError::Checkpoint {
+                path: dir.to_path_buf(),
+                reason: "its networks do not match this run's (env or sizes differ)".into(),
+            });
+        }
+        let ctr = load_consistency(dir, &agent, &device)?;
+        trainer.init_weights(agent.net, ctr)?;
+    }
+    drive(trainer, out, resume)
+}
+
+/// Runs `trainer` to its budget (see the module docs).
+fn drive(mut trainer: Trainer, out: &Path, resume: bool) -> Result<(), TrainError> {
     if resume {
         let device = trainer.train_device()?;
         let agent = load_agent(out, &device)?;
@@ -87,14 +152,22 @@ pub fn run(
         .append(true)
         .open(&metrics_path)
         .map_err(io(&metrics_path))?;
-    let bar = ProgressBar::with_draw_target(Some(cfg.env_steps), ProgressDrawTarget::stderr());
+    let bar = ProgressBar::with_draw_target(Some(trainer.budget()), ProgressDrawTarget::stderr());
+    let unit = if trainer.is_offline() {
+        "updates"
+    } else {
+        "env steps"
+    };
     bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} env steps {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        ProgressStyle::with_template(&format!(
+            "{{elapsed_precise}} [{{bar:30}}] {{pos}}/{{len}} {unit} {{msg}}"
+        ))
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    bar.set_position(trainer.env_steps());
+    bar.set_position(trainer.progress());
     let start = Instant::now();
-    let mut next_log = (trainer.env_steps() / cfg.log_interval + 1) * cfg.log_interval;
+    let interval = trainer.log_interval();
+    let mut next_log = (trainer.progress() / interval + 1) * interval;
     let mut stats = Vec::new();
     let mut robust = Vec::new();
     let mut returns = Vec::new();
@@ -103,10 +176,10 @@ pub fn run(
         stats.extend(report.stats);
         robust.extend(report.robust);
         returns.extend(report.returns);
-        bar.set_position(report.env_steps);
+        bar.set_position(trainer.progress());
         let last = trainer.finished();
-        if report.env_steps >= next_log || last {
-            next_log = (report.env_steps / cfg.log_interval + 1) * cfg.log_interval;
+        if trainer.progress() >= next_log || last {
+            next_log = (trainer.progress() / interval + 1) * interval;
             let (eval_return, eval_std) = if cfg.eval_episodes > 0 {
                 let outcome = trainer.evaluate(cfg.eval_episodes, eval_seed(&cfg))?;
                 let (m, s) = mean_std(&outcome.returns);

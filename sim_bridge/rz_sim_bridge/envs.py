@@ -62,6 +62,9 @@ def make_env(env_id: str, action_type: str = "auto", render: bool = False,
         raise BridgeConfigError(f"gym.make({env_id!r}, {kwargs}) failed: "
                                 f"{type(err).__name__}: {err}") from err
     adapter = ActionAdapter(env.action_space)
+    if action_type != "auto" and adapter.continuous_dim and adapter.discrete_dim:
+        raise BridgeConfigError(f"{env_id} has a hybrid action space {env.action_space} (both "
+                                f"parts are used); action_type:={action_type} does not apply, use auto")
     if action_type == "continuous" and adapter.discrete_dim:
         raise BridgeConfigError(f"{env_id} has a discrete action space {env.action_space}; "
                                 "action_type:=continuous is available only where the env has one")
@@ -94,46 +97,73 @@ class Decision:
 class ActionAdapter:
     """Maps Action.continuous / Action.discrete onto one action space.
 
-    Supported spaces: Box (continuous, flattened, any shape), Discrete, MultiDiscrete, MultiBinary.
-    Rules (see README): each vector must have exactly the expected length (the unused one empty);
+    Supported spaces: Box (continuous, flattened, any shape), Discrete, MultiDiscrete,
+    MultiBinary, and Dict / Tuple of these (nested too): hybrid spaces. A hybrid space's
+    `continuous` vector is the concatenation of its Box leaves (each flattened) and `discrete`
+    the concatenation of its discrete leaves, both in the space's own order (Dict: the order of
+    `space.spaces`, which gymnasium sorts by key; Tuple: by position).
+    Rules (see README): each vector must have exactly the expected length (an unused one empty);
     NaN/Inf or a discrete index out of range makes the action invalid (the last valid action is
     held); finite continuous values outside the box are clipped to it and counted.
     """
 
     def __init__(self, space: spaces.Space) -> None:
         self.space = space
-        if isinstance(space, spaces.Box):
-            self.continuous_dim, self.discrete_dim = int(np.prod(space.shape)), 0
-            self.low = np.broadcast_to(space.low, space.shape).astype(np.float64).ravel()
-            self.high = np.broadcast_to(space.high, space.shape).astype(np.float64).ravel()
+        self.leaves: list[tuple[spaces.Space, bool, int]] = []   # (leaf, is_box, size)
+        self._collect(space)
+        boxes = [leaf for leaf, is_box, _ in self.leaves if is_box]
+        discs = [leaf for leaf, is_box, _ in self.leaves if not is_box]
+        self.continuous_dim = sum(n for _, is_box, n in self.leaves if is_box)
+        self.discrete_dim = sum(n for _, is_box, n in self.leaves if not is_box)
+        if self.continuous_dim + self.discrete_dim == 0:
+            raise BridgeConfigError(f"action space {space} has no action dimensions")
+        flat = lambda parts: np.concatenate(parts) if parts else np.zeros(0)  # noqa: E731
+        self.low = flat([np.broadcast_to(b.low, b.shape).astype(np.float64).ravel() for b in boxes])
+        self.high = flat([np.broadcast_to(b.high, b.shape).astype(np.float64).ravel() for b in boxes])
+        self.d_low = flat([_discrete_bounds(d)[0] for d in discs]).astype(np.int64)
+        self.d_high = flat([_discrete_bounds(d)[1] for d in discs]).astype(np.int64)
+
+    def _collect(self, space: spaces.Space) -> None:
+        if isinstance(space, spaces.Dict):
+            for sub in space.spaces.values():
+                self._collect(sub)
+        elif isinstance(space, spaces.Tuple):
+            for sub in space.spaces:
+                self._collect(sub)
+        elif isinstance(space, spaces.Box):
+            self.leaves.append((space, True, int(np.prod(space.shape))))
         elif isinstance(space, spaces.Discrete):
-            self.continuous_dim, self.discrete_dim = 0, 1
-            self.d_low, self.d_high = np.array([int(space.start)]), np.array([int(space.start + space.n - 1)])
-        elif isinstance(space, spaces.MultiDiscrete):
-            self.continuous_dim, self.discrete_dim = 0, int(space.nvec.size)
-            start = np.zeros_like(space.nvec) if getattr(space, "start", None) is None else space.start
-            self.d_low = np.asarray(start).ravel()
-            self.d_high = (np.asarray(start) + space.nvec - 1).ravel()
-        elif isinstance(space, spaces.MultiBinary):
-            self.continuous_dim, self.discrete_dim = 0, int(np.prod(space.shape))
-            self.d_low, self.d_high = np.zeros(self.discrete_dim, int), np.ones(self.discrete_dim, int)
+            self.leaves.append((space, False, 1))
+        elif isinstance(space, (spaces.MultiDiscrete, spaces.MultiBinary)):
+            self.leaves.append((space, False, int(np.prod(space.shape))))
         else:
             raise BridgeConfigError(f"action space {space} is not supported (Box, Discrete, "
-                                    "MultiDiscrete, MultiBinary are)")
+                                    "MultiDiscrete, MultiBinary and Dict/Tuple of them are)")
 
     def default_action(self) -> Any:
         """The action used before any valid one arrived: zero clipped into the box / lowest index."""
-        if self.continuous_dim:
-            return self._to_env_continuous(np.clip(np.zeros(self.continuous_dim), self.low, self.high))
-        return self._to_env_discrete(self.d_low.copy())
+        return self._assemble(np.clip(np.zeros(self.continuous_dim), self.low, self.high),
+                              self.d_low.copy())
 
-    def _to_env_continuous(self, flat: np.ndarray) -> np.ndarray:
-        return flat.reshape(self.space.shape).astype(self.space.dtype)
+    def _assemble(self, cont: np.ndarray, disc: np.ndarray) -> Any:
+        """The env action from flat validated vectors (consumed leaf by leaf, in order)."""
+        pos = [0, 0]
 
-    def _to_env_discrete(self, idx: np.ndarray) -> Any:
-        if isinstance(self.space, spaces.Discrete):
-            return int(idx[0])
-        return idx.reshape(self.space.shape).astype(self.space.dtype)
+        def build(space: spaces.Space) -> Any:
+            if isinstance(space, spaces.Dict):
+                return {key: build(sub) for key, sub in space.spaces.items()}
+            if isinstance(space, spaces.Tuple):
+                return tuple(build(sub) for sub in space.spaces)
+            is_box = isinstance(space, spaces.Box)
+            n = int(np.prod(space.shape)) if space.shape else 1
+            src, k = (cont, 0) if is_box else (disc, 1)
+            part = src[pos[k]:pos[k] + n]
+            pos[k] += n
+            if isinstance(space, spaces.Discrete):
+                return int(part[0])
+            return part.reshape(space.shape).astype(space.dtype)
+
+        return build(self.space)
 
     def decide(self, continuous: Sequence[float], discrete: Sequence[int]) -> Decision:
         """Validate one Action's vectors; never raises."""
@@ -141,17 +171,25 @@ class ActionAdapter:
             return Decision(None, False, False,
                             f"wrong length: continuous {len(continuous)} (expected {self.continuous_dim}),"
                             f" discrete {len(discrete)} (expected {self.discrete_dim})")
-        if self.continuous_dim:
-            values = np.asarray(continuous, dtype=np.float64)
-            if not np.all(np.isfinite(values)):
-                return Decision(None, False, False, "NaN/Inf in continuous")
-            clipped_values = np.clip(values, self.low, self.high)
-            clipped = bool(np.any(clipped_values != values))
-            reason = f"outside the action box [{self.low.tolist()}, {self.high.tolist()}]" if clipped else ""
-            return Decision(self._to_env_continuous(clipped_values), True, clipped, reason)
-        idx = np.asarray(discrete, dtype=np.int64)
+        values = np.asarray(continuous, dtype=np.float64).reshape(self.continuous_dim)
+        if not np.all(np.isfinite(values)):
+            return Decision(None, False, False, "NaN/Inf in continuous")
+        idx = np.asarray(discrete, dtype=np.int64).reshape(self.discrete_dim)
         if np.any(idx < self.d_low) or np.any(idx > self.d_high):
             return Decision(None, False, False,
                             f"discrete {idx.tolist()} outside [{self.d_low.tolist()}, {self.d_high.tolist()}]")
-        return Decision(self._to_env_discrete(idx), True, False)
+        clipped_values = np.clip(values, self.low, self.high)
+        clipped = bool(np.any(clipped_values != values))
+        reason = f"outside the action box [{self.low.tolist()}, {self.high.tolist()}]" if clipped else ""
+        return Decision(self._assemble(clipped_values, idx), True, clipped, reason)
 
+
+def _discrete_bounds(space: spaces.Space) -> tuple[np.ndarray, np.ndarray]:
+    """Lowest and highest index of each flattened dimension of a discrete leaf."""
+    if isinstance(space, spaces.Discrete):
+        return np.array([int(space.start)]), np.array([int(space.start + space.n - 1)])
+    if isinstance(space, spaces.MultiDiscrete):
+        start = np.zeros_like(space.nvec) if getattr(space, "start", None) is None else space.start
+        return np.asarray(start).ravel(), (np.asarray(start) + space.nvec - 1).ravel()
+    n = int(np.prod(space.shape))
+    return np.zeros(n, np.int64), np.ones(n, np.int64)

@@ -92,5 +92,8 @@ def test_discrete_rules():
 
 
 def test_unsupported_action_space_is_a_clear_error():
-    with pytest.raises(BridgeConfigError, match="not supported"):
-        ActionAdapter(spaces.Dict({"a": spaces.Discrete(2)}))
+    # Dict/Tuple are supported (hybrid spaces, test_hybrid_actions.py); leaves must be
+    # Box/Discrete/MultiDiscrete/MultiBinary
+    for space in (spaces.Text(5), spaces.Dict({"a": spaces.Discrete(2), "b": spaces.Text(3)})):
+        with pytest.raises(BridgeConfigError, match="not supported"):
+            ActionAdapter(space)

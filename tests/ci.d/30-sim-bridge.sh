@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # CI suite: the sim bridge. Creates/updates the venv (sim_bridge/setup_venv.sh, fast when
-# nothing changed), then runs the pytest suite of sim_bridge/tests with the venv's Python.
+# nothing changed), then runs the pytest suite of sim_bridge/tests with the venv's Python
+# (including the IEEE volt-var environment tests: test_voltvar_*.py, test_hybrid_actions.py).
 # Bounded in time; exits non-zero on any failure, including "no tests collected" (pytest 5).
 set -euo pipefail
 cd "$(dirname "$0")/../.."

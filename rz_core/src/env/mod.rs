@@ -79,6 +79,14 @@ impl EnvKind {
         }
     }
 
+    /// Simulated seconds per step (gymnasium's `tau` / `dt`), the clock of recorded bags.
+    pub fn step_seconds(self) -> f64 {
+        match self {
+            Self::Cartpole => 0.02,
+            Self::Pendulum => 0.05,
+        }
+    }
+
     /// A fresh environment of this kind.
     pub fn make(self) -> Box<dyn Environment> {
         match self {

@@ -32,6 +32,8 @@ pub mod purpose {
     pub const EVAL_SEARCH: u64 = 8;
     /// Evaluation attacker.
     pub const EVAL_ATTACK: u64 = 9;
+    /// Reanalyse search (offline retraining).
+    pub const REANALYSE: u64 = 10;
 }
 
 /// Picks a child: the most visited one at temperature 0, else ∝ visits^(1/T).
@@ -247,7 +249,47 @@ pub fn evaluate<M: Model + ?Sized>(
     episodes: usize,
     seed: u64,
     config: &SearchConfig,
+    make_attacker: impl FnMut(usize) -> Box<dyn Attacker>,
+) -> Result<EvalOutcome, CoreError> {
+    evaluate_observed(model, env, episodes, seed, config, make_attacker, |_| {})
+}
+
+/// One step of an evaluation, as [`evaluate_observed`]'s observer sees it.
+pub struct EvalStep<'a> {
+    /// Episode index (0-based, in episode order).
+    pub episode: usize,
+    /// Step index inside the episode (0 right after reset).
+    pub step: u32,
+    /// The clean observation.
+    pub clean: &'a [f32],
+    /// The observation the agent searched from (perturbed under attack).
+    pub seen: &'a [f32],
+    /// The search result at this observation.
+    pub root: &'a RootResult,
+    /// The child played (most visited).
+    pub chosen: usize,
+    /// The action played (continuous part normalised to [-1, 1]).
+    pub action: &'a Action,
+    /// Reward of the step.
+    pub reward: f64,
+    /// The step entered a terminal state.
+    pub terminated: bool,
+    /// The step hit the time limit.
+    pub truncated: bool,
+    /// Undiscounted return so far, this reward included.
+    pub episode_return: f64,
+}
+
+/// [`evaluate`] with an observer called after every step (for recording episodes); the
+/// observer sees the steps of the batched episodes interleaved, each with its episode index.
+pub fn evaluate_observed<M: Model + ?Sized>(
+    model: &mut M,
+    env: EnvKind,
+    episodes: usize,
+    seed: u64,
+    config: &SearchConfig,
     mut make_attacker: impl FnMut(usize) -> Box<dyn Attacker>,
+    mut observer: impl FnMut(&EvalStep),
 ) -> Result<EvalOutcome, CoreError> {
     let mut attack_rng = stream(seed, purpose::EVAL_ATTACK, 0);
     let mut search_rng = stream(seed, purpose::EVAL_SEARCH, 0);
@@ -270,6 +312,7 @@ pub fn evaluate<M: Model + ?Sized>(
     let space = model.action_space().clone();
     let mut active: Vec<usize> = (0..episodes).collect();
     let mut returns = vec![0.0; episodes];
+    let mut step_index = vec![0u32; episodes];
     let mut arena = SearchArena::default();
     let mut results = Vec::new();
     let mut batch = Vec::new();
@@ -299,6 +342,20 @@ pub fn evaluate<M: Model + ?Sized>(
             let step = slot.env.step(&action)?;
             steps += 1;
             returns[i] += step.reward;
+            observer(&EvalStep {
+                episode: i,
+                step: step_index[i],
+                clean: &slot.clean,
+                seen: &slot.seen,
+                root: res,
+                chosen: res.most_visited(),
+                action: &action,
+                reward: step.reward,
+                terminated: step.terminated,
+                truncated: step.truncated,
+                episode_return: returns[i],
+            });
+            step_index[i] += 1;
             if step.terminated || step.truncated {
                 continue;
             }

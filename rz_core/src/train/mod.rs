@@ -2,13 +2,16 @@
 //! learner updates them, joined at every iteration so a run is deterministic given its seed.
 //! S-MuZero and its perturbed baselines use one collector and the plain [`Learner`];
 //! RobustZero uses a worst-case and a random-case collector, one buffer each, and the
-//! [`RobustLearner`]. No files or clocks here: the CLI reads the reports and writes checkpoints.
+//! [`RobustLearner`]. Offline runs ([`Trainer::offline`]) fill the buffers once from recorded
+//! episodes and alternate [`reanalyse`] with updates instead of collecting.
+//! No files or clocks here: the CLI reads the reports and writes checkpoints.
 
 pub mod collect;
 pub mod learner;
+pub mod reanalyse;
 pub mod robust;
 
-pub use collect::{Collector, EvalOutcome, evaluate, purpose};
+pub use collect::{Collector, EvalOutcome, EvalStep, evaluate, evaluate_observed, purpose};
 pub use learner::{Learner, UpdateStats};
 pub use robust::{RobustLearner, RobustStats};
 
@@ -21,8 +24,8 @@ use crate::net::consistency::{Consistency, RobustNet};
 use crate::net::infer::BurnModel;
 use crate::net::{MuZeroNet, NetSpec};
 use crate::perturb::{Attacker, Epsilon, NoAttack, UniformNoise};
-use crate::replay::ReplayBuffer;
-use crate::rng::{splitmix64, stream};
+use crate::replay::{Episode, ReplayBuffer};
+use crate::rng::{CoreRng, splitmix64, stream};
 use crate::robust::AdaptiveWeights;
 
 /// Builds the attacker of collector environment `i`.
@@ -109,10 +112,17 @@ impl LearnerKind {
     }
 }
 
-/// One collector and the buffer it fills.
+/// One collector and the buffer it fills (no collector offline).
 struct Stream {
-    collector: Collector,
+    collector: Option<Collector>,
     buffer: ReplayBuffer,
+}
+
+/// Offline state: the reanalyse cursor over (stream, episode) and its random streams.
+struct OfflineState {
+    cursor: (usize, usize),
+    rng: CoreRng,
+    scratch: reanalyse::ReanalyseScratch,
 }
 
 /// A training run in memory.
@@ -126,6 +136,7 @@ pub struct Trainer {
     rc: Option<Stream>,
     actor: BurnModel,
     env_steps: u64,
+    offline: Option<OfflineState>,
 }
 
 impl Trainer {
@@ -143,13 +154,13 @@ impl Trainer {
         let k = cfg.search.num_sampled_actions as usize;
         let eps = Epsilon::new(cfg.robust.eps)?;
         let make = |attacker: AttackerFactory, offset: u64| Stream {
-            collector: Collector::new(
+            collector: Some(Collector::new(
                 cfg.env,
                 cfg.num_envs,
                 cfg.seed.wrapping_add(offset),
                 k,
                 |i| attacker(i),
-            ),
+            )),
             buffer: ReplayBuffer::new(cfg.replay_capacity),
         };
         let uniform: AttackerFactory = Box::new(move |_| Box::new(UniformNoise(eps)));
@@ -167,42 +178,16 @@ impl Trainer {
         } else {
             None
         };
-        let plain = |mu, rng| {
-            LearnerKind::Plain(Box::new(Learner::new(
-                mu,
-                spec.clone(),
-                train_device.clone(),
-                &cfg,
-                rng,
-            )))
-        };
-        let (learner, wc, rc) = match cfg.algo {
-            Algo::Smuzero => {
-                let none: AttackerFactory = Box::new(|_| Box::new(NoAttack));
-                (plain(mu, rng), None, Some(make(none, 0)))
-            }
-            Algo::SmuzeroRandom => (plain(mu, rng), None, Some(make(uniform, 0))),
-            Algo::SmuzeroWorst => (plain(mu, rng), wc_factory.map(|f| make(f, 0)), None),
-            Algo::Robustzero => {
-                let r = &cfg.robust;
-                let ctr = Consistency::new(
-                    spec.config.latent_dim,
-                    r.projector_dim,
-                    r.predictor_hidden,
-                    &train_device,
-                );
-                let net = RobustNet { mu, ctr };
-                (
-                    LearnerKind::Robust(Box::new(RobustLearner::new(
-                        net,
-                        spec.clone(),
-                        train_device,
-                        rng,
-                    ))),
-                    wc_factory.map(|f| make(f, 0)),
-                    r.uses_rc().then(|| make(uniform, 7_777)),
-                )
-            }
+        let learner = build_learner(&cfg, &spec, mu, train_device, rng);
+        let none: AttackerFactory = Box::new(|_| Box::new(NoAttack));
+        let (wc, rc) = match cfg.algo {
+            Algo::Smuzero => (None, Some(make(none, 0))),
+            Algo::SmuzeroRandom => (None, Some(make(uniform, 0))),
+            Algo::SmuzeroWorst => (wc_factory.map(|f| make(f, 0)), None),
+            Algo::Robustzero => (
+                wc_factory.map(|f| make(f, 0)),
+                cfg.robust.uses_rc().then(|| make(uniform, 7_777)),
+            ),
         };
         Ok(Self {
             cfg,
@@ -212,7 +197,125 @@ impl Trainer {
             rc,
             actor,
             env_steps: 0,
+            offline: None,
         })
+    }
+
+    /// An offline run on recorded episodes: `worst_case` fills D_WC, `random_case` D_RC (see
+    /// [`crate::config::OfflineConfig`]). S-MuZero trains on both sets as one buffer,
+    /// `smuzero-worst` on D_WC, `smuzero-random` on D_RC, RobustZero on the buffers its
+    /// ablation uses. `cfg.offline` must be set; the budget is `offline.updates`.
+    pub fn offline(
+        cfg: TrainConfig,
+        worst_case: Vec<Episode>,
+        random_case: Vec<Episode>,
+    ) -> Result<Self, CoreError> {
+        cfg.validate()?;
+        if cfg.offline.is_none() {
+            return Err(CoreError::InvalidConfig {
+                field: "offline",
+                value: "none".into(),
+                reason: "an offline run needs its offline settings (updates budget)",
+            });
+        }
+        let spec = net_spec(&cfg);
+        let device = cfg.backend.device()?;
+        device.seed(splitmix64(cfg.seed ^ purpose::INIT));
+        let train_device = device.clone().autodiff();
+        let mu = MuZeroNet::new(&spec, &train_device);
+        let actor = BurnModel::new(mu.valid(), spec.clone(), device);
+        let rng = stream(cfg.seed, purpose::LEARNER, 0);
+        let learner = build_learner(&cfg, &spec, mu, train_device, rng);
+        let (use_wc, use_rc) = match cfg.algo {
+            Algo::Smuzero => (false, true),
+            Algo::SmuzeroWorst => (true, false),
+            Algo::SmuzeroRandom => (false, true),
+            Algo::Robustzero => (cfg.robust.uses_wc(), cfg.robust.uses_rc()),
+        };
+        let (wc_eps, rc_eps) = if cfg.algo == Algo::Smuzero {
+            (
+                Vec::new(),
+                worst_case.into_iter().chain(random_case).collect(),
+            )
+        } else {
+            (worst_case, random_case)
+        };
+        let fill = |name: &'static str, eps: Vec<Episode>| -> Result<Stream, CoreError> {
+            let steps: usize = eps.iter().map(Episode::len).sum();
+            if steps == 0 {
+                return Err(CoreError::InvalidConfig {
+                    field: "offline data",
+                    value: format!("no {name} episodes"),
+                    reason: "this algorithm trains on that buffer: record episodes for it",
+                });
+            }
+            let mut buffer = ReplayBuffer::new(cfg.replay_capacity.max(steps));
+            for ep in eps {
+                buffer.push(ep);
+            }
+            Ok(Stream {
+                collector: None,
+                buffer,
+            })
+        };
+        let wc = if use_wc {
+            Some(fill("worst-case", wc_eps)?)
+        } else {
+            None
+        };
+        let rc = if use_rc {
+            Some(fill("random-case", rc_eps)?)
+        } else {
+            None
+        };
+        let env_steps = [&wc, &rc]
+            .iter()
+            .filter_map(|s| s.as_ref().map(|s| s.buffer.steps() as u64))
+            .sum();
+        Ok(Self {
+            offline: Some(OfflineState {
+                cursor: (0, 0),
+                rng: stream(cfg.seed, purpose::REANALYSE, 0),
+                scratch: Default::default(),
+            }),
+            cfg,
+            spec,
+            learner,
+            wc,
+            rc,
+            actor,
+            env_steps,
+        })
+    }
+
+    /// Whether this is an offline run.
+    pub fn is_offline(&self) -> bool {
+        self.offline.is_some()
+    }
+
+    /// Progress towards the budget: environment steps online, learner updates offline.
+    pub fn progress(&self) -> u64 {
+        if self.is_offline() {
+            self.updates()
+        } else {
+            self.env_steps
+        }
+    }
+
+    /// The budget [`Self::progress`] runs to.
+    pub fn budget(&self) -> u64 {
+        match &self.cfg.offline {
+            Some(o) => o.updates,
+            None => self.cfg.env_steps,
+        }
+    }
+
+    /// Progress between metric lines.
+    pub fn log_interval(&self) -> u64 {
+        match &self.cfg.offline {
+            Some(o) => o.log_interval_updates,
+            None => self.cfg.log_interval,
+        }
     }
 
     /// The configuration.
@@ -230,7 +333,7 @@ impl Trainer {
         &self.learner
     }
 
-    /// Environment steps so far.
+    /// Environment steps so far (offline: the recorded steps loaded).
     pub fn env_steps(&self) -> u64 {
         self.env_steps
     }
@@ -242,7 +345,7 @@ impl Trainer {
 
     /// Whether the budget is spent.
     pub fn finished(&self) -> bool {
-        self.env_steps >= self.cfg.env_steps
+        self.progress() >= self.budget()
     }
 
     /// The autodiff device the learner trains on.
@@ -278,7 +381,40 @@ impl Trainer {
             }
         }
         self.actor.set_net(self.learner.inference_net());
-        self.env_steps = env_steps;
+        if !self.is_offline() {
+            self.env_steps = env_steps;
+        }
+        Ok(())
+    }
+
+    /// Starts from another run's networks (offline retraining from a checkpoint): θ is
+    /// copied, φ too when given, the optimiser and the counters start fresh.
+    pub fn init_weights(
+        &mut self,
+        mu: MuZeroNet,
+        ctr: Option<Consistency>,
+    ) -> Result<(), CoreError> {
+        let fresh = stream(self.cfg.seed, purpose::LEARNER, 0);
+        let train_device = self.train_device()?;
+        self.learner = match (&self.learner, ctr) {
+            (LearnerKind::Robust(l), ctr) => {
+                let ctr = ctr.unwrap_or_else(|| l.net().ctr.clone());
+                LearnerKind::Robust(Box::new(RobustLearner::new(
+                    RobustNet { mu, ctr },
+                    self.spec.clone(),
+                    train_device,
+                    fresh,
+                )))
+            }
+            (LearnerKind::Plain(_), _) => LearnerKind::Plain(Box::new(Learner::new(
+                mu,
+                self.spec.clone(),
+                train_device,
+                &self.cfg,
+                fresh,
+            ))),
+        };
+        self.actor.set_net(self.learner.inference_net());
         Ok(())
     }
 
@@ -294,6 +430,9 @@ impl Trainer {
     /// current snapshot while the learner catches up with its update budget on the replay as
     /// it was; then the new episodes join replay and the snapshot is refreshed.
     pub fn iterate(&mut self) -> Result<IterationReport, CoreError> {
+        if self.is_offline() {
+            return self.iterate_offline();
+        }
         let cfg = &self.cfg;
         let streams = usize::from(self.wc.is_some()) + usize::from(self.rc.is_some());
         let remaining = cfg.env_steps.saturating_sub(self.env_steps) as usize;
@@ -314,7 +453,7 @@ impl Trainer {
         };
         let actor = &mut self.actor;
         let (wc, rc, learner) = (&mut self.wc, &mut self.rc, &mut self.learner);
-        let (episodes, plain, robust) = std::thread::scope(|s| {
+        let (episodes, updates) = std::thread::scope(|s| {
             let (wc_collector, wc_buffer) = split(wc);
             let (rc_collector, rc_buffer) = split(rc);
             let handle = s.spawn(move || -> Result<_, CoreError> {
@@ -327,41 +466,13 @@ impl Trainer {
                 }
                 Ok(out)
             });
-            let mut plain = Vec::new();
-            let mut robust = Vec::new();
-            let mut err = None;
-            let empty = ReplayBuffer::new(1);
-            for _ in 0..n_updates {
-                let step = match learner {
-                    LearnerKind::Plain(l) => {
-                        let buffer = wc_buffer.or(rc_buffer).unwrap_or(&empty);
-                        l.update(buffer, cfg).map(|s| s.map(|s| plain.push(s)))
-                    }
-                    LearnerKind::Robust(l) => l
-                        .update(
-                            wc_buffer.unwrap_or(&empty),
-                            rc_buffer.unwrap_or(&empty),
-                            cfg,
-                        )
-                        .map(|s| s.map(|s| robust.push(s))),
-                };
-                match step {
-                    Ok(Some(())) => {}
-                    Ok(None) => break,
-                    Err(e) => {
-                        err = Some(e);
-                        break;
-                    }
-                }
-            }
+            let updates = run_updates(learner, wc_buffer, rc_buffer, cfg, n_updates);
             let episodes = handle
                 .join()
                 .unwrap_or_else(|_| Err(CoreError::Backend("collector thread panicked".into())));
-            match err {
-                Some(e) => (Err(e), plain, robust),
-                None => (episodes, plain, robust),
-            }
+            (episodes, updates)
         });
+        let (plain, robust) = updates?;
         let (wc_eps, rc_eps) = episodes?;
         let mut returns = Vec::new();
         for (stream, eps) in [(&mut self.wc, wc_eps), (&mut self.rc, rc_eps)] {
@@ -369,7 +480,9 @@ impl Trainer {
                 for ep in eps {
                     s.buffer.push(ep);
                 }
-                returns.extend(s.collector.take_returns());
+                if let Some(c) = &mut s.collector {
+                    returns.extend(c.take_returns());
+                }
             }
         }
         self.env_steps += taken as u64;
@@ -380,6 +493,70 @@ impl Trainer {
             stats: UpdateStats::mean(&plain),
             robust: RobustStats::mean(&robust),
             returns,
+        })
+    }
+
+    /// One offline iteration: Reanalyse the next `reanalyse_steps_per_iteration` recorded
+    /// steps (whole episodes, round robin over D_WC then D_RC) with the current weights, then
+    /// `updates_per_iteration` updates (fewer at the end of the budget).
+    fn iterate_offline(&mut self) -> Result<IterationReport, CoreError> {
+        let Some(off) = self.cfg.offline.clone() else {
+            return Err(CoreError::InvalidConfig {
+                field: "offline",
+                value: "none".into(),
+                reason: "not an offline run",
+            });
+        };
+        if let (true, Some(state)) = (off.reanalyse, self.offline.as_mut()) {
+            let obs_dim = self.spec.obs_dim;
+            let streams = [&mut self.wc, &mut self.rc];
+            let mut done = 0;
+            let mut guard = 0;
+            while done < off.reanalyse_steps_per_iteration && guard < 2 {
+                let (si, ei) = state.cursor;
+                let Some(stream) = streams[si].as_mut() else {
+                    state.cursor = ((si + 1) % 2, 0);
+                    guard += 1;
+                    continue;
+                };
+                let Some(ep) = stream.buffer.episode_mut(ei) else {
+                    state.cursor = ((si + 1) % 2, 0);
+                    guard += 1;
+                    continue;
+                };
+                guard = 0;
+                reanalyse::reanalyse_episode(
+                    &mut self.actor,
+                    ep,
+                    obs_dim,
+                    &self.cfg.search,
+                    &mut state.rng,
+                    &mut state.scratch,
+                )?;
+                done += ep.len();
+                state.cursor = (si, ei + 1);
+            }
+        }
+        let n = (off.updates_per_iteration as u64).min(off.updates.saturating_sub(self.updates()));
+        let (wc, rc) = (
+            self.wc.as_ref().map(|s| &s.buffer),
+            self.rc.as_ref().map(|s| &s.buffer),
+        );
+        let (plain, robust) = run_updates(&mut self.learner, wc, rc, &self.cfg, n)?;
+        if plain.len() + robust.len() == 0 {
+            return Err(CoreError::InvalidConfig {
+                field: "offline data",
+                value: "empty buffer".into(),
+                reason: "no update could be made from the recorded episodes",
+            });
+        }
+        self.actor.set_net(self.learner.inference_net());
+        Ok(IterationReport {
+            env_steps: self.env_steps,
+            updates: self.learner.updates(),
+            stats: UpdateStats::mean(&plain),
+            robust: RobustStats::mean(&robust),
+            returns: Vec::new(),
         })
     }
 
@@ -398,9 +575,68 @@ impl Trainer {
 
 fn split(s: &mut Option<Stream>) -> (Option<&mut Collector>, Option<&ReplayBuffer>) {
     match s {
-        Some(Stream { collector, buffer }) => (Some(collector), Some(&*buffer)),
+        Some(Stream { collector, buffer }) => (collector.as_mut(), Some(&*buffer)),
         None => (None, None),
     }
+}
+
+/// The learner of `cfg`'s algorithm on fresh networks `mu`.
+fn build_learner(
+    cfg: &TrainConfig,
+    spec: &NetSpec,
+    mu: MuZeroNet,
+    train_device: Device,
+    rng: CoreRng,
+) -> LearnerKind {
+    if cfg.algo != Algo::Robustzero {
+        return LearnerKind::Plain(Box::new(Learner::new(
+            mu,
+            spec.clone(),
+            train_device,
+            cfg,
+            rng,
+        )));
+    }
+    let r = &cfg.robust;
+    let ctr = Consistency::new(
+        spec.config.latent_dim,
+        r.projector_dim,
+        r.predictor_hidden,
+        &train_device,
+    );
+    LearnerKind::Robust(Box::new(RobustLearner::new(
+        RobustNet { mu, ctr },
+        spec.clone(),
+        train_device,
+        rng,
+    )))
+}
+
+/// Up to `n` updates of `learner` on the buffers (stops early when a buffer is empty).
+fn run_updates(
+    learner: &mut LearnerKind,
+    wc: Option<&ReplayBuffer>,
+    rc: Option<&ReplayBuffer>,
+    cfg: &TrainConfig,
+    n: u64,
+) -> Result<(Vec<UpdateStats>, Vec<RobustStats>), CoreError> {
+    let mut plain = Vec::new();
+    let mut robust = Vec::new();
+    let empty = ReplayBuffer::new(1);
+    for _ in 0..n {
+        let more = match learner {
+            LearnerKind::Plain(l) => l
+                .update(wc.or(rc).unwrap_or(&empty), cfg)?
+                .map(|s| plain.push(s)),
+            LearnerKind::Robust(l) => l
+                .update(wc.unwrap_or(&empty), rc.unwrap_or(&empty), cfg)?
+                .map(|s| robust.push(s)),
+        };
+        if more.is_none() {
+            break;
+        }
+    }
+    Ok((plain, robust))
 }
 
 /// Builds the search model of a trained network (used by evaluation and the nodes).

@@ -1,0 +1,403 @@
+//! `rz_train train --from-bags`: recorded MCAP bags (from drills, `rz_train eval --record` or
+//! any recorder of the rz_msgs graph) back into replay episodes.
+//!
+//! Messages are matched by type and by their `(episode, step)` fields, not by topic, so
+//! namespaced or remapped graphs read the same. Per step a usable record needs the
+//! observation the agent acted on (the PerturbationInfo's `perturbed` vector, else the
+//! Observation on `--obs-topic`, by default the only Observation topic or `/rz/observation`),
+//! the Action and the StepFeedback; the clean observation comes from PerturbationInfo (else it
+//! equals the observation), the root value and policy targets from SearchInfo when present
+//! (Reanalyse recomputes them anyway). An episode whose recording stops early keeps its steps
+//! up to the first incomplete one; one never closed by a terminal feedback is counted as
+//! `incomplete` and kept, treated as truncated at its last step.
+//!
+//! Buffers: episodes recorded under a learned or white-box attacker (`ppo`, `ddpg`, `mad`) go
+//! to D_WC; under noise (`uniform`, `gaussian`) or none to D_RC.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+use rz_bags::{BagReader, topics};
+use rz_core::env::EnvKind;
+use rz_core::replay::Episode;
+use rz_core::space::ActionSpace;
+use rz_core::train::reanalyse::bellman_final_value;
+use rz_msgs::{Action, AnyMessage, Observation, PerturbationInfo, SearchInfo, StepFeedback};
+use serde::Serialize;
+
+use crate::error::TrainError;
+
+/// What the loader found, written beside the run as `offline_data.json`.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct DataReport {
+    /// Bag files read, in order.
+    pub files: Vec<String>,
+    /// Episodes turned into replay episodes.
+    pub episodes: usize,
+    /// Their steps.
+    pub steps: usize,
+    /// Episodes per attacker mode (`none` when no PerturbationInfo was recorded).
+    pub modes: BTreeMap<String, usize>,
+    /// Episodes in D_WC and D_RC.
+    pub worst_case_episodes: usize,
+    /// Episodes in D_RC.
+    pub random_case_episodes: usize,
+    /// Episodes whose recording ended before a terminal feedback (kept, as truncated).
+    pub incomplete: usize,
+    /// Episodes without any complete step (skipped).
+    pub empty: usize,
+    /// Steps that lacked a SearchInfo (their targets exist only after Reanalyse).
+    pub steps_without_search_info: usize,
+    /// Mean undiscounted return of the recorded episodes.
+    pub mean_return: f64,
+    /// Bags read by recovery (their summary was missing: a killed recorder).
+    pub recovered_files: Vec<String>,
+}
+
+/// The recorded episodes, split by buffer.
+#[derive(Debug, Default)]
+pub struct BagData {
+    /// Episodes for D_WC.
+    pub worst_case: Vec<Episode>,
+    /// Episodes for D_RC.
+    pub random_case: Vec<Episode>,
+    /// What was read.
+    pub report: DataReport,
+}
+
+/// `paths` expanded: files as given, folders to their `*.mcap` files in sorted order.
+pub fn expand(paths: &[PathBuf]) -> Result<Vec<PathBuf>, TrainError> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            let mut found: Vec<PathBuf> = std::fs::read_dir(p)
+                .map_err(crate::error::io(p))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| f.extension().is_some_and(|x| x == "mcap"))
+                .collect();
+            found.sort();
+            if found.is_empty() {
+                return Err(bad(p, "folder holds no .mcap file".into()));
+            }
+            out.extend(found);
+        } else {
+            out.push(p.clone());
+        }
+    }
+    if out.is_empty() {
+        return Err(TrainError::Bag {
+            path: PathBuf::new(),
+            message: "no bag given".into(),
+        });
+    }
+    Ok(out)
+}
+
+/// Reads every bag in `files` into episodes for `env` with `k` children per step.
+pub fn load(
+    files: &[PathBuf],
+    env: EnvKind,
+    k: usize,
+    discount: f32,
+    obs_topic: Option<&str>,
+) -> Result<BagData, TrainError> {
+    let probe = env.make();
+    let (obs_dim, space) = (probe.observation_dim(), probe.action_space());
+    let mut data = BagData::default();
+    let mut total_return = 0.0;
+    for path in files {
+        let reader = BagReader::open(path).map_err(|e| bad(path, e.to_string()))?;
+        data.report.files.push(path.display().to_string());
+        if reader.recovery().is_some() {
+            data.report.recovered_files.push(path.display().to_string());
+        }
+        let obs_topic = pick_obs_topic(&reader, obs_topic, path)?;
+        let infos = reader.episodes().map_err(|e| bad(path, e.to_string()))?;
+        for info in infos {
+            let raw = reader
+                .episode_messages(&info, &[])
+                .map_err(|e| bad(path, e.to_string()))?;
+            let mut steps: BTreeMap<u32, StepRecord> = BTreeMap::new();
+            for m in raw {
+                let msg = m.decode().map_err(|e| {
+                    bad(
+                        path,
+                        format!("episode {}: message on {}: {e}", info.episode, m.topic),
+                    )
+                })?;
+                let (episode, step) = match &msg {
+                    AnyMessage::Observation(o) => (o.episode, o.step),
+                    AnyMessage::PerturbationInfo(o) => (o.episode, o.step),
+                    AnyMessage::Action(o) => (o.episode, o.step),
+                    AnyMessage::StepFeedback(o) => (o.episode, o.step),
+                    AnyMessage::SearchInfo(o) => (o.episode, o.step),
+                    _ => continue,
+                };
+                if episode != info.episode {
+                    continue;
+                }
+                let rec = steps.entry(step).or_default();
+                match msg {
+                    AnyMessage::Observation(o) if m.topic == obs_topic => rec.obs = Some(o),
+                    AnyMessage::PerturbationInfo(o) => rec.perturbation = Some(o),
+                    AnyMessage::Action(o) => rec.action = Some(o),
+                    AnyMessage::StepFeedback(o) => rec.feedback = Some(o),
+                    AnyMessage::SearchInfo(o) => rec.search = Some(o),
+                    _ => {}
+                }
+            }
+            let where_ = |step: u32| format!("episode {} step {step}", info.episode);
+            let built = build_episode(&steps, env, obs_dim, &space, k)
+                .map_err(|(step, why)| bad(path, format!("{}: {why}", where_(step))))?;
+            let Some((mut ep, mode, missing)) = built else {
+                data.report.empty += 1;
+                continue;
+            };
+            if !info.complete {
+                data.report.incomplete += 1;
+            }
+            if !ep.terminated {
+                ep.final_value = bellman_final_value(&ep, discount);
+            }
+            data.report.steps_without_search_info += missing;
+            data.report.episodes += 1;
+            data.report.steps += ep.len();
+            total_return += ep.episode_return();
+            *data.report.modes.entry(mode.clone()).or_default() += 1;
+            if matches!(mode.as_str(), "ppo" | "ddpg" | "mad") {
+                data.worst_case.push(ep);
+            } else {
+                data.random_case.push(ep);
+            }
+        }
+    }
+    data.report.worst_case_episodes = data.worst_case.len();
+    data.report.random_case_episodes = data.random_case.len();
+    data.report.mean_return = if data.report.episodes > 0 {
+        total_return / data.report.episodes as f64
+    } else {
+        f64::NAN
+    };
+    if data.report.episodes == 0 {
+        return Err(TrainError::Bag {
+            path: files.first().cloned().unwrap_or_default(),
+            message: format!("no usable episode in {} bag(s)", files.len()),
+        });
+    }
+    Ok(data)
+}
+
+#[derive(Default)]
+struct StepRecord {
+    obs: Option<Observation>,
+    perturbation: Option<PerturbationInfo>,
+    action: Option<Action>,
+    feedback: Option<StepFeedback>,
+    search: Option<SearchInfo>,
+}
+
+/// The episode of the consecutive complete steps from 0, its attacker mode and the number of
+/// steps without SearchInfo; `None` when step 0 is incomplete; `Err((step, why))` on content
+/// that does not fit the environment.
+#[allow(clippy::type_complexity)]
+fn build_episode(
+    steps: &BTreeMap<u32, StepRecord>,
+    env: EnvKind,
+    obs_dim: usize,
+    space: &ActionSpace,
+    k: usize,
+) -> Result<Option<(Episode, String, usize)>, (u32, String)> {
+    let (dc, dd) = (space.continuous_dim(), space.discrete_dim());
+    let mut ep = Episode::default();
+    let mut clean = Vec::new();
+    let mut any_clean = false;
+    let mut modes = BTreeSet::new();
+    let mut missing = 0;
+    for step in 0u32.. {
+        let Some(rec) = steps.get(&step) else { break };
+        let (Some(action), Some(fb)) = (&rec.action, &rec.feedback) else {
+            break;
+        };
+        let (seen, clean_here) = match (&rec.perturbation, &rec.obs) {
+            (Some(p), _) => {
+                modes.insert(p.mode.clone());
+                any_clean = true;
+                (&p.perturbed, &p.clean)
+            }
+            (None, Some(o)) => {
+                if !o.header.frame_id.is_empty() && o.header.frame_id != env.gym_id() {
+                    return Err((
+                        step,
+                        format!(
+                            "recorded on {:?}, the run trains {}",
+                            o.header.frame_id,
+                            env.gym_id()
+                        ),
+                    ));
+                }
+                (&o.data, &o.data)
+            }
+            (None, None) => break,
+        };
+        check_vec(step, "observation", seen, obs_dim)?;
+        check_vec(step, "clean observation", clean_here, obs_dim)?;
+        ep.obs.extend(seen.iter().map(|&x| x as f32));
+        clean.extend(clean_here.iter().map(|&x| x as f32));
+        check_vec(step, "action.continuous", &action.continuous, dc)?;
+        if action.discrete.len() != dd {
+            return Err((
+                step,
+                format!(
+                    "action.discrete has {} entries, expected {dd}",
+                    action.discrete.len()
+                ),
+            ));
+        }
+        ep.act_c.extend(
+            action
+                .continuous
+                .iter()
+                .enumerate()
+                .map(|(d, &x)| space.from_env(d, x as f32)),
+        );
+        for (d, &a) in action.discrete.iter().enumerate() {
+            ep.act_d.push(discrete_index(step, d, a, space)?);
+        }
+        if !fb.reward.is_finite() {
+            return Err((step, format!("reward is not finite ({})", fb.reward)));
+        }
+        ep.rewards.push(fb.reward as f32);
+        match &rec.search {
+            Some(s)
+                if s.num_sampled as usize <= k
+                    && s.visit_policy.len() == s.num_sampled as usize =>
+            {
+                let m = s.num_sampled as usize;
+                check_vec(
+                    step,
+                    "search_info.sampled_continuous",
+                    &s.sampled_continuous,
+                    m * dc,
+                )?;
+                if s.sampled_discrete.len() != m * dd {
+                    return Err((
+                        step,
+                        "search_info.sampled_discrete has the wrong length".into(),
+                    ));
+                }
+                ep.root_values.push(s.root_value);
+                for i in 0..m {
+                    for d in 0..dc {
+                        ep.child_c
+                            .push(space.from_env(d, s.sampled_continuous[i * dc + d] as f32));
+                    }
+                }
+                ep.child_c.resize(ep.child_c.len() + (k - m) * dc, 0.0);
+                for (j, &a) in s.sampled_discrete.iter().enumerate() {
+                    ep.child_d
+                        .push(discrete_index(step, j % dd.max(1), a, space)?);
+                }
+                ep.child_d.resize(ep.child_d.len() + (k - m) * dd, 0);
+                ep.child_policy.extend_from_slice(&s.visit_policy);
+                ep.child_policy.resize(ep.child_policy.len() + (k - m), 0.0);
+            }
+            _ => {
+                // No (usable) search record: the played action as the only child until
+                // Reanalyse replaces it.
+                missing += 1;
+                ep.root_values.push(0.0);
+                let start = ep.act_c.len() - dc;
+                let played_c = ep.act_c[start..].to_vec();
+                ep.child_c.extend_from_slice(&played_c);
+                ep.child_c.resize(ep.child_c.len() + (k - 1) * dc, 0.0);
+                let start = ep.act_d.len() - dd;
+                let played_d = ep.act_d[start..].to_vec();
+                ep.child_d.extend_from_slice(&played_d);
+                ep.child_d.resize(ep.child_d.len() + (k - 1) * dd, 0);
+                ep.child_policy.push(1.0);
+                ep.child_policy.resize(ep.child_policy.len() + (k - 1), 0.0);
+            }
+        }
+        if fb.terminated || fb.truncated {
+            ep.terminated = fb.terminated;
+            break;
+        }
+    }
+    if ep.is_empty() {
+        return Ok(None);
+    }
+    if any_clean {
+        ep.clean_obs = Some(clean);
+    }
+    let mode = if modes.is_empty() {
+        "none".to_string()
+    } else {
+        modes.into_iter().collect::<Vec<_>>().join(",")
+    };
+    Ok(Some((ep, mode, missing)))
+}
+
+fn check_vec(step: u32, what: &str, v: &[f64], expected: usize) -> Result<(), (u32, String)> {
+    if v.len() != expected {
+        return Err((
+            step,
+            format!("{what} has {} entries, expected {expected}", v.len()),
+        ));
+    }
+    if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+        return Err((step, format!("{what}[{i}] is not finite ({x})")));
+    }
+    Ok(())
+}
+
+fn discrete_index(step: u32, d: usize, a: i64, space: &ActionSpace) -> Result<u32, (u32, String)> {
+    let n = space.discrete.get(d).copied().unwrap_or(0);
+    match u32::try_from(a) {
+        Ok(i) if (i as usize) < n => Ok(i),
+        _ => Err((
+            step,
+            format!("discrete action {a} outside 0..{n} (dimension {d})"),
+        )),
+    }
+}
+
+/// The topic of the observations the agent acted on, used when no PerturbationInfo says it.
+fn pick_obs_topic(
+    reader: &BagReader,
+    wanted: Option<&str>,
+    path: &Path,
+) -> Result<String, TrainError> {
+    let obs_topics: Vec<String> = reader
+        .topics()
+        .into_iter()
+        .filter(|t| t.type_name.ends_with("/Observation"))
+        .map(|t| t.topic)
+        .collect();
+    if let Some(w) = wanted {
+        return if obs_topics.iter().any(|t| t == w) {
+            Ok(w.to_string())
+        } else {
+            Err(bad(
+                path,
+                format!("no Observation topic {w:?} (found {obs_topics:?})"),
+            ))
+        };
+    }
+    if obs_topics.len() <= 1 {
+        return Ok(obs_topics.into_iter().next().unwrap_or_default());
+    }
+    if obs_topics.iter().any(|t| t == topics::OBSERVATION) {
+        return Ok(topics::OBSERVATION.to_string());
+    }
+    Err(bad(
+        path,
+        format!("several Observation topics {obs_topics:?}: name the agent's with --obs-topic"),
+    ))
+}
+
+fn bad(path: &Path, message: String) -> TrainError {
+    TrainError::Bag {
+        path: path.to_path_buf(),
+        message,
+    }
+}

@@ -1,0 +1,97 @@
+#!/usr/bin/env bash
+# Reproduces results/robust/ (issue 4): RobustZero, its baselines and its ablations, each judged by
+# `rz_train robustness` (natural, worst case = a PPO adversary trained against THAT agent, uniform
+# random case, unseen gaussian and DDPG, eps sweep).
+#
+# The two-stage recipe, per task and seed (every agent gets the same env-step budget STEPS):
+#   1. S-MuZero:       rz_train train --algo smuzero      (reused from runs/core when it finished STEPS)
+#   2. the attacker:   rz_train adversary --victim <S-MuZero run> --algo ppo --eps EPS   (TRAIN_ADV_STEPS)
+#   3. robust agents:  rz_train train --algo robustzero|smuzero-worst|smuzero-random
+#                        [--ablation cl|w1|w2|only-wc|only-rc] --adversary ppo:<step-2 dir> --eps EPS
+#   4. judge:          rz_train robustness --checkpoint <run> --eps EPS  (fresh PPO + DDPG adversaries)
+# then scripts/summarize_robust.py writes results/robust/README.md (+ summary.json, PNG per task).
+#
+# Finished runs and reports are kept (FORCE=1 redoes reports), so the script can be stopped and
+# rerun, and split across processes by ENVS/SEEDS/VARIANTS. Variants run in the order given.
+# Overrides: ENVS="cartpole pendulum" SEEDS="0 1 2" STEPS=50000 EPISODES=50 VARIANTS="..."
+#            TRAIN_ADV_STEPS / JUDGE_ADV_STEPS (PPO/DDPG steps; default 50000 CartPole, 80000 Pendulum)
+#            RUNS=runs/robust CORE_RUNS=runs/core OUT=results/robust SKIP_BUILD=1 NO_SUMMARY=1
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-${RZ_CACHE:-$HOME/.cache/robustzero}/target}"
+[ -n "${SKIP_BUILD:-}" ] || cargo build -p rz_train
+BIN="$CARGO_TARGET_DIR/debug/rz_train"
+ENVS="${ENVS:-cartpole pendulum}"
+SEEDS="${SEEDS:-0 1 2}"
+STEPS="${STEPS:-50000}"
+EPISODES="${EPISODES:-50}"
+RUNS="${RUNS:-runs/robust}"
+CORE_RUNS="${CORE_RUNS:-runs/core}"
+OUT="${OUT:-results/robust}"
+VARIANTS="${VARIANTS:-smuzero robustzero smuzero-worst smuzero-random robustzero/cl robustzero/w1 robustzero/w2 robustzero/only-wc robustzero/only-rc}"
+mkdir -p "$RUNS" "$OUT"
+
+finished() { [ -f "$1/checkpoint/state.json" ] && grep -q "\"env_steps\": $STEPS" "$1/checkpoint/state.json"; }
+eps_of() { case "$1" in cartpole) echo "${CARTPOLE_EPS:-0.2}" ;; *) echo "${PENDULUM_EPS:-0.2}" ;; esac; }
+adv_steps_of() { case "$1" in cartpole) echo 50000 ;; *) echo 80000 ;; esac; }
+
+for env in $ENVS; do
+  eps="$(eps_of "$env")"
+  train_adv_steps="${TRAIN_ADV_STEPS:-$(adv_steps_of "$env")}"
+  judge_adv_steps="${JUDGE_ADV_STEPS:-$(adv_steps_of "$env")}"
+  for seed in $SEEDS; do
+    base="$CORE_RUNS/smuzero_${env}_seed${seed}"
+    if ! finished "$base"; then
+      base="$RUNS/smuzero_${env}_seed${seed}"
+      if ! finished "$base"; then
+        rm -rf "$base"
+        echo "== [1] train smuzero $env seed $seed"
+        "$BIN" train --env "$env" --algo smuzero --env-steps "$STEPS" --seed "$seed" --out "$base"
+      fi
+    fi
+    adv="$RUNS/attacker_${env}_seed${seed}_eps${eps}"
+    if [ ! -f "$adv/adversary.json" ]; then
+      rm -rf "$adv"
+      echo "== [2] train the PPO training attacker against $base ($train_adv_steps steps)"
+      "$BIN" adversary --victim "$base" --algo ppo --eps "$eps" --env-steps "$train_adv_steps" \
+        --seed "$seed" --out "$adv" > /dev/null
+    fi
+    for variant in $VARIANTS; do
+      algo="${variant%%/*}"
+      ablation=""
+      [ "$variant" != "$algo" ] && ablation="${variant#*/}"
+      name="${algo}${ablation:+-$ablation}"
+      if [ "$algo" = smuzero ]; then
+        run="$base"
+      else
+        run="$RUNS/${name}_${env}_seed${seed}"
+        if ! finished "$run"; then
+          rm -rf "$run"
+          echo "== [3] train $name $env seed $seed"
+          args=(--env "$env" --algo "$algo" --env-steps "$STEPS" --seed "$seed" --eps "$eps" --out "$run")
+          [ -n "$ablation" ] && args+=(--ablation "$ablation")
+          [ "$algo" != smuzero-random ] && args+=(--adversary "ppo:$adv")
+          /usr/bin/time -f "%e s wall" "$BIN" train "${args[@]}" > "$RUNS/${name}_${env}_seed${seed}.log" 2>&1
+        fi
+      fi
+      rep="$OUT/${name}_${env}_seed${seed}"
+      if [ -f "$rep/report.json" ] && [ -z "${FORCE:-}" ]; then
+        echo "== keep $rep"
+        continue
+      fi
+      echo "== [4] robustness $name $env seed $seed eps $eps"
+      /usr/bin/time -f "%e s wall" "$BIN" robustness --checkpoint "$run" --eps "$eps" --out "$rep" \
+        --episodes "$EPISODES" --adv-steps "$judge_adv_steps" --seed 12345 --adv-seed "$seed" > /dev/null
+      cp "$run/metrics.jsonl" "$rep/train_metrics.jsonl"
+      cp "$run/config.json" "$rep/train_config.json"
+      for png in learning_curve robust_weights; do
+        if [ -f "$run/$png.png" ]; then cp "$run/$png.png" "$rep/$png.png"; fi
+      done
+    done
+  done
+done
+if [ -z "${NO_SUMMARY:-}" ]; then
+  PY="${RZ_CACHE:-$HOME/.cache/robustzero}/venv/bin/python"
+  [ -x "$PY" ] || bash sim_bridge/setup_venv.sh
+  "$PY" scripts/summarize_robust.py "$OUT"
+fi
