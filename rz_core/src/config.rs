@@ -202,6 +202,9 @@ impl TrainConfig {
         match env {
             EnvKind::Cartpole => {
                 search.num_sampled_actions = 2;
+                // K = 2 covers both actions; MuZero's 0 for unvisited children measured better
+                // here (seed 0, 50k steps: 387.5 vs a ~130 plateau with parent-mean).
+                search.unvisited_value = crate::search::UnvisitedValue::Zero;
                 net.value_support_range = 25;
                 net.reward_support_range = 2;
             }

@@ -119,7 +119,8 @@ pub struct SearchConfig {
     /// How sampled children get their priors (default `uniform`, β̂/β·π with β = π).
     #[serde(default)]
     pub prior: PriorMode,
-    /// Value of unvisited children in pUCT (`zero` when absent; new configs use `parent-mean`).
+    /// Value of unvisited children in pUCT (`zero` when absent; `SearchConfig::default()` and
+    /// Pendulum use `parent-mean`, CartPole `zero`, see [`crate::config::TrainConfig::for_env`]).
     #[serde(default)]
     pub unvisited_value: UnvisitedValue,
 }
