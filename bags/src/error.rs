@@ -55,6 +55,32 @@ pub enum BagError {
     /// The recorder's writer thread has stopped (after an error or a panic).
     #[error("the recorder's writer thread stopped: {0}")]
     RecorderStopped(String),
+    /// A requested topic is not in the bag.
+    #[error("topic `{topic}` is not in the bag (it has: {known})")]
+    UnknownTopic {
+        /// The topic asked for.
+        topic: String,
+        /// The bag's topics, comma separated.
+        known: String,
+    },
+    /// A requested episode is not recorded in the bag.
+    #[error("episode {episode} is not recorded in the bag (it has: {known})")]
+    UnknownEpisode {
+        /// The episode asked for.
+        episode: u64,
+        /// The bag's episodes, comma separated.
+        known: String,
+    },
+    /// A command-line or parameter value is malformed (a replay rate, an episode list...).
+    #[error("bad {what} {value:?}: {reason}")]
+    BadArgument {
+        /// Which argument.
+        what: &'static str,
+        /// The value given.
+        value: String,
+        /// What is wrong with it.
+        reason: String,
+    },
 }
 
 impl BagError {

@@ -4,6 +4,9 @@
 //! - `rz_bags cat FILE [--topic T]... [--episode N]`: messages as JSON lines.
 //! - `rz_bags record-synthetic FILE`: synthetic Hopper episodes through the background Recorder.
 //! - `rz_bags bench [--json OUT] [--episodes N]`: write/read throughput of Hopper episodes.
+//! - `rz_bags replay FILE [--rate R|max] [--topics T,..] [--episodes N,..] [--ros-args ...]`:
+//!   republishes a bag on ROS 2 topics. This crate has no ROS dependency, so it executes
+//!   `rz_bags_replay` (crate rz_node) with the same arguments; see [`replay_exec`].
 
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
@@ -77,6 +80,15 @@ enum Command {
         /// Repetitions; the best is reported.
         #[arg(long, default_value_t = 3)]
         repeats: u32,
+    },
+    /// Republish a bag on ROS 2 topics with the recorded timing. Runs `rz_bags_replay` (crate
+    /// rz_node, the ROS side) with these arguments: see `rz_bags replay --help`.
+    #[command(disable_help_flag = true)]
+    Replay {
+        /// Everything for rz_bags_replay: FILE [--rate R|max] [--topics T,..]
+        /// [--episodes N,..] [--ros-args -r from:=to -p name:=value].
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
     },
 }
 
@@ -270,8 +282,54 @@ fn rz_bags_now_ns() -> u64 {
         .unwrap_or(0)
 }
 
+/// The ROS side of `rz_bags replay`: `$RZ_BAGS_REPLAY`, else `rz_bags_replay` next to this
+/// executable (the same cargo target folder), else on `PATH`.
+fn find_replay_binary() -> Option<PathBuf> {
+    const NAME: &str = "rz_bags_replay";
+    if let Some(p) = std::env::var_os("RZ_BAGS_REPLAY") {
+        return Some(PathBuf::from(p));
+    }
+    let sibling = std::env::current_exe()
+        .ok()
+        .and_then(|exe| Some(exe.parent()?.join(NAME)));
+    if let Some(p) = sibling.filter(|p| p.is_file()) {
+        return Some(p);
+    }
+    std::env::split_paths(&std::env::var_os("PATH")?)
+        .map(|dir| dir.join(NAME))
+        .find(|p| p.is_file())
+}
+
+/// Replaces this process by `rz_bags_replay ARGS` (on Unix; elsewhere runs it and exits with
+/// its status), so signals and the exit status are the replayer's own.
+fn replay_exec(args: &[String]) -> Result<()> {
+    let Some(bin) = find_replay_binary() else {
+        bail!(
+            "rz_bags replay needs the ROS 2 side, the `rz_bags_replay` binary of the rz_node \
+             crate, and found none next to rz_bags or on PATH. Build it with \
+             `cargo build -p rz_node --bin rz_bags_replay`, or point RZ_BAGS_REPLAY at it."
+        );
+    };
+    let mut cmd = std::process::Command::new(&bin);
+    cmd.args(args);
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::CommandExt;
+        let e = cmd.exec();
+        bail!("cannot execute {}: {e}", bin.display());
+    }
+    #[cfg(not(unix))]
+    {
+        let status = cmd
+            .status()
+            .with_context(|| format!("cannot run {}", bin.display()))?;
+        std::process::exit(status.code().unwrap_or(1));
+    }
+}
+
 fn main() -> Result<()> {
     match Cli::parse().command {
+        Command::Replay { args } => replay_exec(&args),
         Command::Info { file, json } => info(&file, json),
         Command::Cat {
             file,

@@ -199,23 +199,60 @@ impl BagReader {
     }
 
     /// Messages in file order whose topic is in `topics` (all when empty) and whose log time
-    /// is in `[start_ns, end_ns]`. Only chunks overlapping the range are decompressed.
+    /// is in `[start_ns, end_ns]`. Only chunks overlapping the range are decompressed. The
+    /// first damaged chunk is an error.
     pub fn messages_between(
         &self,
         topics: &[&str],
         start_ns: u64,
         end_ns: u64,
     ) -> Result<Vec<RawMessage>, BagError> {
+        let mut first = None;
+        let out = self.read_between(topics, start_ns, end_ns, &mut |e| {
+            first.get_or_insert(e);
+            false
+        });
+        match first {
+            Some(e) => Err(e),
+            None => Ok(out),
+        }
+    }
+
+    /// Like [`BagReader::messages_between`], but a damaged indexed chunk is skipped and
+    /// returned beside the messages of every intact chunk (for replaying what survives).
+    pub fn messages_between_salvaged(
+        &self,
+        topics: &[&str],
+        start_ns: u64,
+        end_ns: u64,
+    ) -> (Vec<RawMessage>, Vec<BagError>) {
+        let mut errors = Vec::new();
+        let out = self.read_between(topics, start_ns, end_ns, &mut |e| {
+            errors.push(e);
+            true
+        });
+        (out, errors)
+    }
+
+    /// The chunk walk of both: `on_bad` gets each damaged chunk's error and says whether to
+    /// go on.
+    fn read_between(
+        &self,
+        topics: &[&str],
+        start_ns: u64,
+        end_ns: u64,
+        on_bad: &mut dyn FnMut(BagError) -> bool,
+    ) -> Vec<RawMessage> {
         let keep = |topic: &str, t: u64| {
             (topics.is_empty() || topics.contains(&topic)) && (start_ns..=end_ns).contains(&t)
         };
         match &self.source {
-            Source::Recovered(scan, _) => Ok(scan
+            Source::Recovered(scan, _) => scan
                 .messages
                 .iter()
                 .filter(|m| keep(&m.topic, m.log_time))
                 .cloned()
-                .collect()),
+                .collect(),
             Source::Indexed(s) => {
                 let mut chunks: Vec<_> = s
                     .chunk_indexes
@@ -225,13 +262,18 @@ impl BagReader {
                 chunks.sort_by_key(|c| c.chunk_start_offset);
                 let mut out = Vec::new();
                 for chunk in chunks {
-                    for m in indexed_chunk(s, &self.bytes, chunk)? {
-                        if keep(&m.topic, m.log_time) {
-                            out.push(m);
+                    match indexed_chunk(s, &self.bytes, chunk) {
+                        Ok(msgs) => {
+                            out.extend(msgs.into_iter().filter(|m| keep(&m.topic, m.log_time)));
+                        }
+                        Err(e) => {
+                            if !on_bad(e) {
+                                break;
+                            }
                         }
                     }
                 }
-                Ok(out)
+                out
             }
         }
     }

@@ -140,6 +140,10 @@ pub struct AgentStats {
     pub latency_max_ms: f32,
     /// Search call alone, median ms.
     pub search_p50_ms: f32,
+    /// Messages written to the `record` bag (0 when not recording).
+    pub recorded_messages: u64,
+    /// Messages the recorder dropped because its queue was full.
+    pub record_dropped: u64,
 }
 
 fn search_info(obs: &Observation, out: &Outcome, space: &ActionSpace, sims: u32) -> SearchInfo {
@@ -384,7 +388,14 @@ pub async fn run(
     drop(worker);
     if let Some(r) = recorder {
         match r.finish() {
-            Ok(st) => eprintln!("[INFO] recorded {} ({} dropped)", p.record, st.dropped),
+            Ok(st) => {
+                stats.recorded_messages = st.bag.messages;
+                stats.record_dropped = st.dropped;
+                eprintln!(
+                    "[INFO] recorded {} messages to {} ({} dropped)",
+                    st.bag.messages, p.record, st.dropped
+                );
+            }
             Err(e) => eprintln!("[WARN] recording {} failed: {e}", p.record),
         }
     }

@@ -1,6 +1,7 @@
 //! ROS 2 runtime of RobustZero on ros2-client: the agent node (sampled MCTS as a controller,
-//! with a real deadline and fallbacks), the attacker node (observation perturbation drills)
-//! and a small `rz topic` tool. The binaries in `src/bin/` are thin; the logic lives here.
+//! with a real deadline and fallbacks), the attacker node (observation perturbation drills),
+//! a small `rz topic` tool and the bag replayer `rz_bags_replay` ([`replay`]). The binaries in
+//! `src/bin/` are thin; the logic lives here.
 //!
 //! Parameters follow ROS conventions ([`params`]), names are validated ([`names`]), bad
 //! input is gated and answered with a fallback ([`fallback`]), and drills follow a
@@ -13,6 +14,7 @@ pub mod fallback;
 pub mod model;
 pub mod names;
 pub mod params;
+pub mod replay;
 pub mod ros;
 pub mod schedule;
 pub mod stats;

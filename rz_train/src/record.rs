@@ -177,12 +177,11 @@ impl EvalRecorder {
             }
             .into(),
         ));
-        if s.terminated || s.truncated {
-            if let Some(done) = self.pending.remove(&s.episode) {
-                if let Err(e) = self.write_episode(done) {
-                    self.error = Some(e);
-                }
-            }
+        let finished = (s.terminated || s.truncated)
+            .then(|| self.pending.remove(&s.episode))
+            .flatten();
+        if let Some(Err(e)) = finished.map(|done| self.write_episode(done)) {
+            self.error = Some(e);
         }
     }
 

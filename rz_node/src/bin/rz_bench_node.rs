@@ -1,6 +1,6 @@
 //! `rz_bench_node`: observation-in → action-out round trip against a running `rz_agent`
 //! over loopback (publishes Observations on `observation`, waits for the matching Action on
-//! `action`), printing one JSON line with p50/p99.
+//! `action`), printing one JSON line with p50/p99 (and, with `--samples FILE`, every sample).
 
 use std::time::{Duration, Instant};
 
@@ -32,6 +32,9 @@ struct Cli {
     /// Namespace of the agent's topics.
     #[arg(long, default_value = "/")]
     ns: String,
+    /// Also write every measured sample as JSON ({"rtt_ms": [...], "agent_ms": [...]}).
+    #[arg(long)]
+    samples: Option<std::path::PathBuf>,
 }
 
 async fn run(cli: Cli) -> Result<()> {
@@ -106,6 +109,11 @@ async fn run(cli: Cli) -> Result<()> {
             "round_trips_per_s": (cli.warmup + cli.count) as f64 / wall,
         })
     );
+    if let Some(path) = &cli.samples {
+        let v = serde_json::json!({"rtt_ms": rtt, "agent_ms": agent_ms});
+        std::fs::write(path, v.to_string())
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
     drop(stream);
     ros.shutdown().await;
     Ok(())

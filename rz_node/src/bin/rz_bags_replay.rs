@@ -1,0 +1,164 @@
+//! `rz_bags_replay`: republishes a recorded MCAP bag on ROS 2 topics with the recorded timing
+//! (see `rz_node::replay`). `rz_bags replay ...` runs this binary with the same arguments.
+//!
+//! Exit status: 0 replayed; 1 an error before or while replaying (bad arguments, unknown
+//! topic or episode, unreadable file, nothing to replay); 3 the bag is damaged (truncated
+//! or corrupt): every readable message was replayed, the damage is reported on stderr and in
+//! the summary's `damage` list.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+
+use rz_bags::BagReader;
+use rz_bags::replay::{ReplayPlan, Selection};
+use rz_node::params::{cli_map, domain_id_from_env, resolve, split_ros_args};
+use rz_node::replay::{self, ReplayParams};
+
+/// Exit status of a replay of a damaged bag.
+const EXIT_DAMAGED: i32 = 3;
+
+/// Republish a bag's messages on ROS 2 topics with their recorded relative timing.
+#[derive(Parser, Debug)]
+#[command(
+    name = "rz_bags_replay",
+    after_help = "ROS arguments after --ros-args: -p name:=value, -r from:=to (recorded topic \
+names are absolute: -r /rz/observation:=/robot1/observation), -r __node:=name, --params-file FILE. \
+ROS_DOMAIN_ID is read from the environment. Parameters: see --print-params. Exit status: 0 done, \
+1 error, 3 damaged bag (everything readable was replayed, the damage is reported)."
+)]
+struct Cli {
+    /// The bag (.mcap).
+    file: PathBuf,
+    /// Speed: 1.0 recorded, 2.0 twice as fast, 0.5 half, or max (no waiting).
+    #[arg(long)]
+    rate: Option<String>,
+    /// Only these recorded topics (comma separated or repeated; default all).
+    #[arg(long, num_args = 1.., value_delimiter = ',')]
+    topics: Vec<String>,
+    /// Only these episodes: 3, 0,2 or 1-4 (by the bag's episode index).
+    #[arg(long)]
+    episodes: Option<String>,
+    /// YAML parameters (flat, or `rz_bags_replay: {ros__parameters: ...}`).
+    #[arg(long)]
+    params_file: Option<PathBuf>,
+    /// Any parameter, NAME=VALUE (repeatable).
+    #[arg(long = "param", short = 'p')]
+    param: Vec<String>,
+    /// Print the resolved parameters as YAML and exit.
+    #[arg(long)]
+    print_params: bool,
+}
+
+fn main() -> Result<()> {
+    let argv: Vec<String> = std::env::args().skip(1).collect();
+    let (own, mut ros) = split_ros_args(&argv)?;
+    let cli = Cli::parse_from(std::iter::once("rz_bags_replay".to_string()).chain(own));
+    if let Some(f) = &cli.params_file {
+        ros.params_files.insert(0, f.display().to_string());
+    }
+    let node = ros
+        .node_name
+        .clone()
+        .unwrap_or_else(|| "rz_bags_replay".into());
+    let ns = ros.namespace.clone().unwrap_or_else(|| "/".into());
+    let topics = (!cli.topics.is_empty()).then(|| cli.topics.join(","));
+    let flags = cli_map(
+        vec![
+            ("rate", cli.rate),
+            ("topics", topics),
+            ("episodes", cli.episodes),
+        ],
+        &cli.param,
+    )?;
+    let params: ReplayParams = resolve(&ros, &node, flags)?;
+    params.validate()?;
+    if cli.print_params {
+        print!("{}", serde_yaml::to_string(&params)?);
+        return Ok(());
+    }
+    let domain = domain_id_from_env()?;
+
+    let bag = BagReader::open(&cli.file)?;
+    let selection = Selection {
+        topics: params.topics.clone(),
+        episodes: params.episodes.clone(),
+    };
+    let mut plan = ReplayPlan::load(&bag, &selection)
+        .with_context(|| format!("replaying {}", cli.file.display()))?;
+    drop(bag);
+    let damage = std::mem::take(&mut plan.damage);
+    for t in &plan.skipped_topics {
+        eprintln!(
+            "[WARN] rz_bags_replay: skipping {} ({} messages): type {} is not an rz_msgs type",
+            t.topic, t.message_count, t.type_name
+        );
+    }
+    if plan.messages.is_empty() {
+        if damage.is_empty() {
+            bail!(
+                "{}: nothing to replay (no message matches the selection)",
+                cli.file.display()
+            );
+        }
+        bail!(
+            "{}: nothing to replay, the bag is damaged: {}",
+            cli.file.display(),
+            damage.join("; ")
+        );
+    }
+    eprintln!(
+        "[INFO] rz_bags_replay: {}: {} messages on {} topics over {:.3} s, rate {} (domain {domain})",
+        cli.file.display(),
+        plan.messages.len(),
+        plan.topics.len(),
+        plan.span_s(),
+        params.rate
+    );
+    let skipped = plan.skipped_topics.clone();
+    let stats = rz_node::block_on(
+        1,
+        replay::run(plan, &params, &node, &ns, &ros.remaps, domain),
+    )
+    .context("tokio runtime")??;
+    let mut v = rz_node::summary_json("rz_bags_replay", &stats)?;
+    if let Some(m) = v.as_object_mut() {
+        m.insert("file".into(), cli.file.display().to_string().into());
+        m.insert("damage".into(), serde_json::to_value(&damage)?);
+        m.insert("skipped_topics".into(), serde_json::to_value(&skipped)?);
+    }
+    eprintln!(
+        "[INFO] rz_bags_replay: published {} of {} messages in {:.3} s ({} errors), lag p50 {:.2} ms p99 {:.2} ms{}",
+        stats.published,
+        stats.messages,
+        stats.wall_s,
+        stats.publish_errors,
+        stats.lag_p50_ms,
+        stats.lag_p99_ms,
+        if stats.interrupted {
+            ", interrupted"
+        } else {
+            ""
+        }
+    );
+    println!("{v}");
+    std::io::stdout().flush()?;
+    if !damage.is_empty() {
+        eprintln!(
+            "[ERROR] rz_bags_replay: {} is damaged; replayed every readable message. {}",
+            cli.file.display(),
+            damage.join("; ")
+        );
+        std::process::exit(EXIT_DAMAGED);
+    }
+    if stats.publish_errors > 0 {
+        bail!(
+            "{} messages could not be published: {}",
+            stats.publish_errors,
+            stats.publish_error_samples.join("; ")
+        );
+    }
+    Ok(())
+}
