@@ -1,7 +1,9 @@
 //! Where the agent's network comes from: a trained run folder (`config.json` + `checkpoint/`,
 //! as `rz_train` writes it) or `untrained:OBS:ACT` for benchmarks and tests, where `ACT` is
-//! `N` (a box of N dims in [-1, 1]) or `dN` (Discrete(N)), e.g. `untrained:11:3` is
-//! Hopper-sized and `untrained:4:d2` CartPole-sized.
+//! `+`-separated parts, each `N` (a box of N dims in [-1, 1]) or `dN` (one Discrete(N)
+//! dimension), at most one box and any number of discrete parts: `untrained:11:3` is
+//! Hopper-sized, `untrained:4:d2` CartPole-sized and `untrained:107:8+d2+d2` the IEEE-34 hybrid
+//! space (8 continuous regulators/batteries, 2 two-level capacitors).
 
 use std::path::Path;
 
@@ -30,21 +32,32 @@ pub fn untrained_spec(s: &str) -> Result<NetSpec, NodeError> {
         .split_once(':')
         .ok_or_else(|| bad("expected untrained:OBS:ACT"))?;
     let obs_dim: usize = obs.parse().map_err(|_| bad("OBS is not an integer"))?;
-    let action_space = if let Some(n) = act.strip_prefix('d') {
-        let n: usize = n.parse().map_err(|_| bad("dN: N is not an integer"))?;
-        if n < 2 {
-            return Err(bad("Discrete needs N >= 2"));
+    let mut continuous = Vec::new();
+    let mut discrete = Vec::new();
+    for part in act.split('+') {
+        if let Some(n) = part.strip_prefix('d') {
+            let n: usize = n.parse().map_err(|_| bad("dN: N is not an integer"))?;
+            if n < 2 {
+                return Err(bad("Discrete needs N >= 2"));
+            }
+            discrete.push(n);
+        } else {
+            let n: usize = part.parse().map_err(|_| bad("ACT part is not N or dN"))?;
+            if !continuous.is_empty() {
+                return Err(bad("at most one box part"));
+            }
+            continuous = vec![
+                Bound {
+                    low: -1.0,
+                    high: 1.0
+                };
+                n
+            ];
         }
-        ActionSpace::discrete(n)
-    } else {
-        let n: usize = act.parse().map_err(|_| bad("ACT is not an integer"))?;
-        ActionSpace::boxed(vec![
-            Bound {
-                low: -1.0,
-                high: 1.0
-            };
-            n
-        ])
+    }
+    let action_space = ActionSpace {
+        continuous,
+        discrete,
     };
     if obs_dim == 0 || action_space.policy_dim() == 0 {
         return Err(bad("dimensions must be positive"));
@@ -87,7 +100,12 @@ mod tests {
         assert_eq!(h.action_space.continuous_dim(), 3);
         let c = untrained_spec("untrained:4:d2").expect("cartpole");
         assert_eq!(c.action_space.discrete, vec![2]);
+        let ieee = untrained_spec("untrained:107:8+d2+d2").expect("ieee34");
+        assert_eq!(ieee.action_space.continuous_dim(), 8);
+        assert_eq!(ieee.action_space.discrete, vec![2, 2]);
         for bad in [
+            "untrained:4:3+2",
+            "untrained:4:d2+",
             "untrained:",
             "untrained:4",
             "untrained:x:3",
