@@ -2,8 +2,15 @@
 //! (env units) out, plus SearchInfo per searched answer and AgentDiagnostics periodically.
 //! Every observation gets exactly one Action: search, or the fallback when the observation is
 //! rejected, the deadline passes, or the worker is still busy with a late search.
+//!
+//! With `record` set the agent writes an MCAP bag: the observations it acts on, its Actions and
+//! SearchInfos from the loop (a non-blocking queue push each), plus the simulator's
+//! StepFeedback, the attacker's PerturbationInfo and the clean Observation from
+//! recording-only subscriptions in their own tasks ([`crate::record`]), so the bag of a drill
+//! holds complete episodes for `rz_train train --from-bags`.
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use futures::StreamExt;
@@ -11,11 +18,14 @@ use serde::{Deserialize, Serialize};
 
 use rz_core::search::Model;
 use rz_core::space::ActionSpace;
-use rz_msgs::{Action, AgentDiagnostics, Header, Observation, SearchInfo};
+use rz_msgs::{
+    Action, AgentDiagnostics, Header, Observation, PerturbationInfo, SearchInfo, StepFeedback,
+};
 
 use crate::error::NodeError;
 use crate::fallback::{Fallback, FallbackPolicy, ObservationGate, Reject};
 use crate::names::TopicName;
+use crate::record::Taps;
 use crate::ros::{RosNode, parse_reliability, qos, shutdown_signal, within};
 use crate::stats::{Latencies, RateLimitedLog};
 use crate::worker::{Outcome, SearchWorker};
@@ -57,8 +67,16 @@ pub struct AgentParams {
     pub exit_after_idle_s: f64,
     /// Search RNG seed.
     pub seed: u64,
-    /// Record observations, actions and search infos to this MCAP bag ("" disables).
+    /// Record to this MCAP bag ("" disables): the observations acted on, actions and search
+    /// infos, plus the three `record_*_topic` topics below.
     pub record: String,
+    /// Recorded (with `record`): the simulator's StepFeedback ("" skips it).
+    pub record_feedback_topic: String,
+    /// Recorded (with `record`): the attacker's PerturbationInfo ("" skips it).
+    pub record_perturbation_topic: String,
+    /// Recorded (with `record`): the clean observations ("" skips them; also skipped when
+    /// the name resolves to `observation_topic`, e.g. under `-r observation:=...`).
+    pub record_clean_observation_topic: String,
 }
 
 impl Default for AgentParams {
@@ -81,6 +99,9 @@ impl Default for AgentParams {
             exit_after_idle_s: 0.0,
             seed: 0,
             record: String::new(),
+            record_feedback_topic: "step_feedback".into(),
+            record_perturbation_topic: "perturbation_info".into(),
+            record_clean_observation_topic: "observation".into(),
         }
     }
 }
@@ -144,6 +165,9 @@ pub struct AgentStats {
     pub recorded_messages: u64,
     /// Messages the recorder dropped because its queue was full.
     pub record_dropped: u64,
+    /// Messages recorded per recording-only subscription (StepFeedback, PerturbationInfo,
+    /// clean Observation).
+    pub recorded_taps: BTreeMap<String, u64>,
 }
 
 fn search_info(obs: &Observation, out: &Outcome, space: &ActionSpace, sims: u32) -> SearchInfo {
@@ -220,6 +244,45 @@ pub async fn run(
         Some(t) => Some(ros.publisher::<SearchInfo>(t, qos(reliable, 10))?),
         None => None,
     };
+    // Recording starts before the waits below, so the taps are matched by the time the
+    // first observation arrives.
+    let mut taps = Taps::new();
+    let recorder = if p.record.is_empty() {
+        None
+    } else {
+        let r = rz_bags::Recorder::create(&p.record, rz_bags::RecorderOptions::default())
+            .map_err(|e| NodeError::Param(format!("record {}: {e}", p.record)))?;
+        let r = Arc::new(r);
+        let optional = |n: &str| -> Result<Option<TopicName>, NodeError> {
+            if n.is_empty() {
+                return Ok(None);
+            }
+            let t = topic(n)?;
+            Ok((t != obs_t && t != act_t).then_some(t))
+        };
+        if let Some(t) = optional(&p.record_feedback_topic)? {
+            taps.spawn::<StepFeedback>(&mut ros, &t, reliable, &r)?;
+        }
+        if let Some(t) = optional(&p.record_perturbation_topic)? {
+            taps.spawn::<PerturbationInfo>(&mut ros, &t, reliable, &r)?;
+        }
+        if let Some(t) = optional(&p.record_clean_observation_topic)? {
+            taps.spawn::<Observation>(&mut ros, &t, reliable, &r)?;
+        }
+        eprintln!(
+            "[INFO] recording to {}: {obs_t}, {act_t}{}{}",
+            p.record,
+            info_t
+                .as_ref()
+                .map(|t| format!(", {t}"))
+                .unwrap_or_default(),
+            taps.topics()
+                .iter()
+                .map(|t| format!(", {t}"))
+                .collect::<String>()
+        );
+        Some(r)
+    };
     eprintln!(
         "[INFO] rz_agent: {} obs {obs_dim} sims {} deadline {} ms fallback {:?}; {obs_t} -> {act_t} (domain {domain_id})",
         p.checkpoint, search_cfg.num_simulations, p.deadline_ms, p.fallback
@@ -235,14 +298,6 @@ pub async fn run(
             p.wait_for_subscriber_s
         );
     }
-    let recorder = if p.record.is_empty() {
-        None
-    } else {
-        Some(
-            rz_bags::Recorder::create(&p.record, rz_bags::RecorderOptions::default())
-                .map_err(|e| NodeError::Param(format!("record {}: {e}", p.record)))?,
-        )
-    };
     let obs_sub = ros.subscription::<Observation>(&obs_t, qos(reliable, p.observation_depth))?;
     let mut stream = Box::pin(obs_sub.async_stream());
 
@@ -384,9 +439,17 @@ pub async fn run(
     let _ = diag_pub.publish(diagnostics(&stats, &lat, node_name));
     drop(stream);
     drop(obs_sub);
+    stats.recorded_taps = taps.stop().await.into_iter().collect();
     ros.shutdown().await;
     drop(worker);
     if let Some(r) = recorder {
+        let Ok(r) = Arc::try_unwrap(r) else {
+            eprintln!(
+                "[WARN] recording {}: a tap is still running; the bag is finished on exit",
+                p.record
+            );
+            return Ok(stats);
+        };
         match r.finish() {
             Ok(st) => {
                 stats.recorded_messages = st.bag.messages;
@@ -441,6 +504,19 @@ mod tests {
     fn params_defaults_and_validation() {
         let p = AgentParams::default();
         assert!(p.validate().is_ok());
+        // The recording taps default to what launch_scripts/drill wires (bridge, attacker).
+        assert_eq!(
+            (
+                p.record_feedback_topic.as_str(),
+                p.record_perturbation_topic.as_str(),
+                p.record_clean_observation_topic.as_str()
+            ),
+            ("step_feedback", "perturbation_info", "observation")
+        );
+        assert_eq!(
+            crate::attacker::AttackerParams::default().info_topic,
+            p.record_perturbation_topic
+        );
         let bad = AgentParams {
             deadline_ms: 0.0,
             ..AgentParams::default()

@@ -4,8 +4,8 @@
 //! `src/bin/` are thin; the logic lives here.
 //!
 //! Parameters follow ROS conventions ([`params`]), names are validated ([`names`]), bad
-//! input is gated and answered with a fallback ([`fallback`]), and drills follow a
-//! [`schedule`].
+//! input is gated and answered with a fallback ([`fallback`]), drills follow a [`schedule`],
+//! and the agent's `record` bag also taps the simulator's and attacker's topics ([`record`]).
 
 pub mod agent;
 pub mod attacker;
@@ -14,6 +14,7 @@ pub mod fallback;
 pub mod model;
 pub mod names;
 pub mod params;
+pub mod record;
 pub mod replay;
 pub mod ros;
 pub mod schedule;

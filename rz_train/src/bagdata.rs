@@ -4,7 +4,9 @@
 //! Messages are matched by type and by their `(episode, step)` fields, not by topic, so
 //! namespaced or remapped graphs read the same. Per step a usable record needs the
 //! observation the agent acted on (the PerturbationInfo's `perturbed` vector, else the
-//! Observation on `--obs-topic`, by default the only Observation topic or `/rz/observation`),
+//! Observation on `--obs-topic`, by default the only Observation topic or `/rz/observation`;
+//! a bag with several Observation topics and none of them `/rz/observation`, like a drill's
+//! clean and perturbed ones, needs `--obs-topic` only for steps without PerturbationInfo),
 //! the Action and the StepFeedback; the clean observation comes from PerturbationInfo (else it
 //! equals the observation), the root value and policy targets from SearchInfo when present
 //! (Reanalyse recomputes them anyway). An episode whose recording stops early keeps its steps
@@ -112,6 +114,10 @@ pub fn load(
             data.report.recovered_files.push(path.display().to_string());
         }
         let obs_topic = pick_obs_topic(&reader, obs_topic, path)?;
+        let ambiguous = match &obs_topic {
+            ObsTopic::Named(_) => None,
+            ObsTopic::Ambiguous(found) => Some(found.as_slice()),
+        };
         let infos = reader.episodes().map_err(|e| bad(path, e.to_string()))?;
         for info in infos {
             let raw = reader
@@ -138,7 +144,7 @@ pub fn load(
                 }
                 let rec = steps.entry(step).or_default();
                 match msg {
-                    AnyMessage::Observation(o) if m.topic == obs_topic => rec.obs = Some(o),
+                    AnyMessage::Observation(o) if obs_topic.is(&m.topic) => rec.obs = Some(o),
                     AnyMessage::PerturbationInfo(o) => rec.perturbation = Some(o),
                     AnyMessage::Action(o) => rec.action = Some(o),
                     AnyMessage::StepFeedback(o) => rec.feedback = Some(o),
@@ -147,7 +153,7 @@ pub fn load(
                 }
             }
             let where_ = |step: u32| format!("episode {} step {step}", info.episode);
-            let built = build_episode(&steps, env, obs_dim, &space, k)
+            let built = build_episode(&steps, env, obs_dim, &space, k, ambiguous)
                 .map_err(|(step, why)| bad(path, format!("{}: {why}", where_(step))))?;
             let Some((mut ep, mode, missing)) = built else {
                 data.report.empty += 1;
@@ -198,7 +204,8 @@ struct StepRecord {
 
 /// The episode of the consecutive complete steps from 0, its attacker mode and the number of
 /// steps without SearchInfo; `None` when step 0 is incomplete; `Err((step, why))` on content
-/// that does not fit the environment.
+/// that does not fit the environment, or on a step without PerturbationInfo when the
+/// Observation topic is `ambiguous` (the topics found).
 #[allow(clippy::type_complexity)]
 fn build_episode(
     steps: &BTreeMap<u32, StepRecord>,
@@ -206,6 +213,7 @@ fn build_episode(
     obs_dim: usize,
     space: &ActionSpace,
     k: usize,
+    ambiguous: Option<&[String]>,
 ) -> Result<Option<(Episode, String, usize)>, (u32, String)> {
     let (dc, dd) = (space.continuous_dim(), space.discrete_dim());
     let mut ep = Episode::default();
@@ -237,7 +245,18 @@ fn build_episode(
                 }
                 (&o.data, &o.data)
             }
-            (None, None) => break,
+            (None, None) => match ambiguous {
+                Some(found) => {
+                    return Err((
+                        step,
+                        format!(
+                            "no PerturbationInfo, and several Observation topics {found:?}: \
+                             name the agent's with --obs-topic"
+                        ),
+                    ));
+                }
+                None => break,
+            },
         };
         check_vec(step, "observation", seen, obs_dim)?;
         check_vec(step, "clean observation", clean_here, obs_dim)?;
@@ -361,12 +380,27 @@ fn discrete_index(step: u32, d: usize, a: i64, space: &ActionSpace) -> Result<u3
     }
 }
 
+/// Where the observations the agent acted on are, for steps without PerturbationInfo.
+enum ObsTopic {
+    /// On this topic ("" when the bag has no Observation topic).
+    Named(String),
+    /// On one of these (several, none `/rz/observation`, no `--obs-topic`): only steps with
+    /// PerturbationInfo are usable.
+    Ambiguous(Vec<String>),
+}
+
+impl ObsTopic {
+    fn is(&self, topic: &str) -> bool {
+        matches!(self, Self::Named(t) if t == topic)
+    }
+}
+
 /// The topic of the observations the agent acted on, used when no PerturbationInfo says it.
 fn pick_obs_topic(
     reader: &BagReader,
     wanted: Option<&str>,
     path: &Path,
-) -> Result<String, TrainError> {
+) -> Result<ObsTopic, TrainError> {
     let obs_topics: Vec<String> = reader
         .topics()
         .into_iter()
@@ -375,7 +409,7 @@ fn pick_obs_topic(
         .collect();
     if let Some(w) = wanted {
         return if obs_topics.iter().any(|t| t == w) {
-            Ok(w.to_string())
+            Ok(ObsTopic::Named(w.to_string()))
         } else {
             Err(bad(
                 path,
@@ -384,20 +418,122 @@ fn pick_obs_topic(
         };
     }
     if obs_topics.len() <= 1 {
-        return Ok(obs_topics.into_iter().next().unwrap_or_default());
+        return Ok(ObsTopic::Named(
+            obs_topics.into_iter().next().unwrap_or_default(),
+        ));
     }
     if obs_topics.iter().any(|t| t == topics::OBSERVATION) {
-        return Ok(topics::OBSERVATION.to_string());
+        return Ok(ObsTopic::Named(topics::OBSERVATION.to_string()));
     }
-    Err(bad(
-        path,
-        format!("several Observation topics {obs_topics:?}: name the agent's with --obs-topic"),
-    ))
+    Ok(ObsTopic::Ambiguous(obs_topics))
 }
 
 fn bad(path: &Path, message: String) -> TrainError {
     TrainError::Bag {
         path: path.to_path_buf(),
         message,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rz_bags::{BagWriter, WriterOptions};
+    use rz_msgs::{Header, Time};
+
+    /// A drill-shaped bag: clean and perturbed Observation topics under a namespace, one
+    /// 3-step CartPole episode; `perturbation` says which steps have a PerturbationInfo.
+    fn drill_bag(name: &str, perturbation: &[bool; 3]) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("rz_bagdata_{}_{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let path = dir.join("drill.mcap");
+        let mut w = BagWriter::create(&path, &WriterOptions::default()).expect("bag");
+        let header = Header {
+            stamp: Time::default(),
+            frame_id: "CartPole-v1".into(),
+        };
+        for step in 0u32..3 {
+            let t = 1_000_000 * u64::from(step + 1);
+            let clean = vec![0.01 * f64::from(step); 4];
+            let seen: Vec<f64> = clean.iter().map(|x| x + 0.05).collect();
+            let obs = |data: &[f64]| Observation {
+                header: header.clone(),
+                episode: 0,
+                step,
+                data: data.to_vec(),
+            };
+            w.write("/d/observation", &obs(&clean).into(), t)
+                .expect("write");
+            if perturbation[step as usize] {
+                let p = PerturbationInfo {
+                    header: header.clone(),
+                    observation_stamp: Time::default(),
+                    episode: 0,
+                    step,
+                    mode: "uniform".into(),
+                    eps: 0.1,
+                    eps_unit: "raw".into(),
+                    clean: clean.clone(),
+                    perturbed: seen.clone(),
+                    linf: 0.05,
+                };
+                w.write("/d/perturbation_info", &p.into(), t + 1)
+                    .expect("write");
+            }
+            w.write("/d/perturbed_observation", &obs(&seen).into(), t + 2)
+                .expect("write");
+            let a = Action {
+                header: header.clone(),
+                observation_stamp: Time::default(),
+                episode: 0,
+                step,
+                continuous: vec![],
+                discrete: vec![1],
+                source: Action::SOURCE_SEARCH,
+                latency_ms: 1.0,
+            };
+            w.write("/d/action", &a.into(), t + 3).expect("write");
+            let fb = StepFeedback {
+                header: header.clone(),
+                episode: 0,
+                step,
+                reward: 1.0,
+                terminated: step == 2,
+                truncated: false,
+                episode_return: f64::from(step + 1),
+            };
+            w.write("/d/step_feedback", &fb.into(), t + 4)
+                .expect("write");
+        }
+        w.finish().expect("finish");
+        path
+    }
+
+    #[test]
+    fn drill_bag_with_two_observation_topics() {
+        let full = drill_bag("full", &[true, true, true]);
+        let data = load(&[full], EnvKind::Cartpole, 2, 0.99, None).expect("load");
+        assert_eq!((data.report.episodes, data.report.steps), (1, 3));
+        assert_eq!(data.report.modes.get("uniform"), Some(&1));
+        let ep = &data.random_case[0];
+        assert!(ep.terminated);
+        assert!(
+            (ep.obs[0] - 0.05).abs() < 1e-6,
+            "the perturbed vector is what was seen"
+        );
+
+        let gap = drill_bag("gap", &[true, false, true]);
+        let err = load(std::slice::from_ref(&gap), EnvKind::Cartpole, 2, 0.99, None)
+            .expect_err("ambiguous");
+        assert!(err.to_string().contains("--obs-topic"), "{err}");
+        let named = load(
+            &[gap],
+            EnvKind::Cartpole,
+            2,
+            0.99,
+            Some("/d/perturbed_observation"),
+        )
+        .expect("named topic");
+        assert_eq!(named.report.steps, 3);
     }
 }
