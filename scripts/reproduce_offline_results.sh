@@ -9,8 +9,10 @@
 #   2. retrain:  `rz_train train --from-bags` with --init on the recording agent, UPDATES updates,
 #                Reanalyse on: once as S-MuZero (all bags, one buffer), once as RobustZero
 #                (D_WC from the PPO bag, D_RC from the uniform and clean bags).
-#   3. judge:    `rz_train robustness` on the recording agent and on both retrained agents (a
-#                fresh PPO adversary trained against each, uniform, gaussian, DDPG, mad).
+#   3. judge:    `rz_train robustness` on both retrained agents (a fresh PPO adversary trained
+#                against each, uniform, gaussian, DDPG, mad). The recording agent's report is
+#                results/attacks/smuzero_cartpole_seed0_eps0.2 (same weights, same seeds and
+#                settings; RECORDING_REPORT= empty recomputes it).
 # Overrides: EPISODES=100 UPDATES=3000 EPS=0.2 ADV_STEPS=50000 OUT=results/offline RUNS=runs/offline
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -56,6 +58,11 @@ for pair in "recording:$AGENT" "smuzero:$RUNS/smuzero_from_bags" "robustzero:$RU
   name="${pair%%:*}"
   ckpt="${pair#*:}"
   rep="$OUT/robustness_${name}"
+  recording_report="${RECORDING_REPORT-results/attacks/smuzero_cartpole_seed0_eps0.2}"
+  if [ "$name" = recording ] && [ -n "$recording_report" ] && [ ! -f "$rep/report.json" ]; then
+    mkdir -p "$rep"
+    cp "$recording_report/report.json" "$recording_report/report.md" "$rep/"
+  fi
   if [ ! -f "$rep/report.json" ] || [ -n "${FORCE:-}" ]; then
     echo "== [3] robustness of the $name agent"
     "$BIN" robustness --checkpoint "$ckpt" --eps "$EPS" --out "$rep" --episodes 50 \
@@ -72,7 +79,8 @@ print(f"Recording agent: `assets/cartpole_smuzero` (CartPole S-MuZero, 50k env s
       "`rz_train eval --record`. Retrained agents: `rz_train train --from-bags` starting from the "
       f"recording agent's weights, {updates} updates with Reanalyse, no new environment step. "
       "Each agent is then judged by `rz_train robustness` (50 episodes; the worst case is a PPO "
-      "adversary trained against that very agent).\n")
+      "adversary trained against that very agent; the recording agent's report is the one in "
+      "results/attacks/smuzero_cartpole_seed0_eps0.2, same weights and seeds).\n")
 print("| recorded | episodes | mean return |")
 print("|---|---|---|")
 for name in ["none", "uniform", "ppo"]:
