@@ -222,43 +222,24 @@ pub fn run_agent(
             r.observe(s);
         }
     };
-    let outcome: EvalOutcome = match &attack.spec {
+    // One attacker per evaluation episode, built by the attack's own rule.
+    let device = agent.config.backend.device()?;
+    let make_attacker: Box<dyn Fn(usize) -> Box<dyn Attacker> + '_> = match &attack.spec {
         AttackSpec::Noise(mode) => {
             noise_attacker(mode, eps)?;
-            evaluate_observed(
-                &mut model,
-                agent.config.env,
-                episodes,
-                seed,
-                &agent.config.search,
-                |_| {
-                    noise_attacker(mode, eps)
-                        .unwrap_or_else(|_| Box::new(rz_core::perturb::NoAttack))
-                },
-                &mut observe,
-            )?
+            Box::new(move |_| {
+                noise_attacker(mode, eps).unwrap_or_else(|_| Box::new(rz_core::perturb::NoAttack))
+            })
         }
-        AttackSpec::Mad => {
-            let device = agent.config.backend.device()?;
-            evaluate_observed(
-                &mut model,
-                agent.config.env,
-                episodes,
-                seed,
-                &agent.config.search,
-                |_| {
-                    let copy =
-                        BurnModel::new(agent.net.clone(), agent.state.spec.clone(), device.clone());
-                    Box::new(MadAttacker::new(
-                        Box::new(copy),
-                        eps,
-                        MadConfig::default(),
-                        queries.clone(),
-                    )) as Box<dyn Attacker>
-                },
-                &mut observe,
-            )?
-        }
+        AttackSpec::Mad => Box::new(|_| {
+            let copy = BurnModel::new(agent.net.clone(), agent.state.spec.clone(), device.clone());
+            Box::new(MadAttacker::new(
+                Box::new(copy),
+                eps,
+                MadConfig::default(),
+                queries.clone(),
+            )) as Box<dyn Attacker>
+        }),
         AttackSpec::Learned(..) => {
             let Some((_, att)) = &attack.learned else {
                 return Err(rz_core::CoreError::InvalidConfig {
@@ -268,17 +249,18 @@ pub fn run_agent(
                 }
                 .into());
             };
-            evaluate_observed(
-                &mut model,
-                agent.config.env,
-                episodes,
-                seed,
-                &agent.config.search,
-                |_| Box::new(att.with_eps(eps)) as Box<dyn Attacker>,
-                &mut observe,
-            )?
+            Box::new(move |_| Box::new(att.with_eps(eps)) as Box<dyn Attacker>)
         }
     };
+    let outcome: EvalOutcome = evaluate_observed(
+        &mut model,
+        agent.config.env,
+        episodes,
+        seed,
+        &agent.config.search,
+        make_attacker,
+        &mut observe,
+    )?;
     if let Some(r) = recorder {
         r.finish()?;
     }

@@ -144,13 +144,7 @@ impl Trainer {
     /// it is required by `smuzero-worst` and `robustzero` (unless only-rc) and ignored otherwise.
     pub fn new(cfg: TrainConfig, worst_case: Option<AttackerFactory>) -> Result<Self, CoreError> {
         cfg.validate()?;
-        let spec = net_spec(&cfg);
-        let device = cfg.backend.device()?;
-        device.seed(splitmix64(cfg.seed ^ purpose::INIT));
-        let train_device = device.clone().autodiff();
-        let mu = MuZeroNet::new(&spec, &train_device);
-        let actor = BurnModel::new(mu.valid(), spec.clone(), device);
-        let rng = stream(cfg.seed, purpose::LEARNER, 0);
+        let (spec, actor, learner) = fresh_networks(&cfg)?;
         let k = cfg.search.num_sampled_actions as usize;
         let eps = Epsilon::new(cfg.robust.eps)?;
         let make = |attacker: AttackerFactory, offset: u64| Stream {
@@ -178,7 +172,6 @@ impl Trainer {
         } else {
             None
         };
-        let learner = build_learner(&cfg, &spec, mu, train_device, rng);
         let none: AttackerFactory = Box::new(|_| Box::new(NoAttack));
         let (wc, rc) = match cfg.algo {
             Algo::Smuzero => (None, Some(make(none, 0))),
@@ -218,14 +211,7 @@ impl Trainer {
                 reason: "an offline run needs its offline settings (updates budget)",
             });
         }
-        let spec = net_spec(&cfg);
-        let device = cfg.backend.device()?;
-        device.seed(splitmix64(cfg.seed ^ purpose::INIT));
-        let train_device = device.clone().autodiff();
-        let mu = MuZeroNet::new(&spec, &train_device);
-        let actor = BurnModel::new(mu.valid(), spec.clone(), device);
-        let rng = stream(cfg.seed, purpose::LEARNER, 0);
-        let learner = build_learner(&cfg, &spec, mu, train_device, rng);
+        let (spec, actor, learner) = fresh_networks(&cfg)?;
         let (use_wc, use_rc) = match cfg.algo {
             Algo::Smuzero => (false, true),
             Algo::SmuzeroWorst => (true, false),
@@ -578,6 +564,19 @@ fn split(s: &mut Option<Stream>) -> (Option<&mut Collector>, Option<&ReplayBuffe
         Some(Stream { collector, buffer }) => (collector.as_mut(), Some(&*buffer)),
         None => (None, None),
     }
+}
+
+/// Seeded fresh networks for `cfg`: the spec, the acting snapshot and the learner.
+fn fresh_networks(cfg: &TrainConfig) -> Result<(NetSpec, BurnModel, LearnerKind), CoreError> {
+    let spec = net_spec(cfg);
+    let device = cfg.backend.device()?;
+    device.seed(splitmix64(cfg.seed ^ purpose::INIT));
+    let train_device = device.clone().autodiff();
+    let mu = MuZeroNet::new(&spec, &train_device);
+    let actor = BurnModel::new(mu.valid(), spec.clone(), device);
+    let rng = stream(cfg.seed, purpose::LEARNER, 0);
+    let learner = build_learner(cfg, &spec, mu, train_device, rng);
+    Ok((spec, actor, learner))
 }
 
 /// The learner of `cfg`'s algorithm on fresh networks `mu`.
