@@ -4,25 +4,17 @@
 //! from the uniform one), and bad bags are clear errors.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use rz_bags::{BagReader, topics};
 use rz_msgs::{PerturbationInfo, SearchInfo, StepFeedback};
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_rz_train"))
-}
+mod common;
+use common::{TINY, bin};
 
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rz_train_bags_{}_{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
+    common::tmp("bags", name)
 }
-
-const TINY: &str = r#"{"num_envs": 4, "batch_size": 32, "min_replay_steps": 200, "steps_per_iteration": 64,
-  "log_interval": 300, "eval_episodes": 2, "search": {"num_simulations": 8},
-  "net": {"latent_dim": 32, "hidden": 32, "head_hidden": 32}}"#;
 
 fn ok(out: Output) -> Output {
     assert!(

@@ -1,0 +1,24 @@
+//! Helpers shared by the `rz_train` CLI tests: the binary, a fresh temp folder and the tiny
+//! training config that keeps end-to-end runs to a fraction of a second.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use std::process::Command;
+
+/// The `rz_train` binary under test.
+pub fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_rz_train"))
+}
+
+/// An empty folder `<tmp>/rz_train_<tag>_<pid>_<name>`.
+pub fn tmp(tag: &str, name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("rz_train_{tag}_{}_{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}
+
+/// A config overlay with tiny networks, few environments and short intervals.
+pub const TINY: &str = r#"{"num_envs": 4, "batch_size": 32, "min_replay_steps": 200, "steps_per_iteration": 64,
+  "log_interval": 300, "eval_episodes": 2, "search": {"num_simulations": 8},
+  "net": {"latent_dim": 32, "hidden": 32, "head_hidden": 32}}"#;
