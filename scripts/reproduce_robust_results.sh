@@ -93,5 +93,6 @@ done
 if [ -z "${NO_SUMMARY:-}" ]; then
   PY="${RZ_CACHE:-$HOME/.cache/robustzero}/venv/bin/python"
   [ -x "$PY" ] || bash sim_bridge/setup_venv.sh
+  case " $ENVS " in *" cartpole "*) "$PY" scripts/cartpole_reference_returns.py "$OUT" > /dev/null ;; esac
   "$PY" scripts/summarize_robust.py "$OUT"
 fi

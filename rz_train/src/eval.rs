@@ -111,6 +111,8 @@ pub struct EvalReport {
     pub adversary_trained_eps: Option<f64>,
     /// Evaluation seed.
     pub seed: u64,
+    /// Simulations per search used here (the agent's own unless `--simulations` overrode it).
+    pub simulations: u32,
     /// Environment steps played.
     pub env_steps: u64,
     /// Checkpoint folder.
@@ -284,6 +286,7 @@ pub fn run_agent(
             .map(|d| d.display().to_string()),
         adversary_trained_eps: attack.learned.as_ref().map(|(m, _)| m.eps.get()),
         seed,
+        simulations: agent.config.search.num_simulations,
         env_steps: outcome.steps,
         checkpoint: dir.display().to_string(),
     })
@@ -296,8 +299,17 @@ pub fn run(
     seed: u64,
     attack: &str,
     eps: Option<Epsilon>,
+    simulations: Option<u32>,
     record: Option<&Path>,
 ) -> Result<EvalReport, TrainError> {
+    if simulations == Some(0) {
+        return Err(rz_core::CoreError::InvalidConfig {
+            field: "simulations",
+            value: "0".into(),
+            reason: "must be >= 1",
+        }
+        .into());
+    }
     if episodes == 0 {
         return Err(rz_core::CoreError::InvalidConfig {
             field: "episodes",
@@ -309,7 +321,10 @@ pub fn run(
     // Validate the attack name before the (slow) load.
     let spec = AttackSpec::parse(attack)?;
     let device = rz_core::net::backend::Backend::Flex.device()?;
-    let agent = load_agent(dir, &device)?;
+    let mut agent = load_agent(dir, &device)?;
+    if let Some(n) = simulations {
+        agent.config.search.num_simulations = n;
+    }
     let prepared = PreparedAttack::new(spec, eps, &agent)?;
     run_agent(&agent, dir, &prepared, episodes, seed, record)
 }

@@ -95,6 +95,10 @@ enum Command {
         /// Where to write the JSON report.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Simulations per search for this evaluation instead of the agent's own (the JSON
+        /// records the number used). For studying search budget; results tables use the default.
+        #[arg(long, allow_negative_numbers = true)]
+        simulations: Option<i64>,
         /// Record every episode into this MCAP bag (clean and perturbed observations,
         /// attacker mode and eps, search info, actions, rewards).
         #[arg(long)]
@@ -299,11 +303,17 @@ fn dispatch(cli: Cli) -> Result<()> {
             attack,
             eps,
             json,
+            simulations,
             record,
         } => {
             if episodes <= 0 {
                 bail!("--episodes must be positive, got {episodes}");
             }
+            let simulations = match simulations {
+                None => None,
+                Some(n) if (1..=i64::from(u32::MAX)).contains(&n) => Some(n as u32),
+                Some(n) => bail!("--simulations must be positive, got {n}"),
+            };
             let eps = eps.map(Epsilon::new).transpose()?;
             let report = eval::run(
                 &checkpoint,
@@ -311,6 +321,7 @@ fn dispatch(cli: Cli) -> Result<()> {
                 seed,
                 &attack,
                 eps,
+                simulations,
                 record.as_deref(),
             )?;
             if let Some(path) = &record {

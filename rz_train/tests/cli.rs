@@ -109,6 +109,28 @@ fn train_eval_resume_smoke() {
     assert_eq!(report["returns"].as_array().expect("returns").len(), 3);
     assert!(report["mean"].as_f64().expect("mean").is_finite());
     assert!(String::from_utf8_lossy(&out.stdout).contains("±"));
+    assert_eq!(report["simulations"], 8, "the agent's own search budget");
+
+    // A search-budget override is applied and recorded; a zero budget is refused.
+    let more = dir.join("more_sims.json");
+    assert_ok(
+        &bin()
+            .args(["eval", "--checkpoint"])
+            .arg(&run)
+            .args(["--episodes", "1", "--simulations", "3", "--json"])
+            .arg(&more)
+            .output()
+            .expect("runs"),
+    );
+    assert_eq!(json(&more)["simulations"], 3);
+    let zero = bin()
+        .args(["eval", "--checkpoint"])
+        .arg(&run)
+        .args(["--simulations", "0"])
+        .output()
+        .expect("runs");
+    assert!(!zero.status.success());
+    assert!(String::from_utf8_lossy(&zero.stderr).contains("--simulations must be positive"));
 
     // Same seed, same returns; under uniform noise the applied perturbation stays in the ball.
     let again = dir.join("eval2.json");
