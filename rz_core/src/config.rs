@@ -94,6 +94,12 @@ pub struct TrainConfig {
     pub min_replay_steps: usize,
     /// Environment steps collected per iteration while the learner updates (default 256).
     pub steps_per_iteration: usize,
+    /// Online MuZero Reanalyse: stored steps re-searched with the latest networks after every
+    /// iteration (whole episodes, round robin over D_WC then D_RC, oldest first; root values
+    /// and policy targets overwritten). Default 0: off. Offline runs use
+    /// `offline.reanalyse_steps_per_iteration` instead. The cursor restarts on `--resume`.
+    #[serde(default)]
+    pub reanalyse_steps_per_iteration: usize,
     /// Environment steps between metric lines and evaluations (default 5,000).
     pub log_interval: u64,
     /// Greedy evaluation episodes per log line (default 10; 0 disables).
@@ -230,6 +236,7 @@ impl TrainConfig {
             updates_per_env_step: 0.25,
             min_replay_steps: 2_000,
             steps_per_iteration: 256,
+            reanalyse_steps_per_iteration: 0,
             log_interval: 5_000,
             eval_episodes: 10,
             temperatures: [1.0, 0.5, 0.25],

@@ -41,6 +41,9 @@ pub struct MetricsLine {
     pub eval_std: Option<f64>,
     /// Evaluation episodes.
     pub eval_episodes: usize,
+    /// Stored steps Reanalyse re-searched in the interval (absent when it is off).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reanalysed_steps: Option<usize>,
 }
 
 /// Mean and (population) standard deviation.
@@ -171,8 +174,10 @@ fn drive(mut trainer: Trainer, out: &Path, resume: bool) -> Result<(), TrainErro
     let mut stats = Vec::new();
     let mut robust = Vec::new();
     let mut returns = Vec::new();
+    let mut reanalysed = 0;
     while !trainer.finished() {
         let report = trainer.iterate()?;
+        reanalysed += report.reanalysed_steps;
         stats.extend(report.stats);
         robust.extend(report.robust);
         returns.extend(report.returns);
@@ -197,6 +202,7 @@ fn drive(mut trainer: Trainer, out: &Path, resume: bool) -> Result<(), TrainErro
                 eval_return,
                 eval_std,
                 eval_episodes: cfg.eval_episodes,
+                reanalysed_steps: (reanalysed > 0).then_some(reanalysed),
             };
             let text = serde_json::to_string(&line).map_err(|e| TrainError::Json {
                 path: metrics_path.clone(),
@@ -220,6 +226,7 @@ fn drive(mut trainer: Trainer, out: &Path, resume: bool) -> Result<(), TrainErro
             stats.clear();
             robust.clear();
             returns.clear();
+            reanalysed = 0;
             save(out, &trainer)?;
         }
     }

@@ -3,7 +3,8 @@
 //! S-MuZero and its perturbed baselines use one collector and the plain [`Learner`];
 //! RobustZero uses a worst-case and a random-case collector, one buffer each, and the
 //! [`RobustLearner`]. Offline runs ([`Trainer::offline`]) fill the buffers once from recorded
-//! episodes and alternate [`reanalyse`] with updates instead of collecting.
+//! episodes and alternate [`reanalyse`] with updates instead of collecting; online runs may
+//! reanalyse stored episodes after every iteration (`reanalyse_steps_per_iteration`).
 //! No files or clocks here: the CLI reads the reports and writes checkpoints.
 
 pub mod collect;
@@ -44,6 +45,8 @@ pub struct IterationReport {
     pub robust: Option<RobustStats>,
     /// Returns of the collector episodes that finished in this iteration.
     pub returns: Vec<f64>,
+    /// Stored steps re-searched by Reanalyse in this iteration (0 when it is off).
+    pub reanalysed_steps: usize,
 }
 
 /// The network spec of `cfg`'s environment.
@@ -118,13 +121,6 @@ struct Stream {
     buffer: ReplayBuffer,
 }
 
-/// Offline state: the reanalyse cursor over (stream, episode) and its random streams.
-struct OfflineState {
-    cursor: (usize, usize),
-    rng: CoreRng,
-    scratch: reanalyse::ReanalyseScratch,
-}
-
 /// A training run in memory.
 pub struct Trainer {
     cfg: TrainConfig,
@@ -136,7 +132,8 @@ pub struct Trainer {
     rc: Option<Stream>,
     actor: BurnModel,
     env_steps: u64,
-    offline: Option<OfflineState>,
+    /// Present when Reanalyse is on (offline by default, online when configured).
+    reanalyse: Option<reanalyse::ReanalyseCursor>,
 }
 
 impl Trainer {
@@ -183,6 +180,8 @@ impl Trainer {
             ),
         };
         Ok(Self {
+            reanalyse: (cfg.reanalyse_steps_per_iteration > 0)
+                .then(|| reanalyse::ReanalyseCursor::new(stream(cfg.seed, purpose::REANALYSE, 0))),
             cfg,
             spec,
             learner,
@@ -190,7 +189,6 @@ impl Trainer {
             rc,
             actor,
             env_steps: 0,
-            offline: None,
         })
     }
 
@@ -259,11 +257,11 @@ impl Trainer {
             .filter_map(|s| s.as_ref().map(|s| s.buffer.steps() as u64))
             .sum();
         Ok(Self {
-            offline: Some(OfflineState {
-                cursor: (0, 0),
-                rng: stream(cfg.seed, purpose::REANALYSE, 0),
-                scratch: Default::default(),
-            }),
+            reanalyse: cfg
+                .offline
+                .as_ref()
+                .is_some_and(|o| o.reanalyse)
+                .then(|| reanalyse::ReanalyseCursor::new(stream(cfg.seed, purpose::REANALYSE, 0))),
             cfg,
             spec,
             learner,
@@ -276,7 +274,7 @@ impl Trainer {
 
     /// Whether this is an offline run.
     pub fn is_offline(&self) -> bool {
-        self.offline.is_some()
+        self.cfg.offline.is_some()
     }
 
     /// Progress towards the budget: environment steps online, learner updates offline.
@@ -473,12 +471,14 @@ impl Trainer {
         }
         self.env_steps += taken as u64;
         self.actor.set_net(self.learner.inference_net());
+        let reanalysed_steps = self.reanalyse_some(self.cfg.reanalyse_steps_per_iteration)?;
         Ok(IterationReport {
             env_steps: self.env_steps,
             updates: self.learner.updates(),
             stats: UpdateStats::mean(&plain),
             robust: RobustStats::mean(&robust),
             returns,
+            reanalysed_steps,
         })
     }
 
@@ -493,36 +493,7 @@ impl Trainer {
                 reason: "not an offline run",
             });
         };
-        if let (true, Some(state)) = (off.reanalyse, self.offline.as_mut()) {
-            let obs_dim = self.spec.obs_dim;
-            let streams = [&mut self.wc, &mut self.rc];
-            let mut done = 0;
-            let mut guard = 0;
-            while done < off.reanalyse_steps_per_iteration && guard < 2 {
-                let (si, ei) = state.cursor;
-                let Some(stream) = streams[si].as_mut() else {
-                    state.cursor = ((si + 1) % 2, 0);
-                    guard += 1;
-                    continue;
-                };
-                let Some(ep) = stream.buffer.episode_mut(ei) else {
-                    state.cursor = ((si + 1) % 2, 0);
-                    guard += 1;
-                    continue;
-                };
-                guard = 0;
-                reanalyse::reanalyse_episode(
-                    &mut self.actor,
-                    ep,
-                    obs_dim,
-                    &self.cfg.search,
-                    &mut state.rng,
-                    &mut state.scratch,
-                )?;
-                done += ep.len();
-                state.cursor = (si, ei + 1);
-            }
-        }
+        let reanalysed_steps = self.reanalyse_some(off.reanalyse_steps_per_iteration)?;
         let n = (off.updates_per_iteration as u64).min(off.updates.saturating_sub(self.updates()));
         let (wc, rc) = (
             self.wc.as_ref().map(|s| &s.buffer),
@@ -543,7 +514,26 @@ impl Trainer {
             stats: UpdateStats::mean(&plain),
             robust: RobustStats::mean(&robust),
             returns: Vec::new(),
+            reanalysed_steps,
         })
+    }
+
+    /// Reanalyses about `steps` stored steps with the acting snapshot when Reanalyse is on;
+    /// returns the steps re-searched.
+    fn reanalyse_some(&mut self, steps: usize) -> Result<usize, CoreError> {
+        let Some(cursor) = self.reanalyse.as_mut() else {
+            return Ok(0);
+        };
+        cursor.run(
+            &mut self.actor,
+            [
+                self.wc.as_mut().map(|s| &mut s.buffer),
+                self.rc.as_mut().map(|s| &mut s.buffer),
+            ],
+            self.spec.obs_dim,
+            &self.cfg.search,
+            steps,
+        )
     }
 
     /// Greedy evaluation of the current weights on clean observations.

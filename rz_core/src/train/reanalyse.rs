@@ -1,10 +1,11 @@
 //! Reanalyse (MuZero Reanalyse / Unplugged): re-run the search on stored observations with the
 //! current networks and overwrite the stored root values and sampled-children policy targets.
-//! Offline retraining from bags relies on it: the recorded targets came from the recording
-//! agent, the refreshed ones from the agent being trained.
+//! Offline retraining from bags relies on it (the recorded targets came from the recording
+//! agent, the refreshed ones from the agent being trained); online runs may switch it on with
+//! `reanalyse_steps_per_iteration`. [`ReanalyseCursor`] walks the buffers round robin.
 
 use crate::error::CoreError;
-use crate::replay::Episode;
+use crate::replay::{Episode, ReplayBuffer};
 use crate::rng::CoreRng;
 use crate::search::{Model, RootResult, SearchArena, SearchConfig, SearchOptions, search};
 
@@ -16,6 +17,60 @@ const BATCH: usize = 64;
 pub struct ReanalyseScratch {
     arena: SearchArena,
     results: Vec<RootResult>,
+}
+
+/// Round-robin Reanalyse over a run's buffers (D_WC, then D_RC; oldest stored episode first),
+/// with its random stream and scratch space: the state kept between iterations.
+pub struct ReanalyseCursor {
+    stream: usize,
+    episode: usize,
+    rng: CoreRng,
+    scratch: ReanalyseScratch,
+}
+
+impl ReanalyseCursor {
+    /// A cursor at the first episode of the first buffer.
+    pub fn new(rng: CoreRng) -> Self {
+        Self {
+            stream: 0,
+            episode: 0,
+            rng,
+            scratch: ReanalyseScratch::default(),
+        }
+    }
+
+    /// Re-searches whole episodes from the cursor on until at least `steps` steps are done
+    /// (fewer only when every buffer is empty) and returns the steps done. An episode index
+    /// past a buffer's end (episodes evicted or not yet stored) moves on to the other buffer.
+    pub fn run<M: Model + ?Sized>(
+        &mut self,
+        model: &mut M,
+        mut buffers: [Option<&mut ReplayBuffer>; 2],
+        obs_dim: usize,
+        config: &SearchConfig,
+        steps: usize,
+    ) -> Result<usize, CoreError> {
+        let mut done = 0;
+        // Buffer switches in a row without finding an episode: three means a whole lap (both
+        // buffers from their first episode) found nothing.
+        let mut misses = 0;
+        while done < steps && misses < 3 {
+            let ep = buffers[self.stream]
+                .as_mut()
+                .and_then(|b| b.episode_mut(self.episode));
+            let Some(ep) = ep else {
+                self.stream = (self.stream + 1) % 2;
+                self.episode = 0;
+                misses += 1;
+                continue;
+            };
+            misses = 0;
+            reanalyse_episode(model, ep, obs_dim, config, &mut self.rng, &mut self.scratch)?;
+            done += ep.len();
+            self.episode += 1;
+        }
+        Ok(done)
+    }
 }
 
 /// Re-searches every step of `ep` (from its `obs`, the observations the agent acted on) with
