@@ -96,7 +96,8 @@ pub struct TrainConfig {
     pub steps_per_iteration: usize,
     /// Online MuZero Reanalyse: stored steps re-searched with the latest networks after every
     /// iteration (whole episodes, round robin over D_WC then D_RC, oldest first; root values
-    /// and policy targets overwritten). Default 0: off. Offline runs use
+    /// and policy targets overwritten; the root gets exploration noise, as when collecting).
+    /// Default 0: off. Offline runs use
     /// `offline.reanalyse_steps_per_iteration` instead. The cursor restarts on `--resume`.
     #[serde(default)]
     pub reanalyse_steps_per_iteration: usize,

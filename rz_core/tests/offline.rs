@@ -10,8 +10,13 @@ use rz_core::net::infer::BurnModel;
 use rz_core::perturb::NoAttack;
 use rz_core::replay::Episode;
 use rz_core::rng::stream;
+use rz_core::search::SearchOptions;
 use rz_core::train::reanalyse::{ReanalyseScratch, bellman_final_value, reanalyse_episode};
 use rz_core::train::{Collector, Trainer, net_spec};
+
+const NO_NOISE: SearchOptions = SearchOptions {
+    add_exploration_noise: false,
+};
 
 fn tiny(env: EnvKind) -> TrainConfig {
     let mut cfg = TrainConfig::for_env(env, 3, 1000);
@@ -55,8 +60,16 @@ fn reanalyse_rewrites_targets_in_the_collector_layout() {
     ep.child_policy.iter_mut().for_each(|p| *p = 0.0);
     let mut rng = stream(0, 10, 0);
     let mut scratch = ReanalyseScratch::default();
-    reanalyse_episode(&mut model, &mut ep, 3, &cfg.search, &mut rng, &mut scratch)
-        .expect("reanalyse");
+    reanalyse_episode(
+        &mut model,
+        &mut ep,
+        3,
+        &cfg.search,
+        NO_NOISE,
+        &mut rng,
+        &mut scratch,
+    )
+    .expect("reanalyse");
     assert_eq!(ep.root_values.len(), t);
     assert_eq!(ep.child_c.len(), t * k);
     assert_eq!(ep.child_policy.len(), t * k);
@@ -74,7 +87,16 @@ fn reanalyse_rewrites_targets_in_the_collector_layout() {
     let mut bad = ep.clone();
     bad.obs.pop();
     assert!(
-        reanalyse_episode(&mut model, &mut bad, 3, &cfg.search, &mut rng, &mut scratch).is_err()
+        reanalyse_episode(
+            &mut model,
+            &mut bad,
+            3,
+            &cfg.search,
+            NO_NOISE,
+            &mut rng,
+            &mut scratch
+        )
+        .is_err()
     );
 }
 

@@ -9,6 +9,7 @@ use rz_core::net::infer::BurnModel;
 use rz_core::perturb::NoAttack;
 use rz_core::replay::{Episode, ReplayBuffer};
 use rz_core::rng::stream;
+use rz_core::search::SearchOptions;
 use rz_core::train::reanalyse::ReanalyseCursor;
 use rz_core::train::{Collector, IterationReport, Trainer, net_spec};
 use std::sync::{Mutex, MutexGuard};
@@ -74,7 +75,12 @@ fn cursor_walks_both_buffers_round_robin() {
             .iter()
             .all(|&v| v != 999.0)
     };
-    let mut cursor = ReanalyseCursor::new(stream(0, 10, 0));
+    let mut cursor = ReanalyseCursor::new(
+        stream(0, 10, 0),
+        SearchOptions {
+            add_exploration_noise: true,
+        },
+    );
     // One step asked: one whole episode done, the first of D_WC.
     let done = cursor
         .run(

@@ -28,6 +28,7 @@ use crate::perturb::{Attacker, Epsilon, NoAttack, UniformNoise};
 use crate::replay::{Episode, ReplayBuffer};
 use crate::rng::{CoreRng, splitmix64, stream};
 use crate::robust::AdaptiveWeights;
+use crate::search::SearchOptions;
 
 /// Builds the attacker of collector environment `i`.
 pub type AttackerFactory = Box<dyn Fn(usize) -> Box<dyn Attacker> + Send + Sync>;
@@ -180,8 +181,17 @@ impl Trainer {
             ),
         };
         Ok(Self {
-            reanalyse: (cfg.reanalyse_steps_per_iteration > 0)
-                .then(|| reanalyse::ReanalyseCursor::new(stream(cfg.seed, purpose::REANALYSE, 0))),
+            // Online targets are refreshed the way the collector made them: with root noise
+            // (as EfficientZero's and LightZero's reanalyse); without it the sharpened visit
+            // targets collapse the policy (measured on Pendulum, results/core/pendulum_search).
+            reanalyse: (cfg.reanalyse_steps_per_iteration > 0).then(|| {
+                reanalyse::ReanalyseCursor::new(
+                    stream(cfg.seed, purpose::REANALYSE, 0),
+                    SearchOptions {
+                        add_exploration_noise: true,
+                    },
+                )
+            }),
             cfg,
             spec,
             learner,
@@ -257,11 +267,14 @@ impl Trainer {
             .filter_map(|s| s.as_ref().map(|s| s.buffer.steps() as u64))
             .sum();
         Ok(Self {
-            reanalyse: cfg
-                .offline
-                .as_ref()
-                .is_some_and(|o| o.reanalyse)
-                .then(|| reanalyse::ReanalyseCursor::new(stream(cfg.seed, purpose::REANALYSE, 0))),
+            reanalyse: cfg.offline.as_ref().is_some_and(|o| o.reanalyse).then(|| {
+                reanalyse::ReanalyseCursor::new(
+                    stream(cfg.seed, purpose::REANALYSE, 0),
+                    SearchOptions {
+                        add_exploration_noise: false,
+                    },
+                )
+            }),
             cfg,
             spec,
             learner,

@@ -24,16 +24,19 @@ pub struct ReanalyseScratch {
 pub struct ReanalyseCursor {
     stream: usize,
     episode: usize,
+    options: SearchOptions,
     rng: CoreRng,
     scratch: ReanalyseScratch,
 }
 
 impl ReanalyseCursor {
-    /// A cursor at the first episode of the first buffer.
-    pub fn new(rng: CoreRng) -> Self {
+    /// A cursor at the first episode of the first buffer, searching with `options` (root
+    /// exploration noise or not).
+    pub fn new(rng: CoreRng, options: SearchOptions) -> Self {
         Self {
             stream: 0,
             episode: 0,
+            options,
             rng,
             scratch: ReanalyseScratch::default(),
         }
@@ -65,7 +68,15 @@ impl ReanalyseCursor {
                 continue;
             };
             misses = 0;
-            reanalyse_episode(model, ep, obs_dim, config, &mut self.rng, &mut self.scratch)?;
+            reanalyse_episode(
+                model,
+                ep,
+                obs_dim,
+                config,
+                self.options,
+                &mut self.rng,
+                &mut self.scratch,
+            )?;
             done += ep.len();
             self.episode += 1;
         }
@@ -75,7 +86,8 @@ impl ReanalyseCursor {
 
 /// Re-searches every step of `ep` (from its `obs`, the observations the agent acted on) with
 /// `model`, and overwrites `root_values`, `child_c`, `child_d` and `child_policy` (K children
-/// per step, zero padded as the collector stores them). No exploration noise.
+/// per step, zero padded as the collector stores them). `options` says whether the root gets
+/// exploration noise (the collector's targets had it; offline retraining searches without).
 ///
 /// A truncated episode's bootstrap `final_value` becomes `(v_{T−1} − r_{T−1}) / γ`, the value
 /// the Bellman equation gives the unseen final observation from the refreshed root value of
@@ -89,6 +101,7 @@ pub fn reanalyse_episode<M: Model + ?Sized>(
     ep: &mut Episode,
     obs_dim: usize,
     config: &SearchConfig,
+    options: SearchOptions,
     rng: &mut CoreRng,
     scratch: &mut ReanalyseScratch,
 ) -> Result<(), CoreError> {
@@ -115,9 +128,7 @@ pub fn reanalyse_episode<M: Model + ?Sized>(
             &ep.obs[start * o..(start + n) * o],
             n,
             config,
-            SearchOptions {
-                add_exploration_noise: false,
-            },
+            options,
             rng,
             &mut scratch.arena,
             &mut scratch.results,
