@@ -64,6 +64,15 @@ def main() -> None:
         for v in sorted(variants):
             means = [r["mean"] for r, _ in variants[v].values()]
             print(f"- {v}: median over {len(means)} seed(s) {statistics.median(means):.1f}")
+    partial = sorted(out.glob("*_partial_metrics.jsonl"))
+    if partial:
+        print("\n## Runs stopped before the budget (curve only: 10-episode greedy eval, policy entropy)\n")
+        for path in partial:
+            lines = [json.loads(l) for l in path.read_text().splitlines() if l.strip()]
+            name = path.name.replace("_partial_metrics.jsonl", "")
+            points = ", ".join(f"{l['env_steps']}: {l['eval_return']:.0f} (H {l['loss']['entropy']:.2f})"
+                               for l in lines if l.get("eval_return") is not None and l.get("loss"))
+            print(f"- {name} (config `{name}_partial_config.json`): {points}")
 
 
 if __name__ == "__main__":
