@@ -81,39 +81,22 @@ fn cursor_walks_both_buffers_round_robin() {
             add_exploration_noise: true,
         },
     );
+    let search = cfg.search.clone();
+    let one_step = |c: &mut ReanalyseCursor,
+                    m: &mut BurnModel,
+                    wc: &mut ReplayBuffer,
+                    rc: &mut ReplayBuffer| {
+        c.run(m, [Some(wc), Some(rc)], 4, &search, 1).expect("run")
+    };
     // One step asked: one whole episode done, the first of D_WC.
-    let done = cursor
-        .run(
-            &mut model,
-            [Some(&mut wc), Some(&mut rc)],
-            4,
-            &cfg.search,
-            1,
-        )
-        .expect("run");
+    let done = one_step(&mut cursor, &mut model, &mut wc, &mut rc);
     assert_eq!(done, eps[0].len());
     assert!(fresh(&wc, 0) && !fresh(&rc, 0) && !fresh(&rc, 1));
     // Then D_RC in order.
-    let done = cursor
-        .run(
-            &mut model,
-            [Some(&mut wc), Some(&mut rc)],
-            4,
-            &cfg.search,
-            1,
-        )
-        .expect("run");
+    let done = one_step(&mut cursor, &mut model, &mut wc, &mut rc);
     assert_eq!(done, eps[1].len());
     assert!(fresh(&rc, 0) && !fresh(&rc, 1));
-    let done = cursor
-        .run(
-            &mut model,
-            [Some(&mut wc), Some(&mut rc)],
-            4,
-            &cfg.search,
-            1,
-        )
-        .expect("run");
+    let done = one_step(&mut cursor, &mut model, &mut wc, &mut rc);
     assert_eq!(done, eps[2].len());
     assert!(fresh(&rc, 1));
     // A missing buffer is skipped; empty buffers end the call instead of spinning.
