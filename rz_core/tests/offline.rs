@@ -2,17 +2,16 @@
 //! collector's layout, the Bellman bootstrap of truncated episodes, and an offline run that
 //! trains from given episodes without collecting.
 
-use burn::module::Module;
+mod common;
+
+use common::collected;
 use rz_core::config::{Algo, OfflineConfig, TrainConfig};
 use rz_core::env::EnvKind;
-use rz_core::net::MuZeroNet;
-use rz_core::net::infer::BurnModel;
-use rz_core::perturb::NoAttack;
 use rz_core::replay::Episode;
 use rz_core::rng::stream;
 use rz_core::search::SearchOptions;
+use rz_core::train::Trainer;
 use rz_core::train::reanalyse::{ReanalyseScratch, bellman_final_value, reanalyse_episode};
-use rz_core::train::{Collector, Trainer, net_spec};
 
 const NO_NOISE: SearchOptions = SearchOptions {
     add_exploration_noise: false,
@@ -31,27 +30,10 @@ fn tiny(env: EnvKind) -> TrainConfig {
     cfg
 }
 
-fn collected(cfg: &TrainConfig, steps: usize) -> (BurnModel, Vec<Episode>) {
-    let spec = net_spec(cfg);
-    let device = cfg.backend.device().expect("flex");
-    let net = MuZeroNet::new(&spec, &device.clone().autodiff());
-    let mut model = BurnModel::new(net.valid(), spec, device);
-    let k = cfg.search.num_sampled_actions as usize;
-    let mut c = Collector::new(cfg.env, cfg.num_envs, 1, k, |_| Box::new(NoAttack));
-    let mut eps = Vec::new();
-    while eps.len() < 2 {
-        eps.extend(
-            c.collect(&mut model, &cfg.search, steps, 1.0)
-                .expect("collect"),
-        );
-    }
-    (model, eps)
-}
-
 #[test]
 fn reanalyse_rewrites_targets_in_the_collector_layout() {
     let cfg = tiny(EnvKind::Pendulum);
-    let (mut model, eps) = collected(&cfg, 200);
+    let (mut model, eps) = collected(&cfg, 200, 2);
     let k = cfg.search.num_sampled_actions as usize;
     let mut ep = eps[0].clone();
     let t = ep.len();
@@ -115,7 +97,7 @@ fn bellman_bootstrap_by_hand() {
 #[test]
 fn offline_trainer_updates_without_collecting() {
     let mut cfg = tiny(EnvKind::Cartpole);
-    let (_, eps) = collected(&cfg, 64);
+    let (_, eps) = collected(&cfg, 64, 2);
     let steps: usize = eps.iter().map(Episode::len).sum();
     let mut off = OfflineConfig::new(10);
     off.updates_per_iteration = 4;

@@ -1,17 +1,17 @@
 //! Reanalyse beyond one episode: the round-robin cursor over two buffers, and online training
 //! with `reanalyse_steps_per_iteration` (deterministic, and its targets really change).
 
-use burn::module::Module;
+mod common;
+
+use common::collected;
 use rz_core::config::TrainConfig;
 use rz_core::env::EnvKind;
-use rz_core::net::MuZeroNet;
 use rz_core::net::infer::BurnModel;
-use rz_core::perturb::NoAttack;
 use rz_core::replay::{Episode, ReplayBuffer};
 use rz_core::rng::stream;
 use rz_core::search::SearchOptions;
 use rz_core::train::reanalyse::ReanalyseCursor;
-use rz_core::train::{Collector, IterationReport, Trainer, net_spec};
+use rz_core::train::{IterationReport, Trainer};
 use std::sync::{Mutex, MutexGuard};
 
 /// burn seeds weight initialisation per device, process-wide: tests that build networks take
@@ -37,29 +37,12 @@ fn tiny(env: EnvKind, env_steps: u64) -> TrainConfig {
     cfg
 }
 
-fn model_and_episodes(cfg: &TrainConfig, n: usize) -> (BurnModel, Vec<Episode>) {
-    let spec = net_spec(cfg);
-    let device = cfg.backend.device().expect("flex");
-    let net = MuZeroNet::new(&spec, &device.clone().autodiff());
-    let mut model = BurnModel::new(net.valid(), spec, device);
-    let k = cfg.search.num_sampled_actions as usize;
-    let mut c = Collector::new(cfg.env, cfg.num_envs, 1, k, |_| Box::new(NoAttack));
-    let mut eps = Vec::new();
-    while eps.len() < n {
-        eps.extend(
-            c.collect(&mut model, &cfg.search, 64, 1.0)
-                .expect("collect"),
-        );
-    }
-    eps.truncate(n);
-    (model, eps)
-}
-
 #[test]
 fn cursor_walks_both_buffers_round_robin() {
     let _turn = exclusive();
     let cfg = tiny(EnvKind::Cartpole, 1000);
-    let (mut model, eps) = model_and_episodes(&cfg, 3);
+    let (mut model, mut eps) = collected(&cfg, 64, 3);
+    eps.truncate(3);
     let spoil = |mut e: Episode| {
         e.root_values.iter_mut().for_each(|v| *v = 999.0);
         e

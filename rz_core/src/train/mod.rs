@@ -181,17 +181,10 @@ impl Trainer {
             ),
         };
         Ok(Self {
-            // Online targets are refreshed the way the collector made them: with root noise
-            // (as EfficientZero's and LightZero's reanalyse); without it the sharpened visit
-            // targets collapse the policy (measured on Pendulum, results/core/pendulum_search).
-            reanalyse: (cfg.reanalyse_steps_per_iteration > 0).then(|| {
-                reanalyse::ReanalyseCursor::new(
-                    stream(cfg.seed, purpose::REANALYSE, 0),
-                    SearchOptions {
-                        add_exploration_noise: true,
-                    },
-                )
-            }),
+            // Online targets are refreshed the way the collector made them, with root noise
+            // (as EfficientZero's and LightZero's reanalyse).
+            reanalyse: (cfg.reanalyse_steps_per_iteration > 0)
+                .then(|| reanalyse_cursor(&cfg, true)),
             cfg,
             spec,
             learner,
@@ -267,14 +260,11 @@ impl Trainer {
             .filter_map(|s| s.as_ref().map(|s| s.buffer.steps() as u64))
             .sum();
         Ok(Self {
-            reanalyse: cfg.offline.as_ref().is_some_and(|o| o.reanalyse).then(|| {
-                reanalyse::ReanalyseCursor::new(
-                    stream(cfg.seed, purpose::REANALYSE, 0),
-                    SearchOptions {
-                        add_exploration_noise: false,
-                    },
-                )
-            }),
+            reanalyse: cfg
+                .offline
+                .as_ref()
+                .is_some_and(|o| o.reanalyse)
+                .then(|| reanalyse_cursor(&cfg, false)),
             cfg,
             spec,
             learner,
@@ -567,6 +557,16 @@ fn split(s: &mut Option<Stream>) -> (Option<&mut Collector>, Option<&ReplayBuffe
         Some(Stream { collector, buffer }) => (collector.as_mut(), Some(&*buffer)),
         None => (None, None),
     }
+}
+
+/// The run's Reanalyse cursor on its own random stream, with or without root noise.
+fn reanalyse_cursor(cfg: &TrainConfig, exploration_noise: bool) -> reanalyse::ReanalyseCursor {
+    reanalyse::ReanalyseCursor::new(
+        stream(cfg.seed, purpose::REANALYSE, 0),
+        SearchOptions {
+            add_exploration_noise: exploration_noise,
+        },
+    )
 }
 
 /// Seeded fresh networks for `cfg`: the spec, the acting snapshot and the learner.
