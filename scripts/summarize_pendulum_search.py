@@ -11,7 +11,7 @@ import statistics
 import sys
 
 BASE = re.compile(r"^base_seed(?P<seed>\d+)_evalsims(?P<sims>\d+)_eval\.json$")
-VARIANT = re.compile(r"^(?P<variant>[a-z0-9-]+)_seed(?P<seed>\d+)_eval\.json$")
+VARIANT = re.compile(r"^(?P<variant>[a-z0-9_-]+)_seed(?P<seed>\d+)_eval\.json$")
 
 
 def cell(r: dict) -> str:

@@ -12,6 +12,7 @@ use crate::net::backend::Backend;
 use crate::net::loss::LossConfig;
 use crate::robust::RobustConfig;
 use crate::search::SearchConfig;
+use crate::train::reanalyse::ReanalyseTargets;
 
 /// Which learner to train.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -101,6 +102,11 @@ pub struct TrainConfig {
     /// `offline.reanalyse_steps_per_iteration` instead. The cursor restarts on `--resume`.
     #[serde(default)]
     pub reanalyse_steps_per_iteration: usize,
+    /// What a Reanalyse (online or offline) overwrites: `"all"` (root values, bootstrap and
+    /// policy targets; default) or `"values"` (root values and bootstrap; the policy targets
+    /// recorded at collection are kept).
+    #[serde(default)]
+    pub reanalyse_targets: ReanalyseTargets,
     /// Environment steps between metric lines and evaluations (default 5,000).
     pub log_interval: u64,
     /// Greedy evaluation episodes per log line (default 10; 0 disables).
@@ -238,6 +244,7 @@ impl TrainConfig {
             min_replay_steps: 2_000,
             steps_per_iteration: 256,
             reanalyse_steps_per_iteration: 0,
+            reanalyse_targets: ReanalyseTargets::All,
             log_interval: 5_000,
             eval_episodes: 10,
             temperatures: [1.0, 0.5, 0.25],

@@ -11,10 +11,15 @@ use rz_core::replay::Episode;
 use rz_core::rng::stream;
 use rz_core::search::SearchOptions;
 use rz_core::train::Trainer;
-use rz_core::train::reanalyse::{ReanalyseScratch, bellman_final_value, reanalyse_episode};
+use rz_core::train::reanalyse::{
+    ReanalyseOptions, ReanalyseScratch, ReanalyseTargets, bellman_final_value, reanalyse_episode,
+};
 
-const NO_NOISE: SearchOptions = SearchOptions {
-    add_exploration_noise: false,
+const NO_NOISE: ReanalyseOptions = ReanalyseOptions {
+    search: SearchOptions {
+        add_exploration_noise: false,
+    },
+    targets: ReanalyseTargets::All,
 };
 
 fn tiny(env: EnvKind) -> TrainConfig {
@@ -80,6 +85,53 @@ fn reanalyse_rewrites_targets_in_the_collector_layout() {
         )
         .is_err()
     );
+}
+
+#[test]
+fn value_only_reanalyse_keeps_the_recorded_policy_targets() {
+    let cfg = tiny(EnvKind::Pendulum);
+    let (mut model, eps) = collected(&cfg, 200, 2);
+    let recorded = eps[0].clone();
+    let mut ep = recorded.clone();
+    ep.root_values.iter_mut().for_each(|v| *v = 999.0);
+    ep.final_value = 999.0;
+    let options = ReanalyseOptions {
+        targets: ReanalyseTargets::Values,
+        ..NO_NOISE
+    };
+    let mut scratch = ReanalyseScratch::default();
+    reanalyse_episode(
+        &mut model,
+        &mut ep,
+        3,
+        &cfg.search,
+        options,
+        &mut stream(0, 10, 0),
+        &mut scratch,
+    )
+    .expect("reanalyse");
+    assert_eq!(ep.root_values.len(), recorded.len());
+    assert!(ep.root_values.iter().all(|v| v.is_finite() && *v != 999.0));
+    let t = ep.len();
+    let expected = (ep.root_values[t - 1] - ep.rewards[t - 1]) / cfg.search.discount;
+    assert!((ep.final_value - expected).abs() < 1e-5);
+    assert_eq!(ep.child_c, recorded.child_c);
+    assert_eq!(ep.child_d, recorded.child_d);
+    assert_eq!(ep.child_policy, recorded.child_policy);
+    // The same search with every target refreshed does change the policy targets.
+    let mut all = recorded.clone();
+    reanalyse_episode(
+        &mut model,
+        &mut all,
+        3,
+        &cfg.search,
+        NO_NOISE,
+        &mut stream(0, 10, 0),
+        &mut scratch,
+    )
+    .expect("reanalyse");
+    assert_ne!(all.child_c, recorded.child_c);
+    assert_eq!(all.root_values, ep.root_values);
 }
 
 #[test]

@@ -10,7 +10,7 @@ use rz_core::net::infer::BurnModel;
 use rz_core::replay::{Episode, ReplayBuffer};
 use rz_core::rng::stream;
 use rz_core::search::SearchOptions;
-use rz_core::train::reanalyse::ReanalyseCursor;
+use rz_core::train::reanalyse::{ReanalyseCursor, ReanalyseOptions, ReanalyseTargets};
 use rz_core::train::{IterationReport, Trainer};
 use std::sync::{Mutex, MutexGuard};
 
@@ -60,8 +60,11 @@ fn cursor_walks_both_buffers_round_robin() {
     };
     let mut cursor = ReanalyseCursor::new(
         stream(0, 10, 0),
-        SearchOptions {
-            add_exploration_noise: true,
+        ReanalyseOptions {
+            search: SearchOptions {
+                add_exploration_noise: true,
+            },
+            targets: ReanalyseTargets::All,
         },
     );
     let search = cfg.search.clone();

@@ -563,8 +563,11 @@ fn split(s: &mut Option<Stream>) -> (Option<&mut Collector>, Option<&ReplayBuffe
 fn reanalyse_cursor(cfg: &TrainConfig, exploration_noise: bool) -> reanalyse::ReanalyseCursor {
     reanalyse::ReanalyseCursor::new(
         stream(cfg.seed, purpose::REANALYSE, 0),
-        SearchOptions {
-            add_exploration_noise: exploration_noise,
+        reanalyse::ReanalyseOptions {
+            search: SearchOptions {
+                add_exploration_noise: exploration_noise,
+            },
+            targets: cfg.reanalyse_targets,
         },
     )
 }

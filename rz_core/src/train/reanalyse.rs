@@ -2,7 +2,10 @@
 //! current networks and overwrite the stored root values and sampled-children policy targets.
 //! Offline retraining from bags relies on it (the recorded targets came from the recording
 //! agent, the refreshed ones from the agent being trained); online runs may switch it on with
-//! `reanalyse_steps_per_iteration`. [`ReanalyseCursor`] walks the buffers round robin.
+//! `reanalyse_steps_per_iteration`. [`ReanalyseCursor`] walks the buffers round robin;
+//! [`ReanalyseTargets`] says whether policy targets are refreshed along with the values.
+
+use serde::{Deserialize, Serialize};
 
 use crate::error::CoreError;
 use crate::replay::{Episode, ReplayBuffer};
@@ -11,6 +14,29 @@ use crate::search::{Model, RootResult, SearchArena, SearchConfig, SearchOptions,
 
 /// Positions searched per batched search call.
 const BATCH: usize = 64;
+
+/// Which stored targets a Reanalyse overwrites.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReanalyseTargets {
+    /// Root values, the truncation bootstrap and the sampled children with their visit
+    /// distribution (MuZero Reanalyse; the default).
+    #[default]
+    All,
+    /// Root values and the truncation bootstrap only; the sampled children and visit
+    /// distribution recorded at collection time are kept (EfficientZero refreshes values with
+    /// a fresh search in the same way, but guards against stale policies separately).
+    Values,
+}
+
+/// How a Reanalyse searches and what it overwrites.
+#[derive(Clone, Copy, Debug)]
+pub struct ReanalyseOptions {
+    /// Root exploration noise or not.
+    pub search: SearchOptions,
+    /// The targets overwritten.
+    pub targets: ReanalyseTargets,
+}
 
 /// Scratch space of [`reanalyse_episode`], reused across calls.
 #[derive(Default)]
@@ -24,15 +50,15 @@ pub struct ReanalyseScratch {
 pub struct ReanalyseCursor {
     stream: usize,
     episode: usize,
-    options: SearchOptions,
+    options: ReanalyseOptions,
     rng: CoreRng,
     scratch: ReanalyseScratch,
 }
 
 impl ReanalyseCursor {
-    /// A cursor at the first episode of the first buffer, searching with `options` (root
-    /// exploration noise or not).
-    pub fn new(rng: CoreRng, options: SearchOptions) -> Self {
+    /// A cursor at the first episode of the first buffer, searching and overwriting targets
+    /// as `options` say.
+    pub fn new(rng: CoreRng, options: ReanalyseOptions) -> Self {
         Self {
             stream: 0,
             episode: 0,
@@ -85,9 +111,10 @@ impl ReanalyseCursor {
 }
 
 /// Re-searches every step of `ep` (from its `obs`, the observations the agent acted on) with
-/// `model`, and overwrites `root_values`, `child_c`, `child_d` and `child_policy` (K children
-/// per step, zero padded as the collector stores them). `options` says whether the root gets
-/// exploration noise (the collector's targets had it; offline retraining searches without).
+/// `model`, and overwrites `root_values` and, with [`ReanalyseTargets::All`], `child_c`,
+/// `child_d` and `child_policy` (K children per step, zero padded as the collector stores
+/// them). `options.search` says whether the root gets exploration noise (the collector's
+/// targets had it; offline retraining searches without).
 ///
 /// A truncated episode's bootstrap `final_value` becomes `(v_{T−1} − r_{T−1}) / γ`, the value
 /// the Bellman equation gives the unseen final observation from the refreshed root value of
@@ -101,7 +128,7 @@ pub fn reanalyse_episode<M: Model + ?Sized>(
     ep: &mut Episode,
     obs_dim: usize,
     config: &SearchConfig,
-    options: SearchOptions,
+    options: ReanalyseOptions,
     rng: &mut CoreRng,
     scratch: &mut ReanalyseScratch,
 ) -> Result<(), CoreError> {
@@ -117,10 +144,13 @@ pub fn reanalyse_episode<M: Model + ?Sized>(
     let space = model.action_space().clone();
     let (dc, dd) = (space.continuous_dim(), space.discrete_dim());
     let k = config.num_sampled_actions as usize;
+    let policy = options.targets == ReanalyseTargets::All;
     ep.root_values.clear();
-    ep.child_c.clear();
-    ep.child_d.clear();
-    ep.child_policy.clear();
+    if policy {
+        ep.child_c.clear();
+        ep.child_d.clear();
+        ep.child_policy.clear();
+    }
     for start in (0..t).step_by(BATCH) {
         let n = BATCH.min(t - start);
         search(
@@ -128,14 +158,17 @@ pub fn reanalyse_episode<M: Model + ?Sized>(
             &ep.obs[start * o..(start + n) * o],
             n,
             config,
-            options,
+            options.search,
             rng,
             &mut scratch.arena,
             &mut scratch.results,
         )?;
         for res in &scratch.results[..n] {
-            let m = res.num_children;
             ep.root_values.push(res.value);
+            if !policy {
+                continue;
+            }
+            let m = res.num_children;
             ep.child_c.extend_from_slice(&res.continuous[..m * dc]);
             ep.child_c.resize(ep.child_c.len() + (k - m) * dc, 0.0);
             ep.child_d.extend_from_slice(&res.discrete[..m * dd]);
