@@ -403,6 +403,19 @@ fn robustzero_smoke_logs_adaptive_weights() {
         .output()
         .expect("runs");
     assert_ok(&out);
+    // What the missing buffer would have measured is null, not a made-up 0.
+    let lines = metrics_without_wall(&dir.join("only_rc"));
+    let robust = lines
+        .iter()
+        .rev()
+        .find_map(|l| l.get("robust"))
+        .expect("robust stats logged");
+    for key in ["loss_wc", "ctr_wc", "w1"] {
+        assert!(robust[key].is_null(), "{key} = {}", robust[key]);
+    }
+    for key in ["loss_rc", "ctr_rc", "w2"] {
+        assert!(robust[key].as_f64().expect(key).is_finite(), "{key}");
+    }
     assert_one_line_error(
         &bin()
             .args([

@@ -24,15 +24,15 @@ use crate::train::learner::sample_batch;
 pub struct RobustStats {
     /// L' = L̃ + w1·L̂ (without the decay term).
     pub total: f32,
-    /// L̃, the worst-case loss (incl. c3·L̃_ctr).
+    /// L̃, the worst-case loss (incl. c3·L̃_ctr); NaN without D_WC.
     pub loss_wc: f32,
-    /// L̂, the random-case loss (incl. c3·L̂_ctr).
+    /// L̂, the random-case loss (incl. c3·L̂_ctr); NaN without D_RC.
     pub loss_rc: f32,
-    /// L̃_ctr.
+    /// L̃_ctr; NaN without D_WC or the consistency term.
     pub ctr_wc: f32,
-    /// L̂_ctr.
+    /// L̂_ctr; NaN without D_RC or the consistency term.
     pub ctr_rc: f32,
-    /// w1 used.
+    /// w1 used; NaN with one buffer (nothing to weigh).
     pub w1: f32,
     /// w2 used.
     pub w2: f32,
@@ -236,11 +236,15 @@ impl RobustLearner {
                 };
                 lw + lr.mul_scalar(w1)
             }
+            // One buffer (only-wc / only-rc): the other branch's figures and w1 (nothing is
+            // weighed) are NaN, written as null, not a misleading 0.
             (Some((lw, _)), None) => {
                 stats.loss_wc = scalar(lw.clone())?;
+                (stats.loss_rc, stats.ctr_rc, stats.w1) = (f32::NAN, f32::NAN, f32::NAN);
                 lw
             }
             (None, Some((lr, cr))) => {
+                (stats.loss_wc, stats.w1) = (f32::NAN, f32::NAN);
                 stats.loss_rc = scalar(lr.clone())?;
                 stats.ctr_rc = match cr {
                     Some(c) => scalar(c)?,
