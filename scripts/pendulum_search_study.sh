@@ -5,7 +5,9 @@
 #      --simulations N; nothing retrained),
 #   2. retrained: the same recipe with one overlay from scripts/configs/pendulum_<variant>.json
 #      (default variants: sims200 = 200 simulations per search in collection and evaluation;
-#      density = pUCT prior pi(a) renormalised over the K samples), 50-episode eval.
+#      density = pUCT prior pi(a) renormalised over the K samples; also selectable:
+#      sims200_reanalyse = 200 sims + online Reanalyse of 256 steps per iteration, and
+#      sims200_reanalyse_values = the same refreshing root values only), 50-episode eval.
 # Then scripts/summarize_pendulum_search.py writes OUT/README.md from the JSON files.
 # Finished runs and evals are kept, so the script can be stopped and rerun.
 # Overrides: SEEDS="0 1 2" VARIANTS="sims200 density" EVAL_SIMS="50 100 200 400" STEPS=50000
