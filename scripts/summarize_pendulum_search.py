@@ -80,7 +80,7 @@ def main() -> None:
     if partial:
         print("\n## Runs stopped before the budget (curve only: 10-episode greedy eval, policy entropy)\n")
         for path in partial:
-            lines = [json.loads(l) for l in path.read_text().splitlines() if l.strip()]
+            lines = metric_lines(path)
             name = path.name.replace("_partial_metrics.jsonl", "")
             points = ", ".join(f"{l['env_steps']}: {l['eval_return']:.0f} (H {l['loss']['entropy']:.2f})"
                                for l in lines if l.get("eval_return") is not None and l.get("loss"))

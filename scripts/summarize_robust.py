@@ -119,9 +119,9 @@ def reference_lines(env: str, out_dir: pathlib.Path) -> list[str]:
 
 
 WEIGHTS = [("w1", "w1"), ("w2", "w2"), ("ctr_wc", "L̃_ctr (D_WC)"), ("ctr_rc", "L̂_ctr (D_RC)")]
-# Figures an ablation has no use for (runs before the fix logged 0 for them instead of null).
-NOT_APPLICABLE = {"robustzero-only-wc": {"w1", "ctr_rc"}, "robustzero-only-rc": {"w1", "ctr_wc"},
-                  "robustzero-cl": {"ctr_wc", "ctr_rc"}}
+# Figures a one-buffer ablation has no use for. Runs since commit f2624c2 log them as null; the
+# older seed-0 runs logged a 0 or an unused w1, which this masks.
+NOT_APPLICABLE = {"robustzero-only-wc": {"w1", "ctr_rc"}, "robustzero-only-rc": {"w1", "ctr_wc"}}
 
 
 def final_weights(out_dir: pathlib.Path, env: str, variant: str, seeds) -> dict:

@@ -43,6 +43,20 @@ pub struct RobustStats {
 }
 
 impl RobustStats {
+    /// One update's record before anything is measured: the figures a branch may not have
+    /// (its buffer, its consistency term, w1 when only one loss is left) are NaN, which the
+    /// metrics file writes as null; the rest are filled by every update.
+    fn unmeasured() -> Self {
+        Self {
+            loss_wc: f32::NAN,
+            loss_rc: f32::NAN,
+            ctr_wc: f32::NAN,
+            ctr_rc: f32::NAN,
+            w1: f32::NAN,
+            ..Self::default()
+        }
+    }
+
     /// The mean over several updates.
     pub fn mean(all: &[RobustStats]) -> Option<RobustStats> {
         if all.is_empty() {
@@ -101,6 +115,11 @@ fn scalar(t: Tensor<1>) -> Result<f32, CoreError> {
         .try_into_vec::<f32>()
         .map_err(|e| CoreError::Backend(format!("{e:?}")))
         .map(|v| v[0])
+}
+
+/// [`scalar`] of an optional term; NaN when the term is absent.
+fn scalar_or_nan(t: Option<Tensor<1>>) -> Result<f32, CoreError> {
+    t.map_or(Ok(f32::NAN), scalar)
 }
 
 impl RobustLearner {
@@ -216,7 +235,7 @@ impl RobustLearner {
             None
         };
         let net = self.net.take().expect("network present between updates");
-        let mut stats = RobustStats::default();
+        let mut stats = RobustStats::unmeasured();
         let wc_part = batch_wc.as_ref().map(|b| self.branch(&net, b, cfg));
         let rc_part = batch_rc.as_ref().map(|b| self.branch(&net, b, cfg));
         let ctr_wc = match wc_part.as_ref().and_then(|(_, c)| c.clone()) {
@@ -224,32 +243,24 @@ impl RobustLearner {
             None => None,
         };
         let w1 = self.weights.next_w1(r, ctr_wc);
-        stats.w1 = w1;
         stats.ctr_wc = ctr_wc.unwrap_or(f32::NAN);
+        if let Some((_, cr)) = &rc_part {
+            stats.ctr_rc = scalar_or_nan(cr.clone())?;
+        }
         let total = match (wc_part, rc_part) {
-            (Some((lw, _)), Some((lr, cr))) => {
+            (Some((lw, _)), Some((lr, _))) => {
                 stats.loss_wc = scalar(lw.clone())?;
                 stats.loss_rc = scalar(lr.clone())?;
-                stats.ctr_rc = match cr {
-                    Some(c) => scalar(c)?,
-                    None => f32::NAN,
-                };
+                stats.w1 = w1;
                 lw + lr.mul_scalar(w1)
             }
-            // One buffer (only-wc / only-rc): the other branch's figures and w1 (nothing is
-            // weighed) are NaN, written as null, not a misleading 0.
+            // One buffer (only-wc / only-rc): nothing is weighed, w1 stays unmeasured.
             (Some((lw, _)), None) => {
                 stats.loss_wc = scalar(lw.clone())?;
-                (stats.loss_rc, stats.ctr_rc, stats.w1) = (f32::NAN, f32::NAN, f32::NAN);
                 lw
             }
-            (None, Some((lr, cr))) => {
-                (stats.loss_wc, stats.w1) = (f32::NAN, f32::NAN);
+            (None, Some((lr, _))) => {
                 stats.loss_rc = scalar(lr.clone())?;
-                stats.ctr_rc = match cr {
-                    Some(c) => scalar(c)?,
-                    None => f32::NAN,
-                };
                 lr
             }
             (None, None) => {
