@@ -9,6 +9,7 @@
 
 pub mod agent;
 pub mod attacker;
+pub mod cli;
 pub mod error;
 pub mod fallback;
 pub mod model;

@@ -1,12 +1,11 @@
 //! `rz_agent`: the RobustZero controller as a ROS 2 node (see `rz_node::agent`).
 
-use std::path::PathBuf;
-
 use anyhow::{Context, Result};
 use clap::Parser;
 
 use rz_node::agent::{self, AgentParams};
-use rz_node::params::{cli_map, domain_id_from_env, resolve, split_ros_args};
+use rz_node::cli::{NodeArgs, NodeCli, NodeCommandLine};
+use rz_node::params::domain_id_from_env;
 
 /// RobustZero agent node: Observation in, sampled-MCTS Action out.
 #[derive(Parser, Debug)]
@@ -29,44 +28,42 @@ struct Cli {
     /// hold-last | zero | policy-head-only.
     #[arg(long)]
     fallback: Option<String>,
-    /// YAML parameters (flat, or `rz_agent: {ros__parameters: ...}`).
-    #[arg(long)]
-    params_file: Option<PathBuf>,
-    /// Any parameter, NAME=VALUE (repeatable).
-    #[arg(long = "param", short = 'p')]
-    param: Vec<String>,
-    /// Print the resolved parameters as YAML and exit.
-    #[arg(long)]
-    print_params: bool,
+    #[command(flatten)]
+    node: NodeArgs,
+}
+
+impl NodeCli for Cli {
+    fn node_args(&self) -> &NodeArgs {
+        &self.node
+    }
 }
 
 fn main() -> Result<()> {
     let argv: Vec<String> = std::env::args().skip(1).collect();
-    let (own, mut ros) = split_ros_args(&argv)?;
-    let cli = Cli::parse_from(std::iter::once("rz_agent".to_string()).chain(own));
-    if let Some(f) = &cli.params_file {
-        ros.params_files.insert(0, f.display().to_string());
-    }
-    let node = ros.node_name.clone().unwrap_or_else(|| "rz_agent".into());
-    let ns = ros.namespace.clone().unwrap_or_else(|| "/".into());
-    let flags = cli_map(
-        vec![
-            ("checkpoint", cli.checkpoint),
-            ("num_simulations", cli.num_simulations),
-            ("deadline_ms", cli.deadline_ms),
-            ("fallback", cli.fallback),
-        ],
-        &cli.param,
-    )?;
-    let params: AgentParams = resolve(&ros, &node, flags)?;
+    let line = NodeCommandLine::<Cli>::parse("rz_agent", &argv)?;
+    let cli = &line.cli;
+    let params: AgentParams = line.resolve(vec![
+        ("checkpoint", cli.checkpoint.clone()),
+        ("num_simulations", cli.num_simulations.clone()),
+        ("deadline_ms", cli.deadline_ms.clone()),
+        ("fallback", cli.fallback.clone()),
+    ])?;
     params.validate()?;
-    if cli.print_params {
-        print!("{}", serde_yaml::to_string(&params)?);
+    if line.print_params(&params)? {
         return Ok(());
     }
     let domain = domain_id_from_env()?;
-    let stats = rz_node::block_on(2, agent::run(params, &node, &ns, &ros.remaps, domain))
-        .context("tokio runtime")??;
+    let stats = rz_node::block_on(
+        2,
+        agent::run(
+            params,
+            &line.node,
+            &line.namespace,
+            &line.ros.remaps,
+            domain,
+        ),
+    )
+    .context("tokio runtime")??;
     let v = rz_node::summary_json("rz_agent", &stats)?;
     eprintln!(
         "[INFO] rz_agent: {} observations, {} actions ({} search, {} fallback), {} deadline misses, p50 {:.2} ms p99 {:.2} ms",

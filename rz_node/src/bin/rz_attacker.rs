@@ -1,13 +1,12 @@
 //! `rz_attacker`: observation perturbation between the simulator and the agent (see
 //! `rz_node::attacker`).
 
-use std::path::PathBuf;
-
 use anyhow::{Context, Result};
 use clap::Parser;
 
 use rz_node::attacker::{self, AttackerParams};
-use rz_node::params::{cli_map, domain_id_from_env, resolve, split_ros_args};
+use rz_node::cli::{NodeArgs, NodeCli, NodeCommandLine};
+use rz_node::params::domain_id_from_env;
 
 /// RobustZero attacker node: clean Observation in, perturbed Observation + PerturbationInfo out.
 #[derive(Parser, Debug)]
@@ -30,50 +29,45 @@ struct Cli {
     /// Drill schedule as a YAML list of {mode, eps, start_s, end_s}.
     #[arg(long)]
     schedule_file: Option<String>,
-    /// YAML parameters.
-    #[arg(long)]
-    params_file: Option<PathBuf>,
-    /// Any parameter, NAME=VALUE (repeatable).
-    #[arg(long = "param", short = 'p')]
-    param: Vec<String>,
-    /// Print the resolved parameters as YAML and exit.
-    #[arg(long)]
-    print_params: bool,
+    #[command(flatten)]
+    node: NodeArgs,
+}
+
+impl NodeCli for Cli {
+    fn node_args(&self) -> &NodeArgs {
+        &self.node
+    }
 }
 
 fn main() -> Result<()> {
     let argv: Vec<String> = std::env::args().skip(1).collect();
-    let (own, mut ros) = split_ros_args(&argv)?;
-    let cli = Cli::parse_from(std::iter::once("rz_attacker".to_string()).chain(own));
-    if let Some(f) = &cli.params_file {
-        ros.params_files.insert(0, f.display().to_string());
-    }
-    let node = ros
-        .node_name
-        .clone()
-        .unwrap_or_else(|| "rz_attacker".into());
-    let ns = ros.namespace.clone().unwrap_or_else(|| "/".into());
-    let flags = cli_map(
-        vec![
-            ("mode", cli.mode),
-            ("eps", cli.eps),
-            ("schedule", cli.schedule),
-            ("schedule_file", cli.schedule_file),
-        ],
-        &cli.param,
-    )?;
-    let params: AttackerParams = resolve(&ros, &node, flags)?;
+    let line = NodeCommandLine::<Cli>::parse("rz_attacker", &argv)?;
+    let cli = &line.cli;
+    let params: AttackerParams = line.resolve(vec![
+        ("mode", cli.mode.clone()),
+        ("eps", cli.eps.clone()),
+        ("schedule", cli.schedule.clone()),
+        ("schedule_file", cli.schedule_file.clone()),
+    ])?;
     let schedule = params.schedule()?;
     for s in schedule.segments() {
         attacker::make_attacker(&s.mode, s.eps)?;
     }
-    if cli.print_params {
-        print!("{}", serde_yaml::to_string(&params)?);
+    if line.print_params(&params)? {
         return Ok(());
     }
     let domain = domain_id_from_env()?;
-    let stats = rz_node::block_on(1, attacker::run(params, &node, &ns, &ros.remaps, domain))
-        .context("tokio runtime")??;
+    let stats = rz_node::block_on(
+        1,
+        attacker::run(
+            params,
+            &line.node,
+            &line.namespace,
+            &line.ros.remaps,
+            domain,
+        ),
+    )
+    .context("tokio runtime")??;
     let v = rz_node::summary_json("rz_attacker", &stats)?;
     eprintln!(
         "[INFO] rz_attacker: {} observations, max linf {}, {} eps violations",

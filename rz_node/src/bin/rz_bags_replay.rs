@@ -14,7 +14,8 @@ use clap::Parser;
 
 use rz_bags::BagReader;
 use rz_bags::replay::{ReplayPlan, Selection};
-use rz_node::params::{cli_map, domain_id_from_env, resolve, split_ros_args};
+use rz_node::cli::{NodeArgs, NodeCli, NodeCommandLine};
+use rz_node::params::domain_id_from_env;
 use rz_node::replay::{self, ReplayParams};
 
 /// Exit status of a replay of a damaged bag.
@@ -41,42 +42,28 @@ struct Cli {
     /// Only these episodes: 3, 0,2 or 1-4 (by the bag's episode index).
     #[arg(long)]
     episodes: Option<String>,
-    /// YAML parameters (flat, or `rz_bags_replay: {ros__parameters: ...}`).
-    #[arg(long)]
-    params_file: Option<PathBuf>,
-    /// Any parameter, NAME=VALUE (repeatable).
-    #[arg(long = "param", short = 'p')]
-    param: Vec<String>,
-    /// Print the resolved parameters as YAML and exit.
-    #[arg(long)]
-    print_params: bool,
+    #[command(flatten)]
+    node: NodeArgs,
+}
+
+impl NodeCli for Cli {
+    fn node_args(&self) -> &NodeArgs {
+        &self.node
+    }
 }
 
 fn main() -> Result<()> {
     let argv: Vec<String> = std::env::args().skip(1).collect();
-    let (own, mut ros) = split_ros_args(&argv)?;
-    let cli = Cli::parse_from(std::iter::once("rz_bags_replay".to_string()).chain(own));
-    if let Some(f) = &cli.params_file {
-        ros.params_files.insert(0, f.display().to_string());
-    }
-    let node = ros
-        .node_name
-        .clone()
-        .unwrap_or_else(|| "rz_bags_replay".into());
-    let ns = ros.namespace.clone().unwrap_or_else(|| "/".into());
+    let line = NodeCommandLine::<Cli>::parse("rz_bags_replay", &argv)?;
+    let cli = &line.cli;
     let topics = (!cli.topics.is_empty()).then(|| cli.topics.join(","));
-    let flags = cli_map(
-        vec![
-            ("rate", cli.rate),
-            ("topics", topics),
-            ("episodes", cli.episodes),
-        ],
-        &cli.param,
-    )?;
-    let params: ReplayParams = resolve(&ros, &node, flags)?;
+    let params: ReplayParams = line.resolve(vec![
+        ("rate", cli.rate.clone()),
+        ("topics", topics),
+        ("episodes", cli.episodes.clone()),
+    ])?;
     params.validate()?;
-    if cli.print_params {
-        print!("{}", serde_yaml::to_string(&params)?);
+    if line.print_params(&params)? {
         return Ok(());
     }
     let domain = domain_id_from_env()?;
@@ -120,7 +107,14 @@ fn main() -> Result<()> {
     let skipped = plan.skipped_topics.clone();
     let stats = rz_node::block_on(
         1,
-        replay::run(plan, &params, &node, &ns, &ros.remaps, domain),
+        replay::run(
+            plan,
+            &params,
+            &line.node,
+            &line.namespace,
+            &line.ros.remaps,
+            domain,
+        ),
     )
     .context("tokio runtime")??;
     let mut v = rz_node::summary_json("rz_bags_replay", &stats)?;
