@@ -30,5 +30,5 @@ for env in $ENVS; do
   "$BIN" curves --out "$OUT/smuzero_${env}_curves.png" --title "S-MuZero on $env (greedy eval, 10 episodes per point)" \
     $(for seed in $SEEDS; do echo "$RUNS/smuzero_${env}_seed${seed}"; done)
 done
-python3 scripts/summarize_evals.py "$OUT" > "$OUT/README.md"
+python3 scripts/summarize_evals.py "$OUT" scripts/reproduce_core_results.sh > "$OUT/README.md"
 cat "$OUT/README.md"

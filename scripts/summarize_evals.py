@@ -1,5 +1,8 @@
 #!/usr/bin/env python3
-"""Prints a markdown table of every *_eval.json in a results folder (stdlib only)."""
+"""Prints a markdown table of every *_eval.json in a results folder (stdlib only).
+
+Arguments: the folder, then the command that produced it (named in the header).
+"""
 
 import json
 import pathlib
@@ -8,6 +11,7 @@ import sys
 
 def main() -> None:
     folder = pathlib.Path(sys.argv[1])
+    producer = sys.argv[2] if len(sys.argv) > 2 else "an unnamed command"
     rows = []
     for path in sorted(folder.glob("*_eval.json")):
         r = json.loads(path.read_text())
@@ -19,7 +23,7 @@ def main() -> None:
                 wall = f"{lines[-1]['wall_s'] / 60:.1f}"
         rows.append((r["env"], r["algo"], path.name, r["attack"], r["eps"], r["episodes"], r["mean"], r["std"], wall))
     print(f"# Results in {folder}\n")
-    print("Produced by the script named in this folder's parent README; figures are read from the JSON files.\n")
+    print(f"Produced by `{producer}`; figures are read from the JSON files.\n")
     print("| env | algo | run | attack | eps | episodes | mean ± std | train wall (min) |")
     print("|---|---|---|---|---|---|---|---|")
     for env, algo, name, attack, eps, n, mean, std, wall in rows:
