@@ -78,6 +78,9 @@ def ordering(cells: dict) -> list[str]:
         if rz is None or not others:
             continue
         verdict = "yes" if all(rz > v for v in others.values()) else "NO"
+        missing = [b for b in BASELINES if b not in others]
+        if missing and verdict == "yes":
+            verdict = f"yes among those run, undecided ({', '.join(missing)} not run)"
         detail = ", ".join(f"{b} {v:.1f}" for b, v in others.items())
         lines.append(f"- {sc}: RobustZero {rz:.1f} vs {detail} → above every S-MuZero variant: **{verdict}**")
     return lines
