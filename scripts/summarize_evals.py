@@ -10,8 +10,9 @@ import sys
 
 
 def main() -> None:
-    folder = pathlib.Path(sys.argv[1])
-    producer = sys.argv[2] if len(sys.argv) > 2 else "an unnamed command"
+    if len(sys.argv) != 3:
+        sys.exit("usage: summarize_evals.py FOLDER PRODUCING_COMMAND")
+    folder, producer = pathlib.Path(sys.argv[1]), sys.argv[2]
     rows = []
     for path in sorted(folder.glob("*_eval.json")):
         r = json.loads(path.read_text())

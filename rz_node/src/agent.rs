@@ -26,7 +26,7 @@ use crate::error::NodeError;
 use crate::fallback::{Fallback, FallbackPolicy, ObservationGate, Reject};
 use crate::names::TopicName;
 use crate::record::Taps;
-use crate::ros::{RosNode, parse_reliability, qos, shutdown_signal, within};
+use crate::ros::{NodeIdentity, parse_reliability, qos, shutdown_signal, within};
 use crate::stats::{Latencies, RateLimitedLog};
 use crate::worker::{Outcome, SearchWorker};
 
@@ -200,15 +200,9 @@ fn search_info(obs: &Observation, out: &Outcome, space: &ActionSpace, sims: u32)
 }
 
 /// Runs the agent until Ctrl-C/SIGTERM (or `exit_after_idle_s`); returns the run's counters.
-pub async fn run(
-    p: AgentParams,
-    node_name: &str,
-    ns: &str,
-    remaps: &[(String, String)],
-    domain_id: u16,
-) -> Result<AgentStats, NodeError> {
+pub async fn run(p: AgentParams, id: &NodeIdentity) -> Result<AgentStats, NodeError> {
     p.validate()?;
-    let topic = |n: &str| TopicName::resolve_remapped(n, ns, remaps);
+    let topic = |n: &str| id.topic(n);
     let (obs_t, act_t, diag_t) = (
         topic(&p.observation_topic)?,
         topic(&p.action_topic)?,
@@ -237,7 +231,7 @@ pub async fn run(
     let mut gate = ObservationGate::new(obs_dim, p.max_obs_age_ms);
     let reliable = parse_reliability(&p.qos)?;
 
-    let mut ros = RosNode::start(node_name, ns, domain_id)?;
+    let mut ros = id.start()?;
     let act_pub = ros.publisher::<Action>(&act_t, qos(reliable, 10))?;
     let diag_pub = ros.publisher::<AgentDiagnostics>(&diag_t, qos(reliable, 10))?;
     let info_pub = match &info_t {
@@ -284,8 +278,8 @@ pub async fn run(
         Some(r)
     };
     eprintln!(
-        "[INFO] rz_agent: {} obs {obs_dim} sims {} deadline {} ms fallback {:?}; {obs_t} -> {act_t} (domain {domain_id})",
-        p.checkpoint, search_cfg.num_simulations, p.deadline_ms, p.fallback
+        "[INFO] rz_agent: {} obs {obs_dim} sims {} deadline {} ms fallback {:?}; {obs_t} -> {act_t} (domain {})",
+        p.checkpoint, search_cfg.num_simulations, p.deadline_ms, p.fallback, id.domain_id
     );
     if !within(
         p.wait_for_subscriber_s,
@@ -327,7 +321,7 @@ pub async fn run(
                     eprintln!("[INFO] idle for {idle:.1} s: exiting");
                     break;
                 }
-                let d = diagnostics(&stats, &lat, node_name);
+                let d = diagnostics(&stats, &lat, &id.name);
                 if diag_pub.publish(d).is_err() {
                     stats.publish_errors += 1;
                 }
@@ -436,7 +430,7 @@ pub async fn run(
     stats.latency_p99_ms = lat.quantile(0.99);
     stats.latency_max_ms = lat.max();
     stats.search_p50_ms = search_lat.quantile(0.5);
-    let _ = diag_pub.publish(diagnostics(&stats, &lat, node_name));
+    let _ = diag_pub.publish(diagnostics(&stats, &lat, &id.name));
     drop(stream);
     drop(obs_sub);
     stats.recorded_taps = taps.stop().await.into_iter().collect();

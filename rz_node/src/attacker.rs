@@ -15,8 +15,7 @@ use rz_core::rng::{CoreRng, stream as rng_stream};
 use rz_msgs::{Header, Observation, PerturbationInfo};
 
 use crate::error::NodeError;
-use crate::names::TopicName;
-use crate::ros::{RosNode, parse_reliability, qos, shutdown_signal, within};
+use crate::ros::{NodeIdentity, parse_reliability, qos, shutdown_signal, within};
 use crate::schedule::Schedule;
 use crate::stats::RateLimitedLog;
 
@@ -170,31 +169,26 @@ pub struct AttackerStats {
 }
 
 /// Runs until Ctrl-C/SIGTERM.
-pub async fn run(
-    p: AttackerParams,
-    node_name: &str,
-    ns: &str,
-    remaps: &[(String, String)],
-    domain_id: u16,
-) -> Result<AttackerStats, NodeError> {
+pub async fn run(p: AttackerParams, id: &NodeIdentity) -> Result<AttackerStats, NodeError> {
     let schedule = p.schedule()?;
     let mut attackers = Vec::new();
     for s in schedule.segments() {
         attackers.push(make_attacker(&s.mode, s.eps)?);
     }
     let reliable = parse_reliability(&p.qos)?;
-    let topic = |n: &str| TopicName::resolve_remapped(n, ns, remaps);
+    let topic = |n: &str| id.topic(n);
     let (in_t, out_t, info_t) = (
         topic(&p.input_topic)?,
         topic(&p.output_topic)?,
         topic(&p.info_topic)?,
     );
-    let mut ros = RosNode::start(node_name, ns, domain_id)?;
+    let mut ros = id.start()?;
     let out_pub = ros.publisher::<Observation>(&out_t, qos(reliable, 10))?;
     let info_pub = ros.publisher::<PerturbationInfo>(&info_t, qos(reliable, 100))?;
     eprintln!(
-        "[INFO] rz_attacker: {in_t} -> {out_t}, schedule {:?} (domain {domain_id})",
-        schedule.segments()
+        "[INFO] rz_attacker: {in_t} -> {out_t}, schedule {:?} (domain {})",
+        schedule.segments(),
+        id.domain_id
     );
     if !within(
         p.wait_for_subscriber_s,

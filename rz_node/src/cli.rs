@@ -10,7 +10,8 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use crate::error::NodeError;
-use crate::params::{RosArgs, cli_map, resolve, split_ros_args};
+use crate::params::{RosArgs, cli_map, domain_id_from_env, resolve, split_ros_args};
+use crate::ros::NodeIdentity;
 
 /// The options every node binary has (`#[command(flatten)]` them into its clap struct).
 #[derive(clap::Args, Clone, Debug, Default)]
@@ -48,6 +49,12 @@ pub struct NodeCommandLine<C> {
 }
 
 impl<C: NodeCli> NodeCommandLine<C> {
+    /// [`Self::parse`] of this process's arguments.
+    pub fn from_env(name: &str) -> Result<Self, NodeError> {
+        let argv: Vec<String> = std::env::args().skip(1).collect();
+        Self::parse(name, &argv)
+    }
+
     /// Parses `argv` (without the program name) of the binary `name`. Clap prints help and
     /// exits on `--help`, and exits with a usage error on a bad flag, as every CLI does.
     pub fn parse(name: &str, argv: &[String]) -> Result<Self, NodeError> {
@@ -74,6 +81,17 @@ impl<C: NodeCli> NodeCommandLine<C> {
     ) -> Result<P, NodeError> {
         let cli = cli_map(flags, &self.cli.node_args().param)?;
         resolve(&self.ros, &self.node, cli)
+    }
+
+    /// The node's identity on the graph, with the domain from `ROS_DOMAIN_ID` (read here, so
+    /// `--print-params` works whatever the environment holds).
+    pub fn identity(&self) -> Result<NodeIdentity, NodeError> {
+        Ok(NodeIdentity {
+            name: self.node.clone(),
+            namespace: self.namespace.clone(),
+            remaps: self.ros.remaps.clone(),
+            domain_id: domain_id_from_env()?,
+        })
     }
 
     /// With `--print-params`, prints `params` as YAML and returns true (the binary then exits
@@ -142,6 +160,15 @@ mod tests {
         .expect("parses");
         assert_eq!(line.node, "renamed");
         assert_eq!(line.namespace, "/robot1");
+        let id = line.identity().expect("identity");
+        assert_eq!(
+            (id.name.as_str(), id.namespace.as_str()),
+            ("renamed", "/robot1")
+        );
+        assert_eq!(
+            id.topic("observation").expect("topic").as_str(),
+            "/robot1/observation"
+        );
         let p: TestParams = line
             .resolve(vec![("rate", line.cli.rate.clone())])
             .expect("resolves");

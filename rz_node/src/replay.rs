@@ -24,7 +24,7 @@ use tokio::time::Instant;
 
 use crate::error::NodeError;
 use crate::names::TopicName;
-use crate::ros::{RosNode, parse_reliability, qos, shutdown_signal, within};
+use crate::ros::{NodeIdentity, RosNode, parse_reliability, qos, shutdown_signal, within};
 use crate::stats::quantile;
 
 /// The replayer's parameters (ROS names; CLI flags `--rate`, `--topics`, `--episodes` set the
@@ -264,14 +264,11 @@ any_publisher!(
     AgentDiagnostics
 );
 
-/// Replays `plan` until its end (or Ctrl-C/SIGTERM) on the node `ns/node_name`.
+/// Replays `plan` until its end (or Ctrl-C/SIGTERM) as the node `id`.
 pub async fn run(
     plan: ReplayPlan,
     p: &ReplayParams,
-    node_name: &str,
-    ns: &str,
-    remaps: &[(String, String)],
-    domain_id: u16,
+    id: &NodeIdentity,
 ) -> Result<ReplayStats, NodeError> {
     p.validate()?;
     let reliable = parse_reliability(&p.qos)?;
@@ -284,10 +281,10 @@ pub async fn run(
     // Names first: a bad remapping fails before DDS starts.
     let mut outputs = Vec::new();
     for t in &plan.topics {
-        let out = TopicName::resolve_remapped(&t.topic, ns, remaps)?;
+        let out = id.topic(&t.topic)?;
         outputs.push((t, out));
     }
-    let mut ros = RosNode::start(node_name, ns, domain_id)?;
+    let mut ros = id.start()?;
     let mut pubs: BTreeMap<String, (String, AnyPublisher)> = BTreeMap::new();
     for (t, out) in &outputs {
         let publisher = AnyPublisher::create(&mut ros, &t.type_name, out, qos(reliable, p.depth))?;

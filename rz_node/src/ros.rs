@@ -16,6 +16,33 @@ fn ros_err(e: impl std::fmt::Debug) -> NodeError {
     NodeError::Ros(format!("{e:?}"))
 }
 
+/// Who a node is on the ROS graph: its name and namespace (after `__node` / `__ns` remapping),
+/// its topic remappings and its DDS domain. Every node of this crate starts from one.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NodeIdentity {
+    /// The node name.
+    pub name: String,
+    /// The namespace (`/` at the root).
+    pub namespace: String,
+    /// `-r from:=to` topic remappings, in order.
+    pub remaps: Vec<(String, String)>,
+    /// The DDS domain (`ROS_DOMAIN_ID`).
+    pub domain_id: u16,
+}
+
+impl NodeIdentity {
+    /// The topic `name` (relative or absolute) resolved in this node's namespace after the
+    /// remappings.
+    pub fn topic(&self, name: &str) -> Result<TopicName, NodeError> {
+        TopicName::resolve_remapped(name, &self.namespace, &self.remaps)
+    }
+
+    /// Starts this node: [`RosNode::start`] with its name, namespace and domain.
+    pub fn start(&self) -> Result<RosNode, NodeError> {
+        RosNode::start(&self.name, &self.namespace, self.domain_id)
+    }
+}
+
 /// A context and one node whose spinner runs on the current tokio runtime.
 pub struct RosNode {
     /// The node (drop before the context).

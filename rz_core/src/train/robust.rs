@@ -238,10 +238,11 @@ impl RobustLearner {
         let mut stats = RobustStats::unmeasured();
         let wc_part = batch_wc.as_ref().map(|b| self.branch(&net, b, cfg));
         let rc_part = batch_rc.as_ref().map(|b| self.branch(&net, b, cfg));
-        let ctr_wc = match wc_part.as_ref().and_then(|(_, c)| c.clone()) {
-            Some(c) => Some(scalar(c)?),
-            None => None,
-        };
+        let ctr_wc = wc_part
+            .as_ref()
+            .and_then(|(_, c)| c.clone())
+            .map(scalar)
+            .transpose()?;
         let w1 = self.weights.next_w1(r, ctr_wc);
         stats.ctr_wc = ctr_wc.unwrap_or(f32::NAN);
         if let Some((_, cr)) = &rc_part {

@@ -5,7 +5,6 @@ use clap::Parser;
 
 use rz_node::agent::{self, AgentParams};
 use rz_node::cli::{NodeArgs, NodeCli, NodeCommandLine};
-use rz_node::params::domain_id_from_env;
 
 /// RobustZero agent node: Observation in, sampled-MCTS Action out.
 #[derive(Parser, Debug)]
@@ -39,8 +38,7 @@ impl NodeCli for Cli {
 }
 
 fn main() -> Result<()> {
-    let argv: Vec<String> = std::env::args().skip(1).collect();
-    let line = NodeCommandLine::<Cli>::parse("rz_agent", &argv)?;
+    let line = NodeCommandLine::<Cli>::from_env("rz_agent")?;
     let cli = &line.cli;
     let params: AgentParams = line.resolve(vec![
         ("checkpoint", cli.checkpoint.clone()),
@@ -52,18 +50,8 @@ fn main() -> Result<()> {
     if line.print_params(&params)? {
         return Ok(());
     }
-    let domain = domain_id_from_env()?;
-    let stats = rz_node::block_on(
-        2,
-        agent::run(
-            params,
-            &line.node,
-            &line.namespace,
-            &line.ros.remaps,
-            domain,
-        ),
-    )
-    .context("tokio runtime")??;
+    let id = line.identity()?;
+    let stats = rz_node::block_on(2, agent::run(params, &id)).context("tokio runtime")??;
     let v = rz_node::summary_json("rz_agent", &stats)?;
     eprintln!(
         "[INFO] rz_agent: {} observations, {} actions ({} search, {} fallback), {} deadline misses, p50 {:.2} ms p99 {:.2} ms",

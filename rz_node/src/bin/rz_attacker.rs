@@ -6,7 +6,6 @@ use clap::Parser;
 
 use rz_node::attacker::{self, AttackerParams};
 use rz_node::cli::{NodeArgs, NodeCli, NodeCommandLine};
-use rz_node::params::domain_id_from_env;
 
 /// RobustZero attacker node: clean Observation in, perturbed Observation + PerturbationInfo out.
 #[derive(Parser, Debug)]
@@ -40,8 +39,7 @@ impl NodeCli for Cli {
 }
 
 fn main() -> Result<()> {
-    let argv: Vec<String> = std::env::args().skip(1).collect();
-    let line = NodeCommandLine::<Cli>::parse("rz_attacker", &argv)?;
+    let line = NodeCommandLine::<Cli>::from_env("rz_attacker")?;
     let cli = &line.cli;
     let params: AttackerParams = line.resolve(vec![
         ("mode", cli.mode.clone()),
@@ -56,18 +54,8 @@ fn main() -> Result<()> {
     if line.print_params(&params)? {
         return Ok(());
     }
-    let domain = domain_id_from_env()?;
-    let stats = rz_node::block_on(
-        1,
-        attacker::run(
-            params,
-            &line.node,
-            &line.namespace,
-            &line.ros.remaps,
-            domain,
-        ),
-    )
-    .context("tokio runtime")??;
+    let id = line.identity()?;
+    let stats = rz_node::block_on(1, attacker::run(params, &id)).context("tokio runtime")??;
     let v = rz_node::summary_json("rz_attacker", &stats)?;
     eprintln!(
         "[INFO] rz_attacker: {} observations, max linf {}, {} eps violations",

@@ -15,7 +15,6 @@ use clap::Parser;
 use rz_bags::BagReader;
 use rz_bags::replay::{ReplayPlan, Selection};
 use rz_node::cli::{NodeArgs, NodeCli, NodeCommandLine};
-use rz_node::params::domain_id_from_env;
 use rz_node::replay::{self, ReplayParams};
 
 /// Exit status of a replay of a damaged bag.
@@ -53,8 +52,7 @@ impl NodeCli for Cli {
 }
 
 fn main() -> Result<()> {
-    let argv: Vec<String> = std::env::args().skip(1).collect();
-    let line = NodeCommandLine::<Cli>::parse("rz_bags_replay", &argv)?;
+    let line = NodeCommandLine::<Cli>::from_env("rz_bags_replay")?;
     let cli = &line.cli;
     let topics = (!cli.topics.is_empty()).then(|| cli.topics.join(","));
     let params: ReplayParams = line.resolve(vec![
@@ -66,7 +64,7 @@ fn main() -> Result<()> {
     if line.print_params(&params)? {
         return Ok(());
     }
-    let domain = domain_id_from_env()?;
+    let id = line.identity()?;
 
     let bag = BagReader::open(&cli.file)?;
     let selection = Selection {
@@ -97,26 +95,17 @@ fn main() -> Result<()> {
         );
     }
     eprintln!(
-        "[INFO] rz_bags_replay: {}: {} messages on {} topics over {:.3} s, rate {} (domain {domain})",
+        "[INFO] rz_bags_replay: {}: {} messages on {} topics over {:.3} s, rate {} (domain {})",
         cli.file.display(),
         plan.messages.len(),
         plan.topics.len(),
         plan.span_s(),
-        params.rate
+        params.rate,
+        id.domain_id
     );
     let skipped = plan.skipped_topics.clone();
-    let stats = rz_node::block_on(
-        1,
-        replay::run(
-            plan,
-            &params,
-            &line.node,
-            &line.namespace,
-            &line.ros.remaps,
-            domain,
-        ),
-    )
-    .context("tokio runtime")??;
+    let stats =
+        rz_node::block_on(1, replay::run(plan, &params, &id)).context("tokio runtime")??;
     let mut v = rz_node::summary_json("rz_bags_replay", &stats)?;
     if let Some(m) = v.as_object_mut() {
         m.insert("file".into(), cli.file.display().to_string().into());
