@@ -16,6 +16,9 @@
 # Overrides: ENVS="cartpole pendulum" SEEDS="0 1 2" STEPS=50000 EPISODES=50 VARIANTS="..."
 #            TRAIN_ADV_STEPS / JUDGE_ADV_STEPS (PPO/DDPG steps; default 50000 CartPole, 80000 Pendulum)
 #            RUNS=runs/robust CORE_RUNS=runs/core OUT=results/robust SKIP_BUILD=1 NO_SUMMARY=1
+#            TRAIN_CONFIG=FILE  a config overlay for the step-3 agents (not S-MuZero), with
+#            NAME_SUFFIX=-xyz   appended to their names, e.g. the ATLA-style attacker refresh:
+#            TRAIN_CONFIG=scripts/configs/robust_refresh.json NAME_SUFFIX=-refresh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-${RZ_CACHE:-$HOME/.cache/robustzero}/target}"
@@ -61,6 +64,7 @@ for env in $ENVS; do
       ablation=""
       [ "$variant" != "$algo" ] && ablation="${variant#*/}"
       name="${algo}${ablation:+-$ablation}"
+      [ "$algo" != smuzero ] && name="${name}${NAME_SUFFIX:-}"
       if [ "$algo" = smuzero ]; then
         run="$base"
       else
@@ -71,6 +75,7 @@ for env in $ENVS; do
           args=(--env "$env" --algo "$algo" --env-steps "$STEPS" --seed "$seed" --eps "$eps" --out "$run")
           [ -n "$ablation" ] && args+=(--ablation "$ablation")
           [ "$algo" != smuzero-random ] && args+=(--adversary "ppo:$adv")
+          [ -n "${TRAIN_CONFIG:-}" ] && args+=(--config "$TRAIN_CONFIG")
           /usr/bin/time -f "%e s wall" "$BIN" train "${args[@]}" > "$RUNS/${name}_${env}_seed${seed}.log" 2>&1
         fi
       fi

@@ -303,6 +303,15 @@ impl TrainConfig {
         if let Some(o) = &self.offline {
             o.validate()?;
         }
+        if self.robust.refreshes_adversary()
+            && !(self.collects_worst_case() && self.offline.is_none())
+        {
+            return Err(CoreError::InvalidConfig {
+                field: "robust.adversary_refresh_every",
+                value: self.robust.adversary_refresh_every.to_string(),
+                reason: "only an online run that collects a worst-case buffer (smuzero-worst, robustzero without only-rc) has an attacker to refresh",
+            });
+        }
         if self.log_interval == 0 {
             return Err(CoreError::InvalidConfig {
                 field: "log_interval",
@@ -311,6 +320,15 @@ impl TrainConfig {
             });
         }
         Ok(())
+    }
+
+    /// Whether this algorithm collects D_WC under a worst-case attacker.
+    pub fn collects_worst_case(&self) -> bool {
+        match self.algo {
+            Algo::SmuzeroWorst => true,
+            Algo::Robustzero => self.robust.uses_wc(),
+            Algo::Smuzero | Algo::SmuzeroRandom => false,
+        }
     }
 
     /// The visit temperature at `progress` ∈ [0, 1] of the budget.

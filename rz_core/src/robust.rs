@@ -66,6 +66,9 @@ fn pred() -> usize {
 fn eps() -> f64 {
     0.2
 }
+fn refresh_steps() -> u64 {
+    10_240
+}
 
 /// RobustZero's settings (defaults: the released configuration, the paper's factor 2).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -98,6 +101,16 @@ pub struct RobustConfig {
     /// An ablation, or none for full RobustZero.
     #[serde(default)]
     pub ablation: Option<Ablation>,
+    /// Agent environment steps between refreshes of the worst-case attacker (default 0: the
+    /// attacker given with `--adversary` stays fixed, as in the released code). When > 0 the
+    /// attacker keeps training with PPO against the current agent, ATLA-style, starting from
+    /// the given adversary's actor; see [`crate::train::refresh`].
+    #[serde(default)]
+    pub adversary_refresh_every: u64,
+    /// PPO environment steps (against the current agent, greedy search) per refresh
+    /// (default 10240, ten PPO rollouts of 16 × 64 steps).
+    #[serde(default = "refresh_steps")]
+    pub adversary_refresh_steps: u64,
 }
 
 impl Default for RobustConfig {
@@ -112,6 +125,8 @@ impl Default for RobustConfig {
             projector_dim: proj(),
             predictor_hidden: pred(),
             ablation: None,
+            adversary_refresh_every: 0,
+            adversary_refresh_steps: refresh_steps(),
         }
     }
 }
@@ -140,7 +155,19 @@ impl RobustConfig {
                 });
             }
         }
+        if self.adversary_refresh_every > 0 && self.adversary_refresh_steps == 0 {
+            return Err(CoreError::InvalidConfig {
+                field: "robust.adversary_refresh_steps",
+                value: "0".into(),
+                reason: "a refresh needs at least one PPO step (or set adversary_refresh_every to 0)",
+            });
+        }
         Ok(())
+    }
+
+    /// Whether the worst-case attacker keeps training against the agent.
+    pub fn refreshes_adversary(&self) -> bool {
+        self.adversary_refresh_every > 0
     }
 
     /// Whether the worst-case buffer D_WC is trained on.
@@ -281,6 +308,39 @@ mod tests {
                 ..RobustConfig::default()
             }
             .uses_consistency()
+        );
+    }
+
+    #[test]
+    fn the_attacker_refresh_needs_a_worst_case_collector_and_ppo_steps() {
+        use crate::config::{Algo, TrainConfig};
+        let refreshing = |algo, ablation| {
+            let mut cfg = TrainConfig::for_env(EnvKind::Cartpole, 0, 1000);
+            cfg.algo = algo;
+            cfg.robust.ablation = ablation;
+            cfg.robust.adversary_refresh_every = 500;
+            cfg.validate()
+        };
+        assert!(refreshing(Algo::SmuzeroWorst, None).is_ok());
+        assert!(refreshing(Algo::Robustzero, None).is_ok());
+        assert!(refreshing(Algo::Robustzero, Some(Ablation::OnlyWc)).is_ok());
+        for (algo, ablation) in [
+            (Algo::Smuzero, None),
+            (Algo::SmuzeroRandom, None),
+            (Algo::Robustzero, Some(Ablation::OnlyRc)),
+        ] {
+            let err = refreshing(algo, ablation).expect_err("no attacker to refresh");
+            assert!(err.to_string().contains("adversary_refresh_every"), "{err}");
+        }
+        let cfg = RobustConfig {
+            adversary_refresh_every: 500,
+            adversary_refresh_steps: 0,
+            ..RobustConfig::default()
+        };
+        assert!(cfg.validate().is_err());
+        assert!(
+            !RobustConfig::default().refreshes_adversary(),
+            "off by default"
         );
     }
 

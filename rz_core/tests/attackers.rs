@@ -201,3 +201,101 @@ fn learned_adversaries_are_deterministic_given_the_seed() {
         assert_eq!(play(&copy, &mut model).returns, first.returns);
     }
 }
+
+#[test]
+fn a_warm_started_ppo_plays_the_actor_it_started_from_until_it_trains() {
+    let _g = init_lock();
+    let eps = Epsilon::new(0.1).expect("valid");
+    let (mut model, cfg) = victim(5);
+    let device = Device::flex();
+    let mut norm = RunningNorm::new(4);
+    norm.update(&[0.1, -0.2, 0.03, 1.0, -0.1, 0.3, -0.02, -1.5]);
+    let mut start =
+        LearnedAttacker::new(AdvAlgo::Ppo, Mlp::new(4, 8, 4, &device), norm, eps, device);
+    let spec = || VictimSpec {
+        env: cfg.env,
+        search: cfg.search.clone(),
+    };
+    let ppo = tiny_ppo().ppo;
+    let mut t = rz_core::adversary::ppo::PpoTrainer::new(ppo.clone(), spec(), eps, 3)
+        .expect("trainer")
+        .warm_start(&start)
+        .expect("same sizes");
+    let probe = [0.02f32, 0.1, -0.03, 0.2, 0.5, -0.4, 0.1, 0.0];
+    let before = start.mean_actions(&probe).expect("forward");
+    assert_eq!(
+        t.attacker(eps).mean_actions(&probe).expect("forward"),
+        before
+    );
+    assert_eq!(t.attacker(eps).normalizer(), start.normalizer());
+    t.iterate(&mut model).expect("iterate");
+    assert_ne!(
+        t.attacker(eps).mean_actions(&probe).expect("forward"),
+        before,
+        "a PPO update moves the copied actor"
+    );
+    // A learner of another hidden width cannot take that actor.
+    let wide = PpoConfig { hidden: 16, ..ppo };
+    let err = rz_core::adversary::ppo::PpoTrainer::new(wide, spec(), eps, 3)
+        .expect("trainer")
+        .warm_start(&start)
+        .err()
+        .expect("hidden widths differ");
+    assert!(err.to_string().contains("hidden width"), "{err}");
+}
+
+#[test]
+fn a_refreshing_run_trains_its_attacker_against_the_agent_on_schedule() {
+    let _g = init_lock();
+    let mut cfg = TrainConfig::for_env(EnvKind::Cartpole, 2, 400);
+    cfg.algo = rz_core::config::Algo::SmuzeroWorst;
+    cfg.robust.eps = 0.1;
+    cfg.num_envs = 2;
+    cfg.batch_size = 16;
+    cfg.net.latent_dim = 16;
+    cfg.net.hidden = 16;
+    cfg.net.head_hidden = 16;
+    cfg.search.num_simulations = 4;
+    cfg.min_replay_steps = 64;
+    cfg.steps_per_iteration = 64;
+    cfg.robust.adversary_refresh_every = 100;
+    cfg.robust.adversary_refresh_steps = 64;
+    let eps = Epsilon::new(0.1).expect("valid");
+    let uniform = || -> rz_core::train::AttackerFactory {
+        Box::new(move |_| noise_attacker("uniform", eps).expect("known mode"))
+    };
+    // Without an adversary to continue from, the run says so instead of silently not refreshing.
+    let mut t = rz_core::train::Trainer::new(cfg.clone(), Some(uniform())).expect("trainer");
+    let err = t.iterate().expect_err("no learned adversary given");
+    assert!(err.to_string().contains("no learned adversary"), "{err}");
+
+    let device = Device::flex();
+    let start = LearnedAttacker::new(
+        AdvAlgo::Ppo,
+        Mlp::new(4, 8, 4, &device),
+        RunningNorm::new(4),
+        eps,
+        device,
+    );
+    let mut t = rz_core::train::Trainer::new(cfg, Some(uniform())).expect("trainer");
+    t.enable_adversary_refresh(&start, tiny_ppo().ppo)
+        .expect("enable");
+    let mut refreshed_at = Vec::new();
+    while !t.finished() {
+        let before = t.env_steps();
+        let report = t.iterate().expect("iterate");
+        if let Some(a) = report.adversary {
+            refreshed_at.push(before);
+            assert_eq!(
+                a.adv_env_steps,
+                a.refreshes * 64,
+                "one 4 × 16 rollout per refresh"
+            );
+        }
+        assert!(report.wc_returns.len() <= report.returns.len());
+    }
+    // Iterations of 64 steps: due at >= 100, then >= 200, >= 300.
+    assert_eq!(refreshed_at, vec![128, 256, 320]);
+    let r = t.adversary_refresh().expect("refreshing");
+    assert_eq!(r.refreshes(), 3);
+}

@@ -240,6 +240,43 @@ pub fn save(
     std::fs::write(&path, text + "\n").map_err(io(&path))
 }
 
+/// Saves the worst-case adversary a run keeps training against its agent (see
+/// [`rz_core::train::refresh`]) into `dir`, in the adversary folder format, so that it can be
+/// inspected, reused as an `--adversary`, and continued from on `--resume`.
+pub fn save_refreshed(
+    dir: &Path,
+    run_dir: &Path,
+    trainer: &rz_core::train::Trainer,
+) -> Result<(), TrainError> {
+    let Some(r) = trainer.adversary_refresh() else {
+        return Ok(());
+    };
+    let cfg = trainer.config();
+    let attacker = r.attacker();
+    let config = AdversaryConfig {
+        ppo: r.ppo_config().clone(),
+        ..AdversaryConfig::default()
+    };
+    let meta = AdversaryMeta {
+        format: FORMAT,
+        algo: AdvAlgo::Ppo,
+        eps: Epsilon::new(cfg.robust.eps)?,
+        eps_unit: attacker.eps_unit(),
+        victim: run_dir.display().to_string(),
+        victim_env_steps: trainer.env_steps(),
+        env: cfg.env,
+        obs_dim: trainer.spec().obs_dim,
+        hidden: config.hidden(AdvAlgo::Ppo),
+        seed: cfg.seed,
+        env_steps: r.adv_env_steps(),
+        wall_s: r.wall_s(),
+        final_victim_return: r.last_victim_return(),
+        normalizer: attacker.normalizer().clone(),
+        config,
+    };
+    save(dir, &meta, &attacker)
+}
+
 /// Loads the adversary in `dir` and checks it fits an agent for `env` with `obs_dim`
 /// observations; the attacker plays with budget `eps`.
 pub fn load(

@@ -85,6 +85,7 @@ pub fn save(dir: &Path, trainer: &Trainer) -> Result<(), TrainError> {
             .save_file(&path)
             .map_err(|e| ckpt_err(&path, format!("writing projector/predictor: {e:?}")))?;
     }
+    crate::adversary::save_refreshed(&tmp.join("adversary"), dir, trainer)?;
     let optim = learner.optimizer_bytes()?;
     let optim_path = tmp.join("optimizer.bpk");
     std::fs::write(&optim_path, &optim[..]).map_err(io(&optim_path))?;

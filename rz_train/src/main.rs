@@ -210,6 +210,47 @@ fn worst_case(spec: &str, cfg: &TrainConfig) -> Result<rz_core::train::AttackerF
     )?)
 }
 
+/// The worst-case attacker spec and, for a run that refreshes its attacker, the learned
+/// adversary the refresh starts from: on `--resume` the one saved with the checkpoint
+/// (`DIR/checkpoint/adversary`) when there is one, else `--adversary`, which must then be a
+/// learned adversary (`ppo:DIR` or `ddpg:DIR`).
+fn refresh_start(
+    spec: Option<String>,
+    cfg: &TrainConfig,
+    resume_dir: Option<&std::path::Path>,
+) -> Result<(Option<String>, Option<train::RefreshFrom>)> {
+    if !cfg.robust.refreshes_adversary() {
+        return Ok((spec, None));
+    }
+    let saved = resume_dir
+        .map(|d| d.join("checkpoint").join("adversary"))
+        .filter(|d| d.join("adversary.json").is_file());
+    let dir = match (saved, spec.as_deref()) {
+        (Some(d), _) => d,
+        (None, Some(s)) => match s.strip_prefix("ppo:").or_else(|| s.strip_prefix("ddpg:")) {
+            Some(d) => std::path::PathBuf::from(d),
+            None => bail!(
+                "robust.adversary_refresh_every = {} trains the worst-case attacker further, so \
+                 --adversary must be a learned one (ppo:DIR or ddpg:DIR), got '{s}'",
+                cfg.robust.adversary_refresh_every
+            ),
+        },
+        (None, None) => bail!(
+            "robust.adversary_refresh_every = {} needs a learned --adversary (ppo:DIR or ddpg:DIR) to start from",
+            cfg.robust.adversary_refresh_every
+        ),
+    };
+    let obs_dim = rz_core::train::net_spec(cfg).obs_dim;
+    let (meta, attacker) = adversary::load(&dir, cfg.env, obs_dim, Epsilon::new(cfg.robust.eps)?)?;
+    let spec = format!("{}:{}", meta.algo.name(), dir.display());
+    // PPO continues with the adversary's own settings; a DDPG actor keeps its hidden width.
+    let ppo = rz_core::adversary::ppo::PpoConfig {
+        hidden: meta.hidden,
+        ..meta.config.ppo
+    };
+    Ok((Some(spec), Some((attacker, ppo))))
+}
+
 fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Train {
@@ -235,11 +276,12 @@ fn dispatch(cli: Cli) -> Result<()> {
                     return train::run_offline(cfg, obs_topic.as_deref(), &dir, true)
                         .context("resuming offline training");
                 }
+                let (adversary, refresh_from) = refresh_start(adversary, &cfg, Some(&dir))?;
                 let wc = match adversary.as_deref() {
                     Some(spec) => Some(worst_case(spec, &cfg)?),
                     None => None,
                 };
-                return train::run(cfg, wc, &dir, true).context("resuming training");
+                return train::run(cfg, wc, refresh_from, &dir, true).context("resuming training");
             }
             if !from_bags.is_empty() {
                 let offline = OfflineArgs {
@@ -288,11 +330,12 @@ fn dispatch(cli: Cli) -> Result<()> {
                 cfg.robust.eps = Epsilon::new(e)?.get();
             }
             cfg.validate()?;
+            let (adversary, refresh_from) = refresh_start(adversary, &cfg, None)?;
             let wc = match adversary.as_deref() {
                 Some(spec) => Some(worst_case(spec, &cfg)?),
                 None => None,
             };
-            train::run(cfg, wc, &out, false)?;
+            train::run(cfg, wc, refresh_from, &out, false)?;
             eprintln!("trained: {}", out.display());
             Ok(())
         }

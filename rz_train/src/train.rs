@@ -12,8 +12,14 @@ use std::time::Instant;
 use crate::bagdata;
 use crate::checkpoint::{load_agent, load_consistency, load_optimizer, save, save_config};
 use crate::error::{TrainError, io};
+use rz_core::adversary::LearnedAttacker;
+use rz_core::adversary::ppo::PpoConfig;
 use rz_core::config::TrainConfig;
 use rz_core::train::{AttackerFactory, RobustStats, Trainer, UpdateStats};
+
+/// The learned adversary a run's worst-case attacker refresh starts from, and the PPO
+/// settings it continues with (see [`rz_core::train::refresh`]).
+pub type RefreshFrom = (LearnedAttacker, PpoConfig);
 
 /// One line of `metrics.jsonl`.
 #[derive(Debug, Serialize)]
@@ -44,6 +50,16 @@ pub struct MetricsLine {
     /// Stored steps Reanalyse re-searched in the interval (absent when it is off).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reanalysed_steps: Option<usize>,
+    /// Mean return of the D_WC collector's episodes in the interval (runs with a worst-case
+    /// collector; `collect_return` mixes both buffers).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub collect_return_wc: Option<f64>,
+    /// Worst-case attacker refreshes so far (runs that refresh it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub adv_refreshes: Option<u64>,
+    /// The agent's mean return under the exploring adversary during the interval's refreshes.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub adv_victim_return: Option<f64>,
 }
 
 /// Mean and (population) standard deviation.
@@ -67,10 +83,11 @@ pub fn eval_seed(cfg: &TrainConfig) -> u64 {
 pub fn run(
     cfg: TrainConfig,
     worst_case: Option<AttackerFactory>,
+    refresh_from: Option<RefreshFrom>,
     out: &Path,
     resume: bool,
 ) -> Result<(), TrainError> {
-    drive(Trainer::new(cfg, worst_case)?, out, resume)
+    drive(Trainer::new(cfg, worst_case)?, refresh_from, out, resume)
 }
 
 /// Offline retraining: loads the episodes of the bags named in `cfg.offline.bags` (see
@@ -129,11 +146,17 @@ pub fn run_offline(
         let ctr = load_consistency(dir, &agent, &device)?;
         trainer.init_weights(agent.net, ctr)?;
     }
-    drive(trainer, out, resume)
+    drive(trainer, None, out, resume)
 }
 
 /// Runs `trainer` to its budget (see the module docs).
-fn drive(mut trainer: Trainer, out: &Path, resume: bool) -> Result<(), TrainError> {
+/// `refresh_from` starts the worst-case attacker's refresh (after the checkpoint is restored).
+fn drive(
+    mut trainer: Trainer,
+    refresh_from: Option<RefreshFrom>,
+    out: &Path,
+    resume: bool,
+) -> Result<(), TrainError> {
     if resume {
         let device = trainer.train_device()?;
         let agent = load_agent(out, &device)?;
@@ -147,6 +170,9 @@ fn drive(mut trainer: Trainer, out: &Path, resume: bool) -> Result<(), TrainErro
         trainer.restore(agent.net, ctr, optim, weights, steps, updates)?;
     } else {
         save_config(out, trainer.config())?;
+    }
+    if let Some((initial, ppo)) = refresh_from {
+        trainer.enable_adversary_refresh(&initial, ppo)?;
     }
     let cfg = trainer.config().clone();
     let metrics_path = out.join("metrics.jsonl");
@@ -175,9 +201,18 @@ fn drive(mut trainer: Trainer, out: &Path, resume: bool) -> Result<(), TrainErro
     let mut robust = Vec::new();
     let mut returns = Vec::new();
     let mut reanalysed = 0;
+    let mut wc_returns = Vec::new();
+    let mut adv_returns = Vec::new();
     while !trainer.finished() {
         let report = trainer.iterate()?;
         reanalysed += report.reanalysed_steps;
+        wc_returns.extend(report.wc_returns);
+        adv_returns.extend(
+            report
+                .adversary
+                .map(|a| a.victim_return)
+                .filter(|r| r.is_finite()),
+        );
         stats.extend(report.stats);
         robust.extend(report.robust);
         returns.extend(report.returns);
@@ -203,6 +238,9 @@ fn drive(mut trainer: Trainer, out: &Path, resume: bool) -> Result<(), TrainErro
                 eval_std,
                 eval_episodes: cfg.eval_episodes,
                 reanalysed_steps: (reanalysed > 0).then_some(reanalysed),
+                collect_return_wc: (!wc_returns.is_empty()).then(|| mean_std(&wc_returns).0),
+                adv_refreshes: trainer.adversary_refresh().map(|r| r.refreshes()),
+                adv_victim_return: (!adv_returns.is_empty()).then(|| mean_std(&adv_returns).0),
             };
             let text = serde_json::to_string(&line).map_err(|e| TrainError::Json {
                 path: metrics_path.clone(),
@@ -226,6 +264,8 @@ fn drive(mut trainer: Trainer, out: &Path, resume: bool) -> Result<(), TrainErro
             stats.clear();
             robust.clear();
             returns.clear();
+            wc_returns.clear();
+            adv_returns.clear();
             reanalysed = 0;
             save(out, &trainer)?;
         }

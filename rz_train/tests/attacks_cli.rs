@@ -189,6 +189,124 @@ fn adversary_training_eval_and_robustness_smoke() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `TINY` with the worst-case attacker refreshed every 200 agent steps for 64 PPO steps (one
+/// rollout of the tiny PPO's 4 × 16 steps).
+const TINY_REFRESH: &str = r#"{"num_envs": 4, "batch_size": 32, "min_replay_steps": 200, "steps_per_iteration": 64,
+  "log_interval": 300, "eval_episodes": 1, "search": {"num_simulations": 4},
+  "net": {"latent_dim": 16, "hidden": 16, "head_hidden": 16},
+  "robust": {"adversary_refresh_every": 200, "adversary_refresh_steps": 64}}"#;
+
+fn metrics(run: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .expect("metrics")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("json line"))
+        .collect()
+}
+
+#[test]
+fn refreshing_attacker_trains_against_the_agent_saves_and_resumes() {
+    let dir = tmp("refresh");
+    let (victim, adv_cfg) = setup(&dir);
+    let adv = dir.join("adv_ppo");
+    assert_ok(&train_adv(&victim, &adv_cfg, "ppo", &adv));
+    let cfg = dir.join("refresh.json");
+    std::fs::write(&cfg, TINY_REFRESH).expect("write config");
+    let run = dir.join("worst");
+    let train = |steps: &str, adversary: &str| {
+        bin()
+            .args([
+                "train",
+                "--env",
+                "cartpole",
+                "--algo",
+                "smuzero-worst",
+                "--eps",
+                "0.1",
+            ])
+            .args([
+                "--env-steps",
+                steps,
+                "--seed",
+                "4",
+                "--adversary",
+                adversary,
+                "--out",
+            ])
+            .arg(&run)
+            .arg("--config")
+            .arg(&cfg)
+            .output()
+            .expect("runs")
+    };
+    assert_ok(&train("700", &format!("ppo:{}", adv.display())));
+    // Iterations of 64 steps: refreshes at 256, 448 and 640 agent steps.
+    let lines = metrics(&run);
+    let last = lines.last().expect("a metrics line");
+    assert_eq!(last["adv_refreshes"].as_u64(), Some(3), "{last}");
+    assert!(last["collect_return_wc"].as_f64().expect("wc return") > 0.0);
+    assert!(
+        lines
+            .iter()
+            .any(|l| l["adv_victim_return"].as_f64().is_some_and(f64::is_finite))
+    );
+    // The refreshed adversary is saved with the checkpoint, in the adversary format, and has
+    // moved away from the one it started from.
+    let saved = run.join("checkpoint/adversary");
+    let meta = json(&saved.join("adversary.json"));
+    assert_eq!(meta["env_steps"].as_u64(), Some(3 * 64), "{meta}");
+    assert_eq!(meta["victim_env_steps"].as_u64(), Some(700), "{meta}");
+    assert_eq!(meta["config"]["ppo"]["hidden"].as_u64(), Some(8));
+    let read = |p: PathBuf| std::fs::read(p).expect("weights");
+    assert_ne!(
+        read(saved.join("actor.bpk")),
+        read(adv.join("actor.bpk")),
+        "PPO updated the actor"
+    );
+    assert_ok(&eval(
+        &run,
+        &format!("ppo:{}", saved.display()),
+        &dir.join("e.json"),
+    ));
+
+    // Resume continues from the saved adversary and the refresh schedule.
+    let config_path = run.join("config.json");
+    let mut full = json(&config_path);
+    full["env_steps"] = serde_json::json!(900);
+    std::fs::write(&config_path, full.to_string()).expect("write");
+    let out = bin()
+        .args(["train", "--resume"])
+        .arg(&run)
+        .output()
+        .expect("runs");
+    assert_ok(&out);
+    let last = metrics(&run).pop().expect("a metrics line");
+    assert_eq!(last["env_steps"].as_u64(), Some(900), "{last}");
+    assert_eq!(last["adv_refreshes"].as_u64(), Some(4), "{last}");
+
+    // A noise stand-in cannot be trained further, and neither algorithm without D_WC refreshes.
+    let bad = train("300", "uniform");
+    assert_one_line_error(&bad, "must be a learned one");
+    let out = bin()
+        .args([
+            "train",
+            "--env",
+            "cartpole",
+            "--algo",
+            "smuzero-random",
+            "--env-steps",
+            "300",
+        ])
+        .arg("--out")
+        .arg(dir.join("random"))
+        .arg("--config")
+        .arg(&cfg)
+        .output()
+        .expect("runs");
+    assert_one_line_error(&out, "adversary_refresh_every");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn bad_attack_input_gives_clear_errors() {
     let dir = tmp("bad");

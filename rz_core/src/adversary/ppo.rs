@@ -257,6 +257,27 @@ impl PpoTrainer {
         })
     }
 
+    /// Continues from a trained actor (ATLA-style alternation, where the adversary keeps
+    /// learning as its victim changes): `from`'s actor weights and observation normaliser are
+    /// copied; the critic, log σ and the optimiser start fresh. `from` may be a PPO or a DDPG
+    /// actor as long as its observation size and hidden width match this learner's.
+    pub fn warm_start(mut self, from: &LearnedAttacker) -> Result<Self, CoreError> {
+        let d = self.env.obs_dim();
+        from.normalizer().validate(d)?;
+        let nets = self.nets.take().expect("networks present between updates");
+        let actor = nets
+            .actor
+            .try_load_record(from.actor().clone().into_record())
+            .map_err(|e| CoreError::InvalidConfig {
+                field: "adversary",
+                value: format!("{e:?}"),
+                reason: "its actor does not fit this PPO learner (observation size or hidden width differ)",
+            })?;
+        self.nets = Some(PpoNets { actor, ..nets });
+        self.norm = from.normalizer().clone();
+        Ok(self)
+    }
+
     fn nets(&self) -> &PpoNets {
         self.nets
             .as_ref()

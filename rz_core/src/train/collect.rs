@@ -147,6 +147,15 @@ impl Collector {
         }
     }
 
+    /// Replaces every environment's attacker with `make(i)`. Episodes in progress go on; their
+    /// next observations are perturbed by the new attacker.
+    pub fn set_attackers(&mut self, mut make: impl FnMut(usize) -> Box<dyn Attacker>) {
+        for (i, slot) in self.slots.iter_mut().enumerate() {
+            slot.attacker = make(i);
+        }
+        self.record_clean |= self.slots.iter().any(|s| s.attacker.eps().get() > 0.0);
+    }
+
     /// Returns of the episodes finished since the last call.
     pub fn take_returns(&mut self) -> Vec<f64> {
         std::mem::take(&mut self.returns)

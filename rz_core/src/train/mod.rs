@@ -10,6 +10,7 @@
 pub mod collect;
 pub mod learner;
 pub mod reanalyse;
+pub mod refresh;
 pub mod robust;
 
 pub use collect::{Collector, EvalOutcome, EvalStep, evaluate, evaluate_observed, purpose};
@@ -19,6 +20,8 @@ pub use robust::{RobustLearner, RobustStats};
 use burn::module::Module;
 use burn::tensor::{Bytes, Device};
 
+use crate::adversary::LearnedAttacker;
+use crate::adversary::ppo::PpoConfig;
 use crate::config::{Algo, TrainConfig};
 use crate::error::CoreError;
 use crate::net::consistency::{Consistency, RobustNet};
@@ -46,6 +49,10 @@ pub struct IterationReport {
     pub robust: Option<RobustStats>,
     /// Returns of the collector episodes that finished in this iteration.
     pub returns: Vec<f64>,
+    /// The subset of `returns` collected under the worst-case attacker (D_WC).
+    pub wc_returns: Vec<f64>,
+    /// The worst-case attacker's refresh, when one ran at the start of this iteration.
+    pub adversary: Option<refresh::RefreshReport>,
     /// Stored steps re-searched by Reanalyse in this iteration (0 when it is off).
     pub reanalysed_steps: usize,
 }
@@ -135,6 +142,8 @@ pub struct Trainer {
     env_steps: u64,
     /// Present when Reanalyse is on (offline by default, online when configured).
     reanalyse: Option<reanalyse::ReanalyseCursor>,
+    /// Present when the worst-case attacker keeps training against the agent.
+    refresh: Option<refresh::AdversaryRefresh>,
 }
 
 impl Trainer {
@@ -156,12 +165,7 @@ impl Trainer {
             buffer: ReplayBuffer::new(cfg.replay_capacity),
         };
         let uniform: AttackerFactory = Box::new(move |_| Box::new(UniformNoise(eps)));
-        let need_wc = match cfg.algo {
-            Algo::SmuzeroWorst => true,
-            Algo::Robustzero => cfg.robust.uses_wc(),
-            Algo::Smuzero | Algo::SmuzeroRandom => false,
-        };
-        let wc_factory = if need_wc {
+        let wc_factory = if cfg.collects_worst_case() {
             Some(worst_case.ok_or(CoreError::InvalidConfig {
                 field: "adversary",
                 value: "none".into(),
@@ -192,6 +196,7 @@ impl Trainer {
             rc,
             actor,
             env_steps: 0,
+            refresh: None,
         })
     }
 
@@ -272,6 +277,7 @@ impl Trainer {
             rc,
             actor,
             env_steps,
+            refresh: None,
         })
     }
 
@@ -405,6 +411,60 @@ impl Trainer {
         Ok(())
     }
 
+    /// Lets the worst-case attacker keep training (PPO with `ppo`) against the agent from
+    /// `initial` (the attacker D_WC's collector started with); needs
+    /// `robust.adversary_refresh_every > 0`. Call it after [`Self::restore`] on resume so the
+    /// refresh schedule continues.
+    pub fn enable_adversary_refresh(
+        &mut self,
+        initial: &LearnedAttacker,
+        ppo: PpoConfig,
+    ) -> Result<(), CoreError> {
+        if self.wc.as_ref().is_none_or(|s| s.collector.is_none()) {
+            return Err(CoreError::InvalidConfig {
+                field: "robust.adversary_refresh_every",
+                value: self.cfg.robust.adversary_refresh_every.to_string(),
+                reason: "this run has no worst-case collector whose attacker could be refreshed",
+            });
+        }
+        self.refresh = Some(refresh::AdversaryRefresh::new(
+            &self.cfg,
+            ppo,
+            initial,
+            self.env_steps,
+        )?);
+        Ok(())
+    }
+
+    /// The refreshing worst-case adversary, when the run has one.
+    pub fn adversary_refresh(&self) -> Option<&refresh::AdversaryRefresh> {
+        self.refresh.as_ref()
+    }
+
+    /// Runs a due refresh of the worst-case attacker against the acting snapshot and hands
+    /// its new policy to the D_WC collector.
+    fn refresh_adversary(&mut self) -> Result<Option<refresh::RefreshReport>, CoreError> {
+        if self.cfg.robust.refreshes_adversary() && self.refresh.is_none() {
+            return Err(CoreError::InvalidConfig {
+                field: "robust.adversary_refresh_every",
+                value: self.cfg.robust.adversary_refresh_every.to_string(),
+                reason: "the run refreshes its attacker but was given no learned adversary to start from (--adversary ppo:DIR or ddpg:DIR)",
+            });
+        }
+        let Some(r) = self.refresh.as_mut() else {
+            return Ok(None);
+        };
+        if !r.due(self.env_steps) {
+            return Ok(None);
+        }
+        let report = r.run(&mut self.actor, self.env_steps)?;
+        let attacker = r.attacker();
+        if let Some(c) = self.wc.as_mut().and_then(|s| s.collector.as_mut()) {
+            c.set_attackers(|_| Box::new(attacker.with_eps(attacker.eps())));
+        }
+        Ok(Some(report))
+    }
+
     fn replay_steps(&self) -> usize {
         [&self.wc, &self.rc]
             .iter()
@@ -420,6 +480,7 @@ impl Trainer {
         if self.is_offline() {
             return self.iterate_offline();
         }
+        let adversary = self.refresh_adversary()?;
         let cfg = &self.cfg;
         let streams = usize::from(self.wc.is_some()) + usize::from(self.rc.is_some());
         let remaining = cfg.env_steps.saturating_sub(self.env_steps) as usize;
@@ -462,13 +523,18 @@ impl Trainer {
         let (plain, robust) = updates?;
         let (wc_eps, rc_eps) = episodes?;
         let mut returns = Vec::new();
-        for (stream, eps) in [(&mut self.wc, wc_eps), (&mut self.rc, rc_eps)] {
+        let mut wc_returns = Vec::new();
+        for (is_wc, stream, eps) in [(true, &mut self.wc, wc_eps), (false, &mut self.rc, rc_eps)] {
             if let Some(s) = stream {
                 for ep in eps {
                     s.buffer.push(ep);
                 }
                 if let Some(c) = &mut s.collector {
-                    returns.extend(c.take_returns());
+                    let r = c.take_returns();
+                    if is_wc {
+                        wc_returns.extend_from_slice(&r);
+                    }
+                    returns.extend(r);
                 }
             }
         }
@@ -481,6 +547,8 @@ impl Trainer {
             stats: UpdateStats::mean(&plain),
             robust: RobustStats::mean(&robust),
             returns,
+            wc_returns,
+            adversary,
             reanalysed_steps,
         })
     }
@@ -517,6 +585,8 @@ impl Trainer {
             stats: UpdateStats::mean(&plain),
             robust: RobustStats::mean(&robust),
             returns: Vec::new(),
+            wc_returns: Vec::new(),
+            adversary: None,
             reanalysed_steps,
         })
     }
