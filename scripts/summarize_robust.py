@@ -14,8 +14,11 @@ import statistics
 import sys
 
 SCENARIOS = ["natural", "worst-case", "random", "unseen: gaussian", "unseen: ddpg", "unseen: mad"]
-ORDER = ["robustzero", "smuzero", "smuzero-worst", "smuzero-random", "robustzero-cl", "robustzero-w1",
-         "robustzero-w2", "robustzero-only-wc", "robustzero-only-rc"]
+ORDER = ["robustzero", "smuzero", "smuzero-worst", "smuzero-random", "robustzero-refresh",
+         "smuzero-worst-refresh", "robustzero-cl", "robustzero-w1", "robustzero-w2", "robustzero-only-wc",
+         "robustzero-only-rc"]
+# Name suffix of agents trained against a refreshing attacker (TRAIN_CONFIG=scripts/configs/robust_refresh.json).
+REFRESH = "-refresh"
 BASELINES = ["smuzero", "smuzero-worst", "smuzero-random"]
 NAME = re.compile(r"^(?P<variant>.+)_(?P<env>cartpole|pendulum)_seed(?P<seed>\d+)$")
 
@@ -68,21 +71,28 @@ def summarise(table: dict) -> dict:
 
 
 def ordering(cells: dict) -> list[str]:
-    """The paper's claim per attacked scenario: RobustZero's median above every S-MuZero variant's."""
+    """The paper's claim per attacked scenario: RobustZero's median above every S-MuZero variant's.
+    A RobustZero trained against a refreshing attacker (robustzero-refresh) is checked the same
+    way, against the fixed-attacker baselines and any refreshing S-MuZero-worst."""
     lines = []
     if "robustzero" not in cells:
         return ["RobustZero has no report yet."]
-    for sc in ["worst-case", "random"]:
-        rz = cells["robustzero"].get(sc, {}).get("median")
-        others = {b: cells[b][sc]["median"] for b in BASELINES if b in cells and sc in cells[b]}
-        if rz is None or not others:
+    refreshing = [b for b in sorted(cells) if b.startswith("smuzero") and b.endswith(REFRESH)]
+    for rz_name, label, baselines in [("robustzero", "RobustZero", BASELINES),
+                                      ("robustzero" + REFRESH, "RobustZero-refresh", BASELINES + refreshing)]:
+        if rz_name not in cells:
             continue
-        verdict = "yes" if all(rz > v for v in others.values()) else "NO"
-        missing = [b for b in BASELINES if b not in others]
-        if missing and verdict == "yes":
-            verdict = f"yes among those run, undecided ({', '.join(missing)} not run)"
-        detail = ", ".join(f"{b} {v:.1f}" for b, v in others.items())
-        lines.append(f"- {sc}: RobustZero {rz:.1f} vs {detail} → above every S-MuZero variant: **{verdict}**")
+        for sc in ["worst-case", "random"]:
+            rz = cells[rz_name].get(sc, {}).get("median")
+            others = {b: cells[b][sc]["median"] for b in baselines if b in cells and sc in cells[b]}
+            if rz is None or not others:
+                continue
+            verdict = "yes" if all(rz > v for v in others.values()) else "NO"
+            missing = [b for b in BASELINES if b not in others]
+            if missing and verdict == "yes":
+                verdict = f"yes among those run, undecided ({', '.join(missing)} not run)"
+            detail = ", ".join(f"{b} {v:.1f}" for b, v in others.items())
+            lines.append(f"- {sc}: {label} {rz:.1f} vs {detail} → above every S-MuZero variant: **{verdict}**")
     return lines
 
 
