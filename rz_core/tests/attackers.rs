@@ -3,6 +3,8 @@
 //! are deterministic (training with one seed twice gives the same actor; an adversary evaluated
 //! twice gives the same returns).
 
+mod common;
+
 use burn::module::Module;
 use burn::tensor::Device;
 use rand::RngExt;
@@ -247,15 +249,9 @@ fn a_warm_started_ppo_plays_the_actor_it_started_from_until_it_trains() {
 #[test]
 fn a_refreshing_run_trains_its_attacker_against_the_agent_on_schedule() {
     let _g = init_lock();
-    let mut cfg = TrainConfig::for_env(EnvKind::Cartpole, 2, 400);
+    let mut cfg = common::tiny(EnvKind::Cartpole, 2, 400);
     cfg.algo = rz_core::config::Algo::SmuzeroWorst;
     cfg.robust.eps = 0.1;
-    cfg.num_envs = 2;
-    cfg.batch_size = 16;
-    cfg.net.latent_dim = 16;
-    cfg.net.hidden = 16;
-    cfg.net.head_hidden = 16;
-    cfg.search.num_simulations = 4;
     cfg.min_replay_steps = 64;
     cfg.steps_per_iteration = 64;
     cfg.robust.adversary_refresh_every = 100;

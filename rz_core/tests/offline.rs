@@ -23,16 +23,7 @@ const NO_NOISE: ReanalyseOptions = ReanalyseOptions {
 };
 
 fn tiny(env: EnvKind) -> TrainConfig {
-    let mut cfg = TrainConfig::for_env(env, 3, 1000);
-    cfg.batch_size = 16;
-    cfg.num_envs = 2;
-    cfg.net.latent_dim = 16;
-    cfg.net.hidden = 16;
-    cfg.net.head_hidden = 16;
-    cfg.search.num_simulations = 6;
-    cfg.search.num_sampled_actions = 4;
-    cfg.eval_episodes = 1;
-    cfg
+    common::tiny(env, 3, 1000)
 }
 
 #[test]

@@ -23,17 +23,9 @@ fn exclusive() -> MutexGuard<'static, ()> {
 }
 
 fn tiny(env: EnvKind, env_steps: u64) -> TrainConfig {
-    let mut cfg = TrainConfig::for_env(env, 5, env_steps);
-    cfg.batch_size = 16;
-    cfg.num_envs = 2;
-    cfg.net.latent_dim = 16;
-    cfg.net.hidden = 16;
-    cfg.net.head_hidden = 16;
-    cfg.search.num_simulations = 6;
-    cfg.search.num_sampled_actions = 4;
+    let mut cfg = common::tiny(env, 5, env_steps);
     cfg.min_replay_steps = 64;
     cfg.steps_per_iteration = 64;
-    cfg.eval_episodes = 1;
     cfg
 }
 

@@ -1,12 +1,29 @@
-//! Helpers shared by the Reanalyse test files.
+//! Helpers shared by the integration test files: a tiny training config and collected episodes.
+#![allow(dead_code)]
 
 use burn::module::Module;
 use rz_core::config::TrainConfig;
+use rz_core::env::EnvKind;
 use rz_core::net::MuZeroNet;
 use rz_core::net::infer::BurnModel;
 use rz_core::perturb::NoAttack;
 use rz_core::replay::Episode;
 use rz_core::train::{Collector, net_spec};
+
+/// `env`'s defaults shrunk to test size: 2 environments, batch 16, width-16 networks, 6
+/// simulations over 4 sampled actions, 1 evaluation episode.
+pub fn tiny(env: EnvKind, seed: u64, env_steps: u64) -> TrainConfig {
+    let mut cfg = TrainConfig::for_env(env, seed, env_steps);
+    cfg.batch_size = 16;
+    cfg.num_envs = 2;
+    cfg.net.latent_dim = 16;
+    cfg.net.hidden = 16;
+    cfg.net.head_hidden = 16;
+    cfg.search.num_simulations = 6;
+    cfg.search.num_sampled_actions = 4;
+    cfg.eval_episodes = 1;
+    cfg
+}
 
 /// An untrained model for `cfg` and at least `min_episodes` finished episodes it collected
 /// (clean observations, `steps` environment steps per collect call).
