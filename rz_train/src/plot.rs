@@ -108,7 +108,8 @@ pub fn lines(
 }
 
 /// Reads `run/metrics.jsonl` and writes `run/learning_curve.png` (evaluation and collector
-/// returns against environment steps).
+/// returns against environment steps; where logged, the D_WC collector's return and the
+/// agent's return while its attacker refreshes).
 pub fn learning_curve(run: &Path) -> Result<(), TrainError> {
     let metrics = run.join("metrics.jsonl");
     let text = std::fs::read_to_string(&metrics).map_err(io(&metrics))?;
@@ -121,6 +122,8 @@ pub fn learning_curve(run: &Path) -> Result<(), TrainError> {
     };
     let mut eval = Vec::new();
     let mut collect = Vec::new();
+    let mut collect_wc = Vec::new();
+    let mut refresh = Vec::new();
     for (n, line) in text
         .lines()
         .enumerate()
@@ -137,24 +140,43 @@ pub fn learning_curve(run: &Path) -> Result<(), TrainError> {
         if let Some(y) = v["collect_return"].as_f64() {
             collect.push((x, y));
         }
+        if let Some(y) = v["collect_return_wc"].as_f64() {
+            collect_wc.push((x, y));
+        }
+        if let Some(y) = v["adv_victim_return"].as_f64() {
+            refresh.push((x, y));
+        }
     }
     let title = format!("{} {} seed {}", cfg.algo.name(), cfg.env.name(), cfg.seed);
     robust_curves(run, &text, &title)?;
+    let mut series = vec![
+        Series {
+            label: "greedy eval".into(),
+            points: eval,
+        },
+        Series {
+            label: "collector (exploring)".into(),
+            points: collect,
+        },
+    ];
+    // Worst-case collector and attacker refreshes, for the runs that have them.
+    for (label, points) in [
+        ("collector under the worst-case attacker", collect_wc),
+        ("agent while the attacker refreshes", refresh),
+    ] {
+        if !points.is_empty() {
+            series.push(Series {
+                label: label.into(),
+                points,
+            });
+        }
+    }
     lines(
         &run.join("learning_curve.png"),
         &title,
         x_label,
         "episode return",
-        &[
-            Series {
-                label: "greedy eval".into(),
-                points: eval,
-            },
-            Series {
-                label: "collector (exploring)".into(),
-                points: collect,
-            },
-        ],
+        &series,
     )
 }
 
