@@ -7,7 +7,9 @@
 #      (default variants: sims200 = 200 simulations per search in collection and evaluation;
 #      density = pUCT prior pi(a) renormalised over the K samples; also selectable:
 #      sims200_reanalyse = 200 sims + online Reanalyse of 256 steps per iteration, and
-#      sims200_reanalyse_values = the same refreshing root values only), 50-episode eval.
+#      sims200_reanalyse_values = the same refreshing root values only,
+#      sims200_reanalyse_values_upd05 = that with 0.5 learner updates per env step, not 0.25),
+#      50-episode eval.
 # Then scripts/summarize_pendulum_search.py writes OUT/README.md from the JSON files.
 # Finished runs and evals are kept, so the script can be stopped and rerun.
 # Overrides: SEEDS="0 1 2" VARIANTS="sims200 density" EVAL_SIMS="50 100 200 400" STEPS=50000
