@@ -73,13 +73,14 @@ def summarise(table: dict) -> dict:
 def ordering(cells: dict) -> list[str]:
     """The paper's claim per attacked scenario: RobustZero's median above every S-MuZero variant's.
     A RobustZero trained against a refreshing attacker (robustzero-refresh) is checked the same
-    way, against the fixed-attacker baselines and any refreshing S-MuZero-worst."""
+    way, against the fixed-attacker baselines and S-MuZero-worst with the same refresh."""
     lines = []
     if "robustzero" not in cells:
         return ["RobustZero has no report yet."]
-    refreshing = [b for b in sorted(cells) if b.startswith("smuzero") and b.endswith(REFRESH)]
+    # The refreshing RobustZero is held against S-MuZero-worst trained the same way too.
     for rz_name, label, baselines in [("robustzero", "RobustZero", BASELINES),
-                                      ("robustzero" + REFRESH, "RobustZero-refresh", BASELINES + refreshing)]:
+                                      ("robustzero" + REFRESH, "RobustZero-refresh",
+                                       BASELINES + ["smuzero-worst" + REFRESH])]:
         if rz_name not in cells:
             continue
         for sc in ["worst-case", "random"]:
@@ -88,7 +89,7 @@ def ordering(cells: dict) -> list[str]:
             if rz is None or not others:
                 continue
             verdict = "yes" if all(rz > v for v in others.values()) else "NO"
-            missing = [b for b in BASELINES if b not in others]
+            missing = [b for b in baselines if b not in others]
             if missing and verdict == "yes":
                 verdict = f"yes among those run, undecided ({', '.join(missing)} not run)"
             detail = ", ".join(f"{b} {v:.1f}" for b, v in others.items())
