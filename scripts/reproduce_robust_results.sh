@@ -89,6 +89,10 @@ for env in $ENVS; do
         --episodes "$EPISODES" --adv-steps "$judge_adv_steps" --seed 12345 --adv-seed "$seed" > /dev/null
       cp "$run/metrics.jsonl" "$rep/train_metrics.jsonl"
       cp "$run/config.json" "$rep/train_config.json"
+      # A refreshing run's attacker as it ended (PPO steps, refresh wall time, last victim return).
+      if [ -f "$run/checkpoint/adversary/adversary.json" ]; then
+        cp "$run/checkpoint/adversary/adversary.json" "$rep/refreshed_adversary.json"
+      fi
       for png in learning_curve robust_weights; do
         if [ -f "$run/$png.png" ]; then cp "$run/$png.png" "$rep/$png.png"; fi
       done

@@ -274,7 +274,7 @@ fn a_refreshing_run_trains_its_attacker_against_the_agent_on_schedule() {
         device,
     );
     let mut t = rz_core::train::Trainer::new(cfg, Some(uniform())).expect("trainer");
-    t.enable_adversary_refresh(&start, tiny_ppo().ppo)
+    t.enable_adversary_refresh(&start, tiny_ppo().ppo, 0)
         .expect("enable");
     let mut refreshed_at = Vec::new();
     while !t.finished() {

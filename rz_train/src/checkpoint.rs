@@ -38,6 +38,9 @@ pub struct CheckpointState {
     /// RobustZero's adaptive weights when saved (absent for S-MuZero runs).
     #[serde(default)]
     pub weights: Option<AdaptiveWeights>,
+    /// Worst-case attacker refreshes made (runs that refresh it; the schedule resumes from it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adversary_refreshes: Option<u64>,
 }
 
 /// A loaded agent.
@@ -97,6 +100,7 @@ pub fn save(dir: &Path, trainer: &Trainer) -> Result<(), TrainError> {
             updates: trainer.updates(),
             spec: trainer.spec().clone(),
             weights: learner.weights(),
+            adversary_refreshes: trainer.adversary_refresh().map(|r| r.refreshes()),
         },
     )?;
     let dest = dir.join("checkpoint");

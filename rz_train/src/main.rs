@@ -210,26 +210,30 @@ fn worst_case(spec: &str, cfg: &TrainConfig) -> Result<rz_core::train::AttackerF
     )?)
 }
 
-/// The worst-case attacker spec and, for a run that refreshes its attacker, the learned
-/// adversary the refresh starts from: on `--resume` the one saved with the checkpoint
-/// (`DIR/checkpoint/adversary`) when there is one, else `--adversary`, which must then be a
-/// learned adversary (`ppo:DIR` or `ddpg:DIR`).
-fn refresh_start(
-    spec: Option<String>,
+/// The worst-case collector's attacker for `--adversary SPEC` and, for a run that refreshes
+/// its attacker, the learned adversary the refresh starts from: on `--resume` the one saved
+/// with the checkpoint (`DIR/checkpoint/adversary`) when there is one, else `--adversary`,
+/// which must then be a learned adversary (`ppo:DIR` or `ddpg:DIR`). Both are the same
+/// adversary, loaded once.
+fn worst_case_setup(
+    spec: Option<&str>,
     cfg: &TrainConfig,
     resume_dir: Option<&std::path::Path>,
-) -> Result<(Option<String>, Option<train::RefreshFrom>)> {
+) -> Result<(
+    Option<rz_core::train::AttackerFactory>,
+    Option<train::RefreshFrom>,
+)> {
     if !cfg.robust.refreshes_adversary() {
-        return Ok((spec, None));
+        return Ok((spec.map(|s| worst_case(s, cfg)).transpose()?, None));
     }
     let saved = resume_dir
         .map(|d| d.join("checkpoint").join("adversary"))
         .filter(|d| d.join("adversary.json").is_file());
-    let dir = match (saved, spec.as_deref()) {
+    let dir = match (saved, spec) {
         (Some(d), _) => d,
-        (None, Some(s)) => match s.strip_prefix("ppo:").or_else(|| s.strip_prefix("ddpg:")) {
-            Some(d) => std::path::PathBuf::from(d),
-            None => bail!(
+        (None, Some(s)) => match eval::AttackSpec::parse(s)? {
+            eval::AttackSpec::Learned(_, d) => d,
+            _ => bail!(
                 "robust.adversary_refresh_every = {} trains the worst-case attacker further, so \
                  --adversary must be a learned one (ppo:DIR or ddpg:DIR), got '{s}'",
                 cfg.robust.adversary_refresh_every
@@ -241,14 +245,15 @@ fn refresh_start(
         ),
     };
     let obs_dim = rz_core::train::net_spec(cfg).obs_dim;
-    let (meta, attacker) = adversary::load(&dir, cfg.env, obs_dim, Epsilon::new(cfg.robust.eps)?)?;
-    let spec = format!("{}:{}", meta.algo.name(), dir.display());
+    let eps = Epsilon::new(cfg.robust.eps)?;
+    let (meta, attacker) = adversary::load(&dir, cfg.env, obs_dim, eps)?;
     // PPO continues with the adversary's own settings; a DDPG actor keeps its hidden width.
     let ppo = rz_core::adversary::ppo::PpoConfig {
         hidden: meta.hidden,
         ..meta.config.ppo
     };
-    Ok((Some(spec), Some((attacker, ppo))))
+    let factory = train::learned_factory(attacker.with_eps(eps));
+    Ok((Some(factory), Some((attacker, ppo))))
 }
 
 fn dispatch(cli: Cli) -> Result<()> {
@@ -276,11 +281,7 @@ fn dispatch(cli: Cli) -> Result<()> {
                     return train::run_offline(cfg, obs_topic.as_deref(), &dir, true)
                         .context("resuming offline training");
                 }
-                let (adversary, refresh_from) = refresh_start(adversary, &cfg, Some(&dir))?;
-                let wc = match adversary.as_deref() {
-                    Some(spec) => Some(worst_case(spec, &cfg)?),
-                    None => None,
-                };
+                let (wc, refresh_from) = worst_case_setup(adversary.as_deref(), &cfg, Some(&dir))?;
                 return train::run(cfg, wc, refresh_from, &dir, true).context("resuming training");
             }
             if !from_bags.is_empty() {
@@ -330,11 +331,7 @@ fn dispatch(cli: Cli) -> Result<()> {
                 cfg.robust.eps = Epsilon::new(e)?.get();
             }
             cfg.validate()?;
-            let (adversary, refresh_from) = refresh_start(adversary, &cfg, None)?;
-            let wc = match adversary.as_deref() {
-                Some(spec) => Some(worst_case(spec, &cfg)?),
-                None => None,
-            };
+            let (wc, refresh_from) = worst_case_setup(adversary.as_deref(), &cfg, None)?;
             train::run(cfg, wc, refresh_from, &out, false)?;
             eprintln!("trained: {}", out.display());
             Ok(())

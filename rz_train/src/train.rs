@@ -15,6 +15,7 @@ use crate::error::{TrainError, io};
 use rz_core::adversary::LearnedAttacker;
 use rz_core::adversary::ppo::PpoConfig;
 use rz_core::config::TrainConfig;
+use rz_core::perturb::Attacker;
 use rz_core::train::{AttackerFactory, RobustStats, Trainer, UpdateStats};
 
 /// The learned adversary a run's worst-case attacker refresh starts from, and the PPO
@@ -60,6 +61,11 @@ pub struct MetricsLine {
     /// The agent's mean return under the exploring adversary during the interval's refreshes.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub adv_victim_return: Option<f64>,
+}
+
+/// The mean, or None for no values.
+fn mean_of(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| mean_std(v).0)
 }
 
 /// Mean and (population) standard deviation.
@@ -150,13 +156,15 @@ pub fn run_offline(
 }
 
 /// Runs `trainer` to its budget (see the module docs).
-/// `refresh_from` starts the worst-case attacker's refresh (after the checkpoint is restored).
+/// `refresh_from` starts the worst-case attacker's refresh, on resume after the checkpoint's
+/// refreshes.
 fn drive(
     mut trainer: Trainer,
     refresh_from: Option<RefreshFrom>,
     out: &Path,
     resume: bool,
 ) -> Result<(), TrainError> {
+    let mut refreshes_done = 0;
     if resume {
         let device = trainer.train_device()?;
         let agent = load_agent(out, &device)?;
@@ -167,12 +175,13 @@ fn drive(
             agent.state.updates,
             agent.state.weights,
         );
+        refreshes_done = agent.state.adversary_refreshes.unwrap_or_default();
         trainer.restore(agent.net, ctr, optim, weights, steps, updates)?;
     } else {
         save_config(out, trainer.config())?;
     }
     if let Some((initial, ppo)) = refresh_from {
-        trainer.enable_adversary_refresh(&initial, ppo)?;
+        trainer.enable_adversary_refresh(&initial, ppo, refreshes_done)?;
     }
     let cfg = trainer.config().clone();
     let metrics_path = out.join("metrics.jsonl");
@@ -207,12 +216,7 @@ fn drive(
         let report = trainer.iterate()?;
         reanalysed += report.reanalysed_steps;
         wc_returns.extend(report.wc_returns);
-        adv_returns.extend(
-            report
-                .adversary
-                .map(|a| a.victim_return)
-                .filter(|r| r.is_finite()),
-        );
+        adv_returns.extend(report.adversary.and_then(|a| a.victim_return));
         stats.extend(report.stats);
         robust.extend(report.robust);
         returns.extend(report.returns);
@@ -233,14 +237,14 @@ fn drive(
                 wall_s: start.elapsed().as_secs_f64(),
                 loss: UpdateStats::mean(&stats),
                 robust: RobustStats::mean(&robust),
-                collect_return: (!returns.is_empty()).then(|| mean_std(&returns).0),
+                collect_return: mean_of(&returns),
                 eval_return,
                 eval_std,
                 eval_episodes: cfg.eval_episodes,
                 reanalysed_steps: (reanalysed > 0).then_some(reanalysed),
-                collect_return_wc: (!wc_returns.is_empty()).then(|| mean_std(&wc_returns).0),
+                collect_return_wc: mean_of(&wc_returns),
                 adv_refreshes: trainer.adversary_refresh().map(|r| r.refreshes()),
-                adv_victim_return: (!adv_returns.is_empty()).then(|| mean_std(&adv_returns).0),
+                adv_victim_return: mean_of(&adv_returns),
             };
             let text = serde_json::to_string(&line).map_err(|e| TrainError::Json {
                 path: metrics_path.clone(),
@@ -285,22 +289,28 @@ pub fn worst_case_factory(
     env: rz_core::env::EnvKind,
     obs_dim: usize,
 ) -> Result<AttackerFactory, TrainError> {
-    if let Some(dir) = spec
-        .strip_prefix("ppo:")
-        .or_else(|| spec.strip_prefix("ddpg:"))
-    {
-        let dir = std::path::PathBuf::from(dir);
-        crate::adversary::load(&dir, env, obs_dim, eps)?;
-        return Ok(Box::new(move |_| {
-            let (_, attacker) = crate::adversary::load(&dir, env, obs_dim, eps)
-                .expect("adversary validated when the factory was built");
-            Box::new(attacker)
-        }));
+    match crate::eval::AttackSpec::parse(spec)? {
+        crate::eval::AttackSpec::Learned(_, dir) => {
+            let (_, attacker) = crate::adversary::load(&dir, env, obs_dim, eps)?;
+            Ok(learned_factory(attacker))
+        }
+        crate::eval::AttackSpec::Noise(mode) => {
+            rz_core::perturb::noise_attacker(&mode, eps)?;
+            Ok(Box::new(move |_| {
+                rz_core::perturb::noise_attacker(&mode, eps)
+                    .expect("mode validated when the factory was built")
+            }))
+        }
+        crate::eval::AttackSpec::Mad => Err(rz_core::CoreError::InvalidConfig {
+            field: "adversary",
+            value: spec.to_string(),
+            reason: "the white-box attack does not collect training data: expected ppo:DIR, ddpg:DIR, uniform or gaussian",
+        }
+        .into()),
     }
-    let mode = spec.to_string();
-    rz_core::perturb::noise_attacker(&mode, eps)?;
-    Ok(Box::new(move |_| {
-        rz_core::perturb::noise_attacker(&mode, eps)
-            .expect("mode validated when the factory was built")
-    }))
+}
+
+/// Every collector environment plays a copy of `attacker` (loaded once).
+pub fn learned_factory(attacker: LearnedAttacker) -> AttackerFactory {
+    Box::new(move |_| Box::new(attacker.with_eps(attacker.eps())))
 }

@@ -284,6 +284,11 @@ impl PpoTrainer {
             .expect("networks present between updates")
     }
 
+    /// The settings it trains with.
+    pub fn config(&self) -> &PpoConfig {
+        &self.cfg
+    }
+
     /// Environment steps so far.
     pub fn env_steps(&self) -> u64 {
         self.env.steps()

@@ -412,13 +412,14 @@ impl Trainer {
     }
 
     /// Lets the worst-case attacker keep training (PPO with `ppo`) against the agent from
-    /// `initial` (the attacker D_WC's collector started with); needs
-    /// `robust.adversary_refresh_every > 0`. Call it after [`Self::restore`] on resume so the
-    /// refresh schedule continues.
+    /// `initial` (the attacker D_WC's collector started with), after `refreshes_done`
+    /// refreshes (0 for a fresh run, the checkpoint's count on resume); needs
+    /// `robust.adversary_refresh_every > 0`.
     pub fn enable_adversary_refresh(
         &mut self,
         initial: &LearnedAttacker,
         ppo: PpoConfig,
+        refreshes_done: u64,
     ) -> Result<(), CoreError> {
         if self.wc.as_ref().is_none_or(|s| s.collector.is_none()) {
             return Err(CoreError::InvalidConfig {
@@ -431,7 +432,7 @@ impl Trainer {
             &self.cfg,
             ppo,
             initial,
-            self.env_steps,
+            refreshes_done,
         )?);
         Ok(())
     }
@@ -457,7 +458,7 @@ impl Trainer {
         if !r.due(self.env_steps) {
             return Ok(None);
         }
-        let report = r.run(&mut self.actor, self.env_steps)?;
+        let report = r.run(&mut self.actor)?;
         let attacker = r.attacker();
         if let Some(c) = self.wc.as_mut().and_then(|s| s.collector.as_mut()) {
             c.set_attackers(|_| Box::new(attacker.with_eps(attacker.eps())));

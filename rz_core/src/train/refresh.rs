@@ -4,6 +4,9 @@
 //! `robust.adversary_refresh_every` agent environment steps it runs
 //! `robust.adversary_refresh_steps` PPO steps against the current acting snapshot (greedy
 //! search, as the agent is evaluated), and the D_WC collector switches to its new mean policy.
+//! Refresh k is due once the agent has taken k intervals of steps; the schedule is the count of
+//! refreshes made, so a resumed run that restores the count continues it exactly (an iteration
+//! longer than the interval catches up one refresh per iteration).
 //!
 //! It starts from the given adversary's actor (see [`PpoTrainer::warm_start`]). Off by default:
 //! the measured reason to try it is that agents trained against one frozen attacker learn to
@@ -25,21 +28,19 @@ const REFRESH_SEED_SALT: u64 = 0x5EED_A77A_C4E5;
 pub struct RefreshReport {
     /// Refreshes so far.
     pub refreshes: u64,
-    /// PPO environment steps so far (all refreshes).
+    /// PPO environment steps so far (all refreshes of this process).
     pub adv_env_steps: u64,
     /// Mean return of the agent's episodes that finished during this refresh, under the
-    /// exploring adversary (NaN when none finished).
-    pub victim_return: f64,
+    /// exploring adversary (None when none finished).
+    pub victim_return: Option<f64>,
 }
 
-/// The adversary that keeps training, and when it trains next.
+/// The adversary that keeps training, and how many times it has.
 pub struct AdversaryRefresh {
     ppo: PpoTrainer,
-    ppo_cfg: PpoConfig,
     eps: Epsilon,
     every: u64,
     steps: u64,
-    next_at: u64,
     refreshes: u64,
     last_victim_return: Option<f64>,
     wall_s: f64,
@@ -48,13 +49,13 @@ pub struct AdversaryRefresh {
 impl AdversaryRefresh {
     /// A refresher for `cfg` (which must have `robust.adversary_refresh_every > 0`) training
     /// with `ppo` (the initial adversary's own settings, so its actor fits), warm-started from
-    /// `initial`, whose first refresh comes at the first multiple of the interval after
-    /// `env_steps` (0 for a fresh run, the checkpoint's count on resume).
+    /// `initial`, that has already made `refreshes` refreshes (0 for a fresh run, the
+    /// checkpoint's count on resume).
     pub fn new(
         cfg: &TrainConfig,
         ppo: PpoConfig,
         initial: &LearnedAttacker,
-        env_steps: u64,
+        refreshes: u64,
     ) -> Result<Self, CoreError> {
         let every = cfg.robust.adversary_refresh_every;
         if every == 0 {
@@ -70,34 +71,25 @@ impl AdversaryRefresh {
             search: cfg.search.clone(),
         };
         let seed = splitmix64(cfg.seed ^ REFRESH_SEED_SALT);
-        let ppo_cfg = ppo;
-        let ppo = PpoTrainer::new(ppo_cfg.clone(), victim, eps, seed)?.warm_start(initial)?;
+        let ppo = PpoTrainer::new(ppo, victim, eps, seed)?.warm_start(initial)?;
         Ok(Self {
             ppo,
-            ppo_cfg,
             eps,
             every,
             steps: cfg.robust.adversary_refresh_steps,
-            next_at: (env_steps / every + 1) * every,
-            // On resume: the refreshes the run had made (one per interval passed).
-            refreshes: env_steps / every,
+            refreshes,
             last_victim_return: None,
             wall_s: 0.0,
         })
     }
 
-    /// Whether a refresh is due at `env_steps`.
+    /// Whether the next refresh is due at `env_steps`.
     pub fn due(&self, env_steps: u64) -> bool {
-        env_steps >= self.next_at
+        env_steps >= (self.refreshes + 1).saturating_mul(self.every)
     }
 
-    /// Trains the adversary for the configured PPO steps against `agent` and schedules the
-    /// next refresh after `env_steps`.
-    pub fn run<M: Model + ?Sized>(
-        &mut self,
-        agent: &mut M,
-        env_steps: u64,
-    ) -> Result<RefreshReport, CoreError> {
+    /// Trains the adversary for the configured PPO steps against `agent`.
+    pub fn run<M: Model + ?Sized>(&mut self, agent: &mut M) -> Result<RefreshReport, CoreError> {
         let start = std::time::Instant::now();
         let target = self.ppo.env_steps() + self.steps;
         let mut returns = Vec::new();
@@ -105,20 +97,13 @@ impl AdversaryRefresh {
             returns.extend(self.ppo.iterate(agent)?.victim_returns);
         }
         self.refreshes += 1;
-        while self.next_at <= env_steps {
-            self.next_at += self.every;
-        }
-        let victim_return = if returns.is_empty() {
-            f64::NAN
-        } else {
-            returns.iter().sum::<f64>() / returns.len() as f64
-        };
-        self.last_victim_return = victim_return.is_finite().then_some(victim_return);
+        self.last_victim_return =
+            (!returns.is_empty()).then(|| returns.iter().sum::<f64>() / returns.len() as f64);
         self.wall_s += start.elapsed().as_secs_f64();
         Ok(RefreshReport {
             refreshes: self.refreshes,
             adv_env_steps: self.ppo.env_steps(),
-            victim_return,
+            victim_return: self.last_victim_return,
         })
     }
 
@@ -129,10 +114,10 @@ impl AdversaryRefresh {
 
     /// The PPO settings it trains with.
     pub fn ppo_config(&self) -> &PpoConfig {
-        &self.ppo_cfg
+        self.ppo.config()
     }
 
-    /// Refreshes so far.
+    /// Refreshes so far (restored on resume).
     pub fn refreshes(&self) -> u64 {
         self.refreshes
     }
@@ -148,7 +133,7 @@ impl AdversaryRefresh {
         self.wall_s
     }
 
-    /// PPO environment steps so far.
+    /// PPO environment steps so far (this process).
     pub fn adv_env_steps(&self) -> u64 {
         self.ppo.env_steps()
     }
