@@ -7,7 +7,8 @@
 #   1. S-MuZero:       rz_train train --algo smuzero      (reused from runs/core when it finished STEPS)
 #   2. the attacker:   rz_train adversary --victim <S-MuZero run> --algo ppo --eps EPS   (TRAIN_ADV_STEPS)
 #                      (or, when OUT already holds S-MuZero's report, its PPO judge: the same call;
-#                      S-MuZero itself is then retrained only when the smuzero variant is asked for)
+#                      S-MuZero itself is then retrained only when the smuzero variant is asked for;
+#                      scripts/check_attacker_reuse.sh checks the two agree)
 #   3. robust agents:  rz_train train --algo robustzero|smuzero-worst|smuzero-random
 #                        [--ablation cl|w1|w2|only-wc|only-rc] --adversary ppo:<step-2 dir> --eps EPS
 #   4. judge:          rz_train robustness --checkpoint <run> --eps EPS  (fresh PPO + DDPG adversaries)
@@ -39,16 +40,20 @@ mkdir -p "$RUNS" "$OUT"
 finished() { [ -f "$1/checkpoint/state.json" ] && grep -q "\"env_steps\": $STEPS" "$1/checkpoint/state.json"; }
 eps_of() { case "$1" in cartpole) echo "${CARTPOLE_EPS:-0.2}" ;; *) echo "${PENDULUM_EPS:-0.2}" ;; esac; }
 adv_steps_of() { case "$1" in cartpole) echo 50000 ;; *) echo 80000 ;; esac; }
-# same_attacker FILE ENV SEED EPS STEPS: FILE is a PPO adversary trained with those settings against
-# an S-MuZero victim of STEPS env steps (PPO rounds its steps up to whole rollouts).
+# same_attacker FILE ENV SEED EPS STEPS: FILE is a PPO adversary trained for STEPS env steps (PPO
+# rounds up to whole rollouts of its saved num_envs x rollout_steps) at EPS with SEED against the
+# S-MuZero run smuzero_ENV_seedSEED of this script's STEPS.
 same_attacker() {
   [ -f "$1" ] && python3 - "$@" "$STEPS" <<'PY'
-import json, sys
+import json, pathlib, sys
 f, env, seed, eps, steps, victim_steps = sys.argv[1:]
 m = json.load(open(f))
+rollout = m["config"]["ppo"]["num_envs"] * m["config"]["ppo"]["rollout_steps"]
 ok = (m["algo"] == "ppo" and m["env"] == env and m["seed"] == int(seed)
-      and abs(m["eps"] - float(eps)) < 1e-9 and int(steps) <= m["env_steps"] < int(steps) + 1024
-      and m["victim_env_steps"] == int(victim_steps) and "/smuzero_" in m["victim"])
+      and abs(m["eps"] - float(eps)) < 1e-9
+      and int(steps) <= m["env_steps"] < int(steps) + rollout
+      and pathlib.PurePath(m["victim"]).name == f"smuzero_{env}_seed{seed}"
+      and m["victim_env_steps"] == int(victim_steps))
 sys.exit(0 if ok else 1)
 PY
 }
@@ -60,7 +65,7 @@ for env in $ENVS; do
   for seed in $SEEDS; do
     adv="$RUNS/attacker_${env}_seed${seed}_eps${eps}"
     judged="$OUT/smuzero_${env}_seed${seed}/adversary_ppo"
-    if [ ! -f "$adv/adversary.json" ] && [ "$train_adv_steps" = "$judge_adv_steps" ] &&
+    if [ ! -f "$adv/adversary.json" ] &&
       same_attacker "$judged/adversary.json" "$env" "$seed" "$eps" "$train_adv_steps"; then
       # Step 4 of S-MuZero's report trained its PPO judge with the very call step 2 makes (same
       # victim, eps, steps, seed and default settings), so that judge IS the training attacker.
