@@ -216,6 +216,7 @@ pub fn run_agent(
             agent.state.spec.action_space.clone(),
             &attack.spec.name(),
             eps.get(),
+            agent.config.search.num_simulations,
         )?),
         None => None,
     };

@@ -33,6 +33,7 @@ pub struct EvalRecorder {
     space: ActionSpace,
     mode: String,
     eps: f64,
+    simulations: u32,
     clock_ns: u64,
     period_ns: u64,
     pending: BTreeMap<usize, Vec<(&'static str, AnyMessage)>>,
@@ -40,13 +41,15 @@ pub struct EvalRecorder {
 }
 
 impl EvalRecorder {
-    /// A new bag at `path` for evaluations of `env` under attack `mode` with budget `eps`.
+    /// A new bag at `path` for evaluations of `env` under attack `mode` with budget `eps`, each
+    /// search running `simulations` simulations (recorded in every SearchInfo).
     pub fn create(
         path: &Path,
         env: EnvKind,
         space: ActionSpace,
         mode: &str,
         eps: f64,
+        simulations: u32,
     ) -> Result<Self, TrainError> {
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
             std::fs::create_dir_all(parent).map_err(crate::error::io(parent))?;
@@ -64,6 +67,7 @@ impl EvalRecorder {
             space,
             mode: mode.to_string(),
             eps,
+            simulations,
             clock_ns: start,
             period_ns: (env.step_seconds() * 1e9) as u64,
             pending: BTreeMap::new(),
@@ -131,7 +135,7 @@ impl EvalRecorder {
                 episode,
                 step: s.step,
                 root_value: root.value,
-                num_simulations: 0,
+                num_simulations: self.simulations,
                 num_sampled: root.num_children as u32,
                 continuous_dim: dc as u32,
                 discrete_dim: dd as u32,

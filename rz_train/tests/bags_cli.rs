@@ -119,6 +119,7 @@ fn record_then_retrain_offline() {
             .expect("msgs")
         {
             let s: SearchInfo = m.decode_as().expect("decode");
+            assert_eq!(s.num_simulations, 8, "TINY's search.num_simulations");
             assert_eq!(s.visit_policy.len(), s.num_sampled as usize);
             assert!((s.visit_policy.iter().sum::<f32>() - 1.0).abs() < 1e-4);
         }
