@@ -15,7 +15,6 @@ import pathlib
 import statistics
 import sys
 
-import gymnasium as gym
 import numpy as np
 
 EPISODES = 200
@@ -80,7 +79,20 @@ class Grid:
         return max_iters
 
 
+def planner_episode(grid: Grid, th: float, thd: float, steps: int = 200) -> tuple:
+    """The planner's return over `steps` steps from (th, thd) on the dynamics above, and its torques."""
+    total, torques = 0.0, []
+    for _ in range(steps):
+        u = float(ACTIONS[np.argmax(grid.q(np.array(th), np.array(thd)))])
+        th, thd, cost = step(th, thd, u)
+        total -= float(cost)
+        torques.append(u)
+    return total, torques
+
+
 def run(policy) -> dict:
+    import gymnasium as gym  # only here: scripts/pendulum_regret.py imports the planner without it
+
     env = gym.make("Pendulum-v1")
     rng = np.random.default_rng(0)
     returns = []

@@ -96,6 +96,23 @@ def main() -> None:
         for v in sorted(variants):
             means = [r["mean"] for r, _ in variants[v].values()]
             print(f"- {v}: median over {len(means)} seed(s) {statistics.median(means):.1f}")
+    regrets = sorted(out.glob("*_regret.json"))
+    if regrets:
+        print("\n## Where the return is lost (`scripts/pendulum_regret.py`)\n")
+        print("The same 50 evaluation episodes, each replayed by the value-iteration planner from its "
+              "recorded start state. Regret = planner return − agent return (mean); "
+              "|u| > 1.9 = share of steps at (near) full torque; top visit share = mean largest "
+              "share of the root's visits (1/K = 0.05 is a flat search).\n")
+        print("| run | agent | planner | regret | regret, start angle < 0 / ≥ 0 | episodes with regret > 50 "
+              "| \\|u\\| > 1.9 agent / planner | mean \\|u\\| | top visit share |")
+        print("|---|---|---|---|---|---|---|---|---|")
+        for path in regrets:
+            r = json.loads(path.read_text())["summary"]
+            print(f"| {path.name.replace('_regret.json', '')} | {r['agent_mean']:.1f} | {r['planner_mean']:.1f} | "
+                  f"{r['regret_mean']:.1f} | {r['regret_mean_theta0_negative']:.1f} / "
+                  f"{r['regret_mean_theta0_positive']:.1f} | {r['episodes_regret_over_50']} / {r['episodes']} | "
+                  f"{r['saturated_share_agent']:.1%} / {r['saturated_share_planner']:.1%} | "
+                  f"{r['mean_abs_torque_agent']:.2f} | {r['top_visit_share']:.2f} |")
     partial = sorted(out.glob("*_partial_metrics.jsonl"))
     if partial:
         print("\n## Runs stopped before the budget (curve only: 10-episode greedy eval, policy entropy)\n")
