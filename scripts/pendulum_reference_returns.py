@@ -56,14 +56,21 @@ class Grid:
         w = [(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy]
         return idx, w
 
-    def value(self, th, thd):
-        idx, w = self.weights(th, thd)
+    def interpolate(self, idx, w):
+        """V at the states whose corners and weights `weights` returned."""
         return sum(wk * self.v[i, j] for (i, j), wk in zip(idx, w))
+
+    def value(self, th, thd):
+        return self.interpolate(*self.weights(th, thd))
 
     def q(self, th, thd):
         """Q over ACTIONS, shape th.shape + (len(ACTIONS),): -cost + GAMMA * V(next)."""
         th2, thd2, cost = step(th[..., None], thd[..., None], ACTIONS)
         return -cost + GAMMA * self.value(th2, thd2)
+
+    def act(self, th: float, thd: float) -> float:
+        """The planner's torque at (th, thd): one-step lookahead on the values."""
+        return float(ACTIONS[np.argmax(self.q(np.array(th), np.array(thd)))])
 
     def solve(self, tol=1e-4, max_iters=5000):
         """Value iteration; the transitions are fixed, so their interpolation is computed once."""
@@ -71,7 +78,7 @@ class Grid:
         th2, thd2, cost = step(th[..., None], thd[..., None], ACTIONS)
         idx, w = self.weights(th2, thd2)
         for it in range(max_iters):
-            new = (-cost + GAMMA * sum(wk * self.v[i, j] for (i, j), wk in zip(idx, w))).max(axis=-1)
+            new = (-cost + GAMMA * self.interpolate(idx, w)).max(axis=-1)
             delta = np.abs(new - self.v).max()
             self.v = new
             if delta < tol:
@@ -83,7 +90,7 @@ def planner_episode(grid: Grid, th: float, thd: float, steps: int = 200) -> tupl
     """The planner's return over `steps` steps from (th, thd) on the dynamics above, and its torques."""
     total, torques = 0.0, []
     for _ in range(steps):
-        u = float(ACTIONS[np.argmax(grid.q(np.array(th), np.array(thd)))])
+        u = grid.act(th, thd)
         th, thd, cost = step(th, thd, u)
         total -= float(cost)
         torques.append(u)
@@ -114,7 +121,7 @@ def main() -> None:
     out = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/core")
     grid = Grid()
     iters = grid.solve()
-    planner = run(lambda th, thd, r: float(ACTIONS[np.argmax(grid.q(np.array(th), np.array(thd)))]))
+    planner = run(lambda th, thd, r: grid.act(th, thd))
     ref = {
         "zero_torque": run(lambda th, thd, r: 0.0),
         "random_torque": run(lambda th, thd, r: float(r.uniform(-MAX_TORQUE, MAX_TORQUE))),

@@ -20,7 +20,7 @@ def cell(r: dict) -> str:
 
 def bands(returns: list) -> str:
     """Share of episodes at or above -170 (upright within one swing), in [-300, -170) and below
-    -300: the near-optimal planner's episodes fall in the first two."""
+    -300 (the reference line prints the planner's shares for comparison)."""
     n = len(returns)
     hi = sum(r >= -170 for r in returns)
     lo = sum(r < -300 for r in returns)
