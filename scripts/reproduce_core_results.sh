@@ -25,6 +25,7 @@ for env in $ENVS; do
     "$BIN" eval --checkpoint "$run" --episodes 50 --seed 12345 --json "$OUT/smuzero_${env}_seed${seed}_eval.json"
     cp "$run/metrics.jsonl" "$OUT/smuzero_${env}_seed${seed}_metrics.jsonl"
     cp "$run/config.json" "$OUT/smuzero_${env}_seed${seed}_config.json"
+    cp "$run/learning_curve.png" "$OUT/smuzero_${env}_seed${seed}_learning_curve.png"
   done
   # shellcheck disable=SC2046
   "$BIN" curves --out "$OUT/smuzero_${env}_curves.png" --title "S-MuZero on $env (greedy eval, 10 episodes per point)" \

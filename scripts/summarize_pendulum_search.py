@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Markdown summary of scripts/pendulum_search_study.sh (stdlib only): OUT and CORE_RUNS as args.
+"""Markdown summary of scripts/pendulum_search_study.sh (stdlib only): OUT as the argument.
 
 Every figure is read from the eval JSON and metrics files in OUT; nothing is typed in.
 """
@@ -62,8 +62,8 @@ def main() -> None:
               f"Episode bands (≥ -170 / -300 to -170 / < -300): planner {bands(plan['returns'])}.\n")
     if base:
         sims = sorted({n for s in base.values() for n in s})
-        print("## Evaluation-only: the default-recipe checkpoints (trained at 50 simulations) searched "
-              "with more simulations\n")
+        print("## Evaluation-only: the former-default checkpoints (overlay `pendulum_sims50.json`, "
+              "trained at 50 simulations) searched with more simulations\n")
         print("`rz_train eval --simulations N`; the networks are unchanged.\n")
         print("| seed | " + " | ".join(f"{n} sims" for n in sims) + " |")
         print("|---|" + "---|" * len(sims))
@@ -72,15 +72,11 @@ def main() -> None:
         meds = [statistics.median([base[s][n]["mean"] for s in base if n in base[s]]) for n in sims]
         print("| median | " + " | ".join(f"{m:.1f}" for m in meds) + " |\n")
     if variants:
-        print("## Retrained with one change to the recipe\n")
+        print("## Retrained with one change to the former default (`sims50`)\n")
         print("| variant | seed | 50-episode eval | best / last 10-episode curve point | "
               "policy entropy first → min → last | train wall (min) | simulations | "
               "episodes ≥ -170 / -300 to -170 / < -300 |")
         print("|---|---|---|---|---|---|---|---|")
-        for seed in sorted(base):
-            if 50 in base[seed]:
-                print(f"| default (50 sims, uniform prior) | {seed} | {cell(base[seed][50])} | | | | 50 | "
-                      f"{bands(base[seed][50]['returns'])} |")
         for v in sorted(variants):
             for seed, (r, lines) in sorted(variants[v].items()):
                 evals = [l for l in lines if l.get("eval_return") is not None]

@@ -176,6 +176,9 @@ def markdown(table: dict, summary: dict, out_dir: pathlib.Path) -> str:
            "stated), [min – max] over seeds. Worst case = a PPO adversary trained against that very "
            "agent; random = uniform noise in the l_inf ball; gaussian, DDPG and mad were never seen in "
            "training (mad is white-box). eps in raw observation units.\n"]
+    about = out_dir / "ABOUT.md"  # a hand-written note on what the folder holds (no figures)
+    if about.exists():
+        out.append(about.read_text().strip() + "\n")
     for env in sorted(summary):
         cells = summary[env]
         names = [v for v in ORDER if v in cells] + sorted(v for v in cells if v not in ORDER)

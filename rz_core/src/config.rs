@@ -98,13 +98,16 @@ pub struct TrainConfig {
     /// Online MuZero Reanalyse: stored steps re-searched with the latest networks after every
     /// iteration (whole episodes, round robin over D_WC then D_RC, oldest first; root values
     /// and policy targets overwritten; the root gets exploration noise, as when collecting).
-    /// Default 0: off. Offline runs use
+    /// Default 0 (off) for CartPole, 256 for Pendulum (`for_env`); 0 when a config file
+    /// predates the key. Offline runs use
     /// `offline.reanalyse_steps_per_iteration` instead. The cursor restarts on `--resume`.
     #[serde(default)]
     pub reanalyse_steps_per_iteration: usize,
     /// What a Reanalyse (online or offline) overwrites: `"all"` (root values, bootstrap and
-    /// policy targets; default) or `"values"` (root values and bootstrap; the policy targets
-    /// recorded at collection are kept).
+    /// policy targets; CartPole's default and the value when absent) or `"values"` (root
+    /// values and bootstrap; the policy targets recorded at collection are kept; Pendulum's,
+    /// which offline retraining from bags inherits: set `"all"` there to refresh the recording
+    /// agent's policy targets too).
     #[serde(default)]
     pub reanalyse_targets: ReanalyseTargets,
     /// Environment steps between metric lines and evaluations (default 5,000).
@@ -233,10 +236,20 @@ impl TrainConfig {
             }
             EnvKind::Pendulum => {
                 search.num_sampled_actions = 20;
+                // The recipe that meets -200 within 50k steps (results/core/pendulum_search,
+                // 3-seed median -177.8 against -254.8 without uniform root children and a
+                // 50-simulation default that plateaued near -700): 200 simulations, online
+                // value Reanalyse and 5 of the 20 root children uniform while exploring.
+                search.num_simulations = 200;
+                search.root_uniform_samples = 5;
                 net.value_support_range = 60;
                 net.reward_support_range = 5;
             }
         }
+        let (reanalyse_steps_per_iteration, reanalyse_targets) = match env {
+            EnvKind::Cartpole => (0, ReanalyseTargets::All),
+            EnvKind::Pendulum => (256, ReanalyseTargets::Values),
+        };
         Self {
             env,
             algo: Algo::Smuzero,
@@ -253,8 +266,8 @@ impl TrainConfig {
             updates_per_env_step: 0.25,
             min_replay_steps: 2_000,
             steps_per_iteration: 256,
-            reanalyse_steps_per_iteration: 0,
-            reanalyse_targets: ReanalyseTargets::All,
+            reanalyse_steps_per_iteration,
+            reanalyse_targets,
             log_interval: 5_000,
             eval_episodes: 10,
             temperatures: [1.0, 0.5, 0.25],

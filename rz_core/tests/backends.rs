@@ -23,6 +23,7 @@ fn exercise(backend: Backend) {
     cfg.net.head_hidden = 16;
     cfg.search.num_simulations = 6;
     cfg.search.num_sampled_actions = 4;
+    cfg.search.root_uniform_samples = 1;
     let spec = net_spec(&cfg);
     let device = backend.device().expect("backend compiled in");
     let train = device.clone().autodiff();

@@ -62,6 +62,10 @@ fn timed<F: FnMut() -> Result<u64, TrainError>>(
 /// Runs the benchmark with the given backend, latent width and time slice per figure.
 pub fn run(backend: Backend, latent: usize, slice: Duration) -> Result<BenchReport, TrainError> {
     let mut cfg = TrainConfig::for_env(EnvKind::Pendulum, 0, 1_000_000);
+    // The benchmark's fixed setting (K = 20, 50 simulations, no uniform root children), so its
+    // figures stay comparable across commits; Pendulum training defaults to 200 simulations.
+    cfg.search.num_simulations = 50;
+    cfg.search.root_uniform_samples = 0;
     cfg.backend = backend;
     cfg.net.latent_dim = latent;
     cfg.net.hidden = latent;

@@ -69,6 +69,7 @@ pub fn load_full(path: &Path) -> Result<TrainConfig, TrainError> {
 mod tests {
     use super::*;
     use rz_core::env::EnvKind;
+    use rz_core::train::reanalyse::ReanalyseTargets;
 
     fn defaults() -> TrainConfig {
         TrainConfig::for_env(EnvKind::Cartpole, 0, 1000)
@@ -114,6 +115,27 @@ mod tests {
         assert_eq!(old.search.root_uniform_samples, 0);
         assert!(defaults().flush_denormals);
         assert_eq!(defaults().search.root_uniform_samples, 0);
+    }
+
+    #[test]
+    fn a_former_default_pendulum_config_keeps_its_recipe() {
+        // Pendulum's defaults changed on 2026-12-16 (200 simulations, value Reanalyse, uniform
+        // root children); a config written before then (the former default's seed 0 run) must
+        // load as it was trained, and the new defaults must validate (5 uniform of K = 20).
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../results/core/pendulum_search/sims50_seed0_config.json");
+        let old = load_full(&path).expect("loads");
+        assert_eq!(old.search.num_simulations, 50);
+        assert_eq!(old.search.root_uniform_samples, 0);
+        assert_eq!(old.reanalyse_steps_per_iteration, 0);
+        assert_eq!(old.reanalyse_targets, ReanalyseTargets::All);
+        assert!(!old.flush_denormals);
+        let new = TrainConfig::for_env(EnvKind::Pendulum, 0, 1000);
+        new.validate().expect("Pendulum defaults validate");
+        assert_eq!(new.search.num_simulations, 200);
+        assert_eq!(new.search.root_uniform_samples, 5);
+        assert_eq!(new.reanalyse_steps_per_iteration, 256);
+        assert_eq!(new.reanalyse_targets, ReanalyseTargets::Values);
     }
 
     #[test]

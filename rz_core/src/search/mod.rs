@@ -95,7 +95,8 @@ pub enum UnvisitedValue {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SearchConfig {
-    /// Simulations per search (default 50).
+    /// Simulations per search (default 50; Pendulum training uses 200, see
+    /// [`crate::config::TrainConfig::for_env`]).
     #[serde(default = "default_simulations")]
     pub num_simulations: u32,
     /// K, actions sampled at every expanded node (default 20; CartPole uses 2).
