@@ -8,10 +8,12 @@ use rz_core::net::MuZeroNet;
 use rz_core::net::infer::BurnModel;
 use rz_core::perturb::NoAttack;
 use rz_core::replay::Episode;
+use rz_core::train::reanalyse::ReanalyseTargets;
 use rz_core::train::{Collector, net_spec};
 
 /// `env`'s defaults shrunk to test size: 2 environments, batch 16, width-16 networks, 6
-/// simulations over 4 sampled actions, 1 evaluation episode.
+/// simulations over 4 sampled actions (none uniform), 1 evaluation episode, online Reanalyse
+/// off (tests that want it switch it on).
 pub fn tiny(env: EnvKind, seed: u64, env_steps: u64) -> TrainConfig {
     let mut cfg = TrainConfig::for_env(env, seed, env_steps);
     cfg.batch_size = 16;
@@ -21,6 +23,9 @@ pub fn tiny(env: EnvKind, seed: u64, env_steps: u64) -> TrainConfig {
     cfg.net.head_hidden = 16;
     cfg.search.num_simulations = 6;
     cfg.search.num_sampled_actions = 4;
+    cfg.search.root_uniform_samples = 0;
+    cfg.reanalyse_steps_per_iteration = 0;
+    cfg.reanalyse_targets = ReanalyseTargets::All;
     cfg.eval_episodes = 1;
     cfg
 }
