@@ -11,8 +11,9 @@
 //! The mode is per thread; threads created afterwards start with their creator's mode (C11
 //! 7.6, and Linux copies the FP state on `clone`), so set it before a backend spawns workers.
 //! It changes results: a value that would be subnormal becomes 0 (FTZ), and a subnormal input
-//! reads as 0 (DAZ), so a run with the flag need not be bit-identical to one without (on the
-//! runs measured in BENCHMARKS.md it was).
+//! reads as 0 (DAZ), so a run with the flag need not be bit-identical to one without (of the
+//! seven pairs measured in BENCHMARKS.md, six were; CartPole seed 1's losses drifted in the
+//! 5th significant digit after 40k steps, with the same evaluations).
 
 /// Turns on flush-to-zero (and on x86, denormals-are-zero) for this thread. Returns `false`
 /// where the architecture has no such mode here (nothing changes then).

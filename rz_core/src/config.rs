@@ -125,8 +125,9 @@ pub struct TrainConfig {
     /// in the value/reward softmax tails and slow every matrix product they reach by an order
     /// of magnitude (BENCHMARKS.md). Default true for new runs; a config file written before
     /// this field existed reads as false, which is how those runs were made. A flushed run
-    /// need not be bit-identical to an unflushed one; on the five pairs measured (BENCHMARKS.md)
-    /// every metrics line except wall_s was identical.
+    /// need not be bit-identical to an unflushed one: of the seven pairs measured (BENCHMARKS.md)
+    /// six had every metrics line except wall_s identical, and CartPole seed 1's losses drifted
+    /// in the 5th significant digit after 40k steps, with the same evaluations.
     #[serde(default)]
     pub flush_denormals: bool,
     /// Search settings.
