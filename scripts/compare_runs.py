@@ -7,7 +7,8 @@ Columns: env steps and learner updates of each interval (from the first file), t
 the interval's seconds and its greedy eval return; then each run's total minutes. With two
 files, the last line says whether every metrics line is identical apart from wall_s (losses,
 evaluations, entropy): what BENCHMARKS.md uses to check that flushing subnormals changed no
-result. Labels are the file names without `_metrics.jsonl` (the run folder's name for a
+result. When they are not, it says how many leading lines agree and at which env step the first
+difference is (a run stopped early is compared over the lines it has). Labels are the file names without `_metrics.jsonl` (the run folder's name for a
 plain metrics.jsonl), or NAME=PATH to set one.
 """
 import json
@@ -49,9 +50,13 @@ def main(args):
     ratio = f" ({totals[0][1] / totals[1][1]:.1f}x)" if len(runs) == 2 else ""
     print("Total: " + ", ".join(f"{n} {m:.1f} min" for n, m in totals) + ratio + ".")
     if len(runs) == 2:
-        strip = [[{k: v for k, v in d.items() if k != "wall_s"} for d in lines] for _, lines in runs]
-        print(f"Every metrics line identical apart from wall_s (losses, evals, entropy): "
-              f"{strip[0] == strip[1]}.")
+        a, b = ([{k: v for k, v in d.items() if k != "wall_s"} for d in lines] for _, lines in runs)
+        same = next((i for i, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
+        detail = ""
+        if a != b:
+            detail = f" (the first {same} of {len(a)} / {len(b)} lines agree"
+            detail += f"; first difference at {a[same]['env_steps']} env steps)" if same < min(len(a), len(b)) else ")"
+        print(f"Every metrics line identical apart from wall_s (losses, evals, entropy): {a == b}{detail}.")
 
 
 if __name__ == "__main__":

@@ -226,6 +226,8 @@ impl TrainConfig {
     pub fn for_env(env: EnvKind, seed: u64, env_steps: u64) -> Self {
         let mut search = SearchConfig::default();
         let mut net = NetConfig::default();
+        let mut reanalyse_steps_per_iteration = 0;
+        let mut reanalyse_targets = ReanalyseTargets::All;
         match env {
             EnvKind::Cartpole => {
                 search.num_sampled_actions = 2;
@@ -243,14 +245,12 @@ impl TrainConfig {
                 // value Reanalyse and 5 of the 20 root children uniform while exploring.
                 search.num_simulations = 200;
                 search.root_uniform_samples = 5;
+                reanalyse_steps_per_iteration = 256;
+                reanalyse_targets = ReanalyseTargets::Values;
                 net.value_support_range = 60;
                 net.reward_support_range = 5;
             }
         }
-        let (reanalyse_steps_per_iteration, reanalyse_targets) = match env {
-            EnvKind::Cartpole => (0, ReanalyseTargets::All),
-            EnvKind::Pendulum => (256, ReanalyseTargets::Values),
-        };
         Self {
             env,
             algo: Algo::Smuzero,
