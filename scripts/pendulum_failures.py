@@ -5,14 +5,14 @@ its episodes by the state they end in (issue 4's question why RobustZero's natur
 For every OUT/<variant>_pendulum_seed<k>/report.json it reruns the natural row of that report,
 `rz_train eval --checkpoint <the report's checkpoint> --episodes <its episodes> --seed <its seed>
 --record BAG` (the same episodes: the script checks the mean against the report), reads the MCAP
-bag back with `mcap-ros2-support`, and classifies each episode by its last LAST steps of clean
+bag back with `rz_bags cat` (scripts/pendulum_replay.py), and classifies each episode by its last LAST steps of clean
 observations: `upright` (mean cos theta > 0.9), `stuck low` (mean cos theta < -0.5 and mean
 |theta dot| < 1, the pendulum held near the bottom), `spinning` (mean |theta dot| > 3) or `other`.
 Writes OUT/pendulum_failures.json and OUT/pendulum_failures.md; every figure comes from the bags.
 
-Run with the bag readers' venv (made by tests/ci.d/20-bags-python.sh):
-  ~/.cache/robustzero/venv-bags/bin/python scripts/pendulum_failures.py results/robust
-RZ_TRAIN overrides the binary ($CARGO_TARGET_DIR/debug/rz_train by default). An agent whose
+Standard library only:  python3 scripts/pendulum_failures.py results/robust
+The binaries are $CARGO_TARGET_DIR/debug/{rz_train,rz_bags} (~/.cache/robustzero/target by
+default; `cargo build -p rz_train -p rz_bags`). An agent whose
 report is unchanged since the last run (same checkpoint and wall_s) keeps its row; FORCE=1 replays
 every agent.
 """
@@ -24,9 +24,10 @@ import os
 import pathlib
 import re
 import statistics
-import subprocess
 import sys
-import tempfile
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from pendulum_replay import replay  # noqa: E402
 
 LAST = 50
 NAME = re.compile(r"^(?P<variant>.+)_pendulum_seed(?P<seed>\d+)$")
@@ -45,48 +46,20 @@ def classify(obs: list) -> str:
     return "other"
 
 
-def read_bag(path: pathlib.Path) -> dict:
-    """{episode: {"obs": [clean obs], "actions": [..], "values": [root values], "return": G}}."""
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
-
-    eps: dict = collections.defaultdict(lambda: {"obs": [], "actions": [], "values": [], "return": None})
-    with open(path, "rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        topics = ["/rz/observation/clean", "/rz/action", "/rz/search_info", "/rz/step_feedback"]
-        for _, channel, _, msg in reader.iter_decoded_messages(topics=topics):
-            e = eps[msg.episode]
-            if channel.topic == "/rz/observation/clean":
-                e["obs"].append(list(msg.data))
-            elif channel.topic == "/rz/action":
-                e["actions"].append(msg.continuous[0])
-            elif channel.topic == "/rz/search_info":
-                e["values"].append(msg.root_value)
-            else:
-                e["return"] = msg.episode_return
-    return dict(eps)
-
-
-def agent_row(binary: str, report: dict, tmp: pathlib.Path) -> dict:
-    bag, js = tmp / "natural.mcap", tmp / "natural.json"
-    for p in (bag, js):
-        p.unlink(missing_ok=True)
-    subprocess.run([binary, "eval", "--checkpoint", report["checkpoint"], "--episodes",
-                    str(report["episodes"]), "--seed", str(report["seed"]), "--json", str(js),
-                    "--record", str(bag)], check=True, stdout=subprocess.DEVNULL)
+def agent_row(bin_dir: pathlib.Path, report: dict) -> dict:
+    eps, mean = replay(bin_dir, report["checkpoint"], report["episodes"], report["seed"])
     natural = next(r for r in report["rows"] if r["scenario"] == "natural")
-    mean = json.loads(js.read_text())["mean"]
     if abs(mean - natural["mean"]) > 1e-6 * max(1.0, abs(mean)):
         sys.exit(f"{report['checkpoint']}: replayed natural mean {mean} != report's {natural['mean']}")
     classes: dict = collections.defaultdict(list)
-    for e in read_bag(bag).values():
+    for e in eps.values():
         o = e["obs"]
         classes[classify(o)].append({
             "return": e["return"],
             "start_abs_theta": abs(math.atan2(o[0][1], o[0][0])),
             "start_abs_theta_dot": abs(o[0][2]),
-            "last_mean_action": statistics.mean(e["actions"][-LAST:]),
-            "last_mean_root_value": statistics.mean(e["values"][-LAST:]),
+            "last_mean_action": statistics.mean(e["torques"][-LAST:]),
+            "last_mean_root_value": statistics.mean(i["root_value"] for i in e["search"][-LAST:]),
         })
     return {"checkpoint": report["checkpoint"], "report_wall_s": report["wall_s"],
             "natural_mean": mean, "episodes": report["episodes"], "classes": {
@@ -118,24 +91,23 @@ def markdown(rows: dict) -> str:
 def main() -> None:
     out = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/robust")
     target = os.environ.get("CARGO_TARGET_DIR", str(pathlib.Path.home() / ".cache/robustzero/target"))
-    binary = os.environ.get("RZ_TRAIN", f"{target}/debug/rz_train")
+    bin_dir = pathlib.Path(target) / "debug"
     reports = sorted(p for p in out.glob("*_pendulum_seed*/report.json") if NAME.match(p.parent.name))
     if not reports:
         sys.exit(f"no Pendulum reports under {out}")
     done = out / "pendulum_failures.json"
     kept = json.loads(done.read_text()) if done.exists() and not os.environ.get("FORCE") else {}
     rows = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for path in reports:
-            report = json.loads(path.read_text())
-            old = kept.get(path.parent.name, {})
-            if (old.get("checkpoint"), old.get("report_wall_s")) == (report["checkpoint"], report["wall_s"]):
-                rows[path.parent.name] = old  # the same report as last time: its replay is kept
-                continue
-            if not pathlib.Path(report["checkpoint"], "checkpoint").is_dir():
-                sys.exit(f"{path}: checkpoint {report['checkpoint']} is not on this machine; train it first")
-            print(f"replaying {path.parent.name}", file=sys.stderr)
-            rows[path.parent.name] = agent_row(binary, report, pathlib.Path(tmp))
+    for path in reports:
+        report = json.loads(path.read_text())
+        old = kept.get(path.parent.name, {})
+        if (old.get("checkpoint"), old.get("report_wall_s")) == (report["checkpoint"], report["wall_s"]):
+            rows[path.parent.name] = old  # the same report as last time: its replay is kept
+            continue
+        if not pathlib.Path(report["checkpoint"], "checkpoint").is_dir():
+            sys.exit(f"{path}: checkpoint {report['checkpoint']} is not on this machine; train it first")
+        print(f"replaying {path.parent.name}", file=sys.stderr)
+        rows[path.parent.name] = agent_row(bin_dir, report)
     done.write_text(json.dumps(rows, indent=2) + "\n")
     (out / "pendulum_failures.md").write_text(markdown(rows))
     print(markdown(rows))

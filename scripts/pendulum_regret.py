@@ -5,8 +5,8 @@ same start states, and how the agent acts.
     pendulum_regret.py RUN OUT_JSON [--bin-dir DIR] [--episodes 50] [--seed 12345]
 
 Evaluates RUN greedily with `rz_train eval --record` (the same episodes as the study's
-50-episode eval), reads the bag back with `rz_bags cat`, and for every episode runs the
-value-iteration planner of scripts/pendulum_reference_returns.py from the episode's recorded
+50-episode eval), reads the bag back with `rz_bags cat` (scripts/pendulum_replay.py), and for
+every episode runs the value-iteration planner of scripts/pendulum_reference_returns.py from the episode's recorded
 start state (theta = atan2(sin, cos) of the first clean observation, theta_dot). OUT_JSON gets,
 per episode: start state, agent and planner returns, regret (planner minus agent), the share of
 steps with |torque| > 1.9 (max 2) for agent and planner, the agent's mean |torque|, and the mean largest visit share of the root
@@ -21,24 +21,15 @@ import math
 import os
 import pathlib
 import statistics
-import subprocess
 import sys
-import tempfile
 
 import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import pendulum_reference_returns as ref  # noqa: E402
+from pendulum_replay import replay  # noqa: E402
 
 SATURATED = 1.9
-
-
-def bag_messages(rz_bags: pathlib.Path, bag: pathlib.Path, topics: list) -> list:
-    args = [str(rz_bags), "cat", str(bag)]
-    for t in topics:
-        args += ["--topic", t]
-    out = subprocess.run(args, check=True, capture_output=True, text=True).stdout
-    return [json.loads(line) for line in out.splitlines() if line.strip()]
 
 
 def main() -> None:
@@ -50,27 +41,11 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--seed", type=int, default=12345)
     a = ap.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
-        bag, report = pathlib.Path(tmp) / "eval.mcap", pathlib.Path(tmp) / "eval.json"
-        subprocess.run([str(a.bin_dir / "rz_train"), "eval", "--checkpoint", str(a.run), "--episodes",
-                        str(a.episodes), "--seed", str(a.seed), "--record", str(bag), "--json", str(report)],
-                       check=True, stdout=subprocess.DEVNULL)
-        msgs = bag_messages(a.bin_dir / "rz_bags", bag,
-                            ["/rz/observation/clean", "/rz/action", "/rz/search_info", "/rz/step_feedback"])
-        eval_mean = json.loads(report.read_text())["mean"]
-    eps: dict = {}
-    for m in msgs:
-        msg = m["message"]
-        e = eps.setdefault(msg["episode"], {"torques": [], "top_share": []})
-        if m["topic"] == "/rz/observation/clean" and msg["step"] == 0:
-            c, s, thd = msg["data"]
-            e["start"] = (math.atan2(s, c), thd)
-        elif m["topic"] == "/rz/action":
-            e["torques"].append(msg["continuous"][0])
-        elif m["topic"] == "/rz/search_info":
-            e["top_share"].append(max(msg["visit_policy"]))
-        elif m["topic"] == "/rz/step_feedback" and (msg["terminated"] or msg["truncated"]):
-            e["return"] = msg["episode_return"]
+    eps, eval_mean = replay(a.bin_dir, str(a.run), a.episodes, a.seed)
+    for e in eps.values():
+        c, s, thd = e["obs"][0]
+        e["start"] = (math.atan2(s, c), thd)
+        e["top_share"] = [max(info["visit_policy"]) for info in e["search"]]
     grid = ref.Grid()
     grid.solve()
     rows = []

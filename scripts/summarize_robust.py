@@ -38,8 +38,18 @@ def load(out: pathlib.Path) -> dict:
         rows["_episodes"] = r["episodes"]
         rows["_sweep"] = {kind: {pt["eps"]: pt["mean"] for pt in r.get(f"sweep_{kind}", [])}
                           for kind in ("uniform", "ppo")}
+        # The training run's metrics lines and config, copied beside the report by the script.
+        metrics, config = path.parent / "train_metrics.jsonl", path.parent / "train_config.json"
+        rows["_metrics"] = ([json.loads(l) for l in metrics.read_text().splitlines() if l.strip()]
+                            if metrics.exists() else [])
+        rows["_config"] = json.loads(config.read_text()) if config.exists() else None
         table.setdefault(m["env"], {}).setdefault(m["variant"], {})[int(m["seed"])] = rows
     return table
+
+
+def ordered(variants) -> list:
+    """Variant names in the tables' order: ORDER first, any others after, alphabetically."""
+    return [v for v in ORDER if v in variants] + sorted(v for v in variants if v not in ORDER)
 
 
 def median_agent(seeds: dict) -> int:
@@ -139,24 +149,22 @@ WEIGHTS = [("w1", "w1"), ("w2", "w2"), ("ctr_wc", "L̃_ctr (D_WC)"), ("ctr_rc", 
 NOT_APPLICABLE = {"robustzero-only-wc": {"w1", "ctr_rc"}, "robustzero-only-rc": {"w1", "ctr_wc"}}
 
 
-def final_weights(out_dir: pathlib.Path, env: str, variant: str, seeds) -> dict:
+def final_weights(variant: str, seeds: dict) -> dict:
     """{key: [value at the last metric line of each seed's training]} from train_metrics.jsonl."""
     found: dict = {}
-    for seed in seeds:
-        path = out_dir / f"{variant}_{env}_seed{seed}" / "train_metrics.jsonl"
-        lines = [json.loads(l) for l in path.read_text().splitlines() if l.strip()] if path.exists() else []
-        robust = next((l["robust"] for l in reversed(lines) if l.get("robust")), {})
+    for rows in seeds.values():
+        robust = next((l["robust"] for l in reversed(rows["_metrics"]) if l.get("robust")), {})
         for key, _ in WEIGHTS:
             if robust.get(key) is not None and key not in NOT_APPLICABLE.get(variant, set()):
                 found.setdefault(key, []).append(robust[key])
     return found
 
 
-def weights_table(out_dir: pathlib.Path, env: str, names: list, table: dict) -> list[str]:
+def weights_table(names: list, variants: dict) -> list[str]:
     """The adaptive weights and consistency losses the agents ended training with."""
     rows = []
     for v in names:
-        w = final_weights(out_dir, env, v, sorted(table[env][v]))
+        w = final_weights(v, variants[v])
         if w:
             cells = [f"{statistics.median(w[k]):.3g} [{min(w[k]):.3g} – {max(w[k]):.3g}]" if k in w else "n/a"
                      for k, _ in WEIGHTS]
@@ -171,50 +179,47 @@ def weights_table(out_dir: pathlib.Path, env: str, names: list, table: dict) -> 
             "|---|" + "---|" * len(WEIGHTS)] + rows + [""]
 
 
-def streams(out_dir: pathlib.Path, env: str, variant: str, seed: int) -> str:
+def streams(config: dict | None) -> str:
     """Which collectors fed the run, from its saved train_config.json: the budget is split evenly
     over the streams, so a two-buffer run collects half its steps under uniform noise."""
-    path = out_dir / f"{variant}_{env}_seed{seed}" / "train_config.json"
-    if not path.exists():
+    if config is None:
         return "?"
-    cfg = json.loads(path.read_text())
-    ablation = (cfg.get("robust") or {}).get("ablation")
+    ablation = (config.get("robust") or {}).get("ablation")
     return {"smuzero": "clean", "smuzero-worst": "D_WC", "smuzero-random": "D_RC"}.get(
-        cfg["algo"], {"only-wc": "D_WC", "only-rc": "D_RC"}.get(ablation, "D_WC + D_RC (half each)"))
+        config["algo"], {"only-wc": "D_WC", "only-rc": "D_RC"}.get(ablation, "D_WC + D_RC (half each)"))
 
 
-def curves(out_dir: pathlib.Path, env: str, variant: str, seeds) -> dict:
+def curves(seeds: dict) -> dict:
     """{env_steps: [in-training eval return of each seed]}: the greedy evaluation on clean
-    observations that `rz_train train` logs every interval (eval_episodes episodes)."""
+    observations that `rz_train train` logs every interval."""
     found: dict = {}
-    for seed in seeds:
-        path = out_dir / f"{variant}_{env}_seed{seed}" / "train_metrics.jsonl"
-        if not path.exists():
-            continue
-        for line in path.read_text().splitlines():
-            row = json.loads(line) if line.strip() else {}
-            if row.get("eval_return") is not None:
-                found.setdefault(row["env_steps"], []).append(row["eval_return"])
+    for rows in seeds.values():
+        for line in rows["_metrics"]:
+            if line.get("eval_return") is not None:
+                found.setdefault(line["env_steps"], []).append(line["eval_return"])
     return found
 
 
-def curve_table(out_dir: pathlib.Path, env: str, names: list, table: dict) -> list[str]:
+def curve_table(env: str, names: list, variants: dict) -> list[str]:
     """Median over seeds of the in-training clean evaluation at each logged env step."""
-    per = {v: curves(out_dir, env, v, sorted(table[env][v])) for v in names}
+    per = {v: curves(variants[v]) for v in names}
     points = sorted({e for c in per.values() for e in c})
     if not points:
         return []
+    logged = sorted({l["eval_episodes"] for seeds in variants.values() for rows in seeds.values()
+                     for l in rows["_metrics"] if l.get("eval_episodes") is not None})
     lines = ["### Learning curves: in-training greedy eval on clean observations (median over seeds)\n",
-             "Logged by `rz_train train` every interval (10 episodes; the natural column above is 50 "
-             "fresh episodes of the final agent). Every agent has the same total env-step budget; a "
-             "two-buffer agent collects half of it under the attacker and half under uniform noise.\n",
+             f"Logged by `rz_train train` every interval ({' / '.join(map(str, logged))} episodes; the "
+             "natural column above is fresh episodes of the final agent). Every agent has the same "
+             "total env-step budget; a two-buffer agent collects half of it under the attacker and "
+             "half under uniform noise.\n",
              "| variant | collected into | " + " | ".join(f"{e // 1000}k" for e in points) + " |",
              "|---|---|" + "---|" * len(points)]
     for v in names:
         vals = [f"{statistics.median(per[v][e]):.1f}" if e in per[v] else "n/a" for e in points]
-        where = sorted({streams(out_dir, env, v, s) for s in table[env][v]})
+        where = sorted({streams(rows["_config"]) for rows in variants[v].values()})
         lines.append(f"| {v} | {', '.join(where)} | " + " | ".join(vals) + " |")
-    return lines + [""]
+    return lines + ["", f"![{env} learning curves]({env}_learning_curves.png)\n"]
 
 
 def markdown(table: dict, summary: dict, out_dir: pathlib.Path) -> str:
@@ -228,7 +233,7 @@ def markdown(table: dict, summary: dict, out_dir: pathlib.Path) -> str:
         out.append(about.read_text().strip() + "\n")
     for env in sorted(summary):
         cells = summary[env]
-        names = [v for v in ORDER if v in cells] + sorted(v for v in cells if v not in ORDER)
+        names = ordered(cells)
         any_cell = next(iter(cells.values()))
         out.append(f"## {env} (eps {any_cell['eps']}, env-step budget {any_cell['env_steps']})\n")
         out.append("| variant | seeds | median agent | " + " | ".join(SCENARIOS) + " |")
@@ -243,14 +248,12 @@ def markdown(table: dict, summary: dict, out_dir: pathlib.Path) -> str:
         out.extend(reference_lines(env, out_dir))
         out.append(f"\n![{env}]({env}_robustness.png)\n")
         out.extend(sweep_table(cells, names))
-        out.extend(weights_table(out_dir, env, names, table))
-        out.extend(curve_table(out_dir, env, names, table))
+        out.extend(weights_table(names, table[env]))
+        out.extend(curve_table(env, names, table[env]))
         failures = out_dir / f"{env}_failures.md"  # scripts/pendulum_failures.py: how episodes end
         if failures.exists():
             out.append(f"How each agent's natural episodes end (upright, stuck low, spinning): "
                        f"[{failures.name}]({failures.name}).\n")
-        if any(curves(out_dir, env, v, sorted(table[env][v])) for v in names):
-            out.append(f"![{env} learning curves]({env}_learning_curves.png)\n")
         out.append("<details><summary>Per seed (mean ± std over episodes)</summary>\n")
         out.append("| variant | seed | " + " | ".join(SCENARIOS) + " |")
         out.append("|---|---|" + "---|" * len(SCENARIOS))
@@ -270,7 +273,7 @@ def plot(summary: dict, out: pathlib.Path) -> None:
 
     shown = ["natural", "worst-case", "random", "unseen: gaussian", "unseen: ddpg"]
     for env, cells in summary.items():
-        names = [v for v in ORDER if v in cells] + sorted(v for v in cells if v not in ORDER)
+        names = ordered(cells)
         fig, ax = plt.subplots(figsize=(max(8, 1.3 * len(names)), 4.5))
         width = 0.8 / len(shown)
         for i, sc in enumerate(shown):
@@ -301,8 +304,8 @@ def plot_curves(table: dict, out: pathlib.Path) -> None:
     import matplotlib.pyplot as plt
 
     for env, variants in table.items():
-        names = [v for v in ORDER if v in variants] + sorted(v for v in variants if v not in ORDER)
-        per = {v: curves(out, env, v, sorted(variants[v])) for v in names}
+        names = ordered(variants)
+        per = {v: curves(variants[v]) for v in names}
         if not any(per.values()):
             continue
         fig, ax = plt.subplots(figsize=(9, 5))
