@@ -22,6 +22,10 @@
 #            TRAIN_CONFIG=FILE  a config overlay for the step-3 agents (not S-MuZero), with
 #            NAME_SUFFIX=-xyz   appended to their names, e.g. the ATLA-style attacker refresh:
 #            TRAIN_CONFIG=scripts/configs/robust_refresh.json NAME_SUFFIX=-refresh
+#            AGENT_STEPS=N  env steps of the step-3 agents only (default STEPS; S-MuZero and the
+#                           attacker keep STEPS), for budget checks such as a 100k-step RobustZero
+#            ATTACKER_OUT=DIR  where S-MuZero's judged reports are looked up for attacker reuse
+#                           (default OUT), e.g. ATTACKER_OUT=results/robust with a new OUT
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-${RZ_CACHE:-$HOME/.cache/robustzero}/target}"
@@ -34,10 +38,13 @@ EPISODES="${EPISODES:-50}"
 RUNS="${RUNS:-runs/robust}"
 CORE_RUNS="${CORE_RUNS:-runs/core}"
 OUT="${OUT:-results/robust}"
+ATTACKER_OUT="${ATTACKER_OUT:-$OUT}"
+AGENT_STEPS="${AGENT_STEPS:-$STEPS}"
 VARIANTS="${VARIANTS:-smuzero robustzero smuzero-worst smuzero-random robustzero/cl robustzero/w1 robustzero/w2 robustzero/only-wc robustzero/only-rc}"
 mkdir -p "$RUNS" "$OUT"
 
-finished() { [ -f "$1/checkpoint/state.json" ] && grep -q "\"env_steps\": $STEPS" "$1/checkpoint/state.json"; }
+# finished RUN [N]: RUN's checkpoint has trained N env steps (default STEPS).
+finished() { [ -f "$1/checkpoint/state.json" ] && grep -q "\"env_steps\": ${2:-$STEPS}" "$1/checkpoint/state.json"; }
 eps_of() { case "$1" in cartpole) echo "${CARTPOLE_EPS:-0.2}" ;; *) echo "${PENDULUM_EPS:-0.2}" ;; esac; }
 adv_steps_of() { case "$1" in cartpole) echo 50000 ;; *) echo 80000 ;; esac; }
 # same_attacker FILE ENV SEED EPS STEPS: FILE is a PPO adversary trained for STEPS env steps (PPO
@@ -64,7 +71,7 @@ for env in $ENVS; do
   judge_adv_steps="${JUDGE_ADV_STEPS:-$(adv_steps_of "$env")}"
   for seed in $SEEDS; do
     adv="$RUNS/attacker_${env}_seed${seed}_eps${eps}"
-    judged="$OUT/smuzero_${env}_seed${seed}/adversary_ppo"
+    judged="$ATTACKER_OUT/smuzero_${env}_seed${seed}/adversary_ppo"
     if [ ! -f "$adv/adversary.json" ] &&
       same_attacker "$judged/adversary.json" "$env" "$seed" "$eps" "$train_adv_steps"; then
       # Step 4 of S-MuZero's report trained its PPO judge with the very call step 2 makes (same
@@ -100,10 +107,10 @@ for env in $ENVS; do
         run="$base"
       else
         run="$RUNS/${name}_${env}_seed${seed}"
-        if ! finished "$run"; then
+        if ! finished "$run" "$AGENT_STEPS"; then
           rm -rf "$run"
           echo "== [3] train $name $env seed $seed"
-          args=(--env "$env" --algo "$algo" --env-steps "$STEPS" --seed "$seed" --eps "$eps" --out "$run")
+          args=(--env "$env" --algo "$algo" --env-steps "$AGENT_STEPS" --seed "$seed" --eps "$eps" --out "$run")
           [ -n "$ablation" ] && args+=(--ablation "$ablation")
           [ "$algo" != smuzero-random ] && args+=(--adversary "ppo:$adv")
           [ -n "${TRAIN_CONFIG:-}" ] && args+=(--config "$TRAIN_CONFIG")
