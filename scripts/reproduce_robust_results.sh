@@ -44,7 +44,8 @@ VARIANTS="${VARIANTS:-smuzero robustzero smuzero-worst smuzero-random robustzero
 mkdir -p "$RUNS" "$OUT"
 
 # finished RUN [N]: RUN's checkpoint has trained N env steps (default STEPS).
-finished() { [ -f "$1/checkpoint/state.json" ] && grep -q "\"env_steps\": ${2:-$STEPS}" "$1/checkpoint/state.json"; }
+# (anchored: a 500000-step run is not a finished 50000-step one)
+finished() { [ -f "$1/checkpoint/state.json" ] && grep -qE "\"env_steps\": ${2:-$STEPS}([^0-9]|$)" "$1/checkpoint/state.json"; }
 eps_of() { case "$1" in cartpole) echo "${CARTPOLE_EPS:-0.2}" ;; *) echo "${PENDULUM_EPS:-0.2}" ;; esac; }
 adv_steps_of() { case "$1" in cartpole) echo 50000 ;; *) echo 80000 ;; esac; }
 # same_attacker FILE ENV SEED EPS STEPS: FILE is a PPO adversary trained for STEPS env steps (PPO
