@@ -81,10 +81,32 @@ def summarise(table: dict) -> dict:
     return summary
 
 
+def ordering_line(cells: dict, rz_name: str, label: str, baselines: list, sc: str) -> str | None:
+    """One scenario's verdict for one robust agent: its median above every baseline's median, and
+    the stricter reading by seed (its worst seed above every baseline's best seed)."""
+    rz = cells[rz_name].get(sc)
+    others = {b: cells[b][sc] for b in baselines if b in cells and sc in cells[b]}
+    if rz is None or not others:
+        return None
+    verdict = "yes" if all(rz["median"] > o["median"] for o in others.values()) else "NO"
+    missing = [b for b in baselines if b not in others]
+    if missing and verdict == "yes":
+        verdict = f"yes among those run, undecided ({', '.join(missing)} not run)"
+    by_seed = "yes" if all(rz["min"] > o["max"] for o in others.values()) else "no"
+    if missing and by_seed == "yes":
+        by_seed = "yes among those run"
+    best = max(o["max"] for o in others.values())
+    detail = ", ".join(f"{b} {o['median']:.1f}" for b, o in others.items())
+    return (f"- {sc}: {label} {rz['median']:.1f} vs {detail} → above every S-MuZero variant: "
+            f"**{verdict}**; by seed, its worst {rz['min']:.1f} above the baselines' best {best:.1f}: "
+            f"{by_seed}")
+
+
 def ordering(cells: dict) -> list[str]:
     """The paper's claim per attacked scenario: RobustZero's median above every S-MuZero variant's.
     A RobustZero trained against a refreshing attacker (robustzero-refresh) is checked the same
-    way, against the fixed-attacker baselines and S-MuZero-worst with the same refresh."""
+    way, against the fixed-attacker baselines and S-MuZero-worst with the same refresh. The
+    ablations are then held to the same test, to show which parts of RobustZero carry the claim."""
     lines = []
     if "robustzero" not in cells:
         return ["RobustZero has no report yet."]
@@ -95,16 +117,18 @@ def ordering(cells: dict) -> list[str]:
         if rz_name not in cells:
             continue
         for sc in ["worst-case", "random"]:
-            rz = cells[rz_name].get(sc, {}).get("median")
-            others = {b: cells[b][sc]["median"] for b in baselines if b in cells and sc in cells[b]}
-            if rz is None or not others:
-                continue
-            verdict = "yes" if all(rz > v for v in others.values()) else "NO"
-            missing = [b for b in baselines if b not in others]
-            if missing and verdict == "yes":
-                verdict = f"yes among those run, undecided ({', '.join(missing)} not run)"
-            detail = ", ".join(f"{b} {v:.1f}" for b, v in others.items())
-            lines.append(f"- {sc}: {label} {rz:.1f} vs {detail} → above every S-MuZero variant: **{verdict}**")
+            line = ordering_line(cells, rz_name, label, baselines, sc)
+            if line:
+                lines.append(line)
+    ablations = [v for v in ordered(cells) if v.startswith("robustzero-") and not v.endswith(REFRESH)]
+    if ablations:
+        lines.append("\nThe ablations held to the same test (not the paper's claim, which is about the full "
+                     "method; they show which parts carry it):\n")
+        for v in ablations:
+            for sc in ["worst-case", "random"]:
+                line = ordering_line(cells, v, v, BASELINES, sc)
+                if line:
+                    lines.append(line)
     return lines
 
 

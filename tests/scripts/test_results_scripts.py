@@ -1,0 +1,88 @@
+"""Unit tests of the results scripts' arithmetic (stdlib only): the ordering verdicts that
+scripts/summarize_robust.py writes into results/*/README.md, its medians and median agent, and
+scripts/eval_curves.py's shared-prefix count. Run: python3 -m unittest discover tests/scripts
+"""
+
+import json
+import pathlib
+import sys
+import tempfile
+import unittest
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "scripts"))
+
+import eval_curves  # noqa: E402
+import summarize_robust as sr  # noqa: E402
+
+
+def write_report(out: pathlib.Path, variant: str, seed: int, worst: float, rand: float) -> None:
+    d = out / f"{variant}_pendulum_seed{seed}"
+    d.mkdir(parents=True)
+    rows = [{"scenario": "natural", "mean": -170.0, "std": 5.0},
+            {"scenario": "worst-case", "mean": worst, "std": 1.0},
+            {"scenario": "random", "mean": rand, "std": 1.0}]
+    (d / "report.json").write_text(json.dumps(
+        {"rows": rows, "agent_env_steps": 50000, "eps": 0.2, "episodes": 50}))
+
+
+class OrderingTest(unittest.TestCase):
+    def summary(self, reports: dict) -> dict:
+        """reports: {variant: [(worst, random) per seed]} -> summarise()'s pendulum cells."""
+        with tempfile.TemporaryDirectory() as tmp:
+            out = pathlib.Path(tmp)
+            for variant, seeds in reports.items():
+                for seed, (worst, rand) in enumerate(seeds):
+                    write_report(out, variant, seed, worst, rand)
+            return sr.summarise(sr.load(out))["pendulum"]
+
+    def test_medians_spread_and_median_agent(self):
+        cells = self.summary({"robustzero": [(-700.0, -200.0), (-900.0, -300.0), (-500.0, -100.0)]})
+        w = cells["robustzero"]["worst-case"]
+        self.assertEqual((w["median"], w["min"], w["max"]), (-700.0, -900.0, -500.0))
+        self.assertEqual(cells["robustzero"]["median_agent_seed"], 0)
+
+    def test_verdicts(self):
+        cells = self.summary({
+            # Median above every baseline in the worst case, but seed 1 below smuzero's best seed.
+            "robustzero": [(-600.0, -250.0), (-950.0, -260.0), (-620.0, -240.0)],
+            "smuzero": [(-900.0, -200.0), (-940.0, -210.0), (-930.0, -205.0)],
+            "smuzero-worst": [(-1000.0, -800.0)] * 3,
+            "smuzero-random": [(-850.0, -190.0)] * 3,
+            # Every seed above every baseline seed in both scenarios.
+            "robustzero-only-rc": [(-700.0, -150.0), (-720.0, -160.0), (-710.0, -170.0)],
+        })
+        lines = sr.ordering(cells)
+        rz_worst = next(l for l in lines if l.startswith("- worst-case: RobustZero "))
+        self.assertIn("**yes**", rz_worst)
+        self.assertIn("by seed, its worst -950.0 above the baselines' best -850.0: no", rz_worst)
+        rz_random = next(l for l in lines if l.startswith("- random: RobustZero "))
+        self.assertIn("**NO**", rz_random)  # -250 is below smuzero-random's -190
+        only_rc = [l for l in lines if "robustzero-only-rc" in l]
+        self.assertEqual(len(only_rc), 2)
+        for line in only_rc:
+            self.assertIn("**yes**; by seed", line)
+            self.assertTrue(line.endswith(": yes"), line)
+
+    def test_missing_baseline_is_undecided_not_yes(self):
+        cells = self.summary({"robustzero": [(-600.0, -150.0)], "smuzero": [(-900.0, -200.0)]})
+        line = next(l for l in sr.ordering(cells) if l.startswith("- worst-case: RobustZero "))
+        self.assertIn("undecided (smuzero-worst, smuzero-random not run)", line)
+        self.assertTrue(line.endswith(": yes among those run"), line)
+
+    def test_no_robustzero(self):
+        cells = self.summary({"smuzero": [(-900.0, -200.0)]})
+        self.assertEqual(sr.ordering(cells), ["RobustZero has no report yet."])
+
+
+class EvalCurvesTest(unittest.TestCase):
+    def test_same_prefix_ignores_wall_time_only(self):
+        a = [{"env_steps": 5000, "eval_return": -300.0, "wall_s": 1.0},
+             {"env_steps": 10000, "eval_return": -200.0, "wall_s": 2.0},
+             {"env_steps": 15000, "eval_return": -180.0, "wall_s": 3.0}]
+        b = [dict(a[0], wall_s=9.0), dict(a[1], wall_s=8.0), dict(a[2], eval_return=-181.0)]
+        self.assertEqual(eval_curves.same_prefix(a, b), 2)
+        self.assertEqual(eval_curves.same_prefix(a, a[:1]), 1)
+
+
+if __name__ == "__main__":
+    unittest.main()
