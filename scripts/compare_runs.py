@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Seconds per log interval of one or more runs' metrics.jsonl, side by side, as markdown.
 
-    python3 scripts/compare_runs.py A/metrics.jsonl [B/metrics.jsonl ...]
+    python3 scripts/compare_runs.py [--std] A/metrics.jsonl [B/metrics.jsonl ...]
 
 Columns: env steps and learner updates of each interval (from the first file), then per file
 the interval's seconds and its greedy eval return; then each run's total minutes. With two
@@ -9,7 +9,9 @@ files, the last line says whether every metrics line is identical apart from wal
 evaluations, entropy): what BENCHMARKS.md uses to check that flushing subnormals changed no
 result. When they are not, it says how many leading lines agree and at which env step the first
 difference is (a run stopped early is compared over the lines it has). Labels are the file names without `_metrics.jsonl` (the run folder's name for a
-plain metrics.jsonl), or NAME=PATH to set one.
+plain metrics.jsonl or a report's train_metrics.jsonl), or NAME=PATH to set one. `--std` adds
+each eval's std over its episodes (on Pendulum a std near 500 means some of the 10 in-training
+episodes stayed stuck low).
 """
 import json
 import pathlib
@@ -21,10 +23,18 @@ def load(arg):
     path = pathlib.Path(path)
     lines = [json.loads(l) for l in path.read_text().splitlines() if l.strip()]
     stem = path.stem.removesuffix("_metrics")
-    return label or (path.parent.name if stem == "metrics" else stem), lines
+    return label or (path.parent.name if stem in ("metrics", "train") else stem), lines
+
+
+def same_prefix(a: list, b: list) -> int:
+    """Leading metrics lines of a and b that are equal once wall_s is dropped."""
+    a, b = ([{k: v for k, v in d.items() if k != "wall_s"} for d in lines] for lines in (a, b))
+    return next((i for i, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
 
 
 def main(args):
+    std = "--std" in args
+    args = [a for a in args if a != "--std"]
     if not args:
         sys.exit(__doc__)
     runs = [load(a) for a in args]
@@ -39,7 +49,8 @@ def main(args):
         for j, (_, lines) in enumerate(runs):
             if i < len(lines):
                 d = lines[i]
-                cells.append(f" {d['wall_s'] - prev[j]:.0f} | {d['eval_return']:.1f} |")
+                spread = f" ± {d['eval_std']:.1f}" if std else ""
+                cells.append(f" {d['wall_s'] - prev[j]:.0f} | {d['eval_return']:.1f}{spread} |")
                 prev[j] = d["wall_s"]
             else:
                 cells.append(" | |")
@@ -50,13 +61,14 @@ def main(args):
     ratio = f" ({totals[0][1] / totals[1][1]:.1f}x)" if len(runs) == 2 else ""
     print("Total: " + ", ".join(f"{n} {m:.1f} min" for n, m in totals) + ratio + ".")
     if len(runs) == 2:
-        a, b = ([{k: v for k, v in d.items() if k != "wall_s"} for d in lines] for _, lines in runs)
-        same = next((i for i, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
+        a, b = (lines for _, lines in runs)
+        same = same_prefix(a, b)
+        identical = same == len(a) == len(b)
         detail = ""
-        if a != b:
+        if not identical:
             detail = f" (the first {same} of {len(a)} / {len(b)} lines agree"
             detail += f"; first difference at {a[same]['env_steps']} env steps)" if same < min(len(a), len(b)) else ")"
-        print(f"Every metrics line identical apart from wall_s (losses, evals, entropy): {a == b}{detail}.")
+        print(f"Every metrics line identical apart from wall_s (losses, evals, entropy): {identical}{detail}.")
 
 
 if __name__ == "__main__":

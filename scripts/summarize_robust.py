@@ -81,20 +81,23 @@ def summarise(table: dict) -> dict:
     return summary
 
 
+ATTACKED = ["worst-case", "random"]
+
+
 def ordering_line(cells: dict, rz_name: str, label: str, baselines: list, sc: str) -> str | None:
     """One scenario's verdict for one robust agent: its median above every baseline's median, and
-    the stricter reading by seed (its worst seed above every baseline's best seed)."""
+    the stricter reading by seed (its worst seed above every baseline's best seed). With a
+    baseline not run, a pass only holds among those run."""
     rz = cells[rz_name].get(sc)
     others = {b: cells[b][sc] for b in baselines if b in cells and sc in cells[b]}
     if rz is None or not others:
         return None
-    verdict = "yes" if all(rz["median"] > o["median"] for o in others.values()) else "NO"
     missing = [b for b in baselines if b not in others]
-    if missing and verdict == "yes":
-        verdict = f"yes among those run, undecided ({', '.join(missing)} not run)"
-    by_seed = "yes" if all(rz["min"] > o["max"] for o in others.values()) else "no"
-    if missing and by_seed == "yes":
-        by_seed = "yes among those run"
+    among = " among those run" if missing else ""
+    verdict = "NO"
+    if all(rz["median"] > o["median"] for o in others.values()):
+        verdict = f"yes{among}" + (f", undecided ({', '.join(missing)} not run)" if missing else "")
+    by_seed = f"yes{among}" if all(rz["min"] > o["max"] for o in others.values()) else "no"
     best = max(o["max"] for o in others.values())
     detail = ", ".join(f"{b} {o['median']:.1f}" for b, o in others.items())
     return (f"- {sc}: {label} {rz['median']:.1f} vs {detail} → above every S-MuZero variant: "
@@ -107,28 +110,25 @@ def ordering(cells: dict) -> list[str]:
     A RobustZero trained against a refreshing attacker (robustzero-refresh) is checked the same
     way, against the fixed-attacker baselines and S-MuZero-worst with the same refresh. The
     ablations are then held to the same test, to show which parts of RobustZero carry the claim."""
-    lines = []
     if "robustzero" not in cells:
         return ["RobustZero has no report yet."]
-    # The refreshing RobustZero is held against S-MuZero-worst trained the same way too.
-    for rz_name, label, baselines in [("robustzero", "RobustZero", BASELINES),
-                                      ("robustzero" + REFRESH, "RobustZero-refresh",
-                                       BASELINES + ["smuzero-worst" + REFRESH])]:
-        if rz_name not in cells:
-            continue
-        for sc in ["worst-case", "random"]:
-            line = ordering_line(cells, rz_name, label, baselines, sc)
-            if line:
-                lines.append(line)
-    ablations = [v for v in ordered(cells) if v.startswith("robustzero-") and not v.endswith(REFRESH)]
+    # (agent, label, baselines); the refreshing RobustZero is also held against S-MuZero-worst
+    # trained the same way.
+    claim = [("robustzero", "RobustZero", BASELINES),
+             ("robustzero" + REFRESH, "RobustZero-refresh", BASELINES + ["smuzero-worst" + REFRESH])]
+    ablations = [(v, v, BASELINES) for v in ordered(cells)
+                 if v.startswith("robustzero-") and not v.endswith(REFRESH)]
+
+    def check(agents: list) -> list[str]:
+        found = (ordering_line(cells, name, label, bases, sc)
+                 for name, label, bases in agents if name in cells for sc in ATTACKED)
+        return [line for line in found if line]
+
+    lines = check(claim)
     if ablations:
         lines.append("\nThe ablations held to the same test (not the paper's claim, which is about the full "
                      "method; they show which parts carry it):\n")
-        for v in ablations:
-            for sc in ["worst-case", "random"]:
-                line = ordering_line(cells, v, v, BASELINES, sc)
-                if line:
-                    lines.append(line)
+        lines.extend(check(ablations))
     return lines
 
 

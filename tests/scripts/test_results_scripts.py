@@ -1,6 +1,6 @@
 """Unit tests of the results scripts' arithmetic (stdlib only): the ordering verdicts that
 scripts/summarize_robust.py writes into results/*/README.md, its medians and median agent, and
-scripts/eval_curves.py's shared-prefix count. Run: python3 -m unittest discover tests/scripts
+scripts/compare_runs.py's shared-prefix count. Run: python3 -m unittest discover tests/scripts
 """
 
 import json
@@ -11,7 +11,7 @@ import unittest
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "scripts"))
 
-import eval_curves  # noqa: E402
+import compare_runs  # noqa: E402
 import summarize_robust as sr  # noqa: E402
 
 
@@ -74,14 +74,14 @@ class OrderingTest(unittest.TestCase):
         self.assertEqual(sr.ordering(cells), ["RobustZero has no report yet."])
 
 
-class EvalCurvesTest(unittest.TestCase):
+class CompareRunsTest(unittest.TestCase):
     def test_same_prefix_ignores_wall_time_only(self):
         a = [{"env_steps": 5000, "eval_return": -300.0, "wall_s": 1.0},
              {"env_steps": 10000, "eval_return": -200.0, "wall_s": 2.0},
              {"env_steps": 15000, "eval_return": -180.0, "wall_s": 3.0}]
         b = [dict(a[0], wall_s=9.0), dict(a[1], wall_s=8.0), dict(a[2], eval_return=-181.0)]
-        self.assertEqual(eval_curves.same_prefix(a, b), 2)
-        self.assertEqual(eval_curves.same_prefix(a, a[:1]), 1)
+        self.assertEqual(compare_runs.same_prefix(a, b), 2)
+        self.assertEqual(compare_runs.same_prefix(a, a[:1]), 1)
 
 
 if __name__ == "__main__":
