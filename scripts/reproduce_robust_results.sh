@@ -6,6 +6,7 @@
 # The two-stage recipe, per task and seed (every agent gets the same env-step budget STEPS):
 #   1. S-MuZero:       rz_train train --algo smuzero      (reused from runs/core when it finished STEPS)
 #   2. the attacker:   rz_train adversary --victim <S-MuZero run> --algo ppo --eps EPS   (TRAIN_ADV_STEPS)
+#                      (only when VARIANTS holds an agent trained under it: robustzero*, smuzero-worst)
 #                      (or, when OUT already holds S-MuZero's report, its PPO judge: the same call;
 #                      S-MuZero itself is then retrained only when the smuzero variant is asked for;
 #                      scripts/check_attacker_reuse.sh checks the two agree)
@@ -66,6 +67,12 @@ sys.exit(0 if ok else 1)
 PY
 }
 
+# Only the agents trained under the attacker need it: S-MuZero and S-MuZero-random alone train none.
+needs_adv=""
+for variant in $VARIANTS; do
+  case "${variant%%/*}" in robustzero | smuzero-worst) needs_adv=1 ;; esac
+done
+
 for env in $ENVS; do
   eps="$(eps_of "$env")"
   train_adv_steps="${TRAIN_ADV_STEPS:-$(adv_steps_of "$env")}"
@@ -73,16 +80,18 @@ for env in $ENVS; do
   for seed in $SEEDS; do
     adv="$RUNS/attacker_${env}_seed${seed}_eps${eps}"
     judged="$ATTACKER_OUT/smuzero_${env}_seed${seed}/adversary_ppo"
-    if [ ! -f "$adv/adversary.json" ] &&
+    missing_adv=""
+    [ -n "$needs_adv" ] && [ ! -f "$adv/adversary.json" ] && missing_adv=1
+    if [ -n "$missing_adv" ] &&
       same_attacker "$judged/adversary.json" "$env" "$seed" "$eps" "$train_adv_steps"; then
       # Step 4 of S-MuZero's report trained its PPO judge with the very call step 2 makes (same
       # victim, eps, steps, seed and default settings), so that judge IS the training attacker.
       echo "== [2] reuse $judged as the training attacker (the same adversary::train call)"
       mkdir -p "$adv" && cp "$judged/actor.bpk" "$judged/adversary.json" "$adv/"
+      missing_adv=""
     fi
     base="$CORE_RUNS/smuzero_${env}_seed${seed}"
-    needs_base=""
-    [ -f "$adv/adversary.json" ] || needs_base=1
+    needs_base="$missing_adv"
     case " $VARIANTS " in *" smuzero "*) needs_base=1 ;; esac
     if [ -n "$needs_base" ] && ! finished "$base"; then
       base="$RUNS/smuzero_${env}_seed${seed}"
@@ -92,7 +101,7 @@ for env in $ENVS; do
         "$BIN" train --env "$env" --algo smuzero --env-steps "$STEPS" --seed "$seed" --out "$base"
       fi
     fi
-    if [ ! -f "$adv/adversary.json" ]; then
+    if [ -n "$missing_adv" ]; then
       rm -rf "$adv"
       echo "== [2] train the PPO training attacker against $base ($train_adv_steps steps)"
       "$BIN" adversary --victim "$base" --algo ppo --eps "$eps" --env-steps "$train_adv_steps" \
