@@ -58,6 +58,18 @@ def median_agent(seeds: dict) -> int:
     return ranked[(len(ranked) - 1) // 2]
 
 
+def spread(vals: list, seeds: list) -> dict:
+    """Median, min and max of one scenario's per-seed means, with the seeds they come from."""
+    return {"median": statistics.median(vals), "min": min(vals), "max": max(vals),
+            "per_seed": vals, "seeds": seeds}
+
+
+def on_seeds(cell: dict, keep: set) -> dict:
+    """spread() of one scenario's cell restricted to the seeds in keep."""
+    pairs = [(v, s) for v, s in zip(cell["per_seed"], cell["seeds"]) if s in keep]
+    return spread([v for v, _ in pairs], [s for _, s in pairs])
+
+
 def summarise(table: dict) -> dict:
     summary: dict = {}
     for env, variants in table.items():
@@ -67,10 +79,9 @@ def summarise(table: dict) -> dict:
                     "eps": sorted({v["_eps"] for v in seeds.values()}),
                     "episodes": sorted({v["_episodes"] for v in seeds.values()})}
             for sc in SCENARIOS:
-                vals = [seeds[s][sc][0] for s in sorted(seeds) if sc in seeds[s]]
-                if vals:
-                    cell[sc] = {"median": statistics.median(vals), "min": min(vals), "max": max(vals),
-                                "per_seed": vals}
+                have = [s for s in sorted(seeds) if sc in seeds[s]]
+                if have:
+                    cell[sc] = spread([seeds[s][sc][0] for s in have], have)
             cell["sweep"] = {}
             for kind in ("uniform", "ppo"):
                 points = sorted({e for s in seeds.values() for e in s["_sweep"][kind]})
@@ -87,20 +98,30 @@ ATTACKED = ["worst-case", "random"]
 def ordering_line(cells: dict, rz_name: str, label: str, baselines: list, sc: str) -> str | None:
     """One scenario's verdict for one robust agent: its median above every baseline's median, and
     the stricter reading by seed (its worst seed above every baseline's best seed). With a
-    baseline not run, a pass only holds among those run."""
+    baseline not run, a pass only holds among those run; where the agents' seed sets differ, both
+    readings use only the seeds they all have, and the line names them."""
     rz = cells[rz_name].get(sc)
     others = {b: cells[b][sc] for b in baselines if b in cells and sc in cells[b]}
     if rz is None or not others:
         return None
     missing = [b for b in baselines if b not in others]
     among = " among those run" if missing else ""
+    # Medians over different seed sets are not comparable draws: where the agents do not all have
+    # the same seeds, the verdict is taken on the seeds every one of them has.
+    common = set(rz["seeds"]).intersection(*(o["seeds"] for o in others.values()))
+    matched = ""
+    if any(set(c["seeds"]) != common for c in [rz, *others.values()]):
+        if not common:
+            return f"- {sc}: {label}: no seed that it and the baselines all have, undecided"
+        rz, others = on_seeds(rz, common), {b: on_seeds(o, common) for b, o in others.items()}
+        matched = f" (on seeds {', '.join(map(str, sorted(common)))}: the ones they all have)"
     verdict = "NO"
     if all(rz["median"] > o["median"] for o in others.values()):
         verdict = f"yes{among}" + (f", undecided ({', '.join(missing)} not run)" if missing else "")
     by_seed = f"yes{among}" if all(rz["min"] > o["max"] for o in others.values()) else "no"
     best = max(o["max"] for o in others.values())
     detail = ", ".join(f"{b} {o['median']:.1f}" for b, o in others.items())
-    return (f"- {sc}: {label} {rz['median']:.1f} vs {detail} → above every S-MuZero variant: "
+    return (f"- {sc}{matched}: {label} {rz['median']:.1f} vs {detail} → above every S-MuZero variant: "
             f"**{verdict}**; by seed, its worst {rz['min']:.1f} above the baselines' best {best:.1f}: "
             f"{by_seed}")
 
