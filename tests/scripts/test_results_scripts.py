@@ -70,20 +70,21 @@ class OrderingTest(unittest.TestCase):
         self.assertTrue(line.endswith(": yes among those run"), line)
 
     def test_unequal_seed_sets_compare_on_common_seeds(self):
-        # RobustZero has seeds 0-1 only; smuzero's seed 2 is so poor that its 3-seed median (-900)
-        # would sit below RobustZero's, but on seeds 0-1 smuzero's median is -550, above it.
+        # RobustZero has seeds 0-1 only. smuzero's seed 2 (-500), which RobustZero has no draw
+        # against, lifts its 3-seed median to -620, above RobustZero's -650; on seeds 0-1 its
+        # median is -670, below it. The verdict must come from seeds 0-1.
         cells = self.summary({
             "robustzero": [(-600.0, -150.0), (-700.0, -160.0)],
-            "smuzero": [(-500.0, -200.0), (-600.0, -210.0), (-2000.0, -900.0)],
+            "smuzero": [(-620.0, -200.0), (-720.0, -210.0), (-500.0, -900.0)],
             "smuzero-worst": [(-1000.0, -800.0)] * 3,
             "smuzero-random": [(-850.0, -190.0)] * 3,
         })
-        self.assertEqual(cells["smuzero"]["worst-case"]["median"], -600.0)  # the table keeps 3 seeds
+        self.assertEqual(cells["smuzero"]["worst-case"]["median"], -620.0)  # the table keeps 3 seeds
         lines = sr.ordering(cells)
         worst = next(l for l in lines if l.startswith("- worst-case (on seeds 0, 1: the ones they all have): "))
-        self.assertIn("RobustZero -650.0 vs smuzero -550.0", worst)
-        self.assertIn("**NO**", worst)
-        self.assertIn("by seed, its worst -700.0 above the baselines' best -500.0: no", worst)
+        self.assertIn("RobustZero -650.0 vs smuzero -670.0", worst)
+        self.assertIn("**yes**", worst)  # on all of smuzero's seeds it would read NO (-650 < -620)
+        self.assertIn("by seed, its worst -700.0 above the baselines' best -620.0: no", worst)
         rand = next(l for l in lines if l.startswith("- random (on seeds 0, 1"))
         self.assertIn("**yes**", rand)  # -155 above -205, -800 and -190 on seeds 0-1
         # With no seed in common there is nothing to compare.
