@@ -87,7 +87,15 @@ for env in $ENVS; do
       # Step 4 of S-MuZero's report trained its PPO judge with the very call step 2 makes (same
       # victim, eps, steps, seed and default settings), so that judge IS the training attacker.
       echo "== [2] reuse $judged as the training attacker (the same adversary::train call)"
-      mkdir -p "$adv" && cp "$judged/actor.bpk" "$judged/adversary.json" "$adv/"
+      # Copied aside and renamed into place, so that a process of the same seed started beside this
+      # one (scripts/reproduce_budget_check.sh runs one per agent) sees either no attacker or a
+      # whole one, never a half-written actor.bpk.
+      tmp="$(mktemp -d "$adv.XXXXXX")"
+      cp "$judged/actor.bpk" "$judged/adversary.json" "$tmp/"
+      if ! mv -T "$tmp" "$adv" 2> /dev/null; then
+        # $adv is there: another process's whole copy, or a stale folder without adversary.json.
+        if [ -f "$adv/adversary.json" ]; then rm -rf "$tmp"; else rm -rf "$adv" && mv -T "$tmp" "$adv"; fi
+      fi
       missing_adv=""
     fi
     base="$CORE_RUNS/smuzero_${env}_seed${seed}"

@@ -1,6 +1,6 @@
-"""Which steps scripts/reproduce_robust_results.sh runs for a given VARIANTS (stdlib only): the
-script is run against a stand-in rz_train that records its calls and writes the files the
-script checks for, so nothing is trained. Run: python3 -m unittest discover tests/scripts
+"""Which steps scripts/reproduce_robust_results.sh runs for a given VARIANTS, and which agents
+scripts/reproduce_budget_check.sh starts (stdlib only): the scripts are run against a stand-in
+rz_train that records its calls and writes the files the scripts check for, so nothing is trained. Run: python3 -m unittest discover tests/scripts
 """
 
 import json
@@ -20,6 +20,8 @@ while [ $# -gt 0 ]; do
   case "$1" in --out) out="$2"; shift ;; --env-steps) steps="$2"; shift ;; esac; shift
 done
 echo "$cmd $(basename "$out")" >> "$CALLS"
+[ -z "${STEPS_LOG:-}" ] || echo "$cmd $(basename "$out") $steps" >> "$STEPS_LOG"
+[ "$(basename "$out")" != "${FAIL_OUT:-}" ] || exit 3
 mkdir -p "$out"
 case "$cmd" in
   train) mkdir -p "$out/checkpoint"; echo "{\"env_steps\": $steps}" > "$out/checkpoint/state.json"
@@ -30,7 +32,9 @@ esac
 """
 
 
-class StepSelectionTest(unittest.TestCase):
+class StandInTest(unittest.TestCase):
+    """A temporary folder with the stand-in rz_train, and stand-in PPO judges."""
+
     def setUp(self) -> None:
         self.tmp = pathlib.Path(tempfile.mkdtemp())
         fake = self.tmp / "target" / "debug" / "rz_train"
@@ -39,6 +43,20 @@ class StepSelectionTest(unittest.TestCase):
         fake.chmod(0o755)
         self.addCleanup(shutil.rmtree, self.tmp)
 
+    def judge(self, seed: int = 0) -> pathlib.Path:
+        """A stand-in S-MuZero PPO judge for pendulum seed SEED that the scripts may reuse; returns
+        the folder to pass as ATTACKER_OUT."""
+        judged = self.tmp / "judged" / f"smuzero_pendulum_seed{seed}" / "adversary_ppo"
+        judged.mkdir(parents=True)
+        (judged / "actor.bpk").write_bytes(b"")
+        (judged / "adversary.json").write_text(json.dumps({
+            "algo": "ppo", "env": "pendulum", "seed": seed, "eps": 0.2, "env_steps": 80000,
+            "victim": f"runs/robust/smuzero_pendulum_seed{seed}", "victim_env_steps": 50000,
+            "config": {"ppo": {"num_envs": 8, "rollout_steps": 256}}}))
+        return self.tmp / "judged"
+
+
+class StepSelectionTest(StandInTest):
     def calls(self, variants: str, **extra: str) -> list:
         """Runs the script for pendulum seed 0 and returns the stand-in's calls in order."""
         calls = self.tmp / "calls.log"
@@ -67,17 +85,53 @@ class StepSelectionTest(unittest.TestCase):
                           "robustness smuzero-worst_pendulum_seed0"])
 
     def test_attacked_agent_reuses_smuzeros_ppo_judge(self) -> None:
-        judged = self.tmp / "judged" / "smuzero_pendulum_seed0" / "adversary_ppo"
-        judged.mkdir(parents=True)
-        (judged / "actor.bpk").write_bytes(b"")
-        (judged / "adversary.json").write_text(json.dumps({
-            "algo": "ppo", "env": "pendulum", "seed": 0, "eps": 0.2, "env_steps": 80000,
-            "victim": "runs/robust/smuzero_pendulum_seed0", "victim_env_steps": 50000,
-            "config": {"ppo": {"num_envs": 8, "rollout_steps": 256}}}))
-        self.assertEqual(self.calls("robustzero/cl", ATTACKER_OUT=str(self.tmp / "judged")),
+        self.assertEqual(self.calls("robustzero/cl", ATTACKER_OUT=str(self.judge())),
                          ["train robustzero-cl_pendulum_seed0",
                           "robustness robustzero-cl_pendulum_seed0"])
         self.assertTrue((self.tmp / "runs/attacker_pendulum_seed0_eps0.2/adversary.json").is_file())
+
+    def test_reuse_replaces_a_stale_attacker_folder_and_leaves_no_copy_aside(self) -> None:
+        stale = self.tmp / "runs/attacker_pendulum_seed0_eps0.2"
+        stale.mkdir(parents=True)
+        (stale / "actor.bpk").write_bytes(b"half")  # an interrupted run's leftovers, no adversary.json
+        self.calls("smuzero-worst", ATTACKER_OUT=str(self.judge()))
+        self.assertTrue((stale / "adversary.json").is_file())
+        self.assertEqual((stale / "actor.bpk").read_bytes(), b"")
+        self.assertEqual(sorted(p.name for p in (self.tmp / "runs").glob("attacker_*")), [stale.name])
+
+
+class BudgetCheckTest(StandInTest):
+    def budget_check(self, **extra: str) -> subprocess.CompletedProcess:
+        """Runs reproduce_budget_check.sh (pendulum seeds 0 and 1 unless EXTRA says), agents only."""
+        env = dict(os.environ, CARGO_TARGET_DIR=str(self.tmp / "target"),
+                   CALLS=str(self.tmp / "calls.log"), STEPS_LOG=str(self.tmp / "steps.log"),
+                   SKIP_BUILD="1", NO_SUMMARY="1", ENV="pendulum", SEEDS="0 1",
+                   RUNS=str(self.tmp / "runs"), OUT=str(self.tmp / "out"))
+        env.update(extra)
+        return subprocess.run(["bash", str(ROOT / "scripts/reproduce_budget_check.sh")], env=env,
+                              capture_output=True, text=True)
+
+    def test_each_agent_gets_the_budget_and_only_smuzero_retrains(self) -> None:
+        self.judge(0)
+        done = self.budget_check(ATTACKER_OUT=str(self.judge(1)), BUDGET="60000", JOBS="2")
+        self.assertEqual(done.returncode, 0, done.stderr)
+        trains = sorted(l for l in (self.tmp / "steps.log").read_text().splitlines()
+                        if l.startswith(("train", "adversary")))
+        self.assertEqual(trains, sorted(f"train {v}_pendulum_seed{s} 60000" for s in (0, 1) for v in
+                                        ("robustzero", "smuzero", "smuzero-random", "smuzero-worst")))
+        reports = sorted(p.parent.name for p in (self.tmp / "out").glob("*/report.json"))
+        self.assertEqual(len(reports), 8)
+
+    def test_a_failed_agent_fails_the_run_by_name(self) -> None:
+        done = self.budget_check(ATTACKER_OUT=str(self.judge()), SEEDS="0",
+                                 FAIL_OUT="smuzero-random_pendulum_seed0")
+        self.assertEqual(done.returncode, 1)
+        self.assertIn("failed: smuzero-random_pendulum_seed0", done.stderr)
+
+    def test_unknown_env_is_refused(self) -> None:
+        done = self.budget_check(ENV="hopper")
+        self.assertEqual(done.returncode, 2)
+        self.assertIn("ENV=cartpole or ENV=pendulum", done.stderr)
 
 
 if __name__ == "__main__":
