@@ -13,7 +13,8 @@
 # Overrides: SEEDS="0 1 2" BUDGET=100000 JOBS=4 RUNS=runs/robust_100k ATTACKER_OUT=results/robust
 #            OUT=results/robust_<ENV>_<BUDGET/1000>k SKIP_BUILD=1 NO_SUMMARY=1 (agents only);
 #            EPISODES, JUDGE_ADV_STEPS and the eps variables pass through to
-#            reproduce_robust_results.sh. Exits 1 naming each agent whose process failed.
+#            reproduce_robust_results.sh. Exits 1 naming each agent whose process failed, and 2
+#            before starting anything when a seed has no training attacker to reuse.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ENV="${ENV:-}"
@@ -38,6 +39,17 @@ agent() {
   env SKIP_BUILD=1 NO_SUMMARY=1 ENVS="$ENV" SEEDS="$1" RUNS="$RUNS" OUT="$OUT" VARIANTS="$2" \
     "${budget[@]}" bash scripts/reproduce_robust_results.sh > "$RUNS/logs/${2}_${ENV}_seed$1.log" 2>&1
 }
+
+# RobustZero and S-MuZero-worst of a seed start side by side and share its training attacker: it
+# must exist before (reusing one is safe in parallel, training it twice at once is not).
+for seed in $SEEDS; do
+  [ -f "$ATTACKER_OUT/smuzero_${ENV}_seed$seed/adversary_ppo/adversary.json" ] && continue
+  ls "$RUNS/attacker_${ENV}_seed${seed}_eps"*/adversary.json > /dev/null 2>&1 && continue
+  echo "seed $seed has no training attacker ($ATTACKER_OUT/smuzero_${ENV}_seed$seed/adversary_ppo);" \
+    "make it with ENVS=$ENV SEEDS=$seed VARIANTS=smuzero OUT=$ATTACKER_OUT" \
+    "bash scripts/reproduce_robust_results.sh (the 50k S-MuZero, whose PPO judge it is)" >&2
+  exit 2
+done
 
 failed="$(mktemp -d)"  # one empty file per agent whose process failed
 trap 'rm -rf "$failed"' EXIT

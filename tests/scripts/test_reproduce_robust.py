@@ -128,6 +128,12 @@ class BudgetCheckTest(StandInTest):
         self.assertEqual(done.returncode, 1)
         self.assertIn("failed: smuzero-random_pendulum_seed0", done.stderr)
 
+    def test_a_seed_without_a_training_attacker_is_refused_before_any_agent_starts(self) -> None:
+        done = self.budget_check(ATTACKER_OUT=str(self.judge(0)))  # seed 1 has none
+        self.assertEqual(done.returncode, 2)
+        self.assertIn("seed 1 has no training attacker", done.stderr)
+        self.assertFalse((self.tmp / "calls.log").exists())
+
     def test_unknown_env_is_refused(self) -> None:
         done = self.budget_check(ENV="hopper")
         self.assertEqual(done.returncode, 2)
