@@ -27,10 +27,13 @@
 #                           attacker keep STEPS), for budget checks such as a 100k-step RobustZero
 #            ATTACKER_OUT=DIR  where S-MuZero's judged reports are looked up for attacker reuse
 #                           (default OUT), e.g. ATTACKER_OUT=results/robust with a new OUT
+#            CHECK_ATTACKER=1  do nothing; exit 0 when every ENVS x SEEDS has the training
+#                           attacker that steps 2-3 would use (in RUNS, or a reusable judge in
+#                           ATTACKER_OUT), 1 when one would have to be trained
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-${RZ_CACHE:-$HOME/.cache/robustzero}/target}"
-[ -n "${SKIP_BUILD:-}" ] || cargo build -p rz_train
+[ -n "${SKIP_BUILD:-}${CHECK_ATTACKER:-}" ] || cargo build -p rz_train
 BIN="$CARGO_TARGET_DIR/debug/rz_train"
 ENVS="${ENVS:-cartpole pendulum}"
 SEEDS="${SEEDS:-0 1 2}"
@@ -42,7 +45,7 @@ OUT="${OUT:-results/robust}"
 ATTACKER_OUT="${ATTACKER_OUT:-$OUT}"
 AGENT_STEPS="${AGENT_STEPS:-$STEPS}"
 VARIANTS="${VARIANTS:-smuzero robustzero smuzero-worst smuzero-random robustzero/cl robustzero/w1 robustzero/w2 robustzero/only-wc robustzero/only-rc}"
-mkdir -p "$RUNS" "$OUT"
+[ -n "${CHECK_ATTACKER:-}" ] || mkdir -p "$RUNS" "$OUT"
 
 # finished RUN [N]: RUN's checkpoint has trained N env steps (default STEPS).
 # (anchored: a 500000-step run is not a finished 50000-step one)
@@ -80,6 +83,11 @@ for env in $ENVS; do
   for seed in $SEEDS; do
     adv="$RUNS/attacker_${env}_seed${seed}_eps${eps}"
     judged="$ATTACKER_OUT/smuzero_${env}_seed${seed}/adversary_ppo"
+    if [ -n "${CHECK_ATTACKER:-}" ]; then
+      [ -f "$adv/adversary.json" ] ||
+        same_attacker "$judged/adversary.json" "$env" "$seed" "$eps" "$train_adv_steps" || exit 1
+      continue
+    fi
     missing_adv=""
     [ -n "$needs_adv" ] && [ ! -f "$adv/adversary.json" ] && missing_adv=1
     if [ -n "$missing_adv" ] &&
@@ -155,6 +163,7 @@ for env in $ENVS; do
     done
   done
 done
+[ -z "${CHECK_ATTACKER:-}" ] || exit 0
 if [ -z "${NO_SUMMARY:-}" ]; then
   PY="${RZ_CACHE:-$HOME/.cache/robustzero}/venv/bin/python"
   [ -x "$PY" ] || bash sim_bridge/setup_venv.sh

@@ -15,19 +15,31 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 # A stand-in for rz_train: logs "<command> <--out>" and writes what the script looks for.
 FAKE_RZ_TRAIN = r"""#!/usr/bin/env bash
-cmd="$1"; shift; out=""; steps=""
+cmd="$1"; shift; out=""; steps=""; ckpt=""; eps=""; adv_steps=""; adv_seed=""
 while [ $# -gt 0 ]; do
-  case "$1" in --out) out="$2"; shift ;; --env-steps) steps="$2"; shift ;; esac; shift
+  case "$1" in
+    --out) out="$2"; shift ;; --env-steps) steps="$2"; shift ;; --checkpoint) ckpt="$2"; shift ;;
+    --eps) eps="$2"; shift ;; --adv-steps) adv_steps="$2"; shift ;; --adv-seed) adv_seed="$2"; shift ;;
+  esac; shift
 done
 echo "$cmd $(basename "$out")" >> "$CALLS"
 [ -z "${STEPS_LOG:-}" ] || echo "$cmd $(basename "$out") $steps" >> "$STEPS_LOG"
 [ "$(basename "$out")" != "${FAIL_OUT:-}" ] || exit 3
+[ "$(basename "$out")" != "${SLOW_OUT:-}" ] || sleep 2
 mkdir -p "$out"
 case "$cmd" in
   train) mkdir -p "$out/checkpoint"; echo "{\"env_steps\": $steps}" > "$out/checkpoint/state.json"
          echo '{}' > "$out/metrics.jsonl"; echo '{}' > "$out/config.json" ;;
   adversary) echo '{}' > "$out/adversary.json"; : > "$out/actor.bpk" ;;
-  robustness) echo '{}' > "$out/report.json" ;;
+  robustness) echo '{}' > "$out/report.json"
+    # Its PPO judge, as the real command saves it (NO_JUDGES: a judge that was never saved).
+    [ -n "${NO_JUDGES:-}" ] && exit 0
+    name="$(basename "$ckpt")"; env="${name#*_}"; env="${env%_seed*}"
+    victim_steps="$(grep -oE '[0-9]+' "$ckpt/checkpoint/state.json")"
+    mkdir -p "$out/adversary_ppo"; : > "$out/adversary_ppo/actor.bpk"
+    printf '{"algo": "ppo", "env": "%s", "seed": %s, "eps": %s, "env_steps": %s, "victim": "%s",
+      "victim_env_steps": %s, "config": {"ppo": {"num_envs": 8, "rollout_steps": 256}}}' \
+      "$env" "$adv_seed" "$eps" "$adv_steps" "$ckpt" "$victim_steps" > "$out/adversary_ppo/adversary.json" ;;
 esac
 """
 
@@ -90,6 +102,19 @@ class StepSelectionTest(StandInTest):
                           "robustness robustzero-cl_pendulum_seed0"])
         self.assertTrue((self.tmp / "runs/attacker_pendulum_seed0_eps0.2/adversary.json").is_file())
 
+    def test_check_attacker_says_whether_one_would_be_trained_and_does_nothing(self) -> None:
+        judged = str(self.judge())
+        for extra, expected in (({"ATTACKER_OUT": judged}, 0), ({"ATTACKER_OUT": judged, "PENDULUM_EPS": "0.1"}, 1),
+                                ({}, 1)):
+            env = dict(os.environ, CARGO_TARGET_DIR=str(self.tmp / "target"), CALLS=str(self.tmp / "calls.log"),
+                       ENVS="pendulum", SEEDS="0", RUNS=str(self.tmp / "runs"), OUT=str(self.tmp / "out"),
+                       CHECK_ATTACKER="1", **extra)
+            done = subprocess.run(["bash", str(ROOT / "scripts/reproduce_robust_results.sh")], env=env,
+                                  capture_output=True)
+            self.assertEqual(done.returncode, expected, extra)
+        self.assertFalse((self.tmp / "calls.log").exists())
+        self.assertFalse((self.tmp / "runs").exists())
+
     def test_reuse_replaces_a_stale_attacker_folder_and_leaves_no_copy_aside(self) -> None:
         stale = self.tmp / "runs/attacker_pendulum_seed0_eps0.2"
         stale.mkdir(parents=True)
@@ -106,7 +131,8 @@ class BudgetCheckTest(StandInTest):
         env = dict(os.environ, CARGO_TARGET_DIR=str(self.tmp / "target"),
                    CALLS=str(self.tmp / "calls.log"), STEPS_LOG=str(self.tmp / "steps.log"),
                    SKIP_BUILD="1", NO_SUMMARY="1", ENV="pendulum", SEEDS="0 1",
-                   RUNS=str(self.tmp / "runs"), OUT=str(self.tmp / "out"))
+                   RUNS=str(self.tmp / "runs"), OUT=str(self.tmp / "out"),
+                   MORE_SEEDS_OUT=str(self.tmp / "more"), ATTACKER_RUNS=str(self.tmp / "runs50k"))
         env.update(extra)
         return subprocess.run(["bash", str(ROOT / "scripts/reproduce_budget_check.sh")], env=env,
                               capture_output=True, text=True)
@@ -128,11 +154,47 @@ class BudgetCheckTest(StandInTest):
         self.assertEqual(done.returncode, 1)
         self.assertIn("failed: smuzero-random_pendulum_seed0", done.stderr)
 
-    def test_a_seed_without_a_training_attacker_is_refused_before_any_agent_starts(self) -> None:
-        done = self.budget_check(ATTACKER_OUT=str(self.judge(0)))  # seed 1 has none
-        self.assertEqual(done.returncode, 2)
-        self.assertIn("seed 1 has no training attacker", done.stderr)
-        self.assertFalse((self.tmp / "calls.log").exists())
+    def test_a_seed_without_a_training_attacker_gets_it_made_first_in_more_seeds_out(self) -> None:
+        # Seed 1 has none; slots to spare and a slow S-MuZero, so that nothing but waiting for it
+        # keeps its attacked agents from starting too soon.
+        done = self.budget_check(ATTACKER_OUT=str(self.judge(0)), BUDGET="60000", JOBS="8",
+                                 SLOW_OUT="smuzero_pendulum_seed1")
+        self.assertEqual(done.returncode, 0, done.stderr)
+        steps = (self.tmp / "steps.log").read_text().splitlines()
+        # results/robust/'s 50k S-MuZero for seed 1 and its judges, and no attacker trained by an agent.
+        self.assertEqual([l for l in steps if l.endswith(" 50000")], ["train smuzero_pendulum_seed1 50000"])
+        self.assertFalse([l for l in steps if l.startswith("adversary")])
+        self.assertTrue((self.tmp / "more/smuzero_pendulum_seed1/report.json").is_file())
+        self.assertTrue((self.tmp / "runs50k/smuzero_pendulum_seed1/checkpoint/state.json").is_file())
+        # Seed 1's attacked agents started after the judge and trained against it.
+        calls = (self.tmp / "calls.log").read_text().splitlines()
+        judged = calls.index("robustness smuzero_pendulum_seed1")
+        for agent in ("robustzero", "smuzero-worst"):
+            self.assertGreater(calls.index(f"train {agent}_pendulum_seed1"), judged)
+        used = json.loads((self.tmp / "runs/attacker_pendulum_seed1_eps0.2/adversary.json").read_text())
+        self.assertEqual(used["victim"], str(self.tmp / "runs50k/smuzero_pendulum_seed1"))
+        self.assertEqual(len(list((self.tmp / "out").glob("*/report.json"))), 8)
+
+    def test_an_attacker_that_could_not_be_made_fails_its_attacked_agents_unstarted(self) -> None:
+        done = self.budget_check(ATTACKER_OUT=str(self.judge(0)), NO_JUDGES="1")
+        self.assertEqual(done.returncode, 1)
+        self.assertIn("robustzero_pendulum_seed1 smuzero-worst_pendulum_seed1", done.stderr)
+        calls = (self.tmp / "calls.log").read_text().splitlines()
+        self.assertNotIn("train robustzero_pendulum_seed1", calls)
+        self.assertNotIn("train smuzero-worst_pendulum_seed1", calls)
+        self.assertFalse([c for c in calls if c.startswith("adversary")])
+        self.assertIn("train smuzero-random_pendulum_seed1", calls)
+
+    def test_a_judge_of_other_settings_is_not_taken_for_the_attacker(self) -> None:
+        # results/robust/'s seed 0 judge is at eps 0.2: at eps 0.1 the driver makes seed 0's own
+        # (instead of both attacked agents training one into the same folder at once).
+        done = self.budget_check(ATTACKER_OUT=str(self.judge(0)), SEEDS="0", PENDULUM_EPS="0.1")
+        self.assertEqual(done.returncode, 0, done.stderr)
+        steps = (self.tmp / "steps.log").read_text().splitlines()
+        self.assertIn("train smuzero_pendulum_seed0 50000", steps)
+        self.assertFalse([l for l in steps if l.startswith("adversary")])
+        used = json.loads((self.tmp / "runs/attacker_pendulum_seed0_eps0.1/adversary.json").read_text())
+        self.assertEqual(used["eps"], 0.1)
 
     def test_unknown_env_is_refused(self) -> None:
         done = self.budget_check(ENV="hopper")
