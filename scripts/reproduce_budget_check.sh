@@ -79,13 +79,12 @@ start() {
   started=$!
 }
 
-ready="" missing="" makers=() more=""  # more: some seed's attacker is (to be) in MORE_SEEDS_OUT
+ready="" missing="" makers=()
 for seed in $SEEDS; do
-  [ "$(attacker_out "$seed")" = "$MORE_SEEDS_OUT" ] && more=1
   if judged "$ATTACKER_OUT" "$seed" || judged "$MORE_SEEDS_OUT" "$seed"; then
     ready="$ready $seed"
   else
-    missing="$missing $seed" more=1
+    missing="$missing $seed"
   fi
 done
 # Longest first: the attacked agents of ready seeds, then the missing attackers, then the rest.
@@ -128,7 +127,7 @@ esac
 "$PY" scripts/summarize_robust.py "$OUT"
 # The 50k S-MuZero agents made for their attackers are results in their own right (more seeds of
 # results/robust/'s S-MuZero): their folder gets the same post-processing.
-if [ -n "$more" ]; then
+if ls "$MORE_SEEDS_OUT/smuzero_${ENV}_seed"*/report.json > /dev/null 2>&1; then
   case "$ENV" in
     pendulum) python3 scripts/pendulum_failures.py "$MORE_SEEDS_OUT" ;;
     cartpole) "$PY" scripts/cartpole_reference_returns.py "$MORE_SEEDS_OUT" > /dev/null ;;
