@@ -120,17 +120,15 @@ fi
 [ -z "${NO_SUMMARY:-}" ] || exit 0
 PY="${RZ_CACHE:-$HOME/.cache/robustzero}/venv/bin/python"
 [ -x "$PY" ] || bash sim_bridge/setup_venv.sh
-case "$ENV" in
-  pendulum) python3 scripts/pendulum_failures.py "$OUT" ;;
-  cartpole) "$PY" scripts/cartpole_reference_returns.py "$OUT" > /dev/null ;;
-esac
-"$PY" scripts/summarize_robust.py "$OUT"
+# post DIR: the folder's failure table (Pendulum) or reference returns (CartPole), then its pages.
+post() {
+  case "$ENV" in
+    pendulum) python3 scripts/pendulum_failures.py "$1" ;;
+    cartpole) "$PY" scripts/cartpole_reference_returns.py "$1" > /dev/null ;;
+  esac
+  "$PY" scripts/summarize_robust.py "$1"
+}
+post "$OUT"
 # The 50k S-MuZero agents made for their attackers are results in their own right (more seeds of
 # results/robust/'s S-MuZero): their folder gets the same post-processing.
-if ls "$MORE_SEEDS_OUT/smuzero_${ENV}_seed"*/report.json > /dev/null 2>&1; then
-  case "$ENV" in
-    pendulum) python3 scripts/pendulum_failures.py "$MORE_SEEDS_OUT" ;;
-    cartpole) "$PY" scripts/cartpole_reference_returns.py "$MORE_SEEDS_OUT" > /dev/null ;;
-  esac
-  "$PY" scripts/summarize_robust.py "$MORE_SEEDS_OUT"
-fi
+if ls "$MORE_SEEDS_OUT/smuzero_${ENV}_seed"*/report.json > /dev/null 2>&1; then post "$MORE_SEEDS_OUT"; fi

@@ -16,7 +16,8 @@
 # then scripts/summarize_robust.py writes results/robust/README.md (+ summary.json, PNG per task).
 #
 # Finished runs and reports are kept (FORCE=1 redoes reports), so the script can be stopped and
-# rerun, and split across processes by ENVS/SEEDS/VARIANTS. Variants run in the order given.
+# rerun, and split across processes by ENVS/SEEDS/VARIANTS. Variants run in the order given. An
+# agent whose report is kept trains nothing, not even on a fresh clone where runs/ is empty.
 # Overrides: ENVS="cartpole pendulum" SEEDS="0 1 2" STEPS=50000 EPISODES=50 VARIANTS="..."
 #            TRAIN_ADV_STEPS / JUDGE_ADV_STEPS (PPO/DDPG steps; default 50000 CartPole, 80000 Pendulum)
 #            RUNS=runs/robust CORE_RUNS=runs/core OUT=results/robust SKIP_BUILD=1 NO_SUMMARY=1
@@ -70,11 +71,14 @@ sys.exit(0 if ok else 1)
 PY
 }
 
-# Only the agents trained under the attacker need it: S-MuZero and S-MuZero-random alone train none.
-needs_adv=""
-for variant in $VARIANTS; do
-  case "${variant%%/*}" in robustzero | smuzero-worst) needs_adv=1 ;; esac
-done
+# name_of VARIANT: its run and report name (robustzero/cl -> robustzero-cl, plus NAME_SUFFIX).
+name_of() {
+  local algo="${1%%/*}" ablation=""
+  [ "$1" != "$algo" ] && ablation="${1#*/}"
+  if [ "$algo" = smuzero ]; then echo smuzero; else echo "${algo}${ablation:+-$ablation}${NAME_SUFFIX:-}"; fi
+}
+# kept VARIANT ENV SEED: its report is there and stays (no FORCE), so nothing of it is (re)trained.
+kept() { [ -z "${FORCE:-}" ] && [ -f "$OUT/$(name_of "$1")_$2_seed$3/report.json" ]; }
 
 for env in $ENVS; do
   eps="$(eps_of "$env")"
@@ -88,6 +92,13 @@ for env in $ENVS; do
         same_attacker "$judged/adversary.json" "$env" "$seed" "$eps" "$train_adv_steps" || exit 1
       continue
     fi
+    # The variants still to report; of them only those trained under the attacker need it
+    # (S-MuZero and S-MuZero-random alone train none).
+    todo="" needs_adv=""
+    for variant in $VARIANTS; do kept "$variant" "$env" "$seed" || todo="$todo $variant"; done
+    for variant in $todo; do
+      case "${variant%%/*}" in robustzero | smuzero-worst) needs_adv=1 ;; esac
+    done
     missing_adv=""
     [ -n "$needs_adv" ] && [ ! -f "$adv/adversary.json" ] && missing_adv=1
     if [ -n "$missing_adv" ] &&
@@ -108,7 +119,7 @@ for env in $ENVS; do
     fi
     base="$CORE_RUNS/smuzero_${env}_seed${seed}"
     needs_base="$missing_adv"
-    case " $VARIANTS " in *" smuzero "*) needs_base=1 ;; esac
+    case " $todo " in *" smuzero "*) needs_base=1 ;; esac
     if [ -n "$needs_base" ] && ! finished "$base"; then
       base="$RUNS/smuzero_${env}_seed${seed}"
       if ! finished "$base"; then
@@ -127,8 +138,12 @@ for env in $ENVS; do
       algo="${variant%%/*}"
       ablation=""
       [ "$variant" != "$algo" ] && ablation="${variant#*/}"
-      name="${algo}${ablation:+-$ablation}"
-      [ "$algo" != smuzero ] && name="${name}${NAME_SUFFIX:-}"
+      name="$(name_of "$variant")"
+      rep="$OUT/${name}_${env}_seed${seed}"
+      if kept "$variant" "$env" "$seed"; then
+        echo "== keep $rep"
+        continue
+      fi
       if [ "$algo" = smuzero ]; then
         run="$base"
       else
@@ -142,11 +157,6 @@ for env in $ENVS; do
           [ -n "${TRAIN_CONFIG:-}" ] && args+=(--config "$TRAIN_CONFIG")
           /usr/bin/time -f "%e s wall" "$BIN" train "${args[@]}" > "$RUNS/${name}_${env}_seed${seed}.log" 2>&1
         fi
-      fi
-      rep="$OUT/${name}_${env}_seed${seed}"
-      if [ -f "$rep/report.json" ] && [ -z "${FORCE:-}" ]; then
-        echo "== keep $rep"
-        continue
       fi
       echo "== [4] robustness $name $env seed $seed eps $eps"
       /usr/bin/time -f "%e s wall" "$BIN" robustness --checkpoint "$run" --eps "$eps" --out "$rep" \

@@ -79,7 +79,13 @@ class StepSelectionTest(StandInTest):
                    CORE_RUNS=str(self.tmp / "none"), VARIANTS=variants, **extra)
         subprocess.run(["bash", str(ROOT / "scripts/reproduce_robust_results.sh")], env=env,
                        check=True, capture_output=True)
-        return calls.read_text().split("\n")[:-1]
+        return calls.read_text().split("\n")[:-1] if calls.exists() else []
+
+    def report(self, name: str) -> None:
+        """A committed report for pendulum seed 0 (a fresh clone: the report, no run folder)."""
+        rep = self.tmp / "out" / f"{name}_pendulum_seed0"
+        rep.mkdir(parents=True)
+        (rep / "report.json").write_text("{}")
 
     def test_smuzero_alone_trains_no_attacker(self) -> None:
         self.assertEqual(self.calls("smuzero", STEPS="100000"),
@@ -114,6 +120,24 @@ class StepSelectionTest(StandInTest):
             self.assertEqual(done.returncode, expected, extra)
         self.assertFalse((self.tmp / "calls.log").exists())
         self.assertFalse((self.tmp / "runs").exists())
+
+    def test_kept_reports_train_nothing_even_without_their_runs(self) -> None:
+        for name in ("smuzero", "robustzero-cl", "smuzero-worst"):
+            self.report(name)
+        self.assertEqual(self.calls("smuzero robustzero/cl smuzero-worst"), [])
+
+    def test_only_the_unreported_agent_trains_and_it_alone_needs_the_attacker(self) -> None:
+        self.report("robustzero")
+        self.assertEqual(self.calls("robustzero smuzero-random"),
+                         ["train smuzero-random_pendulum_seed0",
+                          "robustness smuzero-random_pendulum_seed0"])
+        self.assertEqual(list((self.tmp / "runs").glob("attacker_*")), [])
+
+    def test_force_redoes_a_kept_report(self) -> None:
+        self.report("smuzero-random")
+        self.assertEqual(self.calls("smuzero-random", FORCE="1"),
+                         ["train smuzero-random_pendulum_seed0",
+                          "robustness smuzero-random_pendulum_seed0"])
 
     def test_reuse_replaces_a_stale_attacker_folder_and_leaves_no_copy_aside(self) -> None:
         stale = self.tmp / "runs/attacker_pendulum_seed0_eps0.2"
