@@ -10,16 +10,14 @@
 #
 # The training attacker of seed k is S-MuZero's PPO judge in ATTACKER_OUT (results/robust/, seeds
 # 0-2) or else in MORE_SEEDS_OUT, taken only when it is the very attacker the agents' settings call
-# for (eps, steps, victim: reproduce_robust_results.sh's CHECK_ATTACKER). A seed with neither (so
-# far CartPole seeds 3 and 4 and Pendulum seed 3: ENV=cartpole SEEDS="0 1 2 3 4" and
-# ENV=pendulum SEEDS="0 1 2 3" redo those folders) gets it made
-# first, in MORE_SEEDS_OUT, by results/robust/'s own recipe (`VARIANTS=smuzero` of
-# reproduce_robust_results.sh: the 50k S-MuZero in ATTACKER_RUNS, then its judges), one process per
-# seed, while the agents that need no attacker (S-MuZero, S-MuZero-random) start beside it; its
-# RobustZero and S-MuZero-worst start once it is there (they share it, and training it twice at
-# once into one folder would race).
+# for (eps, steps, victim: reproduce_robust_results.sh's CHECK_ATTACKER). A seed with neither
+# (results/robust_more_seeds/ABOUT.md names them) gets it made first, in MORE_SEEDS_OUT, by
+# results/robust/'s own recipe (`VARIANTS=smuzero` of reproduce_robust_results.sh: the 50k S-MuZero
+# in ATTACKER_RUNS, then its judges), one process per seed, while the agents that need no attacker
+# (S-MuZero, S-MuZero-random) start beside it; its RobustZero and S-MuZero-worst start once it is
+# there (they share it, and training it twice at once into one folder would race).
 #
-#   ENV=pendulum SEEDS="0 1 2 3" bash scripts/reproduce_budget_check.sh  # results/robust_pendulum_100k
+#   ENV=pendulum SEEDS="0 1 2 3" bash scripts/reproduce_budget_check.sh  # the Pendulum folder
 #   ENV=cartpole SEEDS=2 bash scripts/reproduce_budget_check.sh     # one seed of the CartPole one
 # Overrides: SEEDS="0 1 2" BUDGET=100000 JOBS=4 RUNS=runs/robust_100k ATTACKER_OUT=results/robust
 #            MORE_SEEDS_OUT=results/robust_more_seeds ATTACKER_RUNS=runs/robust
