@@ -60,6 +60,10 @@ fn main() -> Result<()> {
             latency_p50_ms: 0.5,
             latency_p99_ms: 2.25,
             latency_max_ms: 3.0,
+            lost_observations: episode,
+            publishers_seen: 1,
+            unexpected_publishers: 0,
+            runs_followed: 0,
         };
         record(&mut writer, topics::DIAGNOSTICS, diag.into(), t + 1)?;
     }

@@ -93,7 +93,7 @@ impl RosMessage for StepFeedback {
     const DEPENDENCIES: &'static [Dependency] = HEADER_DEPS;
 
     fn size_hint(&self) -> usize {
-        64 + self.header.frame_id.len()
+        96 + self.header.frame_id.len()
     }
     fn encode_body(&self, w: &mut CdrWriter) {
         put_header(w, &self.header);
@@ -215,6 +215,10 @@ impl RosMessage for AgentDiagnostics {
         w.f32(self.latency_p50_ms);
         w.f32(self.latency_p99_ms);
         w.f32(self.latency_max_ms);
+        w.u64(self.lost_observations);
+        w.u64(self.publishers_seen);
+        w.u64(self.unexpected_publishers);
+        w.u64(self.runs_followed);
     }
     fn decode_body(r: &mut CdrReader<'_>) -> Result<Self, MsgError> {
         Ok(Self {
@@ -226,6 +230,10 @@ impl RosMessage for AgentDiagnostics {
             latency_p50_ms: r.f32()?,
             latency_p99_ms: r.f32()?,
             latency_max_ms: r.f32()?,
+            lost_observations: r.u64()?,
+            publishers_seen: r.u64()?,
+            unexpected_publishers: r.u64()?,
+            runs_followed: r.u64()?,
         })
     }
 }

@@ -168,7 +168,7 @@ pub struct AgentDiagnostics {
     pub actions_published: u64,
     /// Actions answered with the fallback because search ran past the deadline.
     pub deadline_misses: u64,
-    /// NaN/Inf, wrong length, stale or out-of-order stamps.
+    /// NaN/Inf, wrong length, out of envelope, out of order, stale, refused publisher.
     pub rejected_observations: u64,
     /// Median latency.
     pub latency_p50_ms: f32,
@@ -176,4 +176,12 @@ pub struct AgentDiagnostics {
     pub latency_p99_ms: f32,
     /// Maximum latency.
     pub latency_max_ms: f32,
+    /// Gaps in the publishers' sequence numbers (keep-last overflow, network loss).
+    pub lost_observations: u64,
+    /// Distinct writers seen on the observation topic.
+    pub publishers_seen: u64,
+    /// Writers the publisher policy did not expect (alarms).
+    pub unexpected_publishers: u64,
+    /// Restarts of a publisher's episode/step counters that the agent followed.
+    pub runs_followed: u64,
 }

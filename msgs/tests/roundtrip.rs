@@ -101,6 +101,10 @@ fn random_messages(rng: &mut StdRng) -> Vec<AnyMessage> {
             latency_p50_ms: rng.random(),
             latency_p99_ms: rng.random(),
             latency_max_ms: rng.random(),
+            lost_observations: rng.random(),
+            publishers_seen: rng.random(),
+            unexpected_publishers: rng.random(),
+            runs_followed: rng.random(),
         }
         .into(),
     ]

@@ -23,7 +23,11 @@ use rz_msgs::{
 };
 
 use crate::error::NodeError;
-use crate::fallback::{Fallback, FallbackPolicy, ObservationGate, Reject};
+use crate::fallback::{EnvAction, Fallback, FallbackPolicy};
+use crate::gate::{
+    Arrival, Envelope, EnvelopeMode, Events, GateConfig, GateCounters, ObservationGate,
+    OnUnexpected, PublisherPolicy, Reject, WriterId,
+};
 use crate::names::TopicName;
 use crate::record::Taps;
 use crate::ros::{NodeIdentity, parse_reliability, qos, shutdown_signal, within};
@@ -77,6 +81,23 @@ pub struct AgentParams {
     /// Recorded (with `record`): the clean observations ("" skips them; also skipped when
     /// the name resolves to `observation_topic`, e.g. under `-r observation:=...`).
     pub record_clean_observation_topic: String,
+    /// Who may publish observations: any | first | allow-list.
+    pub publishers: PublisherPolicy,
+    /// GUID hex prefixes allowed with `publishers:=allow-list` (as the agent logs them).
+    pub allowed_publishers: Vec<String>,
+    /// What an unexpected publisher gets: alarm (searched, counted, logged) | refuse.
+    pub on_unexpected: OnUnexpected,
+    /// Observations outside the envelope: reject | flag (searched, counted) | ignore.
+    pub out_of_envelope: EnvelopeMode,
+    /// Envelope: bound on every |component| (0 disables it).
+    pub obs_limit: f64,
+    /// Envelope: per-dimension lower bounds (empty: none; else obs_dim values).
+    pub obs_low: Vec<f64>,
+    /// Envelope: per-dimension upper bounds (empty: none; else obs_dim values).
+    pub obs_high: Vec<f64>,
+    /// Follow a publisher whose counters went back after this many in-order observations
+    /// (a restart at step 0 with a newer stamp is followed at once).
+    pub resync_after: u32,
 }
 
 impl Default for AgentParams {
@@ -102,6 +123,14 @@ impl Default for AgentParams {
             record_feedback_topic: "step_feedback".into(),
             record_perturbation_topic: "perturbation_info".into(),
             record_clean_observation_topic: "observation".into(),
+            publishers: PublisherPolicy::Any,
+            allowed_publishers: Vec::new(),
+            on_unexpected: OnUnexpected::Alarm,
+            out_of_envelope: EnvelopeMode::Reject,
+            obs_limit: 1e6,
+            obs_low: Vec::new(),
+            obs_high: Vec::new(),
+            resync_after: 3,
         }
     }
 }
@@ -128,7 +157,65 @@ impl AgentParams {
             return bad("diagnostics_period_s must be > 0".into());
         }
         parse_reliability(&self.qos)?;
+        if !(self.obs_limit.is_finite() && self.obs_limit >= 0.0) {
+            return bad(format!(
+                "obs_limit {} must be finite and >= 0",
+                self.obs_limit
+            ));
+        }
+        if self
+            .obs_low
+            .iter()
+            .chain(&self.obs_high)
+            .any(|x| x.is_nan())
+        {
+            return bad("obs_low / obs_high must not hold NaN".into());
+        }
+        for p in &self.allowed_publishers {
+            if p.is_empty() || p.len() > 32 || !p.chars().all(|c| c.is_ascii_hexdigit()) {
+                return bad(format!(
+                    "allowed_publishers entry {p:?} is not a GUID hex prefix (1-32 hex digits)"
+                ));
+            }
+        }
+        if self.publishers == PublisherPolicy::AllowList && self.allowed_publishers.is_empty() {
+            return bad("publishers:=allow-list needs allowed_publishers".into());
+        }
+        if self.resync_after == 0 {
+            return bad("resync_after must be >= 1".into());
+        }
         Ok(())
+    }
+
+    /// The gate's settings for an `obs_dim`-wide network.
+    pub fn gate_config(&self, obs_dim: usize) -> Result<GateConfig, NodeError> {
+        for (n, v) in [("obs_low", &self.obs_low), ("obs_high", &self.obs_high)] {
+            if !v.is_empty() && v.len() != obs_dim {
+                return Err(NodeError::Param(format!(
+                    "{n} has {} values, the network's observation has {obs_dim}",
+                    v.len()
+                )));
+            }
+        }
+        Ok(GateConfig {
+            max_age_ns: (self.max_obs_age_ms > 0.0).then_some((self.max_obs_age_ms * 1e6) as u64),
+            envelope: Envelope {
+                low: self.obs_low.clone(),
+                high: self.obs_high.clone(),
+                abs_limit: self.obs_limit,
+            },
+            envelope_mode: self.out_of_envelope,
+            publishers: self.publishers,
+            allowed: self
+                .allowed_publishers
+                .iter()
+                .map(|p| p.to_ascii_lowercase())
+                .collect(),
+            on_unexpected: self.on_unexpected,
+            resync_after: self.resync_after,
+            handover_ns: (self.sim_timeout_s * 1e9) as u64,
+            ..GateConfig::new(obs_dim)
+        })
     }
 }
 
@@ -168,6 +255,11 @@ pub struct AgentStats {
     /// Messages recorded per recording-only subscription (StepFeedback, PerturbationInfo,
     /// clean Observation).
     pub recorded_taps: BTreeMap<String, u64>,
+    /// Searches whose result was unusable (non-finite root value or policy): fallback.
+    pub search_errors: u64,
+    /// The gate's counters: publishers, followed runs, lost observations, flagged ones.
+    #[serde(flatten)]
+    pub gate: GateCounters,
 }
 
 fn search_info(obs: &Observation, out: &Outcome, space: &ActionSpace, sims: u32) -> SearchInfo {
@@ -199,20 +291,171 @@ fn search_info(obs: &Observation, out: &Outcome, space: &ActionSpace, sims: u32)
     }
 }
 
-/// Runs the agent until Ctrl-C/SIGTERM (or `exit_after_idle_s`); returns the run's counters.
-pub async fn run(p: AgentParams, id: &NodeIdentity) -> Result<AgentStats, NodeError> {
-    p.validate()?;
-    let topic = |n: &str| id.topic(n);
-    let (obs_t, act_t, diag_t) = (
-        topic(&p.observation_topic)?,
-        topic(&p.action_topic)?,
-        topic(&p.diagnostics_topic)?,
-    );
-    let info_t = if p.search_info_topic.is_empty() {
-        None
-    } else {
-        Some(topic(&p.search_info_topic)?)
-    };
+/// The loop's state: the gate, the search worker, the fallback and the counters.
+struct Controller {
+    gate: ObservationGate,
+    worker: SearchWorker,
+    fallback: FallbackPolicy,
+    pending: Option<tokio::sync::oneshot::Receiver<Result<Outcome, String>>>,
+    deadline: Duration,
+    deadline_ms: f64,
+    obs_dim: usize,
+    stats: AgentStats,
+    lat: Latencies,
+    search_lat: Latencies,
+    log: RateLimitedLog,
+    /// An unexpected publisher appeared: publish diagnostics at once.
+    alarm: bool,
+}
+
+/// One answer: the action, its `SOURCE_*`, and the search outcome when it was searched.
+type Answer = (EnvAction, u8, Option<Outcome>);
+
+impl Controller {
+    /// Gates `obs` and answers it: search under the deadline, or the fallback.
+    async fn answer(&mut self, obs: &Observation, from: Arrival) -> Result<Answer, NodeError> {
+        let mut ev = Events::default();
+        let verdict = self.gate.check(obs, from, crate::now_nanos(), &mut ev);
+        self.note(&ev, from, obs);
+        self.stats.gate = self.gate.counters().clone();
+        match verdict {
+            Err(r) => {
+                *self.stats.rejected.entry(r.name()).or_default() += 1;
+                self.log
+                    .warn(r.name(), &reject_text(r, obs, self.obs_dim, from.writer));
+                let (a, s) = self.fallback.action(None);
+                Ok((a, s, None))
+            }
+            Ok(v) => self.search(v).await,
+        }
+    }
+
+    /// Logs what the gate saw besides its verdict.
+    fn note(&mut self, ev: &Events, from: Arrival, obs: &Observation) {
+        let w = from.writer;
+        if ev.unexpected_writer {
+            self.alarm = true;
+            // An alarm at once, never rate-limited: a new writer on the attack surface.
+            eprintln!(
+                "[ERROR] unexpected publisher {w} on the observation topic (episode {} step {})",
+                obs.episode, obs.step
+            );
+        } else if ev.new_writer {
+            eprintln!("[INFO] observation publisher {w} appeared");
+        }
+        if ev.new_run {
+            eprintln!(
+                "[INFO] publisher {w} restarted its counters (episode {} step {}): following the new run",
+                obs.episode, obs.step
+            );
+        }
+        if ev.lost > 0 {
+            self.log.warn(
+                "lost",
+                &format!(
+                    "{} observations from {w} lost (queue overflow or network)",
+                    ev.lost
+                ),
+            );
+        }
+        if ev.flagged {
+            self.log.warn(
+                "out_of_envelope",
+                "observation outside the envelope: searched (flag)",
+            );
+        }
+    }
+
+    /// Searches `v` on the worker under the deadline, or answers with the fallback.
+    async fn search(&mut self, v: Vec<f32>) -> Result<Answer, NodeError> {
+        if let Some(rx) = self.pending.as_mut() {
+            match rx.try_recv() {
+                Err(tokio::sync::oneshot::error::TryRecvError::Empty) => {}
+                _ => self.pending = None,
+            }
+        }
+        if self.pending.is_some() {
+            self.stats.worker_busy += 1;
+            self.stats.deadline_misses += 1;
+            self.log
+                .warn("worker_busy", "a late search is still running: fallback");
+            let (a, s) = self.fallback.action(Some(&v));
+            return Ok((a, s, None));
+        }
+        let Some(mut rx) = self.worker.submit(v.clone()) else {
+            return Err(NodeError::Ros("search worker thread is gone".into()));
+        };
+        match tokio::time::timeout(self.deadline, &mut rx).await {
+            Ok(Ok(Ok(out))) => Ok((out.action.clone(), Action::SOURCE_SEARCH, Some(out))),
+            Ok(Ok(Err(e))) => {
+                self.stats.search_errors += 1;
+                self.log.warn("search_error", &e);
+                let (a, s) = self.fallback.action(Some(&v));
+                Ok((a, s, None))
+            }
+            Ok(Err(_)) => Err(NodeError::Ros("search worker died".into())),
+            Err(_) => {
+                self.stats.deadline_misses += 1;
+                let text = format!("search > {} ms: fallback", self.deadline_ms);
+                self.log.warn("deadline_miss", &text);
+                self.pending = Some(rx);
+                let (a, s) = self.fallback.action(Some(&v));
+                Ok((a, s, None))
+            }
+        }
+    }
+
+    /// Counts a published answer.
+    fn published(&mut self, source: u8, ms: f32, outcome: Option<&Outcome>) {
+        self.stats.actions += 1;
+        self.lat.push(ms);
+        if source == Action::SOURCE_SEARCH {
+            self.stats.search_actions += 1;
+        } else {
+            self.stats.fallback_actions += 1;
+        }
+        if let Some(out) = outcome {
+            self.search_lat.push(out.search_ms);
+        }
+    }
+}
+
+/// The agent's publishers and its bag.
+struct Outputs {
+    act_t: TopicName,
+    diag_t: TopicName,
+    info_t: Option<TopicName>,
+    act_pub: ros2_client::Publisher<Action>,
+    diag_pub: ros2_client::Publisher<AgentDiagnostics>,
+    info_pub: Option<ros2_client::Publisher<SearchInfo>>,
+    recorder: Option<Arc<rz_bags::Recorder>>,
+}
+
+/// Topic names resolved from the parameters.
+struct Topics {
+    obs: TopicName,
+    act: TopicName,
+    diag: TopicName,
+    info: Option<TopicName>,
+}
+
+impl Topics {
+    fn resolve(p: &AgentParams, id: &NodeIdentity) -> Result<Self, NodeError> {
+        Ok(Self {
+            obs: id.topic(&p.observation_topic)?,
+            act: id.topic(&p.action_topic)?,
+            diag: id.topic(&p.diagnostics_topic)?,
+            info: if p.search_info_topic.is_empty() {
+                None
+            } else {
+                Some(id.topic(&p.search_info_topic)?)
+            },
+        })
+    }
+}
+
+/// Loads the network and builds the controller.
+fn controller(p: &AgentParams) -> Result<(Controller, ActionSpace, u32, String), NodeError> {
     let loaded = crate::model::load(&p.checkpoint)?;
     let mut search_cfg = loaded.search.clone();
     if p.num_simulations > 0 {
@@ -221,256 +464,302 @@ pub async fn run(p: AgentParams, id: &NodeIdentity) -> Result<AgentStats, NodeEr
     search_cfg.validate()?;
     let space = loaded.model.action_space().clone();
     let obs_dim = loaded.model.spec().obs_dim;
+    let gate = ObservationGate::new(p.gate_config(obs_dim)?);
     let head = if p.fallback == Fallback::PolicyHeadOnly {
         Some(crate::model::load(&p.checkpoint)?.model)
     } else {
         None
     };
-    let worker = SearchWorker::spawn(loaded.model, search_cfg.clone(), p.seed);
-    let mut fallback = FallbackPolicy::new(p.fallback, space.clone(), head);
-    let mut gate = ObservationGate::new(obs_dim, p.max_obs_age_ms);
-    let reliable = parse_reliability(&p.qos)?;
-
-    let mut ros = id.start()?;
-    let act_pub = ros.publisher::<Action>(&act_t, qos(reliable, 10))?;
-    let diag_pub = ros.publisher::<AgentDiagnostics>(&diag_t, qos(reliable, 10))?;
-    let info_pub = match &info_t {
-        Some(t) => Some(ros.publisher::<SearchInfo>(t, qos(reliable, 10))?),
-        None => None,
+    let sims = search_cfg.num_simulations;
+    let banner = format!(
+        "{} obs {obs_dim} sims {sims} deadline {} ms fallback {:?} publishers {:?} ({:?}) envelope {:?}",
+        p.checkpoint, p.deadline_ms, p.fallback, p.publishers, p.on_unexpected, p.out_of_envelope
+    );
+    let c = Controller {
+        gate,
+        worker: SearchWorker::spawn(loaded.model, search_cfg, p.seed),
+        fallback: FallbackPolicy::new(p.fallback, space.clone(), head),
+        pending: None,
+        deadline: Duration::from_secs_f64(p.deadline_ms / 1e3),
+        deadline_ms: p.deadline_ms,
+        obs_dim,
+        stats: AgentStats::default(),
+        lat: Latencies::new(100_000),
+        search_lat: Latencies::new(100_000),
+        log: RateLimitedLog::new(Duration::from_secs(5)),
+        alarm: false,
     };
-    // Recording starts before the waits below, so the taps are matched by the time the
-    // first observation arrives.
-    let mut taps = Taps::new();
-    let recorder = if p.record.is_empty() {
-        None
-    } else {
-        let r = rz_bags::Recorder::create(&p.record, rz_bags::RecorderOptions::default())
-            .map_err(|e| NodeError::Param(format!("record {}: {e}", p.record)))?;
-        let r = Arc::new(r);
-        let optional = |n: &str| -> Result<Option<TopicName>, NodeError> {
-            if n.is_empty() {
-                return Ok(None);
+    Ok((c, space, sims, banner))
+}
+
+/// Starts the `record` bag and its recording-only taps (before the waits, so the taps are
+/// matched by the time the first observation arrives).
+fn start_recording(
+    p: &AgentParams,
+    id: &NodeIdentity,
+    t: &Topics,
+    ros: &mut crate::ros::RosNode,
+    taps: &mut Taps,
+    reliable: bool,
+) -> Result<Option<Arc<rz_bags::Recorder>>, NodeError> {
+    if p.record.is_empty() {
+        return Ok(None);
+    }
+    let r = rz_bags::Recorder::create(&p.record, rz_bags::RecorderOptions::default())
+        .map_err(|e| NodeError::Param(format!("record {}: {e}", p.record)))?;
+    let r = Arc::new(r);
+    let optional = |n: &str| -> Result<Option<TopicName>, NodeError> {
+        if n.is_empty() {
+            return Ok(None);
+        }
+        let topic = id.topic(n)?;
+        Ok((topic != t.obs && topic != t.act).then_some(topic))
+    };
+    if let Some(topic) = optional(&p.record_feedback_topic)? {
+        taps.spawn::<StepFeedback>(ros, &topic, reliable, &r)?;
+    }
+    if let Some(topic) = optional(&p.record_perturbation_topic)? {
+        taps.spawn::<PerturbationInfo>(ros, &topic, reliable, &r)?;
+    }
+    if let Some(topic) = optional(&p.record_clean_observation_topic)? {
+        taps.spawn::<Observation>(ros, &topic, reliable, &r)?;
+    }
+    let extra: String = t
+        .info
+        .iter()
+        .map(|x| x.as_str())
+        .chain(taps.topics())
+        .map(|x| format!(", {x}"))
+        .collect();
+    eprintln!(
+        "[INFO] recording to {}: {}, {}{extra}",
+        p.record, t.obs, t.act
+    );
+    Ok(Some(r))
+}
+
+impl Outputs {
+    /// Publishes AgentDiagnostics (and records it, so a bag carries the alarms too).
+    fn diagnostics(&self, c: &mut Controller, name: &str) {
+        let d = diagnostics(&c.stats, &c.lat, name);
+        if let Some(r) = &self.recorder {
+            r.record(self.diag_t.as_str(), d.clone());
+        }
+        if self.diag_pub.publish(d).is_err() {
+            c.stats.publish_errors += 1;
+        }
+    }
+
+    /// Publishes (and records) one answer; SearchInfo too when it was searched.
+    fn send(
+        &self,
+        c: &mut Controller,
+        obs: &Observation,
+        answer: Answer,
+        ms: f32,
+        space: &ActionSpace,
+        sims: u32,
+    ) {
+        let (action, source, outcome) = answer;
+        let msg = action.to_msg(obs, source, ms);
+        if let Some(r) = &self.recorder {
+            r.record(self.act_t.as_str(), msg.clone());
+        }
+        c.fallback.published(&action);
+        match self.act_pub.publish(msg) {
+            Ok(()) => c.published(source, ms, outcome.as_ref()),
+            Err(e) => {
+                c.stats.publish_errors += 1;
+                c.log.warn("publish_error", &format!("{e:?}"));
             }
-            let t = topic(n)?;
-            Ok((t != obs_t && t != act_t).then_some(t))
-        };
-        if let Some(t) = optional(&p.record_feedback_topic)? {
-            taps.spawn::<StepFeedback>(&mut ros, &t, reliable, &r)?;
         }
-        if let Some(t) = optional(&p.record_perturbation_topic)? {
-            taps.spawn::<PerturbationInfo>(&mut ros, &t, reliable, &r)?;
+        if let (Some(out), Some(pubr)) = (outcome, self.info_pub.as_ref()) {
+            let info = search_info(obs, &out, space, sims);
+            if let (Some(r), Some(t)) = (&self.recorder, &self.info_t) {
+                r.record(t.as_str(), info.clone());
+            }
+            if pubr.publish(info).is_err() {
+                c.stats.publish_errors += 1;
+            }
         }
-        if let Some(t) = optional(&p.record_clean_observation_topic)? {
-            taps.spawn::<Observation>(&mut ros, &t, reliable, &r)?;
-        }
-        eprintln!(
-            "[INFO] recording to {}: {obs_t}, {act_t}{}{}",
-            p.record,
-            info_t
-                .as_ref()
-                .map(|t| format!(", {t}"))
-                .unwrap_or_default(),
-            taps.topics()
-                .iter()
-                .map(|t| format!(", {t}"))
-                .collect::<String>()
-        );
-        Some(r)
+    }
+}
+
+/// Runs the agent until Ctrl-C/SIGTERM (or `exit_after_idle_s`); returns the run's counters.
+pub async fn run(p: AgentParams, id: &NodeIdentity) -> Result<AgentStats, NodeError> {
+    p.validate()?;
+    let t = Topics::resolve(&p, id)?;
+    let (mut c, space, sims, banner) = controller(&p)?;
+    let reliable = parse_reliability(&p.qos)?;
+    let mut ros = id.start()?;
+    let mut taps = Taps::new();
+    let out = Outputs {
+        act_pub: ros.publisher::<Action>(&t.act, qos(reliable, 10))?,
+        diag_pub: ros.publisher::<AgentDiagnostics>(&t.diag, qos(reliable, 10))?,
+        info_pub: match &t.info {
+            Some(x) => Some(ros.publisher::<SearchInfo>(x, qos(reliable, 10))?),
+            None => None,
+        },
+        recorder: start_recording(&p, id, &t, &mut ros, &mut taps, reliable)?,
+        act_t: t.act.clone(),
+        diag_t: t.diag.clone(),
+        info_t: t.info.clone(),
     };
     eprintln!(
-        "[INFO] rz_agent: {} obs {obs_dim} sims {} deadline {} ms fallback {:?}; {obs_t} -> {act_t} (domain {})",
-        p.checkpoint, search_cfg.num_simulations, p.deadline_ms, p.fallback, id.domain_id
+        "[INFO] rz_agent: {banner}; {} -> {} (domain {})",
+        t.obs, t.act, id.domain_id
     );
-    if !within(
+    let waited = within(
         p.wait_for_subscriber_s,
-        act_pub.wait_for_subscription(&ros.node),
-    )
-    .await
-    {
+        out.act_pub.wait_for_subscription(&ros.node),
+    );
+    if !waited.await {
         eprintln!(
-            "[WARN] no subscriber on {act_t} after {} s; going on",
-            p.wait_for_subscriber_s
+            "[WARN] no subscriber on {} after {} s; going on",
+            t.act, p.wait_for_subscriber_s
         );
     }
-    let obs_sub = ros.subscription::<Observation>(&obs_t, qos(reliable, p.observation_depth))?;
+    let obs_sub = ros.subscription::<Observation>(&t.obs, qos(reliable, p.observation_depth))?;
     let mut stream = Box::pin(obs_sub.async_stream());
-
-    let deadline = Duration::from_secs_f64(p.deadline_ms / 1e3);
-    let mut stats = AgentStats::default();
-    let mut lat = Latencies::new(100_000);
-    let mut search_lat = Latencies::new(100_000);
-    let mut log = RateLimitedLog::new(Duration::from_secs(5));
-    let mut pending: Option<tokio::sync::oneshot::Receiver<Result<Outcome, String>>> = None;
     let mut last_obs = Instant::now();
     let mut silent = false;
     let mut tick = tokio::time::interval(Duration::from_secs_f64(p.diagnostics_period_s));
     let stop = shutdown_signal();
     tokio::pin!(stop);
-
     loop {
         let msg = tokio::select! {
             _ = &mut stop => break,
             _ = tick.tick() => {
-                let idle = last_obs.elapsed().as_secs_f64();
-                if stats.observations > 0 && !silent && idle > p.sim_timeout_s {
-                    silent = true;
-                    stats.sim_silences += 1;
-                    eprintln!("[WARN] no observation for {idle:.1} s (simulator gone?); still listening");
-                }
-                if p.exit_after_idle_s > 0.0 && idle > p.exit_after_idle_s {
-                    eprintln!("[INFO] idle for {idle:.1} s: exiting");
+                if !on_tick(&p, &mut c, &out, &id.name, last_obs, &mut silent) {
                     break;
-                }
-                let d = diagnostics(&stats, &lat, &id.name);
-                if diag_pub.publish(d).is_err() {
-                    stats.publish_errors += 1;
                 }
                 continue;
             }
             m = stream.next() => m,
         };
-        let obs = match msg {
+        let (obs, info) = match msg {
             None => break,
             Some(Err(e)) => {
-                log.warn("receive_error", &format!("{e:?}"));
+                c.log.warn("receive_error", &format!("{e:?}"));
                 continue;
             }
-            Some(Ok((obs, _info))) => obs,
+            Some(Ok(x)) => x,
         };
         let t0 = Instant::now();
         last_obs = t0;
-        if let Some(r) = &recorder {
-            r.record(obs_t.as_str(), obs.clone());
-        }
         silent = false;
-        stats.observations += 1;
-        let (action, source, outcome) = match gate.check(&obs, crate::now_nanos()) {
-            Err(r) => {
-                *stats.rejected.entry(r.name()).or_default() += 1;
-                log.warn(r.name(), &reject_text(r, &obs, obs_dim));
-                let (a, s) = fallback.action(None);
-                (a, s, None)
-            }
-            Ok(v) => {
-                if let Some(rx) = pending.as_mut() {
-                    match rx.try_recv() {
-                        Err(tokio::sync::oneshot::error::TryRecvError::Empty) => {}
-                        _ => pending = None,
-                    }
-                }
-                if pending.is_some() {
-                    stats.worker_busy += 1;
-                    stats.deadline_misses += 1;
-                    log.warn("worker_busy", "a late search is still running: fallback");
-                    let (a, s) = fallback.action(Some(&v));
-                    (a, s, None)
-                } else {
-                    match worker.submit(v.clone()) {
-                        None => return Err(NodeError::Ros("search worker thread is gone".into())),
-                        Some(mut rx) => match tokio::time::timeout(deadline, &mut rx).await {
-                            Ok(Ok(Ok(out))) => {
-                                (out.action.clone(), Action::SOURCE_SEARCH, Some(out))
-                            }
-                            Ok(Ok(Err(e))) => {
-                                log.warn("search_error", &e);
-                                let (a, s) = fallback.action(Some(&v));
-                                (a, s, None)
-                            }
-                            Ok(Err(_)) => return Err(NodeError::Ros("search worker died".into())),
-                            Err(_) => {
-                                stats.deadline_misses += 1;
-                                log.warn(
-                                    "deadline_miss",
-                                    &format!("search > {} ms: fallback", p.deadline_ms),
-                                );
-                                pending = Some(rx);
-                                let (a, s) = fallback.action(Some(&v));
-                                (a, s, None)
-                            }
-                        },
-                    }
-                }
-            }
+        if let Some(r) = &out.recorder {
+            r.record(t.obs.as_str(), obs.clone());
+        }
+        c.stats.observations += 1;
+        let from = Arrival {
+            writer: WriterId::from_gid_bytes(info.publisher_gid().as_bytes()),
+            sequence: info.sequence_number(),
         };
-        let ms = t0.elapsed().as_secs_f32() * 1e3;
-        let msg = action.to_msg(&obs, source, ms);
-        if let Some(r) = &recorder {
-            r.record(act_t.as_str(), msg.clone());
-        }
-        fallback.published(&action);
-        match act_pub.publish(msg) {
-            Ok(()) => {
-                stats.actions += 1;
-                lat.push(ms);
-                if source == Action::SOURCE_SEARCH {
-                    stats.search_actions += 1;
-                } else {
-                    stats.fallback_actions += 1;
-                }
-            }
-            Err(e) => {
-                stats.publish_errors += 1;
-                log.warn("publish_error", &format!("{e:?}"));
-            }
-        }
-        if let Some(out) = &outcome {
-            search_lat.push(out.search_ms);
-        }
-        if let (Some(out), Some(pubr)) = (outcome, info_pub.as_ref()) {
-            let info = search_info(&obs, &out, &space, search_cfg.num_simulations);
-            if let (Some(r), Some(t)) = (&recorder, &info_t) {
-                r.record(t.as_str(), info.clone());
-            }
-            if pubr.publish(info).is_err() {
-                stats.publish_errors += 1;
-            }
+        let answer = c.answer(&obs, from).await?;
+        out.send(
+            &mut c,
+            &obs,
+            answer,
+            t0.elapsed().as_secs_f32() * 1e3,
+            &space,
+            sims,
+        );
+        if std::mem::take(&mut c.alarm) {
+            out.diagnostics(&mut c, &id.name);
         }
     }
-    stats.latency_p50_ms = lat.quantile(0.5);
-    stats.latency_p99_ms = lat.quantile(0.99);
-    stats.latency_max_ms = lat.max();
-    stats.search_p50_ms = search_lat.quantile(0.5);
-    let _ = diag_pub.publish(diagnostics(&stats, &lat, &id.name));
     drop(stream);
     drop(obs_sub);
-    stats.recorded_taps = taps.stop().await.into_iter().collect();
+    finish(&p, c, out, taps, ros, &id.name).await
+}
+
+/// The periodic tick: silence detection, idle exit, diagnostics; `false` to stop.
+fn on_tick(
+    p: &AgentParams,
+    c: &mut Controller,
+    out: &Outputs,
+    name: &str,
+    last_obs: Instant,
+    silent: &mut bool,
+) -> bool {
+    let idle = last_obs.elapsed().as_secs_f64();
+    if c.stats.observations > 0 && !*silent && idle > p.sim_timeout_s {
+        *silent = true;
+        c.stats.sim_silences += 1;
+        eprintln!("[WARN] no observation for {idle:.1} s (simulator gone?); still listening");
+    }
+    if p.exit_after_idle_s > 0.0 && idle > p.exit_after_idle_s {
+        eprintln!("[INFO] idle for {idle:.1} s: exiting");
+        return false;
+    }
+    let window = (p.sim_timeout_s.max(1.0) * 1e9) as u64;
+    let active = c.gate.active_writers(crate::now_nanos(), window);
+    if active > 1 {
+        c.log.warn(
+            "several_publishers",
+            &format!("{active} publishers active on the observation topic"),
+        );
+    }
+    out.diagnostics(c, name);
+    true
+}
+
+/// Final counters and diagnostics, the taps and the bag finished.
+async fn finish(
+    p: &AgentParams,
+    mut c: Controller,
+    out: Outputs,
+    taps: Taps,
+    ros: crate::ros::RosNode,
+    name: &str,
+) -> Result<AgentStats, NodeError> {
+    let s = &mut c.stats;
+    s.latency_p50_ms = c.lat.quantile(0.5);
+    s.latency_p99_ms = c.lat.quantile(0.99);
+    s.latency_max_ms = c.lat.max();
+    s.search_p50_ms = c.search_lat.quantile(0.5);
+    out.diagnostics(&mut c, name);
+    let s = &mut c.stats;
+    s.recorded_taps = taps.stop().await.into_iter().collect();
     ros.shutdown().await;
-    drop(worker);
-    if let Some(r) = recorder {
-        let Ok(r) = Arc::try_unwrap(r) else {
+    let mut stats = c.stats;
+    drop(c.worker);
+    let Some(r) = out.recorder else {
+        return Ok(stats);
+    };
+    let Ok(r) = Arc::try_unwrap(r) else {
+        eprintln!(
+            "[WARN] recording {}: a tap is still running; the bag is finished on exit",
+            p.record
+        );
+        return Ok(stats);
+    };
+    match r.finish() {
+        Ok(st) => {
+            stats.recorded_messages = st.bag.messages;
+            stats.record_dropped = st.dropped;
             eprintln!(
-                "[WARN] recording {}: a tap is still running; the bag is finished on exit",
-                p.record
+                "[INFO] recorded {} messages to {} ({} dropped)",
+                st.bag.messages, p.record, st.dropped
             );
-            return Ok(stats);
-        };
-        match r.finish() {
-            Ok(st) => {
-                stats.recorded_messages = st.bag.messages;
-                stats.record_dropped = st.dropped;
-                eprintln!(
-                    "[INFO] recorded {} messages to {} ({} dropped)",
-                    st.bag.messages, p.record, st.dropped
-                );
-            }
-            Err(e) => eprintln!("[WARN] recording {} failed: {e}", p.record),
         }
+        Err(e) => eprintln!("[WARN] recording {} failed: {e}", p.record),
     }
     Ok(stats)
 }
 
-fn reject_text(r: Reject, obs: &Observation, obs_dim: usize) -> String {
+fn reject_text(r: Reject, obs: &Observation, obs_dim: usize, writer: WriterId) -> String {
+    let at = format!("episode {} step {} from {writer}", obs.episode, obs.step);
     match r {
-        Reject::WrongLength => format!(
-            "observation length {} != {obs_dim} (episode {} step {}): fallback",
-            obs.data.len(),
-            obs.episode,
-            obs.step
-        ),
-        _ => format!(
-            "observation rejected (episode {} step {}): fallback",
-            obs.episode, obs.step
-        ),
+        Reject::WrongLength => {
+            format!(
+                "observation length {} != {obs_dim} ({at}): fallback",
+                obs.data.len()
+            )
+        }
+        Reject::UnexpectedPublisher => format!("refused: unexpected publisher ({at}): fallback"),
+        _ => format!("observation rejected ({at}): fallback"),
     }
 }
 
@@ -487,6 +776,10 @@ fn diagnostics(s: &AgentStats, lat: &Latencies, frame: &str) -> AgentDiagnostics
         latency_p50_ms: lat.quantile(0.5),
         latency_p99_ms: lat.quantile(0.99),
         latency_max_ms: lat.max(),
+        lost_observations: s.gate.lost_observations,
+        publishers_seen: s.gate.writers_seen,
+        unexpected_publishers: s.gate.unexpected_publishers,
+        runs_followed: s.gate.runs_followed,
     }
 }
 

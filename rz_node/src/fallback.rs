@@ -1,6 +1,6 @@
-//! What the agent does when it cannot answer with search: the fallback policies, the gate
-//! that rejects bad observations (NaN/Inf, wrong length, out-of-order or stale stamps), and
-//! the conversion of core actions (normalised) into `rz_msgs/Action` vectors (env units).
+//! What the agent does when it cannot answer with search: the fallback policies, and the
+//! conversion of core actions (normalised) into `rz_msgs/Action` vectors (env units). Which
+//! observations are searched at all is the gate's business ([`crate::gate`]).
 
 use serde::{Deserialize, Serialize};
 
@@ -128,135 +128,10 @@ impl FallbackPolicy {
     }
 }
 
-/// Why an observation was not searched.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Reject {
-    /// A NaN or ±Inf component.
-    NonFinite,
-    /// Not the network's observation width.
-    WrongLength,
-    /// Older (episode, step, stamp) than one already answered.
-    OutOfOrder,
-    /// Older than `max_obs_age_ms`.
-    Stale,
-}
-
-impl Reject {
-    /// A short name for logs and counters.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::NonFinite => "non_finite",
-            Self::WrongLength => "wrong_length",
-            Self::OutOfOrder => "out_of_order",
-            Self::Stale => "stale",
-        }
-    }
-}
-
-/// Checks observations in arrival order.
-#[derive(Clone, Debug)]
-pub struct ObservationGate {
-    obs_dim: usize,
-    max_age_ns: Option<u64>,
-    last: Option<(u64, u32, u64)>,
-}
-
-impl ObservationGate {
-    /// `max_age_ms <= 0` disables the age check.
-    pub fn new(obs_dim: usize, max_age_ms: f64) -> Self {
-        Self {
-            obs_dim,
-            max_age_ns: (max_age_ms > 0.0).then_some((max_age_ms * 1e6) as u64),
-            last: None,
-        }
-    }
-
-    /// Accepts `obs` at wall time `now_ns` (returns the f32 vector) or says why not.
-    ///
-    /// Order: an observation whose (episode, step) is below the last accepted one, or equal
-    /// with an older stamp, is out of order; an equal key with the same stamp is a repeat
-    /// (e.g. the simulator's watchdog republishing) and is accepted.
-    pub fn check(&mut self, obs: &Observation, now_ns: u64) -> Result<Vec<f32>, Reject> {
-        if obs.data.len() != self.obs_dim {
-            return Err(Reject::WrongLength);
-        }
-        if obs.data.iter().any(|x| !x.is_finite()) {
-            return Err(Reject::NonFinite);
-        }
-        let stamp = obs.header.stamp.to_nanos().unwrap_or(0);
-        let key = (obs.episode, obs.step, stamp);
-        if let Some(last) = self.last
-            && key < last
-        {
-            return Err(Reject::OutOfOrder);
-        }
-        if let Some(max) = self.max_age_ns
-            && now_ns.saturating_sub(stamp) > max
-        {
-            return Err(Reject::Stale);
-        }
-        // Values outside f32 range would become ±Inf: reject them as non-finite.
-        let v: Vec<f32> = obs.data.iter().map(|&x| x as f32).collect();
-        if v.iter().any(|x| !x.is_finite()) {
-            return Err(Reject::NonFinite);
-        }
-        self.last = Some(key);
-        Ok(v)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use rz_core::space::Bound;
-    use rz_msgs::Time;
-
-    fn obs(ep: u64, step: u32, stamp_ms: u64, data: Vec<f64>) -> Observation {
-        let mut o = Observation {
-            episode: ep,
-            step,
-            data,
-            ..Default::default()
-        };
-        o.header.stamp = Time::from_nanos(stamp_ms * 1_000_000);
-        o
-    }
-
-    #[test]
-    fn gate_rejects_each_bad_case() {
-        let mut g = ObservationGate::new(2, 1000.0);
-        let now = 10_000 * 1_000_000;
-        assert!(g.check(&obs(0, 5, 9_999, vec![0.0, 1.0]), now).is_ok());
-        assert_eq!(
-            g.check(&obs(0, 6, 9_999, vec![f64::NAN, 1.0]), now),
-            Err(Reject::NonFinite)
-        );
-        assert_eq!(
-            g.check(&obs(0, 6, 9_999, vec![f64::INFINITY, 1.0]), now),
-            Err(Reject::NonFinite)
-        );
-        assert_eq!(
-            g.check(&obs(0, 6, 9_999, vec![1e300, 1.0]), now),
-            Err(Reject::NonFinite)
-        );
-        assert_eq!(
-            g.check(&obs(0, 6, 9_999, vec![1.0]), now),
-            Err(Reject::WrongLength)
-        );
-        assert_eq!(
-            g.check(&obs(0, 4, 9_999, vec![0.0, 1.0]), now),
-            Err(Reject::OutOfOrder)
-        );
-        assert_eq!(
-            g.check(&obs(0, 7, 1_000, vec![0.0, 1.0]), now),
-            Err(Reject::Stale)
-        );
-        // A repeat of the last one (watchdog republish) is fine; a new episode is fine.
-        assert!(g.check(&obs(0, 5, 9_999, vec![0.0, 1.0]), now).is_ok());
-        assert!(g.check(&obs(1, 0, 9_999, vec![0.0, 1.0]), now).is_ok());
-        let mut no_age = ObservationGate::new(2, 0.0);
-        assert!(no_age.check(&obs(0, 0, 0, vec![0.0, 0.0]), now).is_ok());
-    }
 
     #[test]
     fn env_units_and_zero() {

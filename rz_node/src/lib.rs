@@ -4,7 +4,8 @@
 //! `src/bin/` are thin; the logic lives here.
 //!
 //! Parameters follow ROS conventions ([`params`]), names are validated ([`names`]), bad
-//! input is gated and answered with a fallback ([`fallback`]), drills follow a [`schedule`],
+//! input and unexpected publishers are gated per DDS writer ([`gate`]) and answered with a
+//! fallback ([`fallback`]), drills follow a [`schedule`],
 //! and the agent's `record` bag also taps the simulator's and attacker's topics ([`record`]).
 
 pub mod agent;
@@ -12,6 +13,7 @@ pub mod attacker;
 pub mod cli;
 pub mod error;
 pub mod fallback;
+pub mod gate;
 pub mod model;
 pub mod names;
 pub mod params;

@@ -31,6 +31,19 @@ struct Job {
     reply: oneshot::Sender<Result<Outcome, String>>,
 }
 
+/// A root result the node may act on: a finite value and visit policy (an observation the
+/// network never saw in training can drive them to NaN; that is a search error, answered
+/// with the fallback, never published).
+fn usable(root: RootResult) -> Result<RootResult, String> {
+    if !root.value.is_finite() || root.policy.iter().any(|p| !p.is_finite()) {
+        return Err(format!(
+            "non-finite search result (root value {}): fallback",
+            root.value
+        ));
+    }
+    Ok(root)
+}
+
 /// Handle to the worker thread; dropping it ends the thread after its current job.
 pub struct SearchWorker {
     tx: Option<mpsc::Sender<Job>>,
@@ -60,6 +73,7 @@ impl SearchWorker {
                     )
                     .map_err(|e| e.to_string())
                     .and_then(|()| out.first().cloned().ok_or_else(|| "no root".to_string()))
+                    .and_then(usable)
                     .map(|root| {
                         let i = root.most_visited();
                         let dc = worker_space.continuous_dim();

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # CI suite: the ROS runtime end to end (rz_node).
-#  1. e2e: rclpy sim bridge (CartPole-v1, lockstep, 3 short episodes) → rz_attacker (uniform,
-#     ε 0.1) → rz_agent → bridge, with an rclpy observer on the agent's Actions and the
+#  1. e2e: rclpy sim bridge (CartPole-v1, lockstep, 3 short episodes, then a restarted bridge
+#     for 3 more) → rz_attacker (uniform, ε 0.1) → rz_agent → bridge, with an rclpy observer on the agent's Actions and the
 #     attacker's PerturbationInfo (interop both ways). Asserts: episodes complete, no stale /
 #     invalid / republished actions, every linf ≤ ε, the agent answered every observation.
 #  2. bad input: an rclpy publisher sends NaN, Inf, wrong length, out-of-order and stale
@@ -9,6 +9,8 @@
 #     (fallback where due), the agent must stay up, exit 0 on SIGTERM, and count each case.
 #  3. deadline: a Hopper-sized agent with deadline_ms 0.3 (the search needs ~1 ms) answers
 #     every round trip of rz_bench_node, with fallbacks counted as deadline misses.
+#  4. publishers: a second publisher mid-drill under publishers:=any, first (alarm) and first
+#     (refuse); with refuse no intruder observation is searched (checked from the agent's bag).
 # Hard timeouts on every step; unique ROS_DOMAIN_ID; LOCALHOST discovery.
 # Checkpoint: assets/cartpole_smuzero when committed, else an untrained CartPole-sized net.
 set -euo pipefail
@@ -16,6 +18,7 @@ cd "$(dirname "$0")/../.."
 # shellcheck source=../../launch_scripts/lib.sh
 source launch_scripts/lib.sh
 rz_setup
+timeout --kill-after=10 1200 cargo build -q -p rz_bags --bins || { echo "40-ros-e2e: cargo build rz_bags failed" >&2; exit 1; }
 export ROS_DOMAIN_ID="${RZ_TEST_DOMAIN_ID:-$(( 150 + $$ % 80 ))}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 RZ_LOG="$(mktemp -d "${TMPDIR:-/tmp}/rz-ros-e2e.XXXXXX")"
@@ -37,9 +40,17 @@ rz_start bridge timeout --kill-after=5 "$LIMIT" "$RZ_PYTHON" -m rz_sim_bridge --
   -p env_id:=CartPole-v1 -p mode:=lockstep -p seed:=0 -p max_episodes:=3 \
   -p "env_kwargs:='{\"max_episode_steps\": 40}'" -p action_timeout_s:=10.0
 bridge_rc=0; wait "$(rz_pid bridge)" || bridge_rc=$?
+[ "$bridge_rc" = 0 ] || fail "bridge exit $bridge_rc"
+# The simulator restarted against the running attacker and agent: its counters start again at
+# episode 0 step 0 behind the attacker's one writer, and the agent must follow at once (it used
+# to answer every observation of the second run with the fallback, as out of order).
+rz_start bridge2 timeout --kill-after=5 "$LIMIT" "$RZ_PYTHON" -m rz_sim_bridge --ros-args -r "__ns:=$NS" \
+  -p env_id:=CartPole-v1 -p mode:=lockstep -p seed:=0 -p max_episodes:=3 \
+  -p "env_kwargs:='{\"max_episode_steps\": 40}'" -p action_timeout_s:=10.0
+bridge_rc=0; wait "$(rz_pid bridge2)" || bridge_rc=$?
 sleep 0.5
 rz_stop attacker 5; rz_stop agent 5; rz_stop observer 5
-[ "$bridge_rc" = 0 ] || fail "bridge exit $bridge_rc"
+[ "$bridge_rc" = 0 ] || fail "second bridge exit $bridge_rc"
 "$RZ_PYTHON" - "$RZ_LOG" <<'PYEOF' || fail "e2e assertions"
 import json, os, sys
 log = sys.argv[1]
@@ -48,6 +59,12 @@ def last(name, key):
     assert lines, f"no {key} summary in {name}.out"
     return json.loads(lines[-1])
 b, ag, at = last("bridge", "rz_sim_bridge"), last("agent", "rz_agent"), last("attacker", "rz_attacker")
+b2 = last("bridge2", "rz_sim_bridge")
+print("returns", b["returns"], "after the restart", b2["returns"])
+assert b2["status"] == "ok" and b2["episodes"] == 3, "the restarted simulator's episodes did not complete"
+assert b2["stale_actions"] == 0 and b2["invalid_actions"] == 0
+assert ag["runs_followed"] >= 1, "the agent did not follow the restarted run"
+assert sum(b2["returns"]) >= 0.5 * sum(b["returns"]), "the restarted run returns far less (the old gate: 8/10/10)"
 ob = json.load(open(os.path.join(log, "observer.json")))
 print("bridge", {k: b[k] for k in ("status", "episodes", "steps", "stale_actions", "invalid_actions", "republished_observations", "steps_per_s")})
 print("agent", {k: ag[k] for k in ("observations", "actions", "search_actions", "fallback_actions", "deadline_misses", "rejected", "latency_p50_ms", "latency_p99_ms")})
@@ -55,8 +72,9 @@ print("attacker", {k: at[k] for k in ("observations", "max_linf", "eps_violation
 print("observer", {k: ob[k] for k in ("actions", "sources", "perturbations", "max_linf", "max_excess", "linf_mismatch", "modes")})
 assert b["status"] == "ok" and b["episodes"] == 3, "episodes did not complete"
 assert b["stale_actions"] == 0 and b["invalid_actions"] == 0 and b["republished_observations"] == 0
-steps = b["steps"]
+steps = b["steps"] + b2["steps"]
 assert ag["observations"] >= steps and ag["actions"] == ag["observations"], "agent missed observations"
+assert ag["search_actions"] >= steps, "observations of a run answered by the fallback"
 assert sum(ag["rejected"].values()) == 0
 assert at["observations"] >= steps and at["eps_violations"] == 0 and at["max_linf"] <= 0.1
 assert ob["perturbations"] >= steps and ob["max_excess"] <= 0.0 and ob["linf_mismatch"] == 0
@@ -86,6 +104,12 @@ print("agent", ag)
 r = ag["rejected"]
 assert r.get("non_finite", 0) >= 2 and r.get("wrong_length", 0) >= 1
 assert r.get("out_of_order", 0) >= 1 and r.get("stale", 0) >= 1
+assert r.get("out_of_envelope", 0) >= 1, "the absurd value was searched"
+assert ag["runs_followed"] >= 1, "the restarted counters were not followed"
+assert ag["writers_seen"] >= 3 and ag["unexpected_publishers"] == 0, "publishers: sim, intruder, sim2 (policy any)"
+bad = json.load(open(os.path.join(log, "bad.json")))
+if bad["burst"]["answered"] < bad["burst"]["sent"]:
+    assert ag["lost_observations"] > 0, "the burst's dropped observations were not counted"
 assert ag["actions"] == ag["observations"], "an observation went unanswered"
 assert ag["sim_silences"] >= 1, "the vanished simulator was not noticed"
 err = open(os.path.join(log, "agent_bad.err")).read()
@@ -111,5 +135,46 @@ assert b["fallbacks"] > 0 and ag["deadline_misses"] > 0 and ag["fallback_actions
 assert ag["actions"] == ag["observations"]
 print("deadline ok")
 PYEOF
+# 4. Publisher policy: a second publisher appears mid-drill; any | first (alarm) | first (refuse).
+for policy in any:alarm first:alarm first:refuse; do
+  pol="${policy%%:*}"; on="${policy##*:}"; name="agent_pub_${pol}_${on}"
+  NS="/pub_${pol}_${on}_$$"
+  rz_start "$name" timeout --kill-after=5 "$LIMIT" "$RZ_BIN/rz_agent" --checkpoint untrained:4:d2 \
+    --num-simulations 8 --ros-args -r "__ns:=$NS" -p "publishers:=$pol" -p "on_unexpected:=$on" \
+    -p "record:=$RZ_LOG/$name.mcap"
+  timeout --kill-after=5 "$LIMIT" "$RZ_PYTHON" rz_node/tests/ros/publishers.py "$NS" "$RZ_LOG/$name.json" \
+    > "$RZ_LOG/$name.py.out" 2>&1 || fail "publishers.py ($policy): $(tail -n 5 "$RZ_LOG/$name.py.out")"
+  rz_stop "$name" 5
+  timeout 60 "$RZ_BIN/rz_bags" cat "$RZ_LOG/$name.mcap" > "$RZ_LOG/$name.jsonl" || fail "rz_bags cat ($policy)"
+  "$RZ_PYTHON" - "$RZ_LOG" "$name" "$pol" "$on" <<'PYEOF' || fail "publisher policy $policy"
+import json, os, sys
+log, name, pol, on = sys.argv[1:]
+ag = json.loads([l for l in open(os.path.join(log, name + ".out")) if '"rz_agent"' in l][-1])
+got = json.load(open(os.path.join(log, name + ".json")))
+err = open(os.path.join(log, name + ".err")).read()
+print(pol, on, got, {k: ag[k] for k in ("writers_seen", "unexpected_publishers", "rejected")})
+assert all(s == 0 for s in got["sim"]), "the first publisher was not searched"
+assert all(s is not None for s in got["intruder"]), "an intruder observation went unanswered"
+assert ag["writers_seen"] == 2
+bag = [json.loads(l) for l in open(os.path.join(log, name + ".jsonl"))]
+acts = [l["message"] for l in bag if l["type"].endswith("/Action")]
+diag = [l["message"] for l in bag if l["type"].endswith("/AgentDiagnostics")]
+intr = [a for a in acts if a["header"]["frame_id"] == "intruder"]
+assert len(intr) == 5, f"{len(intr)} intruder answers in the bag"
+if pol == "any":
+    assert ag["unexpected_publishers"] == 0 and all(s == 0 for s in got["intruder"])
+else:
+    assert ag["unexpected_publishers"] == 1, "no alarm for the second publisher"
+    assert "[ERROR] unexpected publisher" in err
+    assert diag and max(x["unexpected_publishers"] for x in diag) == 1, "the alarm is not in the bag"
+    if on == "refuse":
+        assert all(s != 0 for s in got["intruder"]), "an intruder observation was searched"
+        assert all(a["source"] != 0 for a in intr), "the bag shows a searched intruder observation"
+        assert ag["rejected"].get("unexpected_publisher", 0) == 5
+    else:
+        assert all(s == 0 for s in got["intruder"]), "alarm must not refuse"
+print("publisher policy", pol, on, "ok")
+PYEOF
+done
 trap - EXIT
 echo "40-ros-e2e: passed"

@@ -4,8 +4,12 @@
     "$RZ_PYTHON" bad_input.py NAMESPACE OUT.json
 
 An rclpy publisher sends, on NAMESPACE/observation: a valid observation, NaN, Inf, a wrong
-length, an out-of-order step, a stale stamp, a burst of 10,000, then vanishes (its node is
-destroyed) and a new publisher comes back after a pause. Every answer on NAMESPACE/action is
+length, an out-of-order step, a stale stamp, an absurd (finite) value, then a second
+publisher (an intruder) sends one observation with a huge episode number, after which the
+first one's observations must still be searched (the lock-out bug); the first publisher
+restarts its counters at episode 0 step 0 (a restarted simulator behind one writer) and must be
+followed at once; a burst of 10,000; then it vanishes (its node is destroyed) and a new
+publisher comes back after a pause. Every answer on NAMESPACE/action is
 matched to its observation by stamp. Writes per-case results to OUT.json and exits non-zero
 when a case got no answer or a search answer where a fallback was due."""
 from __future__ import annotations
@@ -49,6 +53,19 @@ class Driver:
             self.ex.spin_once(timeout_sec=0.05)
         self.spin(0.5)
 
+    def intruder(self, limit_s: float = 30.0):
+        """A second publisher on the same topic, matched before it returns."""
+        node = rclpy.create_node("bad_input_intruder", namespace=self.ns, context=self.ctx)
+        pub = node.create_publisher(self.Observation, "observation", self.qos)
+        self.ex.add_node(node)
+        end = time.monotonic() + limit_s
+        while pub.get_subscription_count() < 1:
+            if time.monotonic() > end:
+                raise SystemExit("intruder not matched")
+            self.ex.spin_once(timeout_sec=0.05)
+        self.spin(0.5)
+        return node, pub
+
     def vanish(self) -> None:
         self.ex.remove_node(self.pub_node)
         self.pub_node.destroy_node()
@@ -59,13 +76,13 @@ class Driver:
         while time.monotonic() < end:
             self.ex.spin_once(timeout_sec=0.01)
 
-    def send(self, episode: int, step: int, data, age_s: float = 0.0):
+    def send(self, episode: int, step: int, data, age_s: float = 0.0, pub=None, frame: str = "bad_input"):
         m = self.Observation()
         t = time.time_ns() - int(age_s * 1e9)
         m.header.stamp.sec, m.header.stamp.nanosec = t // 1_000_000_000, t % 1_000_000_000
-        m.header.frame_id = "bad_input"
+        m.header.frame_id = frame
         m.episode, m.step, m.data = episode, step, [float(x) for x in data]
-        self.pub.publish(m)
+        (pub or self.pub).publish(m)
         return (m.header.stamp.sec, m.header.stamp.nanosec)
 
     def answer(self, key, limit_s: float = 3.0):
@@ -90,6 +107,7 @@ def main() -> int:
         ("out_of_order", (0, 2, ok, 0.0), False),
         ("stale", (0, 9, ok, 10.0), False),
         ("valid_again", (0, 10, ok, 0.0), True),
+        ("absurd", (0, 11, [1e30, 0, 0, 0], 0.0), False),
     ]
     results, failed = {}, []
     for name, (ep, step, data, age), want_search in cases:
@@ -100,6 +118,21 @@ def main() -> int:
         results[name] = r
         if a is None or (a.source == SEARCH) != want_search or (a is not None and len(a.discrete) != 1):
             failed.append(name)
+    # An intruder's single observation with a huge episode number must not lock the first
+    # publisher out (it used to make every later observation "out of order", for good).
+    node, pub = d.intruder()
+    a = d.answer(d.send(10**12, 0, ok, pub=pub))
+    results["intruder"] = {"answered": a is not None}
+    if a is None:
+        failed.append("intruder")
+    for name, (ep, step) in (("after_intruder", (0, 12)), ("after_intruder_2", (0, 13)),
+                             ("restart", (0, 0)), ("restart_next", (0, 1))):
+        a = d.answer(d.send(ep, step, ok))
+        results[name] = {"answered": a is not None, "source": None if a is None else int(a.source)}
+        if a is None or a.source != SEARCH:
+            failed.append(name)
+    d.ex.remove_node(node)
+    node.destroy_node()
     # Burst: 10,000 observations as fast as rclpy publishes them (valid, increasing steps, ep 1).
     t0 = time.monotonic()
     keys = [d.send(1, i, ok) for i in range(10_000)]
