@@ -1,12 +1,13 @@
 //! Episode boundaries: [`EpisodeInfo`], its MCAP metadata form, and the tracker the writer
-//! uses to build one from the messages it sees.
+//! uses to build one from the messages it sees (which also rebuilds, for a cut bag, the
+//! episodes whose metadata record was lost: [`rebuild_episodes`]).
 
 use std::collections::{BTreeMap, BTreeSet};
 
 use rz_msgs::AnyMessage;
 use serde::Serialize;
 
-use crate::BagError;
+use crate::{BagError, RawMessage};
 
 /// Name of the MCAP metadata record written at the end of every episode.
 pub const EPISODE_METADATA_NAME: &str = "rz_episode";
@@ -38,6 +39,11 @@ pub struct EpisodeInfo {
     pub max_eps: f64,
     /// `header.frame_id` of the first Observation (the environment id).
     pub env: String,
+    /// Rebuilt by the reader from the episode's messages because its `rz_episode` record was
+    /// lost (a bag cut after the episode's last chunk). Never stored in a record, and left out
+    /// of the JSON form when false.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub recovered: bool,
 }
 
 impl EpisodeInfo {
@@ -93,6 +99,7 @@ impl EpisodeInfo {
             attack_modes: map.get("attack_modes").cloned().unwrap_or_default(),
             max_eps: get(map, "max_eps")?,
             env: map.get("env").cloned().unwrap_or_default(),
+            recovered: false,
         })
     }
 }
@@ -161,4 +168,36 @@ impl EpisodeTracker {
     pub(crate) fn open_episodes(&self) -> Vec<u64> {
         self.open.keys().copied().collect()
     }
+}
+
+/// What [`rebuild_episodes`] found beyond the episodes with a record.
+#[derive(Debug, Default)]
+pub(crate) struct Rebuilt {
+    /// Episodes ended by a terminal StepFeedback but without a record, in the order they ended,
+    /// marked [`EpisodeInfo::recovered`].
+    pub(crate) episodes: Vec<EpisodeInfo>,
+    /// Episodes with messages but neither a record nor a terminal StepFeedback (cut mid-episode).
+    pub(crate) unfinished: u64,
+}
+
+/// Replays the writer's episode tracking over `messages` (in file order, as the writer saw
+/// them) for the episodes not in `listed` (those with a record), so a rebuilt episode gets the
+/// fields its record would have had. Messages that do not decode carry no episode and are
+/// skipped.
+pub(crate) fn rebuild_episodes(messages: &[RawMessage], listed: &[EpisodeInfo]) -> Rebuilt {
+    let listed: BTreeSet<u64> = listed.iter().map(|e| e.episode).collect();
+    let mut tracker = EpisodeTracker::default();
+    let mut out = Rebuilt::default();
+    for m in messages {
+        let Ok(msg) = m.decode() else { continue };
+        if msg.episode().is_none_or(|e| listed.contains(&e)) {
+            continue;
+        }
+        if let Some(mut info) = tracker.observe(&msg, m.log_time) {
+            info.recovered = true;
+            out.episodes.push(info);
+        }
+    }
+    out.unfinished = tracker.open.len() as u64;
+    out
 }

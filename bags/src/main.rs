@@ -1,6 +1,7 @@
 //! `rz_bags`: inspect and benchmark RobustZero MCAP bags.
 //!
-//! - `rz_bags info FILE [--json]`: topics, message counts, duration, episodes and returns.
+//! - `rz_bags info FILE [--json]`: topics, message counts, duration, episodes and returns (for
+//!   a recovered bag, also how many episodes were rebuilt from their messages).
 //! - `rz_bags cat FILE [--topic T]... [--episode N]`: messages as JSON lines.
 //! - `rz_bags record-synthetic FILE`: synthetic Hopper episodes through the background Recorder.
 //! - `rz_bags bench [--json OUT] [--episodes N]`: write/read throughput of Hopper episodes.
@@ -121,6 +122,10 @@ fn info(file: &PathBuf, json: bool) -> Result<()> {
         if let Some(why) = &r.stopped_by {
             println!("           scan stopped: {why}");
         }
+        println!(
+            "           episodes: {} rebuilt from their messages (record lost), {} cut mid-episode (not listed)",
+            r.recovered_episodes, r.unfinished_episodes
+        );
     }
     println!("duration:  {duration_s:.3} s");
     println!(
@@ -145,7 +150,7 @@ fn info(file: &PathBuf, json: bool) -> Result<()> {
             &e.attack_modes
         };
         println!(
-            "  #{:<5} steps {:>5}  return {:>12.3}  {:>8.3} s  {:<10}  attack {} (eps<={})  {}",
+            "  #{:<5} steps {:>5}  return {:>12.3}  {:>8.3} s  {:<10}  attack {} (eps<={})  {}{}",
             e.episode,
             e.steps,
             e.episode_return,
@@ -153,7 +158,8 @@ fn info(file: &PathBuf, json: bool) -> Result<()> {
             end,
             attack,
             e.max_eps,
-            e.env
+            e.env,
+            if e.recovered { "  [recovered]" } else { "" }
         );
     }
     Ok(())

@@ -78,11 +78,18 @@ pub struct Recovery {
     pub stopped_by: Option<String>,
     /// Complete chunks recovered.
     pub complete_chunks: u64,
+    /// Episodes whose `rz_episode` record was lost but whose messages survived up to a
+    /// terminal StepFeedback: rebuilt from their messages, listed by [`BagReader::episodes`]
+    /// and marked [`EpisodeInfo::recovered`].
+    pub recovered_episodes: u64,
+    /// Episodes with surviving messages but neither a record nor a terminal StepFeedback (cut
+    /// mid-episode): not listed by [`BagReader::episodes`].
+    pub unfinished_episodes: u64,
 }
 
 enum Source {
     Indexed(Box<Summary>),
-    Recovered(Scan, Recovery),
+    Recovered(Box<Scan>, Recovery),
 }
 
 /// A bag opened for reading.
@@ -118,10 +125,12 @@ impl BagReader {
             summary_problem: problem,
             stopped_by: scanned.stopped_by.clone(),
             complete_chunks: scanned.complete_chunks,
+            recovered_episodes: scanned.recovered_episodes,
+            unfinished_episodes: scanned.unfinished_episodes,
         };
         Self {
             bytes,
-            source: Source::Recovered(scanned, recovery),
+            source: Source::Recovered(Box::new(scanned), recovery),
         }
     }
 
@@ -182,7 +191,11 @@ impl BagReader {
         }
     }
 
-    /// The recorded episodes, in file order, from the metadata index (no scan).
+    /// The recorded episodes, in file order, from the metadata index (no scan). A bag read by
+    /// recovery lists the episodes whose record survived, then those whose record was cut off
+    /// but whose messages survived up to a terminal StepFeedback, rebuilt from the messages
+    /// and marked [`EpisodeInfo::recovered`] (counted in [`Recovery::recovered_episodes`]);
+    /// an episode cut mid-way without a record is not listed, as before.
     pub fn episodes(&self) -> Result<Vec<EpisodeInfo>, BagError> {
         match &self.source {
             Source::Indexed(s) => s

@@ -1,6 +1,7 @@
 //! Recovery by linear scan, for bags without a usable summary (a recorder killed mid-file):
 //! reads records from the start, decodes each chunk whole and keeps it only when it decodes
-//! completely (CRC included), and stops at the first damaged or missing record.
+//! completely (CRC included), and stops at the first damaged or missing record. Episodes
+//! whose `rz_episode` record was cut off are rebuilt from their messages.
 
 use std::collections::HashMap;
 
@@ -8,13 +9,19 @@ use mcap::read::{LinearReader, Options};
 use mcap::records::Record;
 
 use crate::chunk::chunk_records;
+use crate::episode::rebuild_episodes;
 use crate::{BagError, EPISODE_METADATA_NAME, EpisodeInfo, RawMessage};
 
 /// What a linear scan found.
 #[derive(Debug, Default)]
 pub(crate) struct Scan {
     pub(crate) messages: Vec<RawMessage>,
+    /// Episodes with a record in file order, then those rebuilt from their messages.
     pub(crate) episodes: Vec<EpisodeInfo>,
+    /// Of `episodes`, those rebuilt from their messages (their record was lost).
+    pub(crate) recovered_episodes: u64,
+    /// Episodes with messages but neither a record nor a terminal step (not in `episodes`).
+    pub(crate) unfinished_episodes: u64,
     /// channel id -> (topic, schema name)
     pub(crate) channels: HashMap<u16, (String, String)>,
     pub(crate) complete_chunks: u64,
@@ -122,5 +129,9 @@ pub(crate) fn scan(bytes: &[u8]) -> Scan {
         result.stopped_by = Some("file ends before the data end record".into());
     }
     result.channels = names.channels;
+    let rebuilt = rebuild_episodes(&result.messages, &result.episodes);
+    result.recovered_episodes = rebuilt.episodes.len() as u64;
+    result.unfinished_episodes = rebuilt.unfinished;
+    result.episodes.extend(rebuilt.episodes);
     result
 }

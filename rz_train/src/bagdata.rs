@@ -54,6 +54,9 @@ pub struct DataReport {
     pub mean_return: f64,
     /// Bags read by recovery (their summary was missing: a killed recorder).
     pub recovered_files: Vec<String>,
+    /// Episodes of those bags rebuilt from their messages because their `rz_episode` record
+    /// was cut off (complete up to a terminal feedback, so not `incomplete`).
+    pub recovered_episodes: usize,
 }
 
 /// The recorded episodes, split by buffer.
@@ -161,6 +164,9 @@ pub fn load(
             };
             if !info.complete {
                 data.report.incomplete += 1;
+            }
+            if info.recovered {
+                data.report.recovered_episodes += 1;
             }
             if !ep.terminated {
                 ep.final_value = bellman_final_value(&ep, discount);
@@ -535,5 +541,29 @@ mod tests {
         )
         .expect("named topic");
         assert_eq!(named.report.steps, 3);
+    }
+
+    #[test]
+    fn a_bag_cut_before_its_episode_record_still_loads_the_episode() {
+        let full = drill_bag("cut", &[true, true, true]);
+        let bytes = std::fs::read(&full).expect("read bag");
+        // The episode's metadata record: opcode 0x0c, u64 length, then the name as a u32
+        // length and its bytes (its first occurrence; the summary's index repeats the name).
+        let name = [&10u32.to_le_bytes()[..], b"rz_episode"].concat();
+        let at = bytes
+            .windows(name.len())
+            .position(|w| w == name)
+            .expect("an episode record")
+            - 9;
+        assert_eq!(bytes[at], 0x0c, "a metadata record starts there");
+        // The writer closes the chunk with the episode's last message before the record.
+        let cut = full.with_file_name("cut.mcap");
+        std::fs::write(&cut, &bytes[..at]).expect("write cut bag");
+        let data = load(&[cut], EnvKind::Cartpole, 2, 0.99, None).expect("load");
+        assert_eq!((data.report.episodes, data.report.steps), (1, 3));
+        assert_eq!(data.report.recovered_files.len(), 1);
+        assert_eq!(data.report.recovered_episodes, 1);
+        assert_eq!(data.report.incomplete, 0);
+        assert!(data.random_case[0].terminated);
     }
 }
