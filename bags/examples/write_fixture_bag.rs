@@ -64,6 +64,7 @@ fn main() -> Result<()> {
             publishers_seen: 1,
             unexpected_publishers: 0,
             runs_followed: 0,
+            observation_gaps: 0,
         };
         record(&mut writer, topics::DIAGNOSTICS, diag.into(), t + 1)?;
     }

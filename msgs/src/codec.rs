@@ -93,7 +93,7 @@ impl RosMessage for StepFeedback {
     const DEPENDENCIES: &'static [Dependency] = HEADER_DEPS;
 
     fn size_hint(&self) -> usize {
-        96 + self.header.frame_id.len()
+        104 + self.header.frame_id.len()
     }
     fn encode_body(&self, w: &mut CdrWriter) {
         put_header(w, &self.header);
@@ -219,6 +219,7 @@ impl RosMessage for AgentDiagnostics {
         w.u64(self.publishers_seen);
         w.u64(self.unexpected_publishers);
         w.u64(self.runs_followed);
+        w.u64(self.observation_gaps);
     }
     fn decode_body(r: &mut CdrReader<'_>) -> Result<Self, MsgError> {
         Ok(Self {
@@ -234,6 +235,7 @@ impl RosMessage for AgentDiagnostics {
             publishers_seen: r.u64()?,
             unexpected_publishers: r.u64()?,
             runs_followed: r.u64()?,
+            observation_gaps: r.u64()?,
         })
     }
 }

@@ -184,4 +184,6 @@ pub struct AgentDiagnostics {
     pub unexpected_publishers: u64,
     /// Restarts of a publisher's episode/step counters that the agent followed.
     pub runs_followed: u64,
+    /// Silences of the observation stream longer than `sim_timeout_s`.
+    pub observation_gaps: u64,
 }

@@ -105,6 +105,7 @@ fn random_messages(rng: &mut StdRng) -> Vec<AnyMessage> {
             publishers_seen: rng.random(),
             unexpected_publishers: rng.random(),
             runs_followed: rng.random(),
+            observation_gaps: rng.random(),
         }
         .into(),
     ]

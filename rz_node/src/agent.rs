@@ -780,6 +780,7 @@ fn diagnostics(s: &AgentStats, lat: &Latencies, frame: &str) -> AgentDiagnostics
         publishers_seen: s.gate.writers_seen,
         unexpected_publishers: s.gate.unexpected_publishers,
         runs_followed: s.gate.runs_followed,
+        observation_gaps: s.sim_silences,
     }
 }
 

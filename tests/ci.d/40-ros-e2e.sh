@@ -11,6 +11,8 @@
 #     every round trip of rz_bench_node, with fallbacks counted as deadline misses.
 #  4. publishers: a second publisher mid-drill under publishers:=any, first (alarm) and first
 #     (refuse); with refuse no intruder observation is searched (checked from the agent's bag).
+#  5. kill and restart: the attacker, then the bridge, SIGKILLed mid-drill and started again;
+#     the agent keeps serving, counts both gaps and follows the new run.
 # Hard timeouts on every step; unique ROS_DOMAIN_ID; LOCALHOST discovery.
 # Checkpoint: assets/cartpole_smuzero when committed, else an untrained CartPole-sized net.
 set -euo pipefail
@@ -176,5 +178,42 @@ else:
 print("publisher policy", pol, on, "ok")
 PYEOF
 done
+# 5. Kill and restart: SIGKILL the attacker mid-drill and start a new one, then SIGKILL the bridge
+#    mid-episode and start a new one; the agent keeps serving, counts the gaps and follows.
+kill9() { local p; p="$(rz_pid "$1")"; pkill -KILL -P "$p" 2>/dev/null || true; kill -KILL "$p" 2>/dev/null || true; wait "$p" 2>/dev/null || true; }
+NS=/kill_$$
+# action_timeout_s 3: the bridge's watchdog republishes the observation the killed attacker
+# swallowed after 3 s (and gives up after 6 s), by when the new attacker is up.
+bridge_args=(--ros-args -r "__ns:=$NS" -p env_id:=CartPole-v1 -p mode:=lockstep -p seed:=0
+  -p "env_kwargs:='{\"max_episode_steps\": 40}'" -p action_timeout_s:=3.0)
+rz_start agent_k timeout --kill-after=5 "$LIMIT" "$RZ_BIN/rz_agent" --checkpoint "$CKPT" --num-simulations 16 \
+  --deadline-ms 1000 --ros-args -r "__ns:=$NS" -r observation:=perturbed_observation -p sim_timeout_s:=1.0 \
+  -p diagnostics_period_s:=0.25
+rz_start attacker_k1 timeout --kill-after=5 "$LIMIT" "$RZ_BIN/rz_attacker" --mode uniform --eps 0.1 --ros-args -r "__ns:=$NS"
+sleep 1
+rz_start bridge_k1 timeout --kill-after=5 "$LIMIT" "$RZ_PYTHON" -m rz_sim_bridge "${bridge_args[@]}" -p max_episodes:=1000
+sleep 4; kill9 attacker_k1; sleep 1.5
+rz_start attacker_k2 timeout --kill-after=5 "$LIMIT" "$RZ_BIN/rz_attacker" --mode uniform --eps 0.1 --ros-args -r "__ns:=$NS"
+sleep 4; kill9 bridge_k1; sleep 2.5
+rz_start bridge_k2 timeout --kill-after=5 "$LIMIT" "$RZ_PYTHON" -m rz_sim_bridge "${bridge_args[@]}" -p max_episodes:=2
+bridge_rc=0; wait "$(rz_pid bridge_k2)" || bridge_rc=$?
+kill -0 "$(rz_pid agent_k)" 2>/dev/null || fail "rz_agent died when the attacker or the bridge was killed"
+rz_stop attacker_k2 5; rz_stop agent_k 5
+[ "$bridge_rc" = 0 ] || fail "bridge after the kill: exit $bridge_rc"
+"$RZ_PYTHON" - "$RZ_LOG" <<'PYEOF' || fail "kill and restart"
+import json, os, sys
+log = sys.argv[1]
+last = lambda n, k: json.loads([l for l in open(os.path.join(log, n + ".out")) if f'"{k}"' in l][-1])
+ag, b = last("agent_k", "rz_agent"), last("bridge_k2", "rz_sim_bridge")
+print("agent", {k: ag[k] for k in ("observations", "actions", "search_actions", "sim_silences", "runs_followed", "writers_seen", "rejected")})
+print("bridge after the kill", {k: b[k] for k in ("status", "episodes", "steps", "returns", "stale_actions")})
+assert b["status"] == "ok" and b["episodes"] == 2, "the restarted bridge's episodes did not complete"
+assert ag["actions"] == ag["observations"], "an observation went unanswered"
+assert ag["sim_silences"] >= 2, "the two gaps were not counted"
+assert ag["writers_seen"] >= 2, "the restarted attacker is a new writer"
+assert ag["runs_followed"] >= 1, "the restarted bridge's run was not followed"
+assert sum(ag["rejected"].values()) == 0, ag["rejected"]
+print("kill and restart ok")
+PYEOF
 trap - EXIT
 echo "40-ros-e2e: passed"

@@ -11,3 +11,4 @@ uint64 lost_observations     # gaps in the publishers' sequence numbers (keep-la
 uint64 publishers_seen       # distinct writers seen on the observation topic
 uint64 unexpected_publishers # writers the publisher policy did not expect (alarms)
 uint64 runs_followed         # restarts of a publisher's episode/step counters that the agent followed
+uint64 observation_gaps      # silences of the observation stream longer than sim_timeout_s

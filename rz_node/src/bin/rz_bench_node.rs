@@ -1,6 +1,10 @@
 //! `rz_bench_node`: observation-in → action-out round trip against a running `rz_agent`
 //! over loopback (publishes Observations on `observation`, waits for the matching Action on
 //! `action`), printing one JSON line with p50/p99 (and, with `--samples FILE`, every sample).
+//!
+//! With `--rate-hz R` it is a soak probe instead: observations go out open-loop at R Hz for
+//! `--duration-s` seconds, and every `--window-s` one JSON line gives that window's sent,
+//! answered, lost (no answer within 2 s), fallback answers and round-trip p50/p99/max.
 
 use std::time::{Duration, Instant};
 
@@ -35,6 +39,142 @@ struct Cli {
     /// Also write every measured sample as JSON ({"rtt_ms": [...], "agent_ms": [...]}).
     #[arg(long)]
     samples: Option<std::path::PathBuf>,
+    /// Soak mode: publish open-loop at this rate (0: round-trip mode).
+    #[arg(long, default_value_t = 0.0)]
+    rate_hz: f64,
+    /// Soak mode: how long.
+    #[arg(long, default_value_t = 60.0)]
+    duration_s: f64,
+    /// Soak mode: seconds per reported window.
+    #[arg(long, default_value_t = 60.0)]
+    window_s: f64,
+}
+
+/// The probe's deterministic observation number `i`.
+fn observation(cli: &Cli, i: usize) -> Observation {
+    let len = u64::from(cli.episode_len.max(1));
+    Observation {
+        header: Header {
+            stamp: rz_node::now_stamp(),
+            frame_id: "bench".into(),
+        },
+        episode: (i as u64) / len,
+        step: (i as u64 % len) as u32,
+        data: (0..cli.obs_dim)
+            .map(|d| (((i * 7 + d * 13) % 17) as f64 - 8.0) * 0.01)
+            .collect(),
+    }
+}
+
+/// One soak window's counters.
+#[derive(Default)]
+struct Window {
+    sent: u64,
+    answered: u64,
+    lost: u64,
+    fallbacks: u64,
+    rtt: Vec<f32>,
+}
+
+impl Window {
+    fn line(&self, index: u64, t_s: f64, outstanding: usize) -> serde_json::Value {
+        serde_json::json!({
+            "rz_bench_node": "window", "window": index, "t_s": t_s, "sent": self.sent,
+            "answered": self.answered, "lost": self.lost, "fallbacks": self.fallbacks,
+            "outstanding": outstanding,
+            "rtt_p50_ms": quantile(&self.rtt, 0.5), "rtt_p99_ms": quantile(&self.rtt, 0.99),
+            "rtt_max_ms": quantile(&self.rtt, 1.0),
+        })
+    }
+}
+
+/// Soak mode: open-loop at `cli.rate_hz`, a JSON line per window, a total at the end.
+async fn soak(
+    cli: &Cli,
+    obs_pub: &ros2_client::Publisher<Observation>,
+    stream: &mut (
+             impl futures::Stream<Item = ros2_client::ReadResult<(Action, ros2_client::MessageInfo)>>
+             + Unpin
+         ),
+) -> Result<()> {
+    use std::collections::HashMap;
+    let period = Duration::from_secs_f64(1.0 / cli.rate_hz);
+    let mut tick = tokio::time::interval(period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut report = tokio::time::interval(Duration::from_secs_f64(cli.window_s));
+    report.tick().await;
+    let (t0, end) = (
+        Instant::now(),
+        Instant::now() + Duration::from_secs_f64(cli.duration_s),
+    );
+    let mut outstanding: HashMap<(u64, u32, u32), Instant> = HashMap::new();
+    let (mut w, mut total, mut index, mut i) = (Window::default(), Window::default(), 0u64, 0usize);
+    while Instant::now() < end {
+        tokio::select! {
+            _ = tick.tick() => {
+                let obs = observation(cli, i);
+                i += 1;
+                let key = (obs.header.stamp.sec as u64, obs.header.stamp.nanosec, obs.step);
+                obs_pub.publish(obs).map_err(|e| anyhow::anyhow!("publish: {e:?}"))?;
+                outstanding.insert(key, Instant::now());
+                w.sent += 1;
+            }
+            _ = report.tick() => {
+                let late = Instant::now() - Duration::from_secs(2);
+                let before = outstanding.len();
+                outstanding.retain(|_, t| *t > late);
+                w.lost += (before - outstanding.len()) as u64;
+                println!("{}", w.line(index, t0.elapsed().as_secs_f64(), outstanding.len()));
+                total.sent += w.sent; total.answered += w.answered; total.lost += w.lost;
+                total.fallbacks += w.fallbacks; total.rtt.append(&mut w.rtt);
+                w = Window::default();
+                index += 1;
+            }
+            m = stream.next() => {
+                let Some(Ok((a, _))) = m else { continue };
+                let s = a.observation_stamp;
+                if let Some(t) = outstanding.remove(&(s.sec as u64, s.nanosec, a.step)) {
+                    w.answered += 1;
+                    w.rtt.push(t.elapsed().as_secs_f32() * 1e3);
+                    if a.source != Action::SOURCE_SEARCH {
+                        w.fallbacks += 1;
+                    }
+                }
+            }
+        }
+    }
+    // Drain answers to the last observations for up to 1 s.
+    let drain = tokio::time::sleep(Duration::from_secs(1));
+    tokio::pin!(drain);
+    while !outstanding.is_empty() {
+        tokio::select! {
+            _ = &mut drain => break,
+            m = stream.next() => {
+                let Some(Ok((a, _))) = m else { continue };
+                let s = a.observation_stamp;
+                if let Some(t) = outstanding.remove(&(s.sec as u64, s.nanosec, a.step)) {
+                    w.answered += 1;
+                    w.rtt.push(t.elapsed().as_secs_f32() * 1e3);
+                    w.fallbacks += u64::from(a.source != Action::SOURCE_SEARCH);
+                }
+            }
+        }
+    }
+    // The last (partial) window: what is still outstanding is lost.
+    w.lost += outstanding.len() as u64;
+    if w.sent > 0 {
+        println!("{}", w.line(index, t0.elapsed().as_secs_f64(), 0));
+    }
+    total.sent += w.sent;
+    total.answered += w.answered;
+    total.lost += w.lost;
+    total.fallbacks += w.fallbacks;
+    total.rtt.append(&mut w.rtt);
+    let mut line = total.line(index, t0.elapsed().as_secs_f64(), 0);
+    line["rz_bench_node"] = "summary".into();
+    line["rate_hz"] = cli.rate_hz.into();
+    println!("{line}");
+    Ok(())
 }
 
 async fn run(cli: Cli) -> Result<()> {
@@ -52,24 +192,20 @@ async fn run(cli: Cli) -> Result<()> {
     }
     tokio::time::sleep(Duration::from_millis(300)).await;
     let mut stream = Box::pin(act_sub.async_stream());
+    if cli.rate_hz > 0.0 {
+        soak(&cli, &obs_pub, &mut stream).await?;
+        drop(stream);
+        ros.shutdown().await;
+        return Ok(());
+    }
     let (mut rtt, mut agent_ms, mut lost, mut fallbacks) = (Vec::new(), Vec::new(), 0u64, 0u64);
     let t_all = Instant::now();
     for i in 0..cli.warmup + cli.count {
         let ep = (i as u64) / u64::from(cli.episode_len.max(1));
         let step = (i as u64 % u64::from(cli.episode_len.max(1))) as u32;
-        let data = (0..cli.obs_dim)
-            .map(|d| (((i * 7 + d * 13) % 17) as f64 - 8.0) * 0.01)
-            .collect();
-        let stamp = rz_node::now_stamp();
-        let obs = Observation {
-            header: Header {
-                stamp,
-                frame_id: "bench".into(),
-            },
-            episode: ep,
-            step,
-            data,
-        };
+        let obs = observation(&cli, i);
+        let stamp = obs.header.stamp;
+        debug_assert_eq!((obs.episode, obs.step), (ep, step));
         let t = Instant::now();
         obs_pub
             .publish(obs)
@@ -120,6 +256,9 @@ async fn run(cli: Cli) -> Result<()> {
 }
 
 fn main() -> Result<()> {
+    // Float mode: left as it is (subnormals kept). The probe only publishes observations and
+    // times replies; it loads no checkpoint, so it never went through the loader that used to
+    // switch flush-to-zero on; to flush, call `rz_fpu::flush_denormals()` here.
     let cli = Cli::parse();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
