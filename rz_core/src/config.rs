@@ -12,7 +12,21 @@ use crate::net::backend::Backend;
 use crate::net::loss::LossConfig;
 use crate::robust::RobustConfig;
 use crate::search::SearchConfig;
-use crate::train::reanalyse::ReanalyseTargets;
+
+/// Which stored targets a Reanalyse overwrites (`reanalyse_targets`; the Reanalyse itself is
+/// [`crate::train::reanalyse`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReanalyseTargets {
+    /// Root values, the truncation bootstrap and the sampled children with their visit
+    /// distribution (MuZero Reanalyse; the default).
+    #[default]
+    All,
+    /// Root values and the truncation bootstrap only; the sampled children and visit
+    /// distribution recorded at collection time are kept (EfficientZero refreshes values with
+    /// a fresh search in the same way, but guards against stale policies separately).
+    Values,
+}
 
 /// Which learner to train.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

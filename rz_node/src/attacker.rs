@@ -96,7 +96,8 @@ pub fn make_attacker(mode: &str, eps: f64) -> Result<Box<dyn Attacker>, NodeErro
 }
 
 /// Loads a trained adversary folder (`adversary.json` + `actor.bpk`, written by
-/// `rz_train attack-train`) as an attacker playing with budget `eps`.
+/// `rz_train adversary`; the format is [`rz_store::adversary`]) as an attacker playing with
+/// budget `eps`.
 fn load_learned(algo: &str, dir: &str, eps: Epsilon) -> Result<Box<dyn Attacker>, NodeError> {
     let path = Path::new(dir);
     let meta_path = path.join("adversary.json");
@@ -104,7 +105,7 @@ fn load_learned(algo: &str, dir: &str, eps: Epsilon) -> Result<Box<dyn Attacker>
         path: meta_path.display().to_string(),
         source,
     })?;
-    let meta: rz_train::adversary::AdversaryMeta = serde_json::from_str(&text)
+    let meta: rz_store::adversary::AdversaryMeta = serde_json::from_str(&text)
         .map_err(|e| NodeError::Checkpoint(format!("{}: {e}", meta_path.display())))?;
     if meta.algo.name() != algo {
         return Err(NodeError::Param(format!(
@@ -112,7 +113,7 @@ fn load_learned(algo: &str, dir: &str, eps: Epsilon) -> Result<Box<dyn Attacker>
             meta.algo.name()
         )));
     }
-    let (_, attacker) = rz_train::adversary::load(path, meta.env, meta.obs_dim, eps)
+    let (_, attacker) = rz_store::adversary::load(path, meta.env, meta.obs_dim, eps)
         .map_err(|e| NodeError::Checkpoint(e.to_string()))?;
     Ok(Box::new(attacker))
 }

@@ -1,9 +1,10 @@
 //! Where the agent's network comes from: a trained run folder (`config.json` + `checkpoint/`,
-//! as `rz_train` writes it) or `untrained:OBS:ACT` for benchmarks and tests, where `ACT` is
-//! `+`-separated parts, each `N` (a box of N dims in [-1, 1]) or `dN` (one Discrete(N)
-//! dimension), at most one box and any number of discrete parts: `untrained:11:3` is
-//! Hopper-sized, `untrained:4:d2` CartPole-sized and `untrained:107:8+d2+d2` the IEEE-34 hybrid
-//! space (8 continuous regulators/batteries, 2 two-level capacitors).
+//! as `rz_train` writes it, read with [`rz_store::checkpoint`]) or `untrained:OBS:ACT` for
+//! benchmarks and tests, where `ACT` is `+`-separated parts, each `N` (a box of N dims in
+//! [-1, 1]) or `dN` (one Discrete(N) dimension), at most one box and any number of discrete
+//! parts: `untrained:11:3` is Hopper-sized, `untrained:4:d2` CartPole-sized and
+//! `untrained:107:8+d2+d2` the IEEE-34 hybrid space (8 continuous regulators/batteries, 2
+//! two-level capacitors).
 
 use std::path::Path;
 
@@ -69,7 +70,18 @@ pub fn untrained_spec(s: &str) -> Result<NetSpec, NodeError> {
     })
 }
 
-/// Loads `checkpoint` (a run folder or `untrained:...`) on the flex CPU device.
+/// Whether the run folder `checkpoint` was trained with subnormals flushed to zero
+/// (`flush_denormals` in its config.json), so that a binary can put itself in that float mode
+/// before it starts (loading does not: see [`rz_store::checkpoint`]). False for `untrained:`
+/// and for a folder whose config cannot be read ([`load`] reports that one).
+pub fn wants_flush_denormals(checkpoint: &str) -> bool {
+    !checkpoint.starts_with("untrained:")
+        && rz_store::checkpoint::load_run_config(Path::new(checkpoint))
+            .is_ok_and(|cfg| cfg.flush_denormals)
+}
+
+/// Loads `checkpoint` (a run folder or `untrained:...`) on the flex CPU device. The calling
+/// thread's float mode is left as it is (see [`wants_flush_denormals`]).
 pub fn load(checkpoint: &str) -> Result<Loaded, NodeError> {
     let device = burn::tensor::Device::flex();
     if checkpoint.starts_with("untrained:") {
@@ -80,7 +92,7 @@ pub fn load(checkpoint: &str) -> Result<Loaded, NodeError> {
             search: SearchConfig::default(),
         });
     }
-    let agent = rz_train::checkpoint::load_agent(Path::new(checkpoint), &device)
+    let agent = rz_store::checkpoint::load_agent(Path::new(checkpoint), &device)
         .map_err(|e| NodeError::Checkpoint(e.to_string()))?;
     let search = agent.config.search.clone();
     Ok(Loaded {

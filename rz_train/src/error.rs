@@ -9,6 +9,10 @@ pub enum TrainError {
     /// A core error (bad config value, dimension mismatch...).
     #[error(transparent)]
     Core(#[from] rz_core::CoreError),
+    /// A run folder, adversary folder or config file could not be read or written (see
+    /// [`rz_store`]).
+    #[error(transparent)]
+    Store(#[from] rz_store::StoreError),
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {

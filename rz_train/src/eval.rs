@@ -2,8 +2,8 @@
 //! observation attack, printed as mean ± std and written as JSON.
 //!
 //! Attacks: `none`, `uniform`, `gaussian` (black-box noise), `ppo:ADV_DIR` / `ddpg:ADV_DIR`
-//! (black-box learned adversaries, see [`crate::adversary`]) and `mad` (white-box: it reads the
-//! victim's own networks; the JSON then carries the number of model queries it made).
+//! (black-box learned adversaries, see [`rz_store::adversary`]) and `mad` (white-box: it reads
+//! the victim's own networks; the JSON then carries the number of model queries it made).
 //! ε is in raw observation units.
 
 use serde::Serialize;
@@ -11,16 +11,16 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use crate::adversary;
-use crate::checkpoint::{Agent, load_agent};
 use crate::error::{TrainError, io};
 use crate::record::EvalRecorder;
-use crate::train::mean_std;
+use crate::stats::mean_std;
 use rz_core::adversary::AdvAlgo;
 use rz_core::adversary::mad::{MadAttacker, MadConfig};
 use rz_core::net::infer::BurnModel;
 use rz_core::perturb::{Attacker, EpsUnit, Epsilon, noise_attacker};
 use rz_core::train::{EvalOutcome, EvalStep, evaluate_observed, inference_model};
+use rz_store::adversary::{self, AdversaryMeta};
+use rz_store::checkpoint::{Agent, load_agent};
 
 /// A parsed `--attack` value.
 #[derive(Clone, Debug, PartialEq)]
@@ -123,10 +123,7 @@ pub struct EvalReport {
 pub struct PreparedAttack {
     spec: AttackSpec,
     eps: Epsilon,
-    learned: Option<(
-        adversary::AdversaryMeta,
-        rz_core::adversary::LearnedAttacker,
-    )>,
+    learned: Option<(AdversaryMeta, rz_core::adversary::LearnedAttacker)>,
     adversary_dir: Option<PathBuf>,
 }
 

@@ -12,7 +12,7 @@ use rz_core::env::EnvKind;
 use rz_core::net::backend::Backend;
 use rz_core::perturb::Epsilon;
 use rz_core::robust::Ablation;
-use rz_train::{adversary, bench, configfile, eval, plot, robustness, train};
+use rz_train::{adversary, bench, eval, plot, robustness, train};
 
 #[derive(Parser)]
 #[command(
@@ -193,9 +193,43 @@ enum Command {
 
 fn main() {
     let cli = Cli::parse();
+    // Float mode: a command that plays a saved agent (eval, adversary, robustness, an offline
+    // run's --init) flushes subnormals to zero when that run was trained so; `train::run` and
+    // `train::run_offline` do it for the run they train. Loading a checkpoint used to switch it
+    // as a hidden side effect; rz_store's loaders do not, so it is set here, before any work
+    // starts, and every thread started later inherits it.
+    if let Some(dir) = played_run(&cli.command) {
+        saved_run_float_mode(dir);
+    }
     if let Err(e) = dispatch(cli) {
         eprintln!("error: {e:#}");
         std::process::exit(1);
+    }
+}
+
+/// The saved run whose agent `command` plays (and whose float mode it therefore takes).
+fn played_run(command: &Command) -> Option<&std::path::Path> {
+    match command {
+        Command::Eval { checkpoint, .. } | Command::Robustness { checkpoint, .. } => {
+            Some(checkpoint.as_path())
+        }
+        Command::Adversary { victim, .. } => Some(victim.as_path()),
+        Command::Train {
+            init: Some(init),
+            resume: None,
+            from_bags,
+            ..
+        } if !from_bags.is_empty() => Some(init.as_path()),
+        _ => None,
+    }
+}
+
+/// Flushes subnormals to zero (see [`train::apply_float_mode`]) when the run in `dir` was
+/// trained with `flush_denormals`. A folder whose config cannot be read is left alone: the
+/// command's own loading reports it, as before.
+fn saved_run_float_mode(dir: &std::path::Path) {
+    if let Ok(cfg) = rz_store::checkpoint::load_run_config(dir) {
+        train::apply_float_mode(&cfg);
     }
 }
 
@@ -246,7 +280,7 @@ fn worst_case_setup(
     };
     let obs_dim = rz_core::train::net_spec(cfg).obs_dim;
     let eps = Epsilon::new(cfg.robust.eps)?;
-    let (meta, attacker) = adversary::load(&dir, cfg.env, obs_dim, eps)?;
+    let (meta, attacker) = rz_store::adversary::load(&dir, cfg.env, obs_dim, eps)?;
     // PPO continues with the adversary's own settings; a DDPG actor keeps its hidden width.
     let ppo = rz_core::adversary::ppo::PpoConfig {
         hidden: meta.hidden,
@@ -276,7 +310,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             obs_topic,
         } => {
             if let Some(dir) = resume {
-                let cfg = configfile::load_full(&dir.join("config.json"))?;
+                let cfg = rz_store::config::load_full(&dir.join("config.json"))?;
                 if cfg.offline.is_some() {
                     return train::run_offline(cfg, obs_topic.as_deref(), &dir, true)
                         .context("resuming offline training");
@@ -314,7 +348,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             let mut cfg = TrainConfig::for_env(env, seed, steps as u64);
             cfg.algo = algo;
             if let Some(path) = config {
-                cfg = configfile::load_overlay(&cfg, &path)?;
+                cfg = rz_store::config::load_overlay(&cfg, &path)?;
                 // The CLI's own flags win over the file for the run's identity.
                 cfg.env = env;
                 cfg.algo = algo;
@@ -509,7 +543,7 @@ fn offline_train(a: OfflineArgs) -> Result<()> {
     let env = a.env.as_deref().map(EnvKind::parse).transpose()?;
     let mut cfg = match &a.init {
         Some(dir) => {
-            let cfg = configfile::load_full(&dir.join("config.json"))
+            let cfg = rz_store::config::load_full(&dir.join("config.json"))
                 .with_context(|| format!("--init {}", dir.display()))?;
             if env.is_some_and(|e| e != cfg.env) {
                 bail!(
@@ -529,7 +563,7 @@ fn offline_train(a: OfflineArgs) -> Result<()> {
     };
     if let Some(path) = &a.config {
         let (env, steps) = (cfg.env, cfg.env_steps);
-        cfg = configfile::load_overlay(&cfg, path)?;
+        cfg = rz_store::config::load_overlay(&cfg, path)?;
         cfg.env = env;
         cfg.env_steps = steps;
     }
@@ -565,4 +599,70 @@ fn adversary_config(path: Option<&std::path::Path>) -> Result<AdversaryConfig> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("{}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn played(args: &[&str]) -> Option<PathBuf> {
+        let cli = Cli::try_parse_from(std::iter::once("rz_train").chain(args.iter().copied()))
+            .expect("parses");
+        played_run(&cli.command).map(std::path::Path::to_path_buf)
+    }
+
+    #[test]
+    fn commands_that_play_a_saved_run_take_its_float_mode() {
+        assert_eq!(played(&["eval", "--checkpoint", "r/a"]), Some("r/a".into()));
+        let adv = [
+            "adversary",
+            "--victim",
+            "r/v",
+            "--eps",
+            "0.2",
+            "--env-steps",
+            "10",
+        ];
+        assert_eq!(
+            played(&[&adv[..], &["--out", "o"]].concat()),
+            Some("r/v".into())
+        );
+        let rob = [
+            "robustness",
+            "--checkpoint",
+            "r/b",
+            "--eps",
+            "0.2",
+            "--out",
+            "o",
+        ];
+        assert_eq!(played(&rob), Some("r/b".into()));
+        let offline = [
+            "train",
+            "--from-bags",
+            "b.mcap",
+            "--updates",
+            "5",
+            "--out",
+            "o",
+        ];
+        assert_eq!(
+            played(&[&offline[..], &["--init", "r/i"]].concat()),
+            Some("r/i".into())
+        );
+        // Training runs set their own config's mode (train::run / run_offline).
+        assert_eq!(played(&offline), None);
+        assert_eq!(played(&["train", "--resume", "r/c"]), None);
+        let online = [
+            "train",
+            "--env",
+            "cartpole",
+            "--env-steps",
+            "10",
+            "--out",
+            "o",
+        ];
+        assert_eq!(played(&online), None);
+        assert_eq!(played(&["plot", "--run", "r/p"]), None);
+    }
 }

@@ -113,7 +113,7 @@ pub fn lines(
 pub fn learning_curve(run: &Path) -> Result<(), TrainError> {
     let metrics = run.join("metrics.jsonl");
     let text = std::fs::read_to_string(&metrics).map_err(io(&metrics))?;
-    let cfg = crate::configfile::load_full(&run.join("config.json"))?;
+    let cfg = rz_store::config::load_full(&run.join("config.json"))?;
     // Offline runs progress in updates (their env_steps is the constant data size).
     let (x_key, x_label) = if cfg.offline.is_some() {
         ("updates", "learner updates (offline, from bags)")

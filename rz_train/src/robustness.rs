@@ -10,13 +10,13 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::adversary::{self, AdversaryMeta};
-use crate::checkpoint::load_agent;
 use crate::error::{TrainError, io};
 use crate::eval::{AttackSpec, EvalReport, PreparedAttack, run_agent, write};
 use crate::plot::{Series, lines};
 use rz_core::adversary::{AdvAlgo, AdversaryConfig};
 use rz_core::perturb::{EpsUnit, Epsilon};
+use rz_store::adversary::AdversaryMeta;
+use rz_store::checkpoint::load_agent;
 
 /// What the command was asked to do.
 #[derive(Clone, Debug)]
@@ -140,7 +140,7 @@ fn adversary_for(
         args.adv_steps,
         dir.display()
     );
-    adversary::train(
+    crate::adversary::train(
         &args.checkpoint,
         algo,
         args.eps,
@@ -165,7 +165,7 @@ pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
         .into_iter()
         .flatten()
     {
-        adversary::load(d, env, obs_dim, args.eps)?;
+        rz_store::adversary::load(d, env, obs_dim, args.eps)?;
     }
     std::fs::create_dir_all(&args.out).map_err(io(&args.out))?;
     let (ppo_dir, ppo_here) = adversary_for(AdvAlgo::Ppo, &args.adversary, args)?;
@@ -290,7 +290,7 @@ pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
         sweep_ppo.push(point(&p));
     }
     let info = |dir: &Path, here: bool| -> Result<AdversaryInfo, TrainError> {
-        let (meta, _) = adversary::load(dir, env, obs_dim, args.eps)?;
+        let (meta, _) = rz_store::adversary::load(dir, env, obs_dim, args.eps)?;
         Ok(AdversaryInfo {
             dir: dir.display().to_string(),
             trained_here: here,

@@ -10,13 +10,15 @@ use std::path::Path;
 use std::time::Instant;
 
 use crate::bagdata;
-use crate::checkpoint::{load_agent, load_consistency, load_optimizer, save, save_config};
 use crate::error::{TrainError, io};
+use crate::eval::AttackSpec;
+use crate::stats::{mean_of, mean_std};
 use rz_core::adversary::LearnedAttacker;
 use rz_core::adversary::ppo::PpoConfig;
 use rz_core::config::TrainConfig;
 use rz_core::perturb::Attacker;
 use rz_core::train::{AttackerFactory, RobustStats, Trainer, UpdateStats};
+use rz_store::checkpoint::{load_agent, load_consistency, load_optimizer, save, save_config};
 
 /// The learned adversary a run's worst-case attacker refresh starts from, and the PPO
 /// settings it continues with (see [`rz_core::train::refresh`]).
@@ -63,22 +65,6 @@ pub struct MetricsLine {
     pub adv_victim_return: Option<f64>,
 }
 
-/// The mean, or None for no values.
-fn mean_of(v: &[f64]) -> Option<f64> {
-    (!v.is_empty()).then(|| mean_std(v).0)
-}
-
-/// Mean and (population) standard deviation.
-pub fn mean_std(v: &[f64]) -> (f64, f64) {
-    if v.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    let n = v.len() as f64;
-    let mean = v.iter().sum::<f64>() / n;
-    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
-    (mean, var.sqrt())
-}
-
 /// The seed of the in-training evaluations (fixed per run so the curve compares like with like).
 pub fn eval_seed(cfg: &TrainConfig) -> u64 {
     cfg.seed.wrapping_add(1_000_003)
@@ -86,7 +72,9 @@ pub fn eval_seed(cfg: &TrainConfig) -> u64 {
 
 /// Puts this thread (and the backend threads it starts later) in the float mode `cfg` asks
 /// for: subnormals flushed to zero when `cfg.flush_denormals` is set. Says so on stderr when
-/// this architecture has no such mode.
+/// this architecture has no such mode. Loading a checkpoint ([`rz_store::checkpoint`]) does
+/// not do this: [`run`] and [`run_offline`] call it for the run they train, and the binary for
+/// the saved run an `eval`, `adversary` or `robustness` command plays.
 pub fn apply_float_mode(cfg: &TrainConfig) {
     if cfg.flush_denormals && !rz_fpu::flush_denormals() {
         eprintln!(
@@ -302,19 +290,19 @@ pub fn worst_case_factory(
     env: rz_core::env::EnvKind,
     obs_dim: usize,
 ) -> Result<AttackerFactory, TrainError> {
-    match crate::eval::AttackSpec::parse(spec)? {
-        crate::eval::AttackSpec::Learned(_, dir) => {
-            let (_, attacker) = crate::adversary::load(&dir, env, obs_dim, eps)?;
+    match AttackSpec::parse(spec)? {
+        AttackSpec::Learned(_, dir) => {
+            let (_, attacker) = rz_store::adversary::load(&dir, env, obs_dim, eps)?;
             Ok(learned_factory(attacker))
         }
-        crate::eval::AttackSpec::Noise(mode) => {
+        AttackSpec::Noise(mode) => {
             rz_core::perturb::noise_attacker(&mode, eps)?;
             Ok(Box::new(move |_| {
                 rz_core::perturb::noise_attacker(&mode, eps)
                     .expect("mode validated when the factory was built")
             }))
         }
-        crate::eval::AttackSpec::Mad => Err(rz_core::CoreError::InvalidConfig {
+        AttackSpec::Mad => Err(rz_core::CoreError::InvalidConfig {
             field: "adversary",
             value: spec.to_string(),
             reason: "the white-box attack does not collect training data: expected ppo:DIR, ddpg:DIR, uniform or gaussian",

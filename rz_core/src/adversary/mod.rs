@@ -30,9 +30,10 @@ use crate::env::{EnvKind, Environment};
 use crate::error::CoreError;
 use crate::perturb::{Attacker, EpsUnit, Epsilon, project};
 use crate::rng::{CoreRng, stream};
-use crate::search::{Model, RootResult, SearchArena, SearchConfig, SearchOptions, search};
+use crate::search::{
+    Model, RootResult, SearchArena, SearchConfig, SearchOptions, child_action, search,
+};
 use crate::space::ActionSpace;
-use crate::train::collect::child_action;
 
 /// Purpose labels of the adversaries' random streams (disjoint from [`crate::train::purpose`]).
 pub mod purpose {

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::CoreError;
 use crate::policy::PriorMode;
-use crate::space::ActionSpace;
+use crate::space::{Action, ActionSpace};
 
 /// What the model returns for a batch of B states. Reused between calls to avoid allocation.
 #[derive(Clone, Debug, Default)]
@@ -237,5 +237,15 @@ impl RootResult {
     /// The discrete part of child `i`.
     pub fn child_discrete(&self, i: usize, dd: usize) -> &[u32] {
         &self.discrete[i * dd..(i + 1) * dd]
+    }
+}
+
+/// The action of child `i` of a root result. It lives here, beside [`RootResult`], so that
+/// both the collectors (`train::collect`) and the adversaries (`adversary`) use it without one
+/// importing the other.
+pub fn child_action(res: &RootResult, i: usize, space: &ActionSpace) -> Action {
+    Action {
+        continuous: res.child_continuous(i, space.continuous_dim()).to_vec(),
+        discrete: res.child_discrete(i, space.discrete_dim()).to_vec(),
     }
 }

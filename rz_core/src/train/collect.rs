@@ -57,13 +57,9 @@ pub fn select_child(res: &RootResult, temperature: f32, rng: &mut CoreRng) -> us
     res.num_children - 1
 }
 
-/// The action of child `i` of a root result.
-pub fn child_action(res: &RootResult, i: usize, space: &ActionSpace) -> Action {
-    Action {
-        continuous: res.child_continuous(i, space.continuous_dim()).to_vec(),
-        discrete: res.child_discrete(i, space.discrete_dim()).to_vec(),
-    }
-}
+/// The action of child `i` of a root result (defined in [`crate::search`]; re-exported here
+/// where it used to live).
+pub use crate::search::child_action;
 
 /// One environment slot of a collector or evaluator.
 struct Slot {

@@ -5,8 +5,6 @@
 //! `reanalyse_steps_per_iteration`. [`ReanalyseCursor`] walks the buffers round robin;
 //! [`ReanalyseTargets`] says whether policy targets are refreshed along with the values.
 
-use serde::{Deserialize, Serialize};
-
 use crate::error::CoreError;
 use crate::replay::{Episode, ReplayBuffer};
 use crate::rng::CoreRng;
@@ -15,19 +13,9 @@ use crate::search::{Model, RootResult, SearchArena, SearchConfig, SearchOptions,
 /// Positions searched per batched search call.
 const BATCH: usize = 64;
 
-/// Which stored targets a Reanalyse overwrites.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ReanalyseTargets {
-    /// Root values, the truncation bootstrap and the sampled children with their visit
-    /// distribution (MuZero Reanalyse; the default).
-    #[default]
-    All,
-    /// Root values and the truncation bootstrap only; the sampled children and visit
-    /// distribution recorded at collection time are kept (EfficientZero refreshes values with
-    /// a fresh search in the same way, but guards against stale policies separately).
-    Values,
-}
+/// Which stored targets a Reanalyse overwrites (a config setting, defined in
+/// [`crate::config`]; re-exported here where it used to live).
+pub use crate::config::ReanalyseTargets;
 
 /// How a Reanalyse searches and what it overwrites.
 #[derive(Clone, Copy, Debug)]

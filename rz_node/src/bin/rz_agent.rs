@@ -50,6 +50,15 @@ fn main() -> Result<()> {
     if line.print_params(&params)? {
         return Ok(());
     }
+    // Float mode: subnormals flushed to zero when the checkpoint was trained so
+    // (`flush_denormals` in its config.json), as `rz_train eval` plays it. Loading the
+    // checkpoint (rz_store) does not switch it; it is set here, on the main thread before the
+    // runtime and the search worker start, so that every thread inherits it.
+    if rz_node::model::wants_flush_denormals(&params.checkpoint) && !rz_fpu::flush_denormals() {
+        eprintln!(
+            "[WARN] rz_agent: flush_denormals is set but this CPU architecture has no flush-to-zero mode here; subnormals are kept"
+        );
+    }
     let id = line.identity()?;
     let stats = rz_node::block_on(2, agent::run(params, &id)).context("tokio runtime")??;
     let v = rz_node::summary_json("rz_agent", &stats)?;

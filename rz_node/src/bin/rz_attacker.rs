@@ -39,6 +39,9 @@ impl NodeCli for Cli {
 }
 
 fn main() -> Result<()> {
+    // Float mode: left as it is (subnormals kept). This node loads no agent checkpoint, so it
+    // never went through the loader that used to switch flush-to-zero on; to flush, call
+    // `rz_fpu::flush_denormals()` here, before the runtime starts.
     let line = NodeCommandLine::<Cli>::from_env("rz_attacker")?;
     let cli = &line.cli;
     let params: AttackerParams = line.resolve(vec![

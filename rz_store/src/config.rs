@@ -1,10 +1,11 @@
 //! Config files: a JSON object merged key by key over the typed defaults of the chosen
-//! environment, then deserialised with unknown keys rejected.
+//! environment, then deserialised with unknown keys rejected and validated; and the full
+//! config saved as a run folder's `config.json` (see [`crate::checkpoint`]).
 
 use serde_json::Value;
 use std::path::Path;
 
-use crate::error::{TrainError, io};
+use crate::error::{StoreError, core, io, json};
 use rz_core::config::TrainConfig;
 
 /// Recursively overlays `patch` onto `base` (objects merge, everything else replaces).
@@ -29,47 +30,40 @@ pub fn overlay(
     defaults: &TrainConfig,
     text: &str,
     origin: &Path,
-) -> Result<TrainConfig, TrainError> {
-    let json_err = |e: serde_json::Error| TrainError::Json {
-        path: origin.to_path_buf(),
-        message: e.to_string(),
-    };
-    let patch: Value = serde_json::from_str(text).map_err(json_err)?;
+) -> Result<TrainConfig, StoreError> {
+    let json_err = json(origin);
+    let patch: Value = serde_json::from_str(text).map_err(&json_err)?;
     if !patch.is_object() {
-        return Err(TrainError::Json {
+        return Err(StoreError::Json {
             path: origin.to_path_buf(),
             message: "the config must be a JSON object".into(),
         });
     }
-    let mut base = serde_json::to_value(defaults).map_err(json_err)?;
+    let mut base = serde_json::to_value(defaults).map_err(&json_err)?;
     merge(&mut base, &patch);
-    let cfg: TrainConfig = serde_json::from_value(base).map_err(json_err)?;
-    cfg.validate()?;
+    let cfg: TrainConfig = serde_json::from_value(base).map_err(&json_err)?;
+    cfg.validate().map_err(core(origin))?;
     Ok(cfg)
 }
 
 /// Reads a config file and overlays it on `defaults`.
-pub fn load_overlay(defaults: &TrainConfig, path: &Path) -> Result<TrainConfig, TrainError> {
+pub fn load_overlay(defaults: &TrainConfig, path: &Path) -> Result<TrainConfig, StoreError> {
     let text = std::fs::read_to_string(path).map_err(io(path))?;
     overlay(defaults, &text, path)
 }
 
-/// Reads a complete config (as saved beside a checkpoint).
-pub fn load_full(path: &Path) -> Result<TrainConfig, TrainError> {
-    let text = std::fs::read_to_string(path).map_err(io(path))?;
-    let cfg: TrainConfig = serde_json::from_str(&text).map_err(|e| TrainError::Json {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    cfg.validate()?;
+/// Reads a complete config (as saved beside a checkpoint), validated.
+pub fn load_full(path: &Path) -> Result<TrainConfig, StoreError> {
+    let cfg: TrainConfig = crate::error::read_json(path)?;
+    cfg.validate().map_err(core(path))?;
     Ok(cfg)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rz_core::config::ReanalyseTargets;
     use rz_core::env::EnvKind;
-    use rz_core::train::reanalyse::ReanalyseTargets;
 
     fn defaults() -> TrainConfig {
         TrainConfig::for_env(EnvKind::Cartpole, 0, 1000)
@@ -98,6 +92,7 @@ mod tests {
         ] {
             let err = overlay(&defaults(), text, Path::new("cfg.json")).expect_err("unknown key");
             assert!(err.to_string().contains("unknown field"), "{err}");
+            assert_eq!(err.path(), Path::new("cfg.json"));
         }
     }
 
@@ -143,7 +138,22 @@ mod tests {
         let err =
             overlay(&defaults(), r#"{"num_envs": 0}"#, Path::new("c")).expect_err("zero envs");
         assert!(err.to_string().contains("num_envs"));
+        assert!(matches!(err, StoreError::Core { ref path, .. } if path == Path::new("c")));
         assert!(overlay(&defaults(), r#"{"env_steps": -5}"#, Path::new("c")).is_err());
         assert!(overlay(&defaults(), "[1, 2]", Path::new("c")).is_err());
+    }
+
+    #[test]
+    fn a_missing_or_broken_file_names_itself() {
+        let missing = Path::new("/nonexistent/rz_store/config.json");
+        let err = load_full(missing).expect_err("missing");
+        assert!(matches!(err, StoreError::Io { .. }), "{err}");
+        assert!(
+            err.to_string()
+                .starts_with("/nonexistent/rz_store/config.json: "),
+            "{err}"
+        );
+        let err = load_overlay(&defaults(), missing).expect_err("missing");
+        assert_eq!(err.path(), missing);
     }
 }
