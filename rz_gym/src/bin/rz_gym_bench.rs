@@ -2,7 +2,8 @@
 //!
 //! For each N: the worker's vector env stepped from Rust with random actions (framing, pipes
 //! and the action mapping included), then the same vector env stepped by itself inside the
-//! worker with its own random actions for the same number of steps. One JSON line per N and
+//! worker with its own random actions for the same number of steps, alternating `--repeats`
+//! times so both see the same background load; the medians are reported. One JSON line per N and
 //! `--json FILE` with all of them (BENCHMARKS.md, "Gymnasium env workers").
 
 use std::time::Instant;
@@ -29,6 +30,9 @@ struct Cli {
     /// SyncVectorEnv instead of AsyncVectorEnv.
     #[arg(long)]
     sync: bool,
+    /// Alternating (worker, gymnasium) timings per N; the medians are reported.
+    #[arg(long, default_value_t = 5)]
+    repeats: usize,
     /// Write all results here.
     #[arg(long)]
     json: Option<std::path::PathBuf>,
@@ -50,6 +54,11 @@ fn random_actions(env: &VecEnv, rng: &mut rand::rngs::StdRng) -> Vec<Action> {
         .collect()
 }
 
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
 fn one(cli: &Cli, n: usize) -> Result<serde_json::Value> {
     let mut spec = GymSpec::new(&cli.env, n);
     spec.asynchronous = !cli.sync;
@@ -60,16 +69,20 @@ fn one(cli: &Cli, n: usize) -> Result<serde_json::Value> {
     for b in batches.iter().take(20) {
         env.step(b)?;
     }
-    let t = Instant::now();
-    for s in 0..cli.steps as usize {
-        env.step(&batches[s % batches.len()])?;
+    let (mut ours, mut native) = (Vec::new(), Vec::new());
+    for _ in 0..cli.repeats.max(1) {
+        let t = Instant::now();
+        for s in 0..cli.steps as usize {
+            env.step(&batches[s % batches.len()])?;
+        }
+        ours.push(t.elapsed().as_secs_f64());
+        native.push(env.bench_native(cli.steps)?);
     }
-    let ours = t.elapsed().as_secs_f64();
-    let native = env.bench_native(cli.steps)?;
+    let (ours, native) = (median(&mut ours), median(&mut native));
     let (steps, nf) = (f64::from(cli.steps), n as f64);
     let v = serde_json::json!({
         "rz_gym_bench": cli.env, "num_envs": n, "vectorization": if cli.sync { "sync" } else { "async" },
-        "steps": cli.steps,
+        "steps": cli.steps, "repeats": cli.repeats.max(1),
         "worker_env_steps_per_s": steps * nf / ours,
         "gymnasium_env_steps_per_s": steps * nf / native,
         "ratio": native / ours,
