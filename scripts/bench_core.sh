@@ -3,11 +3,9 @@
 # reference's Pendulum size (latent and heads 256, flex) and the ndarray backend (latent 128),
 # writing results/bench/*.json and printing the BENCHMARKS.md table from them.
 set -euo pipefail
-cd "$(dirname "$0")/.."
-export RZ_CACHE="${RZ_CACHE:-$HOME/.cache/robustzero}"
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$RZ_CACHE/target}"
+source "$(dirname "$0")/lib.sh"  # RZ_CACHE, CARGO_TARGET_DIR, RZ_TRAIN, rz_build
 cargo build -p rz_train
-B="$CARGO_TARGET_DIR/debug/rz_train"
+B="$RZ_TRAIN"
 mkdir -p results/bench
 "$B" bench --latent 128 --json results/bench/flex_latent128.json > /dev/null
 "$B" bench --latent 256 --json results/bench/flex_latent256.json > /dev/null

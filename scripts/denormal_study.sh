@@ -7,10 +7,9 @@
 # Overrides: STEPS=40000 RUNS=runs/denormals OUT=results/bench/denormals SKIP_BUILD=1
 #            SKIP_TRAIN=1 (tabulate RUNS/kept and RUNS/flushed as they are)
 set -euo pipefail
-cd "$(dirname "$0")/.."
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-${RZ_CACHE:-$HOME/.cache/robustzero}/target}"
-[ -n "${SKIP_BUILD:-}" ] || cargo build -p rz_train
-BIN="$CARGO_TARGET_DIR/debug/rz_train"
+source "$(dirname "$0")/lib.sh"  # RZ_CACHE, CARGO_TARGET_DIR, RZ_TRAIN, rz_build
+rz_build -p rz_train
+BIN="$RZ_TRAIN"
 STEPS="${STEPS:-40000}"
 RUNS="${RUNS:-runs/denormals}"
 OUT="${OUT:-results/bench/denormals}"

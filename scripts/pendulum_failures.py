@@ -11,8 +11,8 @@ observations: `upright` (mean cos theta > 0.9), `stuck low` (mean cos theta < -0
 Writes OUT/pendulum_failures.json and OUT/pendulum_failures.md; every figure comes from the bags.
 
 Standard library only:  python3 scripts/pendulum_failures.py results/robust
-The binaries are $CARGO_TARGET_DIR/debug/{rz_train,rz_bags} (~/.cache/robustzero/target by
-default; `cargo build -p rz_train -p rz_bags`). An agent whose
+The binaries are $CARGO_TARGET_DIR/debug/{rz_train,rz_bags} ($RZ_CACHE/target by default,
+scripts/rzenv.py; `cargo build -p rz_train -p rz_bags`). An agent whose
 report is unchanged since the last run (same checkpoint and wall_s) keeps its row; FORCE=1 replays
 every agent.
 """
@@ -27,6 +27,7 @@ import statistics
 import sys
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import rzenv  # noqa: E402
 from pendulum_replay import replay  # noqa: E402
 
 LAST = 50
@@ -90,8 +91,7 @@ def markdown(rows: dict) -> str:
 
 def main() -> None:
     out = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/robust")
-    target = os.environ.get("CARGO_TARGET_DIR", str(pathlib.Path.home() / ".cache/robustzero/target"))
-    bin_dir = pathlib.Path(target) / "debug"
+    bin_dir = rzenv.bin_dir()
     reports = sorted(p for p in out.glob("*_pendulum_seed*/report.json") if NAME.match(p.parent.name))
     if not reports:
         sys.exit(f"no Pendulum reports under {out}")

@@ -18,7 +18,6 @@ it (the sim-bridge venv does).
 import argparse
 import json
 import math
-import os
 import pathlib
 import statistics
 import sys
@@ -27,6 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import pendulum_reference_returns as ref  # noqa: E402
+import rzenv  # noqa: E402
 from pendulum_replay import replay  # noqa: E402
 
 SATURATED = 1.9
@@ -36,8 +36,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", type=pathlib.Path)
     ap.add_argument("out", type=pathlib.Path)
-    target = os.environ.get("CARGO_TARGET_DIR", str(pathlib.Path.home() / ".cache/robustzero/target"))
-    ap.add_argument("--bin-dir", type=pathlib.Path, default=pathlib.Path(target) / "debug")
+    ap.add_argument("--bin-dir", type=pathlib.Path, default=rzenv.bin_dir())
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--seed", type=int, default=12345)
     a = ap.parse_args()

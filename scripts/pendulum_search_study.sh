@@ -24,10 +24,9 @@
 # Overrides: SEEDS="0 1 2" VARIANTS="sims200 density" EVAL_SIMS="50 100 200 400" STEPS=50000
 #            RUNS=runs/pendulum_search OUT=results/core/pendulum_search SKIP_BUILD=1
 set -euo pipefail
-cd "$(dirname "$0")/.."
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-${RZ_CACHE:-$HOME/.cache/robustzero}/target}"
-[ -n "${SKIP_BUILD:-}" ] || cargo build -p rz_train
-BIN="$CARGO_TARGET_DIR/debug/rz_train"
+source "$(dirname "$0")/lib.sh"  # RZ_CACHE, CARGO_TARGET_DIR, RZ_TRAIN, rz_build
+rz_build -p rz_train
+BIN="$RZ_TRAIN"
 SEEDS="${SEEDS:-0 1 2}"
 VARIANTS="${VARIANTS:-sims200 density}"
 EVAL_SIMS="${EVAL_SIMS:-50 100 200 400}"

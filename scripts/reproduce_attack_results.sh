@@ -7,11 +7,10 @@
 # Only checkpoints that finished their 50,000-step budget are used; the others are skipped and
 # listed; finished reports are kept (FORCE=1 redoes them). Override: SEEDS="0 1 2", RUNS=runs/core, CARTPOLE_ADV_STEPS, PENDULUM_ADV_STEPS.
 set -euo pipefail
-cd "$(dirname "$0")/.."
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-${RZ_CACHE:-$HOME/.cache/robustzero}/target}"
+source "$(dirname "$0")/lib.sh"  # RZ_CACHE, CARGO_TARGET_DIR, RZ_TRAIN, rz_build
 # SKIP_BUILD=1 uses the binary already in $CARGO_TARGET_DIR (e.g. while another build holds cargo's lock).
-[ -n "${SKIP_BUILD:-}" ] || cargo build -p rz_train
-BIN="$CARGO_TARGET_DIR/debug/rz_train"
+rz_build -p rz_train
+BIN="$RZ_TRAIN"
 RUNS="${RUNS:-runs/core}"
 OUT=results/attacks
 SEEDS="${SEEDS:-0 1 2}"

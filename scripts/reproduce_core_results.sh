@@ -3,10 +3,9 @@
 # seeds 0 1 2 (override with SEEDS="..." ENVS="..." STEPS=...), each evaluated greedily over 50
 # episodes (seed 12345), plus the learning curves. Run folders go to RUNS (default runs/core).
 set -euo pipefail
-cd "$(dirname "$0")/.."
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-${RZ_CACHE:-$HOME/.cache/robustzero}/target}"
-cargo build -p rz_train
-BIN="$CARGO_TARGET_DIR/debug/rz_train"
+source "$(dirname "$0")/lib.sh"  # RZ_CACHE, CARGO_TARGET_DIR, RZ_TRAIN, rz_build
+rz_build -p rz_train
+BIN="$RZ_TRAIN"
 RUNS="${RUNS:-runs/core}"
 OUT=results/core
 SEEDS="${SEEDS:-0 1 2}"

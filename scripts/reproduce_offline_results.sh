@@ -15,11 +15,10 @@
 #                settings; RECORDING_REPORT= empty recomputes it).
 # Overrides: EPISODES=100 UPDATES=3000 EPS=0.2 ADV_STEPS=50000 OUT=results/offline RUNS=runs/offline
 set -euo pipefail
-cd "$(dirname "$0")/.."
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-${RZ_CACHE:-$HOME/.cache/robustzero}/target}"
-[ -n "${SKIP_BUILD:-}" ] || cargo build -p rz_train -p rz_bags
-BIN="$CARGO_TARGET_DIR/debug/rz_train"
-BAGS_BIN="$CARGO_TARGET_DIR/debug/rz_bags"
+source "$(dirname "$0")/lib.sh"  # RZ_CACHE, CARGO_TARGET_DIR, RZ_TRAIN, rz_build
+rz_build -p rz_train -p rz_bags
+BIN="$RZ_TRAIN"
+BAGS_BIN="$RZ_BIN_DIR/rz_bags"
 EPISODES="${EPISODES:-100}"
 UPDATES="${UPDATES:-3000}"
 EPS="${EPS:-0.2}"
