@@ -270,3 +270,62 @@ fn parent_mean_lets_unvisited_arms_compete() {
     );
     assert_eq!(rm[0].visits.iter().sum::<u32>(), 12);
 }
+
+/// The anytime search stopped after s simulations is the search with a budget of s (the same
+/// visits as the hand-worked pUCT counts), never stops before the first simulation, and
+/// reports how many it did.
+#[test]
+fn anytime_search_stops_where_asked_with_the_visits_of_that_budget() {
+    let mut m = Bandit {
+        space: ActionSpace::discrete(2),
+        table: vec![vec![1.0, 0.0]],
+    };
+    let full = config(50, 2);
+    for stop_at in [1u32, 4, 5, 17] {
+        let mut out = Vec::new();
+        let mut asked = Vec::new();
+        let done = rz_core::search::search_anytime(
+            &mut m,
+            &[0.0],
+            1,
+            &full,
+            SearchOptions {
+                add_exploration_noise: false,
+            },
+            &mut stream(0, 0, 0),
+            &mut SearchArena::default(),
+            &mut out,
+            &mut |d| {
+                asked.push(d);
+                d >= stop_at
+            },
+        )
+        .expect("search runs");
+        assert_eq!(done, stop_at);
+        assert_eq!(asked.first(), Some(&1), "asked before the first simulation");
+        let budget = config(stop_at, 2);
+        assert_eq!(out[0].visits, expected_visits(&[1.0, 0.0], stop_at as usize, &budget));
+        assert_eq!(out[0].visits, run(&mut m, &[0.0], &budget)[0].visits);
+    }
+    // A stop that always says yes still gets one simulation; one that never does, all 50.
+    let mut out = Vec::new();
+    let opts = SearchOptions {
+        add_exploration_noise: false,
+    };
+    let mut go = |stop: &mut dyn FnMut(u32) -> bool| {
+        rz_core::search::search_anytime(
+            &mut m,
+            &[0.0],
+            1,
+            &full,
+            opts,
+            &mut stream(0, 0, 0),
+            &mut SearchArena::default(),
+            &mut out,
+            stop,
+        )
+        .expect("search runs")
+    };
+    assert_eq!(go(&mut |_| true), 1);
+    assert_eq!(go(&mut |_| false), 50);
+}

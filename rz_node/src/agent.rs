@@ -98,6 +98,12 @@ pub struct AgentParams {
     /// Follow a publisher whose counters went back after this many in-order observations
     /// (a restart at step 0 with a newer stamp is followed at once).
     pub resync_after: u32,
+    /// Anytime search: simulate until `deadline_ms - deadline_margin_ms` after the observation
+    /// arrived (or the simulation budget) and act on the best action so far; `false`: always
+    /// the full budget, the fallback when it runs past the deadline.
+    pub anytime: bool,
+    /// Time kept back from the deadline for the reply and the publish (anytime search).
+    pub deadline_margin_ms: f64,
 }
 
 impl Default for AgentParams {
@@ -131,6 +137,8 @@ impl Default for AgentParams {
             obs_low: Vec::new(),
             obs_high: Vec::new(),
             resync_after: 3,
+            anytime: true,
+            deadline_margin_ms: 0.2,
         }
     }
 }
@@ -183,6 +191,15 @@ impl AgentParams {
         }
         if self.resync_after == 0 {
             return bad("resync_after must be >= 1".into());
+        }
+        if !(self.deadline_margin_ms.is_finite()
+            && self.deadline_margin_ms >= 0.0
+            && self.deadline_margin_ms < self.deadline_ms)
+        {
+            return bad(format!(
+                "deadline_margin_ms {} must be in [0, deadline_ms)",
+                self.deadline_margin_ms
+            ));
         }
         Ok(())
     }
@@ -257,6 +274,12 @@ pub struct AgentStats {
     pub recorded_taps: BTreeMap<String, u64>,
     /// Searches whose result was unusable (non-finite root value or policy): fallback.
     pub search_errors: u64,
+    /// Anytime searches that stopped at their deadline before the simulation budget.
+    pub truncated_searches: u64,
+    /// Median simulations per searched answer.
+    pub simulations_p50: f32,
+    /// Fewest simulations of a searched answer.
+    pub simulations_min: u32,
     /// The gate's counters: publishers, followed runs, lost observations, flagged ones.
     #[serde(flatten)]
     pub gate: GateCounters,
@@ -306,6 +329,12 @@ struct Controller {
     log: RateLimitedLog,
     /// An unexpected publisher appeared: publish diagnostics at once.
     alarm: bool,
+    /// Anytime search: stop simulating this long after the observation arrived.
+    stop_after: Option<Duration>,
+    /// The configured simulation budget.
+    budget: u32,
+    /// Simulations per searched answer.
+    sims: Latencies,
 }
 
 /// One answer: the action, its `SOURCE_*`, and the search outcome when it was searched.
@@ -313,7 +342,12 @@ type Answer = (EnvAction, u8, Option<Outcome>);
 
 impl Controller {
     /// Gates `obs` and answers it: search under the deadline, or the fallback.
-    async fn answer(&mut self, obs: &Observation, from: Arrival) -> Result<Answer, NodeError> {
+    async fn answer(
+        &mut self,
+        obs: &Observation,
+        from: Arrival,
+        t0: Instant,
+    ) -> Result<Answer, NodeError> {
         let mut ev = Events::default();
         let verdict = self.gate.check(obs, from, crate::now_nanos(), &mut ev);
         self.note(&ev, from, obs);
@@ -326,7 +360,7 @@ impl Controller {
                 let (a, s) = self.fallback.action(None);
                 Ok((a, s, None))
             }
-            Ok(v) => self.search(v).await,
+            Ok(v) => self.search(v, t0).await,
         }
     }
 
@@ -366,8 +400,9 @@ impl Controller {
         }
     }
 
-    /// Searches `v` on the worker under the deadline, or answers with the fallback.
-    async fn search(&mut self, v: Vec<f32>) -> Result<Answer, NodeError> {
+    /// Searches `v` on the worker under the deadline (counted from `t0`, its arrival), or
+    /// answers with the fallback.
+    async fn search(&mut self, v: Vec<f32>, t0: Instant) -> Result<Answer, NodeError> {
         if let Some(rx) = self.pending.as_mut() {
             match rx.try_recv() {
                 Err(tokio::sync::oneshot::error::TryRecvError::Empty) => {}
@@ -382,10 +417,12 @@ impl Controller {
             let (a, s) = self.fallback.action(Some(&v));
             return Ok((a, s, None));
         }
-        let Some(mut rx) = self.worker.submit(v.clone()) else {
+        let stop_at = self.stop_after.map(|d| t0 + d);
+        let Some(mut rx) = self.worker.submit(v.clone(), stop_at) else {
             return Err(NodeError::Ros("search worker thread is gone".into()));
         };
-        match tokio::time::timeout(self.deadline, &mut rx).await {
+        let left = self.deadline.saturating_sub(t0.elapsed());
+        match tokio::time::timeout(left, &mut rx).await {
             Ok(Ok(Ok(out))) => Ok((out.action.clone(), Action::SOURCE_SEARCH, Some(out))),
             Ok(Ok(Err(e))) => {
                 self.stats.search_errors += 1;
@@ -416,6 +453,10 @@ impl Controller {
         }
         if let Some(out) = outcome {
             self.search_lat.push(out.search_ms);
+            self.sims.push(out.simulations as f32);
+            if out.simulations < self.budget {
+                self.stats.truncated_searches += 1;
+            }
         }
     }
 }
@@ -488,6 +529,11 @@ fn controller(p: &AgentParams) -> Result<(Controller, ActionSpace, u32, String),
         search_lat: Latencies::new(100_000),
         log: RateLimitedLog::new(Duration::from_secs(5)),
         alarm: false,
+        stop_after: p
+            .anytime
+            .then(|| Duration::from_secs_f64((p.deadline_ms - p.deadline_margin_ms) / 1e3)),
+        budget: sims,
+        sims: Latencies::new(100_000),
     };
     Ok((c, space, sims, banner))
 }
@@ -558,7 +604,6 @@ impl Outputs {
         answer: Answer,
         ms: f32,
         space: &ActionSpace,
-        sims: u32,
     ) {
         let (action, source, outcome) = answer;
         let msg = action.to_msg(obs, source, ms);
@@ -574,7 +619,7 @@ impl Outputs {
             }
         }
         if let (Some(out), Some(pubr)) = (outcome, self.info_pub.as_ref()) {
-            let info = search_info(obs, &out, space, sims);
+            let info = search_info(obs, &out, space, out.simulations);
             if let (Some(r), Some(t)) = (&self.recorder, &self.info_t) {
                 r.record(t.as_str(), info.clone());
             }
@@ -589,7 +634,7 @@ impl Outputs {
 pub async fn run(p: AgentParams, id: &NodeIdentity) -> Result<AgentStats, NodeError> {
     p.validate()?;
     let t = Topics::resolve(&p, id)?;
-    let (mut c, space, sims, banner) = controller(&p)?;
+    let (mut c, space, _sims, banner) = controller(&p)?;
     let reliable = parse_reliability(&p.qos)?;
     let mut ros = id.start()?;
     let mut taps = Taps::new();
@@ -656,14 +701,13 @@ pub async fn run(p: AgentParams, id: &NodeIdentity) -> Result<AgentStats, NodeEr
             writer: WriterId::from_gid_bytes(info.publisher_gid().as_bytes()),
             sequence: info.sequence_number(),
         };
-        let answer = c.answer(&obs, from).await?;
+        let answer = c.answer(&obs, from, t0).await?;
         out.send(
             &mut c,
             &obs,
             answer,
             t0.elapsed().as_secs_f32() * 1e3,
             &space,
-            sims,
         );
         if std::mem::take(&mut c.alarm) {
             out.diagnostics(&mut c, &id.name);
@@ -719,6 +763,8 @@ async fn finish(
     s.latency_p99_ms = c.lat.quantile(0.99);
     s.latency_max_ms = c.lat.max();
     s.search_p50_ms = c.search_lat.quantile(0.5);
+    s.simulations_p50 = c.sims.quantile(0.5);
+    s.simulations_min = c.sims.quantile(0.0) as u32;
     out.diagnostics(&mut c, name);
     let s = &mut c.stats;
     s.recorded_taps = taps.stop().await.into_iter().collect();

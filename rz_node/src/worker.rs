@@ -8,7 +8,9 @@ use std::time::Instant;
 
 use rz_core::net::infer::BurnModel;
 use rz_core::rng::{CoreRng, stream};
-use rz_core::search::{Model, RootResult, SearchArena, SearchConfig, SearchOptions, search};
+use rz_core::search::{
+    Model, RootResult, SearchArena, SearchConfig, SearchOptions, search_anytime,
+};
 use rz_core::space::ActionSpace;
 use tokio::sync::oneshot;
 
@@ -23,12 +25,16 @@ pub struct Outcome {
     pub root: RootResult,
     /// Time spent in the search call.
     pub search_ms: f32,
+    /// Simulations done (fewer than configured when the search stopped at its deadline).
+    pub simulations: u32,
 }
 
 /// One request.
 struct Job {
     obs: Vec<f32>,
     reply: oneshot::Sender<Result<Outcome, String>>,
+    /// Anytime search: stop simulating at this instant (at least one simulation is done).
+    stop_at: Option<Instant>,
 }
 
 /// A root result the node may act on: a finite value and visit policy (an observation the
@@ -68,11 +74,17 @@ impl SearchWorker {
                 };
                 while let Ok(job) = rx.recv() {
                     let t = Instant::now();
-                    let r = search(
+                    let mut done = 0;
+                    let mut stop = |_: u32| job.stop_at.is_some_and(|at| Instant::now() >= at);
+                    let r = search_anytime(
                         &mut model, &job.obs, 1, &config, options, &mut rng, &mut arena, &mut out,
+                        &mut stop,
                     )
                     .map_err(|e| e.to_string())
-                    .and_then(|()| out.first().cloned().ok_or_else(|| "no root".to_string()))
+                    .and_then(|n| {
+                        done = n;
+                        out.first().cloned().ok_or_else(|| "no root".to_string())
+                    })
                     .and_then(usable)
                     .map(|root| {
                         let i = root.most_visited();
@@ -87,6 +99,7 @@ impl SearchWorker {
                             action,
                             root,
                             search_ms: t.elapsed().as_secs_f32() * 1e3,
+                            simulations: done,
                         }
                     });
                     // The receiver may have given up (deadline): that is fine.
@@ -101,11 +114,23 @@ impl SearchWorker {
         }
     }
 
-    /// Submits an observation; `None` when the thread is gone.
-    pub fn submit(&self, obs: Vec<f32>) -> Option<oneshot::Receiver<Result<Outcome, String>>> {
+    /// Submits an observation, to be searched until `stop_at` at the latest (`None`: the full
+    /// simulation budget); `None` when the thread is gone.
+    pub fn submit(
+        &self,
+        obs: Vec<f32>,
+        stop_at: Option<Instant>,
+    ) -> Option<oneshot::Receiver<Result<Outcome, String>>> {
         let (reply, rx) = oneshot::channel();
         self.handle.as_ref()?;
-        self.tx.as_ref()?.send(Job { obs, reply }).ok()?;
+        self.tx
+            .as_ref()?
+            .send(Job {
+                obs,
+                reply,
+                stop_at,
+            })
+            .ok()?;
         Some(rx)
     }
 

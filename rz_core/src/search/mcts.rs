@@ -38,31 +38,111 @@ pub fn search<M: Model + ?Sized>(
     arena: &mut SearchArena,
     out: &mut Vec<RootResult>,
 ) -> Result<(), CoreError> {
+    search_anytime(
+        model,
+        obs,
+        batch,
+        config,
+        options,
+        rng,
+        arena,
+        out,
+        &mut |_| false,
+    )
+    .map(|_| ())
+}
+
+/// [`search`] that can stop early: before each simulation after the first, `stop(done)` is
+/// asked with the number of simulations done so far, and a `true` ends the search there (a
+/// controller's deadline: the caller's clock, not the core's). The results are those of the
+/// simulations done (at least one); returns how many that was.
+#[allow(clippy::too_many_arguments)]
+pub fn search_anytime<M: Model + ?Sized>(
+    model: &mut M,
+    obs: &[f32],
+    batch: usize,
+    config: &SearchConfig,
+    options: SearchOptions,
+    rng: &mut CoreRng,
+    arena: &mut SearchArena,
+    out: &mut Vec<RootResult>,
+    stop: &mut dyn FnMut(u32) -> bool,
+) -> Result<u32, CoreError> {
     config.validate()?;
     if batch == 0 {
         out.clear();
-        return Ok(());
+        return Ok(0);
     }
     let space = model.action_space().clone();
-    let latent_dim = model.latent_dim();
-    let (dc, dd) = (space.continuous_dim(), space.discrete_dim());
-    let enc = space.encoding_dim();
-    let k = config.num_sampled_actions as usize;
-    let sims = config.num_simulations as usize;
-    let node_cap = 1 + k * (sims + 1);
-    let max_path = sims + 2;
-    let a = arena;
-    a.forest
-        .reset(batch, node_cap, sims + 1, latent_dim, dc, dd);
-    a.paths.resize(batch * max_path, 0);
-    a.path_len.resize(batch, 0);
-    a.batch_latent.resize(batch * latent_dim, 0.0);
-    a.batch_actions.resize(batch * enc, 0.0);
-
-    model.initial(obs, batch, &mut a.inference)?;
-    check_inference(&a.inference, batch, latent_dim, space.policy_dim())?;
-    let pdim = space.policy_dim();
+    let shape = Shape::new(model.latent_dim(), &space, config);
+    arena.prepare(batch, &shape);
+    model.initial(obs, batch, &mut arena.inference)?;
+    check_inference(&arena.inference, batch, shape.latent, shape.pdim)?;
     out.resize_with(batch, RootResult::default);
+    expand_roots(arena, &space, &shape, config, options, rng, out);
+    let mut done = 0u32;
+    while done < config.num_simulations {
+        if done > 0 && stop(done) {
+            break;
+        }
+        simulate(model, arena, &space, &shape, config, rng, batch)?;
+        done += 1;
+    }
+    write_results(arena, &shape, out);
+    Ok(done)
+}
+
+/// Sizes of one search call.
+struct Shape {
+    latent: usize,
+    dc: usize,
+    dd: usize,
+    enc: usize,
+    pdim: usize,
+    k: usize,
+    sims: usize,
+    max_path: usize,
+}
+
+impl Shape {
+    fn new(latent: usize, space: &ActionSpace, config: &SearchConfig) -> Self {
+        let sims = config.num_simulations as usize;
+        Self {
+            latent,
+            dc: space.continuous_dim(),
+            dd: space.discrete_dim(),
+            enc: space.encoding_dim(),
+            pdim: space.policy_dim(),
+            k: config.num_sampled_actions as usize,
+            sims,
+            max_path: sims + 2,
+        }
+    }
+}
+
+impl SearchArena {
+    /// Resizes every buffer for `batch` trees of `s`.
+    fn prepare(&mut self, batch: usize, s: &Shape) {
+        let node_cap = 1 + s.k * (s.sims + 1);
+        self.forest
+            .reset(batch, node_cap, s.sims + 1, s.latent, s.dc, s.dd);
+        self.paths.resize(batch * s.max_path, 0);
+        self.path_len.resize(batch, 0);
+        self.batch_latent.resize(batch * s.latent, 0.0);
+        self.batch_actions.resize(batch * s.enc, 0.0);
+    }
+}
+
+/// Expands every root from the initial inference (with root noise when exploring).
+fn expand_roots(
+    a: &mut SearchArena,
+    space: &ActionSpace,
+    s: &Shape,
+    config: &SearchConfig,
+    options: SearchOptions,
+    rng: &mut CoreRng,
+    out: &mut [RootResult],
+) {
     let root_uniform = if options.add_exploration_noise {
         config.root_uniform_samples as usize
     } else {
@@ -73,12 +153,12 @@ pub fn search<M: Model + ?Sized>(
         a.forest.store_latent(
             b,
             root,
-            &a.inference.latent[b * latent_dim..(b + 1) * latent_dim],
+            &a.inference.latent[b * s.latent..(b + 1) * s.latent],
         );
-        let params = &a.inference.policy[b * pdim..(b + 1) * pdim];
+        let params = &a.inference.policy[b * s.pdim..(b + 1) * s.pdim];
         expand(
             &mut a.forest,
-            &space,
+            space,
             config,
             root_uniform,
             rng,
@@ -92,55 +172,67 @@ pub fn search<M: Model + ?Sized>(
         }
         res.predicted_value = a.inference.value[b];
     }
+}
 
-    for _ in 0..sims {
-        for b in 0..batch {
-            let path = &mut a.paths[b * max_path..(b + 1) * max_path];
-            let len = select_path(&a.forest, config, b, path);
-            a.path_len[b] = len;
-            let leaf = path[len - 1] as usize;
-            let parent = path[len - 2] as usize;
-            a.batch_latent[b * latent_dim..(b + 1) * latent_dim]
-                .copy_from_slice(a.forest.latent(parent));
-            space.encode_into(
-                &a.forest.act_c[leaf * dc..(leaf + 1) * dc],
-                &a.forest.act_d[leaf * dd..(leaf + 1) * dd],
-                &mut a.batch_actions[b * enc..(b + 1) * enc],
-            );
-        }
-        model.recurrent(&a.batch_latent, &a.batch_actions, batch, &mut a.inference)?;
-        check_inference(&a.inference, batch, latent_dim, pdim)?;
-        for b in 0..batch {
-            let path = &a.paths[b * max_path..b * max_path + a.path_len[b]];
-            let leaf = path[path.len() - 1] as usize;
-            a.forest.store_latent(
-                b,
-                leaf,
-                &a.inference.latent[b * latent_dim..(b + 1) * latent_dim],
-            );
-            a.forest.reward[leaf] = a.inference.reward[b];
-            let params = &a.inference.policy[b * pdim..(b + 1) * pdim];
-            expand(
-                &mut a.forest,
-                &space,
-                config,
-                0,
-                rng,
-                &mut a.children,
-                b,
-                leaf,
-                params,
-            );
-            backup(
-                &mut a.forest,
-                config.discount,
-                b,
-                path,
-                a.inference.value[b],
-            );
-        }
+/// One simulation in every tree: select a leaf each, evaluate all leaves in one recurrent
+/// call, expand them and back their values up.
+fn simulate<M: Model + ?Sized>(
+    model: &mut M,
+    a: &mut SearchArena,
+    space: &ActionSpace,
+    s: &Shape,
+    config: &SearchConfig,
+    rng: &mut CoreRng,
+    batch: usize,
+) -> Result<(), CoreError> {
+    let (dc, dd, enc, lat) = (s.dc, s.dd, s.enc, s.latent);
+    for b in 0..batch {
+        let path = &mut a.paths[b * s.max_path..(b + 1) * s.max_path];
+        let len = select_path(&a.forest, config, b, path);
+        a.path_len[b] = len;
+        let leaf = path[len - 1] as usize;
+        let parent = path[len - 2] as usize;
+        a.batch_latent[b * lat..(b + 1) * lat].copy_from_slice(a.forest.latent(parent));
+        space.encode_into(
+            &a.forest.act_c[leaf * dc..(leaf + 1) * dc],
+            &a.forest.act_d[leaf * dd..(leaf + 1) * dd],
+            &mut a.batch_actions[b * enc..(b + 1) * enc],
+        );
     }
+    model.recurrent(&a.batch_latent, &a.batch_actions, batch, &mut a.inference)?;
+    check_inference(&a.inference, batch, lat, s.pdim)?;
+    for b in 0..batch {
+        let path = &a.paths[b * s.max_path..b * s.max_path + a.path_len[b]];
+        let leaf = path[path.len() - 1] as usize;
+        a.forest
+            .store_latent(b, leaf, &a.inference.latent[b * lat..(b + 1) * lat]);
+        a.forest.reward[leaf] = a.inference.reward[b];
+        let params = &a.inference.policy[b * s.pdim..(b + 1) * s.pdim];
+        expand(
+            &mut a.forest,
+            space,
+            config,
+            0,
+            rng,
+            &mut a.children,
+            b,
+            leaf,
+            params,
+        );
+        backup(
+            &mut a.forest,
+            config.discount,
+            b,
+            path,
+            a.inference.value[b],
+        );
+    }
+    Ok(())
+}
 
+/// The root results: children, visits, visit policy and backed-up value.
+fn write_results(a: &SearchArena, s: &Shape, out: &mut [RootResult]) {
+    let (dc, dd) = (s.dc, s.dd);
     for (b, res) in out.iter_mut().enumerate() {
         let root = a.forest.root(b);
         let first = a.forest.first_child[root] as usize;
@@ -161,7 +253,6 @@ pub fn search<M: Model + ?Sized>(
             .extend(res.visits.iter().map(|&v| v as f32 / total.max(1) as f32));
         res.value = a.forest.q(root);
     }
-    Ok(())
 }
 
 fn check_inference(

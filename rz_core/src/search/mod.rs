@@ -9,7 +9,7 @@
 mod mcts;
 mod tree;
 
-pub use mcts::{SearchArena, search};
+pub use mcts::{SearchArena, search, search_anytime};
 
 use serde::{Deserialize, Serialize};
 
