@@ -26,7 +26,7 @@ sleep 1
 apid="$(pgrep -P "$pid" -x rz_agent || echo "$pid")"  # rz_agent under timeout
 rss() { awk '/VmRSS/ {print $2}' "/proc/$1/status" 2>/dev/null || echo 0; }
 ( t0=$(date +%s); while kill -0 "$pid" 2>/dev/null; do
-    echo "{\"t_s\": $(( $(date +%s) - t0 )), \"rss_kib\": $(rss "$apid")}"; sleep "$WINDOW"; done ) > "$RZ_LOG/rss.jsonl" &
+    echo "{\"t_s\": $(( $(date +%s) - t0 )), \"rss_kib\": $(rss "$apid"), \"load1\": $(cut -d' ' -f1 /proc/loadavg)}"; sleep "$WINDOW"; done ) > "$RZ_LOG/rss.jsonl" &
 timeout $(( DURATION + 90 )) "$RZ_BIN/rz_bench_node" --obs-dim 4 --rate-hz "$RATE" --duration-s "$DURATION" \
   --window-s "$WINDOW" --ns "$NS" > "$RZ_LOG/windows.jsonl" 2> "$RZ_LOG/bench.err"
 rz_stop agent 5
@@ -40,7 +40,8 @@ total = next(l for l in lines if l.get("rz_bench_node") == "summary")
 rss = [json.loads(l) for l in open(os.path.join(log, "rss.jsonl")) if l.strip()]
 agent = [json.loads(l) for l in open(os.path.join(log, "agent.out")) if '"rz_agent"' in l][-1]
 for w in windows:  # the RSS sample taken nearest the window's end
-    w["rss_kib"] = min(rss, key=lambda r: abs(r["t_s"] - w["t_s"]))["rss_kib"] if rss else None
+    near = min(rss, key=lambda r: abs(r["t_s"] - w["t_s"])) if rss else {}
+    w["rss_kib"], w["load1"] = near.get("rss_kib"), near.get("load1")
 def slope(xs, ys):
     n = len(xs)
     if n < 2:
@@ -60,10 +61,10 @@ res = {"command": f"bash rz_node/tests/ros/soak.sh {duration} {rate} {sims} {dea
                  "deadline_misses", "worker_busy", "lost_observations", "rejected", "latency_p50_ms",
                  "latency_p99_ms", "latency_max_ms", "search_p50_ms")}}
 json.dump(res, open(out, "w"), indent=1)
-print(f"{'window':>6} {'t_s':>7} {'sent':>7} {'answered':>8} {'lost':>6} {'fallback':>8} {'p50 ms':>7} {'p99 ms':>7} {'RSS MiB':>8}")
+print(f"{'window':>6} {'t_s':>7} {'sent':>7} {'answered':>8} {'lost':>6} {'fallback':>8} {'p50 ms':>7} {'p99 ms':>7} {'RSS MiB':>8} {'load':>5}")
 for w in windows:
     print(f"{w['window']:>6} {w['t_s']:>7.0f} {w['sent']:>7} {w['answered']:>8} {w['lost']:>6} {w['fallbacks']:>8} "
-          f"{w['rtt_p50_ms']:>7.3f} {w['rtt_p99_ms']:>7.3f} {(w['rss_kib'] or 0) / 1024:>8.1f}")
+          f"{w['rtt_p50_ms']:>7.3f} {w['rtt_p99_ms']:>7.3f} {(w['rss_kib'] or 0) / 1024:>8.1f} {w['load1'] or 0:>5}")
 print("trend", trend)
 print("agent", res["agent"])
 PYEOF
