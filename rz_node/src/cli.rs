@@ -91,6 +91,7 @@ impl<C: NodeCli> NodeCommandLine<C> {
             namespace: self.namespace.clone(),
             remaps: self.ros.remaps.clone(),
             domain_id: domain_id_from_env()?,
+            enclave: self.ros.enclave.clone(),
         })
     }
 

@@ -49,4 +49,9 @@ pub enum NodeError {
     /// ros2-client failed to create an entity.
     #[error("ros2: {0}")]
     Ros(String),
+    /// DDS Security was asked for (`ROS_SECURITY_ENABLE=true`) but cannot be honoured: a build
+    /// without the `secure` feature, missing credentials under `ROS_SECURITY_STRATEGY=Enforce`,
+    /// credentials RustDDS rejects, or a malformed security setting.
+    #[error("DDS Security: {0}")]
+    Security(String),
 }

@@ -7,6 +7,8 @@
 //! input and unexpected publishers are gated per DDS writer ([`gate`]) and answered with a
 //! fallback ([`fallback`]), drills follow a [`schedule`],
 //! and the agent's `record` bag also taps the simulator's and attacker's topics ([`record`]).
+//! With the cargo feature `secure`, every node can run with DDS Security ([`security`]);
+//! `rz_relay` ([`relay`]) joins a plain domain to a secured one.
 
 pub mod agent;
 pub mod attacker;
@@ -18,9 +20,11 @@ pub mod model;
 pub mod names;
 pub mod params;
 pub mod record;
+pub mod relay;
 pub mod replay;
 pub mod ros;
 pub mod schedule;
+pub mod security;
 pub mod stats;
 pub mod worker;
 

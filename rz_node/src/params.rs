@@ -26,6 +26,8 @@ pub struct RosArgs {
     pub node_name: Option<String>,
     /// `--params-file FILE` (may repeat).
     pub params_files: Vec<String>,
+    /// `--enclave /name` (`-e`): the DDS Security enclave in `ROS_SECURITY_KEYSTORE`.
+    pub enclave: Option<String>,
 }
 
 /// Splits argv (without the program name) into the node's own arguments and `--ros-args`.
@@ -69,7 +71,11 @@ pub fn split_ros_args(argv: &[String]) -> Result<(Vec<String>, RosArgs), NodeErr
                     ros.params_files.push(next()?);
                     i += 1;
                 }
-                "--log-level" | "--enclave" => i += 1,
+                "--enclave" | "-e" => {
+                    ros.enclave = Some(next()?);
+                    i += 1;
+                }
+                "--log-level" => i += 1,
                 "--disable-rosout-logs" | "--disable-stdout-logs" | "--enable-rosout-logs" => {}
                 _ => {
                     return Err(NodeError::RosArgs {

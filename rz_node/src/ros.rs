@@ -1,15 +1,18 @@
-//! Small ros2-client helpers: context with the domain id from the environment, a node with its
+//! Small ros2-client helpers: context with the domain id from the environment (secured with
+//! DDS Security when `ROS_SECURITY_ENABLE=true`, see [`crate::security`]), a node with its
 //! spinner running, QoS profiles from parameters, and typed topic creation.
 
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use ros2_client::{
-    Context, ContextOptions, MessageTypeName, Node, NodeName, NodeOptions, QosProfile,
+    Context, MessageTypeName, Node, NodeName, NodeOptions, QosProfile,
     qos::{History, Reliability, WhenFull},
 };
 
 use crate::error::NodeError;
 use crate::names::TopicName;
+use crate::security::{SecurityOptions, context_options};
 use rz_msgs::RosMessage;
 
 fn ros_err(e: impl std::fmt::Debug) -> NodeError {
@@ -17,7 +20,8 @@ fn ros_err(e: impl std::fmt::Debug) -> NodeError {
 }
 
 /// Who a node is on the ROS graph: its name and namespace (after `__node` / `__ns` remapping),
-/// its topic remappings and its DDS domain. Every node of this crate starts from one.
+/// its topic remappings, its DDS domain and its security enclave. Every node of this crate
+/// starts from one.
 #[derive(Clone, Debug, PartialEq)]
 pub struct NodeIdentity {
     /// The node name.
@@ -28,6 +32,8 @@ pub struct NodeIdentity {
     pub remaps: Vec<(String, String)>,
     /// The DDS domain (`ROS_DOMAIN_ID`).
     pub domain_id: u16,
+    /// `--ros-args --enclave /name` (used when `ROS_SECURITY_ENABLE=true`).
+    pub enclave: Option<String>,
 }
 
 impl NodeIdentity {
@@ -37,9 +43,11 @@ impl NodeIdentity {
         TopicName::resolve_remapped(name, &self.namespace, &self.remaps)
     }
 
-    /// Starts this node: [`RosNode::start`] with its name, namespace and domain.
+    /// Starts this node: [`RosNode::start_with`] with its name, namespace, domain and the
+    /// security the environment asks for in its enclave.
     pub fn start(&self) -> Result<RosNode, NodeError> {
-        RosNode::start(&self.name, &self.namespace, self.domain_id)
+        let security = SecurityOptions::from_env(self.enclave.as_deref())?;
+        RosNode::start_with(&self.name, &self.namespace, self.domain_id, &security)
     }
 }
 
@@ -50,14 +58,44 @@ pub struct RosNode {
     /// The DDS participant.
     pub context: Context,
     spinner: Option<tokio::task::JoinHandle<()>>,
+    enclave_dir: Option<PathBuf>,
 }
 
 impl RosNode {
-    /// Creates the context on `domain_id` and the node `ns/name`, and spawns its spinner.
-    /// Must be called inside a tokio runtime.
+    /// Creates the context on `domain_id` and the node `ns/name`, and spawns its spinner;
+    /// DDS Security as the environment asks (`ROS_SECURITY_*`, the enclave from
+    /// `ROS_SECURITY_ENCLAVE_OVERRIDE` or `/`). Must be called inside a tokio runtime.
     pub fn start(name: &str, ns: &str, domain_id: u16) -> Result<Self, NodeError> {
-        let context =
-            Context::with_options(ContextOptions::new().domain_id(domain_id)).map_err(ros_err)?;
+        Self::start_with(name, ns, domain_id, &SecurityOptions::from_env(None)?)
+    }
+
+    /// [`Self::start`] with explicit security options: the participant is secured with the
+    /// enclave's credentials ([`SecurityOptions::credentials`]), and refused (an error) when
+    /// RustDDS rejects them.
+    pub fn start_with(
+        name: &str,
+        ns: &str,
+        domain_id: u16,
+        security: &SecurityOptions,
+    ) -> Result<Self, NodeError> {
+        let enclave_dir = security.credentials()?;
+        let opts = context_options(domain_id, enclave_dir.as_deref())?;
+        let context = Context::with_options(opts).map_err(|e| match &enclave_dir {
+            Some(d) => NodeError::Security(format!(
+                "the participant was refused with enclave {} ({}): {e:?}",
+                security.enclave,
+                d.display()
+            )),
+            None => ros_err(e),
+        })?;
+        if let Some(d) = &enclave_dir {
+            eprintln!(
+                "[INFO] DDS Security on: enclave {} ({}), strategy {:?}",
+                security.enclave,
+                d.display(),
+                security.strategy
+            );
+        }
         let node_name = NodeName::new(ns, name).map_err(ros_err)?;
         let mut node = context
             .new_node(node_name, NodeOptions::new().enable_rosout(false))
@@ -72,7 +110,13 @@ impl RosNode {
             node,
             context,
             spinner: Some(handle),
+            enclave_dir,
         })
+    }
+
+    /// The enclave folder this participant is secured with (`None`: no DDS Security).
+    pub fn enclave_dir(&self) -> Option<&Path> {
+        self.enclave_dir.as_deref()
     }
 
     /// A topic for message type `M`.

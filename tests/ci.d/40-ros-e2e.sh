@@ -7,8 +7,9 @@
 #  2. bad input: an rclpy publisher sends NaN, Inf, wrong length, out-of-order and stale
 #     stamps, a 10,000-message burst, then vanishes and comes back; every case must be answered
 #     (fallback where due), the agent must stay up, exit 0 on SIGTERM, and count each case.
-#  3. deadline: a Hopper-sized agent with deadline_ms 0.3 (the search needs ~1 ms) answers
-#     every round trip of rz_bench_node, with fallbacks counted as deadline misses.
+#  3. deadline: a Hopper-sized agent at 400 simulations and deadline_ms 0.3 answers every round
+#     trip of rz_bench_node: with the full budget by fallbacks counted as deadline misses, with
+#     anytime search by searches stopped at the deadline.
 #  4. publishers: a second publisher mid-drill under publishers:=any, first (alarm) and first
 #     (refuse); with refuse no intruder observation is searched (checked from the agent's bag).
 #  5. kill and restart: the attacker, then the bridge, SIGKILLed mid-drill and started again;
@@ -118,23 +119,36 @@ err = open(os.path.join(log, "agent_bad.err")).read()
 assert err.count("non_finite:") <= 2, "NaN/Inf warnings are not rate-limited"
 print("bad input ok")
 PYEOF
-# 3. Deadline misses.
-NS=/deadline_$$
-rz_start agent_dl timeout --kill-after=5 "$LIMIT" "$RZ_BIN/rz_agent" --checkpoint untrained:11:3 \
-  --deadline-ms 0.3 --fallback policy-head-only --ros-args -r "__ns:=$NS"
-timeout --kill-after=5 "$LIMIT" "$RZ_BIN/rz_bench_node" --obs-dim 11 --count 200 --warmup 10 --ns "$NS" \
-  > "$RZ_LOG/bench_dl.out" 2> "$RZ_LOG/bench_dl.err" || fail "rz_bench_node against the deadline agent"
-rz_stop agent_dl 5
+# 3. Deadline misses: 400 simulations cannot fit 0.3 ms. With the full-budget search
+#    (anytime:=false) the deadline passes and the fallback answers; with anytime search (the
+#    default) the search stops at the deadline and answers with fewer simulations.
+for mode in full anytime; do
+  any=false; [ "$mode" = anytime ] && any=true
+  NS="/deadline_${mode}_$$"
+  rz_start "agent_dl_$mode" timeout --kill-after=5 "$LIMIT" "$RZ_BIN/rz_agent" --checkpoint untrained:11:3 \
+    --num-simulations 400 --deadline-ms 0.3 --fallback policy-head-only --ros-args -r "__ns:=$NS" \
+    -p "anytime:=$any" -p deadline_margin_ms:=0.1
+  timeout --kill-after=5 "$LIMIT" "$RZ_BIN/rz_bench_node" --obs-dim 11 --count 200 --warmup 10 --ns "$NS" \
+    > "$RZ_LOG/bench_dl_$mode.out" 2> "$RZ_LOG/bench_dl_$mode.err" || fail "rz_bench_node against the $mode agent"
+  rz_stop "agent_dl_$mode" 5
+done
 "$RZ_PYTHON" - "$RZ_LOG" <<'PYEOF' || fail "deadline counters"
 import json, os, sys
 log = sys.argv[1]
-b = json.loads(open(os.path.join(log, "bench_dl.out")).read().strip().splitlines()[-1])
-ag = json.loads([l for l in open(os.path.join(log, "agent_dl.out")) if '"rz_agent"' in l][-1])
-print("bench", b)
-print("agent", {k: ag[k] for k in ("observations", "actions", "fallback_actions", "deadline_misses", "worker_busy")})
-assert b["lost"] == 0 and b["n"] == 200, "round trips lost"
-assert b["fallbacks"] > 0 and ag["deadline_misses"] > 0 and ag["fallback_actions"] > 0
-assert ag["actions"] == ag["observations"]
+for mode in ("full", "anytime"):
+    b = json.loads(open(os.path.join(log, f"bench_dl_{mode}.out")).read().strip().splitlines()[-1])
+    ag = json.loads([l for l in open(os.path.join(log, f"agent_dl_{mode}.out")) if '"rz_agent"' in l][-1])
+    print(mode, "bench", {k: b[k] for k in ("n", "lost", "fallbacks", "rtt_p50_ms", "rtt_p99_ms")})
+    print(mode, "agent", {k: ag[k] for k in ("observations", "actions", "search_actions", "fallback_actions",
+                                             "deadline_misses", "worker_busy", "truncated_searches", "simulations_p50")})
+    assert b["lost"] == 0 and b["n"] == 200, "round trips lost"
+    assert ag["actions"] == ag["observations"]
+    if mode == "full":
+        assert b["fallbacks"] > 0 and ag["deadline_misses"] > 0 and ag["fallback_actions"] > 0
+        assert ag["truncated_searches"] == 0
+    else:
+        assert ag["search_actions"] > 0 and ag["truncated_searches"] > 0, "anytime search never answered"
+        assert ag["simulations_p50"] < 400
 print("deadline ok")
 PYEOF
 # 4. Publisher policy: a second publisher appears mid-drill; any | first (alarm) | first (refuse).

@@ -4,7 +4,12 @@
 //!
 //! With `--rate-hz R` it is a soak probe instead: observations go out open-loop at R Hz for
 //! `--duration-s` seconds, and every `--window-s` one JSON line gives that window's sent,
-//! answered, lost (no answer within 2 s), fallback answers and round-trip p50/p99/max.
+//! answered, lost (no answer within 2 s), fallback answers and round-trip p50/p99/max, and
+//! `received`: every Action that arrived, answer or not.
+//!
+//! `--wait-s 0` publishes and listens without waiting for the agent to be discovered: the
+//! intruder probe of the DDS Security test (a participant without credentials must receive
+//! nothing, and its observations must go unanswered).
 
 use std::time::{Duration, Instant};
 
@@ -48,6 +53,9 @@ struct Cli {
     /// Soak mode: seconds per reported window.
     #[arg(long, default_value_t = 60.0)]
     window_s: f64,
+    /// How long to wait for the agent's subscription and publisher (0: do not wait, soak mode).
+    #[arg(long, default_value_t = 30.0)]
+    wait_s: f64,
 }
 
 /// The probe's deterministic observation number `i`.
@@ -73,6 +81,7 @@ struct Window {
     answered: u64,
     lost: u64,
     fallbacks: u64,
+    received: u64,
     rtt: Vec<f32>,
 }
 
@@ -81,7 +90,7 @@ impl Window {
         serde_json::json!({
             "rz_bench_node": "window", "window": index, "t_s": t_s, "sent": self.sent,
             "answered": self.answered, "lost": self.lost, "fallbacks": self.fallbacks,
-            "outstanding": outstanding,
+            "received": self.received, "outstanding": outstanding,
             "rtt_p50_ms": quantile(&self.rtt, 0.5), "rtt_p99_ms": quantile(&self.rtt, 0.99),
             "rtt_max_ms": quantile(&self.rtt, 1.0),
         })
@@ -126,12 +135,14 @@ async fn soak(
                 w.lost += (before - outstanding.len()) as u64;
                 println!("{}", w.line(index, t0.elapsed().as_secs_f64(), outstanding.len()));
                 total.sent += w.sent; total.answered += w.answered; total.lost += w.lost;
-                total.fallbacks += w.fallbacks; total.rtt.append(&mut w.rtt);
+                total.fallbacks += w.fallbacks; total.received += w.received;
+                total.rtt.append(&mut w.rtt);
                 w = Window::default();
                 index += 1;
             }
             m = stream.next() => {
                 let Some(Ok((a, _))) = m else { continue };
+                w.received += 1;
                 let s = a.observation_stamp;
                 if let Some(t) = outstanding.remove(&(s.sec as u64, s.nanosec, a.step)) {
                     w.answered += 1;
@@ -151,6 +162,7 @@ async fn soak(
             _ = &mut drain => break,
             m = stream.next() => {
                 let Some(Ok((a, _))) = m else { continue };
+                w.received += 1;
                 let s = a.observation_stamp;
                 if let Some(t) = outstanding.remove(&(s.sec as u64, s.nanosec, a.step)) {
                     w.answered += 1;
@@ -169,6 +181,7 @@ async fn soak(
     total.answered += w.answered;
     total.lost += w.lost;
     total.fallbacks += w.fallbacks;
+    total.received += w.received;
     total.rtt.append(&mut w.rtt);
     let mut line = total.line(index, t0.elapsed().as_secs_f64(), 0);
     line["rz_bench_node"] = "summary".into();
@@ -184,11 +197,15 @@ async fn run(cli: Cli) -> Result<()> {
     let act_sub = ros.subscription::<Action>(&TopicName::resolve("action", &ns)?, qos(true, 10))?;
     let obs_pub =
         ros.publisher::<Observation>(&TopicName::resolve("observation", &ns)?, qos(true, 10))?;
-    if !within(30.0, obs_pub.wait_for_subscription(&ros.node)).await {
-        bail!("no agent subscribed to observation within 30 s");
+    let wait = cli.wait_s;
+    if wait <= 0.0 && cli.rate_hz <= 0.0 {
+        bail!("--wait-s 0 needs soak mode (--rate-hz)");
     }
-    if !within(30.0, act_sub.wait_for_publisher(&ros.node)).await {
-        bail!("no agent publishing action within 30 s");
+    if wait > 0.0 && !within(wait, obs_pub.wait_for_subscription(&ros.node)).await {
+        bail!("no agent subscribed to observation within {wait} s");
+    }
+    if wait > 0.0 && !within(wait, act_sub.wait_for_publisher(&ros.node)).await {
+        bail!("no agent publishing action within {wait} s");
     }
     tokio::time::sleep(Duration::from_millis(300)).await;
     let mut stream = Box::pin(act_sub.async_stream());
