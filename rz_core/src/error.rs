@@ -54,6 +54,15 @@ pub enum CoreError {
     /// Reading a tensor back from the backend failed.
     #[error("tensor readback failed: {0}")]
     Backend(String),
+    /// A saved training state (checkpoint's trainer state) does not fit the run restoring it,
+    /// or a state could not be taken.
+    #[error("saved trainer state: {what}: {reason}")]
+    Snapshot {
+        /// The part of the state concerned.
+        what: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
 }
 
 /// Checks that `v` has length `expected` and only finite values.

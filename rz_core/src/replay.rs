@@ -50,6 +50,57 @@ impl Episode {
         self.rewards.is_empty()
     }
 
+    /// Checks that every array has the length its step count and the given widths imply
+    /// (observation width `obs_dim`, `k` sampled children, `dc` continuous and `dd` discrete
+    /// action dimensions), e.g. for an episode read back from a checkpoint.
+    ///
+    /// # Shapes
+    /// `obs`, `clean_obs`: `T × obs_dim`; `act_c`: `T × dc`; `act_d`: `T × dd`; `rewards`,
+    /// `root_values`: `T`; `child_c`: `T × k × dc`; `child_d`: `T × k × dd`; `child_policy`:
+    /// `T × k`.
+    pub fn check_shapes(
+        &self,
+        obs_dim: usize,
+        k: usize,
+        dc: usize,
+        dd: usize,
+    ) -> Result<(), crate::CoreError> {
+        let t = self.len();
+        let clean = self.clean_obs.as_ref().map_or(t * obs_dim, Vec::len);
+        let checks = [
+            ("episode observations", self.obs.len(), t * obs_dim),
+            ("episode clean observations", clean, t * obs_dim),
+            ("episode continuous actions", self.act_c.len(), t * dc),
+            ("episode discrete actions", self.act_d.len(), t * dd),
+            ("episode root values", self.root_values.len(), t),
+            (
+                "episode sampled children (continuous)",
+                self.child_c.len(),
+                t * k * dc,
+            ),
+            (
+                "episode sampled children (discrete)",
+                self.child_d.len(),
+                t * k * dd,
+            ),
+            (
+                "episode visit distributions",
+                self.child_policy.len(),
+                t * k,
+            ),
+        ];
+        for (what, got, expected) in checks {
+            if got != expected {
+                return Err(crate::CoreError::DimensionMismatch {
+                    what,
+                    expected,
+                    got,
+                });
+            }
+        }
+        Ok(())
+    }
+
     /// Undiscounted return.
     pub fn episode_return(&self) -> f64 {
         self.rewards.iter().map(|&r| f64::from(r)).sum()
@@ -145,6 +196,18 @@ pub struct TrainBatch {
     pub value_scalar: Vec<f32>,
 }
 
+/// A [`ReplayBuffer`]'s contents, for checkpoints: everything sampling depends on (the
+/// sampling index is rebuilt from the episodes).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ReplaySnapshot {
+    /// The step bound.
+    pub capacity: usize,
+    /// Steps ever added.
+    pub total_added: usize,
+    /// The stored episodes, oldest first.
+    pub episodes: Vec<Episode>,
+}
+
 /// A FIFO buffer of episodes bounded by a total number of steps.
 #[derive(Debug, Default)]
 pub struct ReplayBuffer {
@@ -191,6 +254,29 @@ impl ReplayBuffer {
         self.episodes.get_mut(i)
     }
 
+    /// A copy of the contents (see [`ReplaySnapshot`]).
+    pub fn snapshot(&self) -> ReplaySnapshot {
+        ReplaySnapshot {
+            capacity: self.capacity,
+            total_added: self.total_added,
+            episodes: self.episodes.iter().cloned().collect(),
+        }
+    }
+
+    /// The buffer a [`ReplayBuffer::snapshot`] was taken of: it samples the same positions
+    /// from the same random numbers.
+    pub fn from_snapshot(s: ReplaySnapshot) -> Self {
+        let mut buffer = Self {
+            steps: s.episodes.iter().map(Episode::len).sum(),
+            episodes: s.episodes.into(),
+            capacity: s.capacity,
+            total_added: s.total_added,
+            cumulative: Vec::new(),
+        };
+        buffer.reindex();
+        buffer
+    }
+
     /// Adds a finished episode (empty ones are ignored).
     pub fn push(&mut self, ep: Episode) {
         if ep.is_empty() {
@@ -204,6 +290,11 @@ impl ReplayBuffer {
                 self.steps -= old.len();
             }
         }
+        self.reindex();
+    }
+
+    /// Rebuilds the cumulative step counts sampling searches.
+    fn reindex(&mut self) {
         self.cumulative.clear();
         let mut acc = 0;
         for e in &self.episodes {

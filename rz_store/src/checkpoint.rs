@@ -4,11 +4,18 @@
 //! - `checkpoint/consistency.bpk`: RobustZero's projector/predictor (robustzero runs),
 //! - `checkpoint/optimizer.bpk`: Adam's state (for `--resume`),
 //! - `checkpoint/state.json`: counters and the network spec ([`CheckpointState`]),
+//! - `checkpoint/trainer_state.bin`: everything else a resumed run needs to continue exactly —
+//!   replay buffers, random streams, the collectors' episodes in progress, the Reanalyse
+//!   cursor, the refreshing adversary's PPO learner ([`crate::trainer_state`]),
 //! - `checkpoint/adversary/`: the worst-case attacker of a run that keeps training it, in the
-//!   adversary folder format ([`crate::adversary`]).
+//!   adversary folder format ([`crate::adversary`]),
+//! - `checkpoint/manifest.json`: the size and CRC-32 of every other file ([`crate::manifest`]).
 //!
-//! The `checkpoint/` folder is written to `checkpoint.tmp/` first and renamed into place, so a
-//! run killed while saving keeps its previous checkpoint.
+//! A checkpoint is written to `checkpoint.tmp/` and committed by renames, the previous one
+//! kept as `checkpoint.old/` until the new one is in place; loading takes `checkpoint/` when it
+//! matches its manifest, else `checkpoint.old/` ([`crate::manifest::locate`]; [`Agent`] says
+//! which and why). So a run killed at any point, even while saving, keeps a checkpoint.
+//! Checkpoints written before `trainer_state.bin` and `manifest.json` existed still load.
 //!
 //! Loading does not touch the calling thread's float mode: the loaded [`Agent::config`] says
 //! whether the run flushed subnormals to zero (`flush_denormals`); the binary decides.
@@ -16,17 +23,21 @@
 use burn::module::Module;
 use burn::tensor::{Bytes, Device};
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::error::{StoreError, core, io, read_json, write_json};
+use crate::manifest::{Located, TMP, commit, locate, write_manifest};
 use rz_core::config::TrainConfig;
 use rz_core::net::consistency::Consistency;
 use rz_core::net::{MuZeroNet, NetSpec};
 use rz_core::robust::AdaptiveWeights;
-use rz_core::train::Trainer;
+use rz_core::train::{Trainer, TrainerSnapshot};
 
 /// Format version of `state.json`.
 pub const FORMAT: u32 = 1;
+
+/// The trainer state's file name inside a checkpoint folder.
+pub const TRAINER_STATE: &str = "trainer_state.bin";
 
 /// Counters and shapes saved with the weights (`checkpoint/state.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -46,6 +57,10 @@ pub struct CheckpointState {
     /// Worst-case attacker refreshes made (runs that refresh it; the schedule resumes from it).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adversary_refreshes: Option<u64>,
+    /// Length in bytes of the run's `metrics.jsonl` when saved: a resumed run drops what was
+    /// written after it (lines the resumed run writes again).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub metrics_bytes: Option<u64>,
 }
 
 /// A loaded agent.
@@ -56,6 +71,11 @@ pub struct Agent {
     pub state: CheckpointState,
     /// The weights, on the device given to [`load_agent`].
     pub net: MuZeroNet,
+    /// The checkpoint folder it was loaded from (`RUN/checkpoint`, or `RUN/checkpoint.old`).
+    pub checkpoint: PathBuf,
+    /// Why the previous checkpoint was loaded instead of `checkpoint/` (for the binary to
+    /// report), when it was.
+    pub fallback: Option<String>,
 }
 
 fn ckpt_err(path: &Path, reason: impl Into<String>) -> StoreError {
@@ -65,38 +85,32 @@ fn ckpt_err(path: &Path, reason: impl Into<String>) -> StoreError {
     }
 }
 
-/// Writes `config.json` into `dir` (created if needed).
+/// Writes `config.json` into `dir` (created if needed), atomically (temp file + rename).
 pub fn save_config(dir: &Path, cfg: &TrainConfig) -> Result<(), StoreError> {
     std::fs::create_dir_all(dir).map_err(io(dir))?;
-    write_json(&dir.join("config.json"), cfg)
+    let tmp = dir.join("config.json.tmp");
+    write_json(&tmp, cfg)?;
+    let path = dir.join("config.json");
+    std::fs::rename(&tmp, &path).map_err(io(&path))
 }
 
-/// Saves the trainer's config into `dir/config.json` and its weights, optimiser, counters
-/// (and refreshed worst-case attacker, if any) into `dir/checkpoint/`.
-pub fn save(dir: &Path, trainer: &Trainer) -> Result<(), StoreError> {
+/// Saves the trainer's config into `dir/config.json` and a checkpoint into `dir/checkpoint/`
+/// (see the module docs), atomically. `metrics_bytes` is the length of the run's
+/// `metrics.jsonl` that goes with it, when there is one.
+pub fn save(dir: &Path, trainer: &Trainer, metrics_bytes: Option<u64>) -> Result<(), StoreError> {
     save_config(dir, trainer.config())?;
-    let tmp = dir.join("checkpoint.tmp");
+    let tmp = dir.join(TMP);
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
     }
     std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
-    let learner = trainer.learner();
-    let model = tmp.join("model.bpk");
-    learner
-        .muzero()
-        .clone()
-        .save_file(&model)
-        .map_err(|e| ckpt_err(&model, format!("writing weights: {e:?}")))?;
-    if let Some(ctr) = learner.consistency() {
-        let path = tmp.join("consistency.bpk");
-        ctr.clone()
-            .save_file(&path)
-            .map_err(|e| ckpt_err(&path, format!("writing projector/predictor: {e:?}")))?;
-    }
+    write_networks(&tmp, trainer)?;
     crate::adversary::save_refreshed(&tmp.join("adversary"), dir, trainer)?;
-    let optim_path = tmp.join("optimizer.bpk");
-    let optim = learner.optimizer_bytes().map_err(core(&optim_path))?;
-    std::fs::write(&optim_path, &optim[..]).map_err(io(&optim_path))?;
+    let state_path = tmp.join(TRAINER_STATE);
+    let snapshot = trainer.export_state().map_err(core(&state_path))?;
+    std::fs::write(&state_path, crate::trainer_state::encode(&snapshot))
+        .map_err(io(&state_path))?;
+    let learner = trainer.learner();
     write_json(
         &tmp.join("state.json"),
         &CheckpointState {
@@ -106,13 +120,31 @@ pub fn save(dir: &Path, trainer: &Trainer) -> Result<(), StoreError> {
             spec: trainer.spec().clone(),
             weights: learner.weights(),
             adversary_refreshes: trainer.adversary_refresh().map(|r| r.refreshes()),
+            metrics_bytes,
         },
     )?;
-    let dest = dir.join("checkpoint");
-    if dest.exists() {
-        std::fs::remove_dir_all(&dest).map_err(io(&dest))?;
+    write_manifest(&tmp)?;
+    commit(dir)
+}
+
+/// The weights (θ, φ when present) and the optimiser state into `folder`.
+fn write_networks(folder: &Path, trainer: &Trainer) -> Result<(), StoreError> {
+    let learner = trainer.learner();
+    let model = folder.join("model.bpk");
+    learner
+        .muzero()
+        .clone()
+        .save_file(&model)
+        .map_err(|e| ckpt_err(&model, format!("writing weights: {e:?}")))?;
+    if let Some(ctr) = learner.consistency() {
+        let path = folder.join("consistency.bpk");
+        ctr.clone()
+            .save_file(&path)
+            .map_err(|e| ckpt_err(&path, format!("writing projector/predictor: {e:?}")))?;
     }
-    std::fs::rename(&tmp, &dest).map_err(io(&dest))
+    let optim_path = folder.join("optimizer.bpk");
+    let optim = learner.optimizer_bytes().map_err(core(&optim_path))?;
+    std::fs::write(&optim_path, &optim[..]).map_err(io(&optim_path))
 }
 
 /// The full config of the run in `dir` (its `config.json`, validated), without the weights:
@@ -124,22 +156,30 @@ pub fn load_run_config(dir: &Path) -> Result<TrainConfig, StoreError> {
     crate::config::load_full(&dir.join("config.json"))
 }
 
-/// Reads `dir/checkpoint/state.json` and checks its format version.
-pub fn load_state(dir: &Path) -> Result<CheckpointState, StoreError> {
-    let state: CheckpointState = read_json(&dir.join("checkpoint").join("state.json"))?;
+/// Reads `state.json` of the checkpoint folder `folder` and checks its format version.
+fn read_state(folder: &Path) -> Result<CheckpointState, StoreError> {
+    let state: CheckpointState = read_json(&folder.join("state.json"))?;
     if state.format != FORMAT {
         return Err(ckpt_err(
-            dir,
+            folder,
             format!("format {} (this build reads {FORMAT})", state.format),
         ));
     }
     Ok(state)
 }
 
-/// Loads config, counters and weights of the run in `dir` onto `device`.
+/// Reads the `state.json` of the run in `dir`'s checkpoint (the one [`locate`] picks) and
+/// checks its format version.
+pub fn load_state(dir: &Path) -> Result<CheckpointState, StoreError> {
+    read_state(&locate(dir)?.path)
+}
+
+/// Loads config, counters and weights of the run in `dir` onto `device`, from `checkpoint/`
+/// or, when that is missing or damaged, `checkpoint.old/` ([`Agent::fallback`] says so).
 pub fn load_agent(dir: &Path, device: &Device) -> Result<Agent, StoreError> {
     let config = load_run_config(dir)?;
-    let state = load_state(dir)?;
+    let Located { path, fallback } = locate(dir)?;
+    let state = read_state(&path)?;
     let expected = rz_core::train::net_spec(&config);
     if expected != state.spec {
         return Err(ckpt_err(
@@ -147,23 +187,25 @@ pub fn load_agent(dir: &Path, device: &Device) -> Result<Agent, StoreError> {
             "config.json and checkpoint/state.json describe different networks",
         ));
     }
-    let model = dir.join("checkpoint").join("model.bpk");
+    let model = path.join("model.bpk");
     if !model.is_file() {
         return Err(ckpt_err(&model, "missing weights file"));
     }
     let net = MuZeroNet::new(&state.spec, device)
         .try_load_file(&model)
         .map_err(|e| ckpt_err(&model, format!("unreadable or mismatched weights: {e:?}")))?;
-    Ok(Agent { config, state, net })
+    Ok(Agent {
+        config,
+        state,
+        net,
+        checkpoint: path,
+        fallback,
+    })
 }
 
-/// The saved projector/predictor of a RobustZero run in `dir`, if present.
-pub fn load_consistency(
-    dir: &Path,
-    agent: &Agent,
-    device: &Device,
-) -> Result<Option<Consistency>, StoreError> {
-    let path = dir.join("checkpoint").join("consistency.bpk");
+/// The saved projector/predictor of a RobustZero agent's checkpoint, if present.
+pub fn load_consistency(agent: &Agent, device: &Device) -> Result<Option<Consistency>, StoreError> {
+    let path = agent.checkpoint.join("consistency.bpk");
     if !path.is_file() {
         return Ok(None);
     }
@@ -184,11 +226,22 @@ pub fn load_consistency(
     })
 }
 
-/// The saved optimiser state of the run in `dir`.
-pub fn load_optimizer(dir: &Path) -> Result<Bytes, StoreError> {
-    let path = dir.join("checkpoint").join("optimizer.bpk");
+/// The saved optimiser state of an agent's checkpoint.
+pub fn load_optimizer(agent: &Agent) -> Result<Bytes, StoreError> {
+    let path = agent.checkpoint.join("optimizer.bpk");
     let bytes = std::fs::read(&path).map_err(io(&path))?;
     Ok(Bytes::from_bytes_vec(bytes))
+}
+
+/// The saved trainer state of an agent's checkpoint (`None` for a checkpoint written before
+/// it existed, or by an older build).
+pub fn load_trainer_state(agent: &Agent) -> Result<Option<TrainerSnapshot>, StoreError> {
+    let path = agent.checkpoint.join(TRAINER_STATE);
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let bytes = std::fs::read(&path).map_err(io(&path))?;
+    crate::trainer_state::decode(&bytes, &path).map(Some)
 }
 
 #[cfg(test)]
@@ -238,10 +291,13 @@ mod tests {
             agent.config.env
         );
         assert!(
-            load_consistency(&committed(), &agent, &Device::flex())
+            load_consistency(&agent, &Device::flex())
                 .expect("ok")
                 .is_none()
         );
+        assert_eq!(agent.checkpoint, committed().join("checkpoint"));
+        assert_eq!(agent.fallback, None, "no manifest: taken as it is");
+        assert!(load_trainer_state(&agent).expect("ok").is_none());
     }
 
     #[test]
@@ -269,6 +325,95 @@ mod tests {
         assert!(agent.config.flush_denormals);
         assert_eq!(rz_fpu::flushing_denormals(), before);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A saved tiny run in a fresh scratch folder, and that folder.
+    fn saved(name: &str, iterations: usize) -> (Trainer, std::path::PathBuf) {
+        let dir = crate::test_util::scratch(name);
+        let t = crate::test_util::tiny_trainer(iterations);
+        save(&dir, &t, Some(123)).expect("saves");
+        (t, dir)
+    }
+
+    #[test]
+    fn a_saved_checkpoint_has_a_manifest_and_its_trainer_state() {
+        let (t, dir) = saved("manifest", 3);
+        let ck = dir.join("checkpoint");
+        assert!(!dir.join("checkpoint.tmp").exists() && !dir.join("checkpoint.old").exists());
+        let manifest: crate::manifest::Manifest =
+            read_json(&ck.join("manifest.json")).expect("manifest");
+        let names: Vec<&str> = manifest.files.iter().map(|f| f.path.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "model.bpk",
+                "optimizer.bpk",
+                "state.json",
+                "trainer_state.bin"
+            ]
+        );
+        let agent = load_agent(&dir, &Device::flex()).expect("loads");
+        assert_eq!(agent.fallback, None);
+        assert_eq!(agent.state.metrics_bytes, Some(123));
+        let snap = load_trainer_state(&agent).expect("reads").expect("present");
+        assert_eq!(snap, t.export_state().expect("exports"));
+        // Saving again replaces it and leaves no temporary or previous folder behind.
+        save(&dir, &t, None).expect("saves again");
+        assert!(!dir.join("checkpoint.tmp").exists() && !dir.join("checkpoint.old").exists());
+        assert_eq!(load_state(&dir).expect("state").metrics_bytes, None);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_damaged_checkpoint_falls_back_to_the_previous_one() {
+        let (_, dir) = saved("fallback", 2);
+        let (ck, old) = (dir.join("checkpoint"), dir.join("checkpoint.old"));
+        // A kill between the two renames of a commit: only checkpoint.old/ is left.
+        std::fs::rename(&ck, &old).expect("rename");
+        let agent = load_agent(&dir, &Device::flex()).expect("previous");
+        assert_eq!(agent.checkpoint, old);
+        let why = agent.fallback.expect("says why");
+        assert!(why.contains("checkpoint/ is missing"), "{why}");
+        // A newer checkpoint cut mid-write (a file shorter than its manifest says).
+        copy_dir(&old, &ck);
+        let state = ck.join("trainer_state.bin");
+        let bytes = std::fs::read(&state).expect("read");
+        std::fs::write(&state, &bytes[..bytes.len() - 10]).expect("cut");
+        let agent = load_agent(&dir, &Device::flex()).expect("previous");
+        assert_eq!(agent.checkpoint, old);
+        let why = agent.fallback.expect("says why");
+        assert!(why.contains("trainer_state.bin has"), "{why}");
+        // Same length, one byte changed: the CRC catches it.
+        let model = ck.join("model.bpk");
+        let mut bytes = std::fs::read(&model).expect("read");
+        bytes[100] ^= 1;
+        std::fs::write(&model, &bytes).expect("flip");
+        std::fs::write(
+            &state,
+            std::fs::read(old.join("trainer_state.bin")).expect("r"),
+        )
+        .expect("w");
+        let why = load_agent(&dir, &Device::flex())
+            .expect("previous")
+            .fallback;
+        assert!(why.expect("says why").contains("model.bpk has CRC-32"));
+        // Without a previous checkpoint the damage is an error that names it.
+        std::fs::remove_dir_all(&old).expect("rm");
+        let err = load_agent(&dir, &Device::flex())
+            .err()
+            .expect("no checkpoint");
+        let msg = err.to_string();
+        assert!(msg.contains("model.bpk has CRC-32"), "{msg}");
+        assert!(msg.contains("no previous checkpoint"), "{msg}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    fn copy_dir(from: &Path, to: &Path) {
+        std::fs::create_dir_all(to).expect("mkdir");
+        for e in std::fs::read_dir(from).expect("read dir") {
+            let e = e.expect("entry");
+            std::fs::copy(e.path(), to.join(e.file_name())).expect("copy");
+        }
     }
 
     #[test]
@@ -317,7 +462,14 @@ mod tests {
             "{err}"
         );
 
-        let err = load_optimizer(&dir).expect_err("no optimizer");
+        std::fs::write(&state, &s).expect("w");
+        std::fs::copy(
+            committed().join("checkpoint/model.bpk"),
+            dir.join("checkpoint/model.bpk"),
+        )
+        .expect("copy");
+        let agent = load_agent(&dir, &Device::flex()).expect("loads again");
+        let err = load_optimizer(&agent).expect_err("no optimizer");
         assert!(matches!(err, StoreError::Io { .. }), "{err}");
         assert_eq!(err.path(), dir.join("checkpoint").join("optimizer.bpk"));
         let _ = std::fs::remove_dir_all(&dir);

@@ -56,7 +56,8 @@ enum Command {
         /// JSON file overlaid on the environment's defaults (unknown keys are errors).
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Continue the killed run in this folder (its config.json is reused).
+        /// Continue the killed run in this folder exactly where its last checkpoint left it
+        /// (its config.json is reused; a damaged checkpoint falls back to the previous one).
         #[arg(long, conflicts_with_all = ["env", "config", "out"])]
         resume: Option<PathBuf>,
         /// Retrain offline from recorded MCAP bags (files, or folders of *.mcap) instead of
@@ -75,6 +76,10 @@ enum Command {
         /// The Observation topic the agent acted on, for bags without PerturbationInfo.
         #[arg(long, requires = "from_bags")]
         obs_topic: Option<String>,
+        /// Stop at the first checkpoint at or past this progress (env steps; updates with
+        /// --from-bags) instead of the budget; `--resume` continues the same run.
+        #[arg(long)]
+        stop_at: Option<u64>,
     },
     /// Evaluate a checkpoint greedily over N episodes.
     Eval {
@@ -246,9 +251,10 @@ fn worst_case(spec: &str, cfg: &TrainConfig) -> Result<rz_core::train::AttackerF
 
 /// The worst-case collector's attacker for `--adversary SPEC` and, for a run that refreshes
 /// its attacker, the learned adversary the refresh starts from: on `--resume` the one saved
-/// with the checkpoint (`DIR/checkpoint/adversary`) when there is one, else `--adversary`,
-/// which must then be a learned adversary (`ppo:DIR` or `ddpg:DIR`). Both are the same
-/// adversary, loaded once.
+/// with the checkpoint (`DIR/checkpoint/adversary`, or `checkpoint.old/adversary` when the
+/// previous checkpoint is the one resumed) when there is one, else `--adversary`, which must
+/// then be a learned adversary (`ppo:DIR` or `ddpg:DIR`). Both are the same adversary, loaded
+/// once; a checkpoint's trainer state then continues its PPO learner exactly.
 fn worst_case_setup(
     spec: Option<&str>,
     cfg: &TrainConfig,
@@ -261,7 +267,8 @@ fn worst_case_setup(
         return Ok((spec.map(|s| worst_case(s, cfg)).transpose()?, None));
     }
     let saved = resume_dir
-        .map(|d| d.join("checkpoint").join("adversary"))
+        .and_then(|d| rz_store::manifest::locate(d).ok())
+        .map(|c| c.path.join("adversary"))
         .filter(|d| d.join("adversary.json").is_file());
     let dir = match (saved, spec) {
         (Some(d), _) => d,
@@ -308,15 +315,19 @@ fn dispatch(cli: Cli) -> Result<()> {
             init,
             no_reanalyse,
             obs_topic,
+            stop_at,
         } => {
             if let Some(dir) = resume {
                 let cfg = rz_store::config::load_full(&dir.join("config.json"))?;
                 if cfg.offline.is_some() {
-                    return train::run_offline(cfg, obs_topic.as_deref(), &dir, true)
-                        .context("resuming offline training");
+                    train::run_offline(cfg, obs_topic.as_deref(), &dir, true, stop_at)
+                        .context("resuming offline training")?;
+                    return Ok(());
                 }
                 let (wc, refresh_from) = worst_case_setup(adversary.as_deref(), &cfg, Some(&dir))?;
-                return train::run(cfg, wc, refresh_from, &dir, true).context("resuming training");
+                train::run(cfg, wc, refresh_from, &dir, true, stop_at)
+                    .context("resuming training")?;
+                return Ok(());
             }
             if !from_bags.is_empty() {
                 let offline = OfflineArgs {
@@ -332,6 +343,7 @@ fn dispatch(cli: Cli) -> Result<()> {
                     init,
                     no_reanalyse,
                     obs_topic,
+                    stop_at,
                 };
                 return offline_train(offline);
             }
@@ -366,8 +378,9 @@ fn dispatch(cli: Cli) -> Result<()> {
             }
             cfg.validate()?;
             let (wc, refresh_from) = worst_case_setup(adversary.as_deref(), &cfg, None)?;
-            train::run(cfg, wc, refresh_from, &out, false)?;
-            eprintln!("trained: {}", out.display());
+            if train::run(cfg, wc, refresh_from, &out, false, stop_at)? {
+                eprintln!("trained: {}", out.display());
+            }
             Ok(())
         }
         Command::Eval {
@@ -529,6 +542,7 @@ struct OfflineArgs {
     init: Option<PathBuf>,
     no_reanalyse: bool,
     obs_topic: Option<String>,
+    stop_at: Option<u64>,
 }
 
 fn offline_train(a: OfflineArgs) -> Result<()> {
@@ -587,8 +601,9 @@ fn offline_train(a: OfflineArgs) -> Result<()> {
     offline.init_checkpoint = a.init.as_ref().map(|d| d.display().to_string());
     cfg.offline = Some(offline);
     cfg.validate()?;
-    train::run_offline(cfg, a.obs_topic.as_deref(), &out, false)?;
-    eprintln!("trained offline: {}", out.display());
+    if train::run_offline(cfg, a.obs_topic.as_deref(), &out, false, a.stop_at)? {
+        eprintln!("trained offline: {}", out.display());
+    }
     Ok(())
 }
 

@@ -1,7 +1,11 @@
 //! `rz_train train`: runs a [`Trainer`] to its budget with a progress bar, a metrics line
 //! (JSON) per log interval, a checkpoint at every interval and at the end, and a learning-curve
-//! plot. `--resume` reloads weights, optimiser and counters from the run folder.
-//! [`run_offline`] does the same for `--from-bags` runs (budget in updates, data from bags).
+//! plot. `--resume` reloads the whole training state from the run folder's checkpoint
+//! (weights, optimiser, counters and the trainer state: replay, random streams, episodes in
+//! progress, the refreshing adversary), drops the metrics lines written after it, and
+//! continues exactly as the uninterrupted run would have; a run stopped before its first
+//! checkpoint starts over. [`run_offline`] does the same for `--from-bags` runs (budget in
+//! updates, data from bags).
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde::Serialize;
@@ -17,8 +21,10 @@ use rz_core::adversary::LearnedAttacker;
 use rz_core::adversary::ppo::PpoConfig;
 use rz_core::config::TrainConfig;
 use rz_core::perturb::Attacker;
-use rz_core::train::{AttackerFactory, RobustStats, Trainer, UpdateStats};
-use rz_store::checkpoint::{load_agent, load_consistency, load_optimizer, save, save_config};
+use rz_core::train::{AttackerFactory, RobustStats, Trainer, TrainerSnapshot, UpdateStats};
+use rz_store::checkpoint::{
+    load_agent, load_consistency, load_optimizer, load_trainer_state, save, save_config,
+};
 
 /// The learned adversary a run's worst-case attacker refresh starts from, and the PPO
 /// settings it continues with (see [`rz_core::train::refresh`]).
@@ -84,28 +90,130 @@ pub fn apply_float_mode(cfg: &TrainConfig) {
 }
 
 /// Trains `cfg` into `out` (collecting under `worst_case` where the algorithm needs it), or
-/// continues the run in `out` when `resume` is set.
+/// continues the run in `out` when `resume` is set; stops at the first checkpoint at or past
+/// `stop_at` env steps when given (a later `resume` continues the same run). Returns whether
+/// the budget is spent (false when stopped early).
 pub fn run(
     cfg: TrainConfig,
     worst_case: Option<AttackerFactory>,
     refresh_from: Option<RefreshFrom>,
     out: &Path,
     resume: bool,
-) -> Result<(), TrainError> {
+    stop_at: Option<u64>,
+) -> Result<bool, TrainError> {
     apply_float_mode(&cfg);
-    drive(Trainer::new(cfg, worst_case)?, refresh_from, out, resume)
+    let start = Start::of(out, resume);
+    drive(
+        Trainer::new(cfg, worst_case)?,
+        refresh_from,
+        out,
+        start,
+        stop_at,
+    )
+}
+
+/// How [`drive`] starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Start {
+    /// A new run (metrics are appended to an existing `metrics.jsonl`, as always).
+    Fresh,
+    /// `--resume` of a run stopped before its first checkpoint: from the beginning, its
+    /// metrics file emptied.
+    Over,
+    /// `--resume` from the run folder's checkpoint.
+    Resume,
+}
+
+impl Start {
+    /// `Resume` when `resume` is set and `out` has a checkpoint; `Over` (said on stderr) when
+    /// it has none yet.
+    fn of(out: &Path, resume: bool) -> Self {
+        match (resume, rz_store::manifest::has_checkpoint(out)) {
+            (false, _) => Self::Fresh,
+            (true, true) => Self::Resume,
+            (true, false) => {
+                eprintln!(
+                    "note: {} has no checkpoint yet (the run stopped before its first): starting it over",
+                    out.display()
+                );
+                Self::Over
+            }
+        }
+    }
+}
+
+/// What a resume read from the checkpoint besides what it restored at once.
+struct Resumed {
+    refreshes_done: u64,
+    snapshot: Option<TrainerSnapshot>,
+    metrics_bytes: Option<u64>,
+}
+
+/// Restores networks, optimiser and counters of the checkpoint in `out` (or the previous one,
+/// said on stderr, when it is damaged) and reads the rest of its state.
+fn restore(trainer: &mut Trainer, out: &Path) -> Result<Resumed, TrainError> {
+    let device = trainer.train_device()?;
+    let agent = load_agent(out, &device)?;
+    if let Some(why) = &agent.fallback {
+        eprintln!("warning: {}: {why}", out.display());
+    }
+    let ctr = load_consistency(&agent, &device)?;
+    let optim = load_optimizer(&agent)?;
+    let snapshot = load_trainer_state(&agent)?;
+    if snapshot.is_none() {
+        eprintln!(
+            "note: {} holds no trainer state (written by an older build): replay refills and \
+             the random streams restart, so the resumed run will differ from an uninterrupted one",
+            agent.checkpoint.display()
+        );
+    }
+    let st = &agent.state;
+    let resumed = Resumed {
+        refreshes_done: st.adversary_refreshes.unwrap_or_default(),
+        snapshot,
+        metrics_bytes: st.metrics_bytes,
+    };
+    let (steps, updates, weights) = (st.env_steps, st.updates, st.weights);
+    trainer.restore(agent.net, ctr, optim, weights, steps, updates)?;
+    Ok(resumed)
+}
+
+/// Cuts `metrics.jsonl` back to `keep` bytes (what went with the checkpoint resumed from);
+/// says on stderr what was dropped.
+fn trim_metrics(path: &Path, keep: u64) -> Result<(), TrainError> {
+    let len = std::fs::metadata(path).map_or(0, |m| m.len());
+    if len > keep {
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .map_err(io(path))?;
+        file.set_len(keep).map_err(io(path))?;
+        eprintln!(
+            "note: {}: dropped the {} bytes written after the checkpoint (the resumed run writes those lines again)",
+            path.display(),
+            len - keep
+        );
+    } else if len < keep {
+        eprintln!(
+            "warning: {} has {len} bytes, {keep} when the checkpoint was saved",
+            path.display()
+        );
+    }
+    Ok(())
 }
 
 /// Offline retraining: loads the episodes of the bags named in `cfg.offline.bags` (see
 /// [`bagdata`]), writes `out/offline_data.json`, starts from `cfg.offline.init_checkpoint`'s
 /// networks when set (fresh optimiser), and trains `cfg.offline.updates` updates with
-/// Reanalyse. `cfg.env_steps` becomes the number of recorded steps loaded.
+/// Reanalyse. `cfg.env_steps` becomes the number of recorded steps loaded. `resume` and
+/// `stop_at` (in updates) as for [`run`].
 pub fn run_offline(
     mut cfg: TrainConfig,
     obs_topic: Option<&str>,
     out: &Path,
     resume: bool,
-) -> Result<(), TrainError> {
+    stop_at: Option<u64>,
+) -> Result<bool, TrainError> {
     let off = cfg
         .offline
         .clone()
@@ -139,8 +247,9 @@ pub fn run_offline(
         data.report.mean_return
     );
     apply_float_mode(&cfg);
+    let start = Start::of(out, resume);
     let mut trainer = Trainer::offline(cfg, data.worst_case, data.random_case)?;
-    if let (false, Some(dir)) = (resume, off.init_checkpoint.as_deref()) {
+    if let (false, Some(dir)) = (start == Start::Resume, off.init_checkpoint.as_deref()) {
         let dir = Path::new(dir);
         let device = trainer.train_device()?;
         let agent = load_agent(dir, &device)?;
@@ -150,40 +259,25 @@ pub fn run_offline(
                 reason: "its networks do not match this run's (env or sizes differ)".into(),
             });
         }
-        let ctr = load_consistency(dir, &agent, &device)?;
+        let ctr = load_consistency(&agent, &device)?;
         trainer.init_weights(agent.net, ctr)?;
     }
-    drive(trainer, None, out, resume)
+    drive(trainer, None, out, start, stop_at)
 }
 
 /// Runs `trainer` to its budget (see the module docs).
 /// `refresh_from` starts the worst-case attacker's refresh, on resume after the checkpoint's
-/// refreshes.
+/// refreshes (and then continued from the checkpoint's state of it). `stop_at` ends the
+/// process's share of the run at the first checkpoint at or past that progress. Returns
+/// whether the budget is spent.
 fn drive(
     mut trainer: Trainer,
     refresh_from: Option<RefreshFrom>,
     out: &Path,
-    resume: bool,
-) -> Result<(), TrainError> {
-    let mut refreshes_done = 0;
-    if resume {
-        let device = trainer.train_device()?;
-        let agent = load_agent(out, &device)?;
-        let ctr = load_consistency(out, &agent, &device)?;
-        let optim = load_optimizer(out)?;
-        let (steps, updates, weights) = (
-            agent.state.env_steps,
-            agent.state.updates,
-            agent.state.weights,
-        );
-        refreshes_done = agent.state.adversary_refreshes.unwrap_or_default();
-        trainer.restore(agent.net, ctr, optim, weights, steps, updates)?;
-    } else {
-        save_config(out, trainer.config())?;
-    }
-    if let Some((initial, ppo)) = refresh_from {
-        trainer.enable_adversary_refresh(&initial, ppo, refreshes_done)?;
-    }
+    start: Start,
+    stop_at: Option<u64>,
+) -> Result<bool, TrainError> {
+    prepare(&mut trainer, refresh_from, out, start)?;
     let cfg = trainer.config().clone();
     let metrics_path = out.join("metrics.jsonl");
     let mut metrics = std::fs::OpenOptions::new()
@@ -191,6 +285,90 @@ fn drive(
         .append(true)
         .open(&metrics_path)
         .map_err(io(&metrics_path))?;
+    let bar = progress_bar(&trainer);
+    let clock = Instant::now();
+    let interval = trainer.log_interval();
+    let mut next_log = (trainer.progress() / interval + 1) * interval;
+    let mut acc = Interval::default();
+    while !trainer.finished() {
+        let report = trainer.iterate()?;
+        let (env_steps, updates) = (report.env_steps, report.updates);
+        acc.absorb(report);
+        bar.set_position(trainer.progress());
+        if trainer.progress() < next_log && !trainer.finished() {
+            continue;
+        }
+        next_log = (trainer.progress() / interval + 1) * interval;
+        let (eval_return, eval_std) = if cfg.eval_episodes > 0 {
+            let outcome = trainer.evaluate(cfg.eval_episodes, eval_seed(&cfg))?;
+            let (m, s) = mean_std(&outcome.returns);
+            (Some(m), Some(s))
+        } else {
+            (None, None)
+        };
+        let line = MetricsLine {
+            env_steps,
+            updates,
+            wall_s: clock.elapsed().as_secs_f64(),
+            eval_return,
+            eval_std,
+            eval_episodes: cfg.eval_episodes,
+            adv_refreshes: trainer.adversary_refresh().map(|r| r.refreshes()),
+            ..std::mem::take(&mut acc).line()
+        };
+        write_line(&mut metrics, &metrics_path, &line, &bar)?;
+        let metrics_bytes = metrics.metadata().map_err(io(&metrics_path))?.len();
+        save(out, &trainer, Some(metrics_bytes))?;
+        if stop_at.is_some_and(|s| trainer.progress() >= s) && !trainer.finished() {
+            bar.abandon();
+            eprintln!(
+                "stopped at {} of {} (--stop-at): continue with --resume {}",
+                trainer.progress(),
+                trainer.budget(),
+                out.display()
+            );
+            return Ok(false);
+        }
+    }
+    bar.finish();
+    crate::plot::learning_curve(out)?;
+    Ok(true)
+}
+
+/// Restores a resumed run whole (networks, optimiser, counters, adversary refresh, trainer
+/// state) and trims its metrics to the checkpoint, or writes a new run's config.
+fn prepare(
+    trainer: &mut Trainer,
+    refresh_from: Option<RefreshFrom>,
+    out: &Path,
+    start: Start,
+) -> Result<(), TrainError> {
+    let resumed = match start {
+        Start::Resume => Some(restore(trainer, out)?),
+        Start::Fresh | Start::Over => {
+            save_config(out, trainer.config())?;
+            None
+        }
+    };
+    if let Some((initial, ppo)) = refresh_from {
+        let done = resumed.as_ref().map_or(0, |r| r.refreshes_done);
+        trainer.enable_adversary_refresh(&initial, ppo, done)?;
+    }
+    let keep = match &resumed {
+        Some(r) => r.metrics_bytes,
+        None => (start == Start::Over).then_some(0),
+    };
+    if let Some(snapshot) = resumed.and_then(|r| r.snapshot) {
+        trainer.import_state(snapshot)?;
+    }
+    if let Some(keep) = keep {
+        trim_metrics(&out.join("metrics.jsonl"), keep)?;
+    }
+    Ok(())
+}
+
+/// The progress bar of a run, at its current progress.
+fn progress_bar(trainer: &Trainer) -> ProgressBar {
     let bar = ProgressBar::with_draw_target(Some(trainer.budget()), ProgressDrawTarget::stderr());
     let unit = if trainer.is_offline() {
         "updates"
@@ -204,79 +382,77 @@ fn drive(
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_position(trainer.progress());
-    let start = Instant::now();
-    let interval = trainer.log_interval();
-    let mut next_log = (trainer.progress() / interval + 1) * interval;
-    let mut stats = Vec::new();
-    let mut robust = Vec::new();
-    let mut returns = Vec::new();
-    let mut reanalysed = 0;
-    let mut wc_returns = Vec::new();
-    let mut adv_returns = Vec::new();
-    while !trainer.finished() {
-        let report = trainer.iterate()?;
-        reanalysed += report.reanalysed_steps;
-        wc_returns.extend(report.wc_returns);
-        adv_returns.extend(report.adversary.and_then(|a| a.victim_return));
-        stats.extend(report.stats);
-        robust.extend(report.robust);
-        returns.extend(report.returns);
-        bar.set_position(trainer.progress());
-        let last = trainer.finished();
-        if trainer.progress() >= next_log || last {
-            next_log = (trainer.progress() / interval + 1) * interval;
-            let (eval_return, eval_std) = if cfg.eval_episodes > 0 {
-                let outcome = trainer.evaluate(cfg.eval_episodes, eval_seed(&cfg))?;
-                let (m, s) = mean_std(&outcome.returns);
-                (Some(m), Some(s))
-            } else {
-                (None, None)
-            };
-            let line = MetricsLine {
-                env_steps: report.env_steps,
-                updates: report.updates,
-                wall_s: start.elapsed().as_secs_f64(),
-                loss: UpdateStats::mean(&stats),
-                robust: RobustStats::mean(&robust),
-                collect_return: mean_of(&returns),
-                eval_return,
-                eval_std,
-                eval_episodes: cfg.eval_episodes,
-                reanalysed_steps: (reanalysed > 0).then_some(reanalysed),
-                collect_return_wc: mean_of(&wc_returns),
-                adv_refreshes: trainer.adversary_refresh().map(|r| r.refreshes()),
-                adv_victim_return: mean_of(&adv_returns),
-            };
-            let text = serde_json::to_string(&line).map_err(|e| TrainError::Json {
-                path: metrics_path.clone(),
-                message: e.to_string(),
-            })?;
-            writeln!(metrics, "{text}").map_err(io(&metrics_path))?;
-            bar.set_message(format!(
-                "eval {:.1} | loss {:.3}",
-                eval_return.unwrap_or(f64::NAN),
-                line.loss
-                    .as_ref()
-                    .map(|l| l.total)
-                    .or(line.robust.as_ref().map(|r| r.total))
-                    .unwrap_or(f32::NAN)
-            ));
-            if !bar.is_hidden() {
-                bar.println(&text);
-            } else {
-                eprintln!("{text}");
-            }
-            stats.clear();
-            robust.clear();
-            returns.clear();
-            wc_returns.clear();
-            adv_returns.clear();
-            reanalysed = 0;
-            save(out, &trainer)?;
+    bar
+}
+
+/// What the iterations of one log interval reported.
+#[derive(Default)]
+struct Interval {
+    stats: Vec<UpdateStats>,
+    robust: Vec<RobustStats>,
+    returns: Vec<f64>,
+    reanalysed: usize,
+    wc_returns: Vec<f64>,
+    adv_returns: Vec<f64>,
+}
+
+impl Interval {
+    fn absorb(&mut self, report: rz_core::train::IterationReport) {
+        self.reanalysed += report.reanalysed_steps;
+        self.wc_returns.extend(report.wc_returns);
+        self.adv_returns
+            .extend(report.adversary.and_then(|a| a.victim_return));
+        self.stats.extend(report.stats);
+        self.robust.extend(report.robust);
+        self.returns.extend(report.returns);
+    }
+
+    /// The interval's means; counters, clock and evaluation are left for the caller.
+    fn line(self) -> MetricsLine {
+        MetricsLine {
+            env_steps: 0,
+            updates: 0,
+            wall_s: 0.0,
+            loss: UpdateStats::mean(&self.stats),
+            robust: RobustStats::mean(&self.robust),
+            collect_return: mean_of(&self.returns),
+            eval_return: None,
+            eval_std: None,
+            eval_episodes: 0,
+            reanalysed_steps: (self.reanalysed > 0).then_some(self.reanalysed),
+            collect_return_wc: mean_of(&self.wc_returns),
+            adv_refreshes: None,
+            adv_victim_return: mean_of(&self.adv_returns),
         }
     }
-    bar.finish();
-    crate::plot::learning_curve(out)?;
+}
+
+/// Appends `line` to the metrics file and shows it (and its eval and loss on the bar).
+fn write_line(
+    metrics: &mut std::fs::File,
+    path: &Path,
+    line: &MetricsLine,
+    bar: &ProgressBar,
+) -> Result<(), TrainError> {
+    let text = serde_json::to_string(line).map_err(|e| TrainError::Json {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    writeln!(metrics, "{text}").map_err(io(path))?;
+    bar.set_message(format!(
+        "eval {:.1} | loss {:.3}",
+        line.eval_return.unwrap_or(f64::NAN),
+        line.loss
+            .as_ref()
+            .map(|l| l.total)
+            .or(line.robust.as_ref().map(|r| r.total))
+            .unwrap_or(f32::NAN)
+    ));
+    if !bar.is_hidden() {
+        bar.println(&text);
+    } else {
+        eprintln!("{text}");
+    }
     Ok(())
 }
 

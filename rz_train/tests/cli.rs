@@ -299,12 +299,22 @@ fn bad_input_gives_clear_errors() {
         "eps",
     );
 
-    // A corrupt checkpoint: a real run whose weights file is truncated.
+    // A corrupt checkpoint: a real run whose weights file is truncated (its manifest says
+    // so), then one whose checkpoint predates manifests (the weights fail to load).
     assert_ok(&train(&dir, 300, 1));
     let run = dir.join("run");
     let model = run.join("checkpoint/model.bpk");
     let bytes = std::fs::read(&model).expect("read");
     std::fs::write(&model, &bytes[..bytes.len() / 3]).expect("truncate");
+    assert_one_line_error(
+        &bin()
+            .args(["eval", "--checkpoint"])
+            .arg(&run)
+            .output()
+            .expect("runs"),
+        "model.bpk has",
+    );
+    std::fs::remove_file(run.join("checkpoint/manifest.json")).expect("rm");
     assert_one_line_error(
         &bin()
             .args(["eval", "--checkpoint"])

@@ -26,10 +26,10 @@ use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::env::{EnvKind, Environment};
+use crate::env::{EnvKind, EnvState, Environment};
 use crate::error::CoreError;
 use crate::perturb::{Attacker, EpsUnit, Epsilon, project};
-use crate::rng::{CoreRng, stream};
+use crate::rng::{CoreRng, RngState, rng_from_state, rng_state, stream};
 use crate::search::{
     Model, RootResult, SearchArena, SearchConfig, SearchOptions, child_action, search,
 };
@@ -221,6 +221,62 @@ impl ReturnScaler {
     pub fn scale(&self) -> f32 {
         (1.0 / (self.stats.var[0] + 1e-8).sqrt()).min(1e4) as f32
     }
+
+    /// The running returns and their statistics (checkpoints).
+    pub fn export_state(&self) -> ReturnScalerSnapshot {
+        ReturnScalerSnapshot {
+            returns: self.returns.clone(),
+            stats: self.stats.clone(),
+        }
+    }
+
+    /// Continues from saved running returns (one per environment) and statistics.
+    pub fn import_state(&mut self, s: ReturnScalerSnapshot) -> Result<(), CoreError> {
+        if s.returns.len() != self.returns.len() {
+            return Err(CoreError::DimensionMismatch {
+                what: "saved running returns",
+                expected: self.returns.len(),
+                got: s.returns.len(),
+            });
+        }
+        s.stats.validate(1)?;
+        self.returns = s.returns;
+        self.stats = s.stats;
+        Ok(())
+    }
+}
+
+/// A [`ReturnScaler`]'s state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReturnScalerSnapshot {
+    /// The running discounted return of each environment.
+    pub returns: Vec<f64>,
+    /// Their running statistics (width 1).
+    pub stats: RunningNorm,
+}
+
+/// A [`VictimEnv`]'s state between two steps (checkpoints of a run whose adversary keeps
+/// training).
+#[derive(Clone, Debug, PartialEq)]
+pub struct VictimEnvSnapshot {
+    /// Each environment's dynamic state.
+    pub envs: Vec<EnvState>,
+    /// Each environment's reset stream.
+    pub env_rngs: Vec<RngState>,
+    /// The current clean observations, `num_envs × obs_dim`.
+    pub clean: Vec<f32>,
+    /// The last perturbed observations, `num_envs × obs_dim`.
+    pub seen: Vec<f32>,
+    /// The victim's search stream.
+    pub search_rng: RngState,
+    /// The victim's return so far in each environment's episode.
+    pub victim_returns: Vec<f64>,
+    /// Returns of finished episodes not yet taken.
+    pub finished: Vec<f64>,
+    /// Environment steps taken.
+    pub steps: u64,
+    /// Largest ‖õ − o‖∞ applied so far.
+    pub max_linf: f32,
 }
 
 /// A two-hidden-layer tanh MLP, the adversaries' actor and critics.
@@ -375,6 +431,80 @@ impl VictimEnv {
     /// The victim's undiscounted returns of the episodes finished since the last call.
     pub fn take_returns(&mut self) -> Vec<f64> {
         std::mem::take(&mut self.finished)
+    }
+
+    /// The state a checkpoint needs to continue exactly (see [`VictimEnvSnapshot`]).
+    pub fn export_state(&self) -> Result<VictimEnvSnapshot, CoreError> {
+        let envs = self
+            .envs
+            .iter()
+            .map(|e| {
+                e.export_state().ok_or(CoreError::Snapshot {
+                    what: "adversary environment",
+                    reason: "this environment cannot save its state".into(),
+                })
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(VictimEnvSnapshot {
+            envs,
+            env_rngs: self
+                .env_rngs
+                .iter()
+                .map(rng_state)
+                .collect::<Result<_, _>>()?,
+            clean: self.clean.clone(),
+            seen: self.seen.clone(),
+            search_rng: rng_state(&self.search_rng)?,
+            victim_returns: self.victim_returns.clone(),
+            finished: self.finished.clone(),
+            steps: self.steps,
+            max_linf: self.max_linf,
+        })
+    }
+
+    /// Continues from `s`, taken from a [`VictimEnv`] of the same environment and size.
+    pub fn import_state(&mut self, s: VictimEnvSnapshot) -> Result<(), CoreError> {
+        let n = self.num_envs();
+        let counts = [
+            ("saved adversary environments", s.envs.len(), n),
+            ("saved adversary reset streams", s.env_rngs.len(), n),
+            ("saved victim returns", s.victim_returns.len(), n),
+            (
+                "saved adversary observations",
+                s.clean.len(),
+                n * self.obs_dim,
+            ),
+            (
+                "saved perturbed observations",
+                s.seen.len(),
+                n * self.obs_dim,
+            ),
+        ];
+        for (what, got, expected) in counts {
+            if got != expected {
+                return Err(CoreError::DimensionMismatch {
+                    what,
+                    expected,
+                    got,
+                });
+            }
+        }
+        for (env, state) in self.envs.iter_mut().zip(&s.envs) {
+            env.import_state(state)?;
+        }
+        self.env_rngs = s
+            .env_rngs
+            .into_iter()
+            .map(rng_from_state)
+            .collect::<Result<_, _>>()?;
+        self.clean = s.clean;
+        self.seen = s.seen;
+        self.search_rng = rng_from_state(s.search_rng)?;
+        self.victim_returns = s.victim_returns;
+        self.finished = s.finished;
+        self.steps = s.steps;
+        self.max_linf = s.max_linf;
+        Ok(())
     }
 
     /// One batched step. `actions` is `num_envs × obs_dim`, each component in [-1, 1]

@@ -9,19 +9,20 @@
 
 use burn::module::{Module, Param};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Tensor};
+use burn::store::ModuleRecord;
+use burn::tensor::{Bytes, Device, Tensor};
 use rand::seq::SliceRandom;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use super::{
-    AdvAlgo, AdvIterStats, LearnedAttacker, Mlp, ReturnScaler, RunningNorm, VictimEnv, VictimSpec,
-    matrix, purpose, readback,
+    AdvAlgo, AdvIterStats, LearnedAttacker, Mlp, ReturnScaler, ReturnScalerSnapshot, RunningNorm,
+    VictimEnv, VictimEnvSnapshot, VictimSpec, matrix, purpose, readback,
 };
 use crate::error::CoreError;
 use crate::net::grad::clip_global_norm;
 use crate::perturb::Epsilon;
-use crate::rng::{CoreRng, splitmix64, stream};
+use crate::rng::{CoreRng, RngState, rng_from_state, rng_state, splitmix64, stream};
 use crate::search::Model;
 
 fn d_envs() -> usize {
@@ -212,6 +213,37 @@ impl PpoNets {
 /// ½·ln(2π).
 const HALF_LN_2PI: f32 = 0.918_938_5;
 
+/// A [`PpoTrainer`]'s whole state between two iterations: networks, optimiser, normalisers,
+/// random streams and its environments (a run that keeps training its adversary saves it in
+/// its checkpoints, so the adversary continues exactly).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PpoSnapshot {
+    /// Actor, critic and log σ as a burnpack record ([`PpoNets`]).
+    pub nets: Vec<u8>,
+    /// Adam's state (burnpack).
+    pub optimizer: Vec<u8>,
+    /// The observation normaliser.
+    pub norm: RunningNorm,
+    /// The reward scaler.
+    pub scaler: ReturnScalerSnapshot,
+    /// The exploration stream.
+    pub explore_rng: RngState,
+    /// The minibatch-shuffling stream.
+    pub sample_rng: RngState,
+    /// Gradient updates taken.
+    pub updates: u64,
+    /// The victim environments.
+    pub env: VictimEnvSnapshot,
+}
+
+/// A burn record or optimiser (de)serialisation failure as a core error.
+fn record_err(what: &'static str) -> impl FnOnce(burn::store::RecordError) -> CoreError {
+    move |e| CoreError::Snapshot {
+        what,
+        reason: e.to_string(),
+    }
+}
+
 /// The PPO adversary learner.
 pub struct PpoTrainer {
     cfg: PpoConfig,
@@ -308,6 +340,51 @@ impl PpoTrainer {
             eps,
             self.device.clone(),
         )
+    }
+
+    /// The state a checkpoint needs to continue exactly (see [`PpoSnapshot`]).
+    pub fn export_state(&self) -> Result<PpoSnapshot, CoreError> {
+        let nets = self.nets().clone().into_record().into_bytes();
+        let nets = nets.map_err(record_err("adversary networks"))?;
+        let optimizer = self.optim.into_bytes();
+        let optimizer = optimizer.map_err(record_err("adversary optimiser"))?;
+        Ok(PpoSnapshot {
+            nets: nets.to_vec(),
+            optimizer: optimizer.to_vec(),
+            norm: self.norm.clone(),
+            scaler: self.scaler.export_state(),
+            explore_rng: rng_state(&self.explore_rng)?,
+            sample_rng: rng_state(&self.sample_rng)?,
+            updates: self.updates,
+            env: self.env.export_state()?,
+        })
+    }
+
+    /// Continues from `s`, taken from a learner with the same settings against the same
+    /// environment.
+    pub fn import_state(&mut self, s: PpoSnapshot) -> Result<(), CoreError> {
+        s.norm.validate(self.env.obs_dim())?;
+        let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(s.nets))
+            .map_err(record_err("adversary networks"))?;
+        let nets = self
+            .nets()
+            .clone()
+            .try_load_record(record)
+            .map_err(record_err("adversary networks"))?;
+        let optim = self
+            .optim
+            .clone()
+            .from_bytes(Bytes::from_bytes_vec(s.optimizer))
+            .map_err(record_err("adversary optimiser"))?;
+        self.scaler.import_state(s.scaler)?;
+        self.env.import_state(s.env)?;
+        self.nets = Some(nets);
+        self.optim = optim;
+        self.norm = s.norm;
+        self.explore_rng = rng_from_state(s.explore_rng)?;
+        self.sample_rng = rng_from_state(s.sample_rng)?;
+        self.updates = s.updates;
+        Ok(())
     }
 
     fn values(&self, critic: &Mlp, norm_obs: Vec<f32>, rows: usize) -> Result<Vec<f32>, CoreError> {

@@ -4,7 +4,7 @@
 
 use rand::RngExt;
 
-use super::{Environment, Step};
+use super::{EnvState, Environment, Step};
 use crate::error::CoreError;
 use crate::rng::CoreRng;
 use crate::space::{Action, ActionSpace};
@@ -98,5 +98,18 @@ impl Environment for CartPole {
 
     fn max_episode_steps(&self) -> u32 {
         MAX_STEPS
+    }
+
+    fn export_state(&self) -> Option<EnvState> {
+        Some(EnvState {
+            physics: self.state.to_vec(),
+            steps: self.steps,
+        })
+    }
+
+    fn import_state(&mut self, state: &EnvState) -> Result<(), CoreError> {
+        self.state = super::physics::<4>(state, "cartpole state")?;
+        self.steps = state.steps;
+        Ok(())
     }
 }

@@ -29,6 +29,16 @@ pub struct Step {
     pub truncated: bool,
 }
 
+/// An environment's dynamic state, for checkpoints: the physical state in the units the
+/// environment integrates (f64, as gymnasium) and the step counter of the time limit.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct EnvState {
+    /// The physical state (CartPole: x, ẋ, θ, θ̇; Pendulum: θ, θ̇).
+    pub physics: Vec<f64>,
+    /// Steps taken in the current episode.
+    pub steps: u32,
+}
+
 /// A single-agent episodic environment.
 pub trait Environment: Send {
     /// Length of the observation vector.
@@ -41,6 +51,33 @@ pub trait Environment: Send {
     fn step(&mut self, action: &Action) -> Result<Step, CoreError>;
     /// Time limit of an episode in steps.
     fn max_episode_steps(&self) -> u32;
+    /// The dynamic state, for a checkpoint that resumes the episode in progress; `None` for an
+    /// environment that cannot save it (the default).
+    fn export_state(&self) -> Option<EnvState> {
+        None
+    }
+    /// Puts the environment back in a state [`Environment::export_state`] returned.
+    fn import_state(&mut self, state: &EnvState) -> Result<(), CoreError> {
+        let _ = state;
+        Err(CoreError::Snapshot {
+            what: "environment",
+            reason: "this environment cannot restore a saved state".into(),
+        })
+    }
+}
+
+/// `state.physics` as an array of `N` values, or the error naming the environment.
+pub(crate) fn physics<const N: usize>(
+    state: &EnvState,
+    what: &'static str,
+) -> Result<[f64; N], CoreError> {
+    <[f64; N]>::try_from(state.physics.as_slice()).map_err(|_| CoreError::Snapshot {
+        what,
+        reason: format!(
+            "{} physical state values, expected {N}",
+            state.physics.len()
+        ),
+    })
 }
 
 /// The environments the core ships natively.

@@ -4,11 +4,11 @@
 
 use rand::RngExt;
 
-use crate::env::{EnvKind, Environment};
+use crate::env::{EnvKind, EnvState, Environment};
 use crate::error::CoreError;
 use crate::perturb::Attacker;
 use crate::replay::Episode;
-use crate::rng::{CoreRng, stream};
+use crate::rng::{CoreRng, RngState, rng_from_state, rng_state, stream};
 use crate::search::{Model, RootResult, SearchArena, SearchConfig, SearchOptions, search};
 use crate::space::{Action, ActionSpace};
 
@@ -84,6 +84,43 @@ impl Slot {
     }
 }
 
+/// One collector environment slot's state between two collections: the environment, its
+/// reset stream, the observation in hand (clean and as the agent sees it) and the episode in
+/// progress with its return.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SlotSnapshot {
+    /// The environment's dynamic state.
+    pub env: EnvState,
+    /// Its reset stream.
+    pub env_rng: RngState,
+    /// The current clean observation, `obs_dim`.
+    pub clean: Vec<f32>,
+    /// The current observation as the agent sees it (perturbed under attack), `obs_dim`.
+    pub seen: Vec<f32>,
+    /// The episode in progress (the steps taken so far).
+    pub episode: Episode,
+    /// Its undiscounted return so far.
+    pub episode_return: f64,
+}
+
+/// A [`Collector`]'s state between two collections (its attackers are stateless between
+/// steps; the trainer rebuilds them).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CollectorSnapshot {
+    /// One per environment, in order.
+    pub slots: Vec<SlotSnapshot>,
+    /// The search stream.
+    pub search_rng: RngState,
+    /// The action-choice stream.
+    pub select_rng: RngState,
+    /// The attackers' stream.
+    pub attack_rng: RngState,
+    /// Whether clean observations are stored with the episodes.
+    pub record_clean: bool,
+    /// Returns of finished episodes not yet taken.
+    pub returns: Vec<f64>,
+}
+
 /// Self-play with N environments and one batched search per step.
 pub struct Collector {
     slots: Vec<Slot>,
@@ -155,6 +192,66 @@ impl Collector {
     /// Returns of the episodes finished since the last call.
     pub fn take_returns(&mut self) -> Vec<f64> {
         std::mem::take(&mut self.returns)
+    }
+
+    /// The state a checkpoint needs to continue exactly (see [`CollectorSnapshot`]).
+    pub fn export_state(&self) -> Result<CollectorSnapshot, CoreError> {
+        let slots = self
+            .slots
+            .iter()
+            .map(|s| {
+                Ok(SlotSnapshot {
+                    env: s.env.export_state().ok_or(CoreError::Snapshot {
+                        what: "collector environment",
+                        reason: "this environment cannot save its state".into(),
+                    })?,
+                    env_rng: rng_state(&s.env_rng)?,
+                    clean: s.clean.clone(),
+                    seen: s.seen.clone(),
+                    episode: s.episode.clone(),
+                    episode_return: s.episode_return,
+                })
+            })
+            .collect::<Result<_, CoreError>>()?;
+        Ok(CollectorSnapshot {
+            slots,
+            search_rng: rng_state(&self.search_rng)?,
+            select_rng: rng_state(&self.select_rng)?,
+            attack_rng: rng_state(&self.attack_rng)?,
+            record_clean: self.record_clean,
+            returns: self.returns.clone(),
+        })
+    }
+
+    /// Continues from `s` (taken from a collector of the same environment, number of
+    /// environments and K; the attackers stay as they are).
+    pub fn import_state(&mut self, s: CollectorSnapshot) -> Result<(), CoreError> {
+        if s.slots.len() != self.slots.len() {
+            return Err(CoreError::DimensionMismatch {
+                what: "collector environments in the saved state",
+                expected: self.slots.len(),
+                got: s.slots.len(),
+            });
+        }
+        let (o, k) = (self.obs_dim, self.k);
+        let (dc, dd) = (self.space.continuous_dim(), self.space.discrete_dim());
+        for (slot, saved) in self.slots.iter_mut().zip(s.slots) {
+            crate::error::check_vector("saved clean observation", &saved.clean, o)?;
+            crate::error::check_vector("saved seen observation", &saved.seen, o)?;
+            saved.episode.check_shapes(o, k, dc, dd)?;
+            slot.env.import_state(&saved.env)?;
+            slot.env_rng = rng_from_state(saved.env_rng)?;
+            slot.clean = saved.clean;
+            slot.seen = saved.seen;
+            slot.episode = saved.episode;
+            slot.episode_return = saved.episode_return;
+        }
+        self.search_rng = rng_from_state(s.search_rng)?;
+        self.select_rng = rng_from_state(s.select_rng)?;
+        self.attack_rng = rng_from_state(s.attack_rng)?;
+        self.record_clean = s.record_clean;
+        self.returns = s.returns;
+        Ok(())
     }
 
     /// Runs batched search + one step in every environment until at least `steps` environment

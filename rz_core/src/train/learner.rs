@@ -12,7 +12,7 @@ use crate::net::grad::clip_global_norm;
 use crate::net::loss::{BatchTensors, muzero_loss};
 use crate::net::{MuZeroNet, NetSpec};
 use crate::replay::{BatchShape, ReplayBuffer, TrainBatch};
-use crate::rng::CoreRng;
+use crate::rng::{CoreRng, RngState, rng_from_state, rng_state};
 
 /// Loss parts and gradient norm of one update (as logged in `metrics.jsonl`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
@@ -144,6 +144,17 @@ impl Learner {
     /// Updates taken so far.
     pub fn updates(&self) -> u64 {
         self.updates
+    }
+
+    /// The replay-sampling stream's state (checkpoints).
+    pub fn rng_state(&self) -> Result<RngState, CoreError> {
+        rng_state(&self.rng)
+    }
+
+    /// Continues the replay-sampling stream from a saved state.
+    pub fn set_rng_state(&mut self, state: RngState) -> Result<(), CoreError> {
+        self.rng = rng_from_state(state)?;
+        Ok(())
     }
 
     /// One Adam step on a fresh batch; `None` while replay is empty.

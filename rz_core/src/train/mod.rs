@@ -5,17 +5,20 @@
 //! [`RobustLearner`]. Offline runs ([`Trainer::offline`]) fill the buffers once from recorded
 //! episodes and alternate [`reanalyse`] with updates instead of collecting; online runs may
 //! reanalyse stored episodes after every iteration (`reanalyse_steps_per_iteration`).
-//! No files or clocks here: the CLI reads the reports and writes checkpoints.
+//! No files or clocks here: the CLI reads the reports and writes checkpoints; [`snapshot`] is
+//! the state a checkpoint holds besides the networks, so a resumed run continues exactly.
 
 pub mod collect;
 pub mod learner;
 pub mod reanalyse;
 pub mod refresh;
 pub mod robust;
+pub mod snapshot;
 
 pub use collect::{Collector, EvalOutcome, EvalStep, evaluate, evaluate_observed, purpose};
 pub use learner::{Learner, UpdateStats};
 pub use robust::{RobustLearner, RobustStats};
+pub use snapshot::TrainerSnapshot;
 
 use burn::module::Module;
 use burn::tensor::{Bytes, Device};
@@ -346,8 +349,9 @@ impl Trainer {
         Ok(self.cfg.backend.device()?.autodiff())
     }
 
-    /// Continues from saved state (networks on [`Self::train_device`]). Replay starts empty and
-    /// refills before updates resume.
+    /// Continues from saved networks, optimiser and counters (networks on
+    /// [`Self::train_device`]). Alone, replay starts empty and refills before updates resume;
+    /// [`Self::import_state`] afterwards restores the rest, so the run continues exactly.
     pub fn restore(
         &mut self,
         mu: MuZeroNet,

@@ -7,7 +7,7 @@
 
 use crate::error::CoreError;
 use crate::replay::{Episode, ReplayBuffer};
-use crate::rng::CoreRng;
+use crate::rng::{CoreRng, RngState, rng_from_state, rng_state};
 use crate::search::{Model, RootResult, SearchArena, SearchConfig, SearchOptions, search};
 
 /// Positions searched per batched search call.
@@ -43,7 +43,41 @@ pub struct ReanalyseCursor {
     scratch: ReanalyseScratch,
 }
 
+/// Where a [`ReanalyseCursor`] stands and its random stream, for checkpoints.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ReanalyseSnapshot {
+    /// The buffer it is in (0: D_WC, 1: D_RC).
+    pub stream: usize,
+    /// The next episode of that buffer.
+    pub episode: usize,
+    /// Its search stream.
+    pub rng: RngState,
+}
+
 impl ReanalyseCursor {
+    /// The position and stream (see [`ReanalyseSnapshot`]).
+    pub fn export_state(&self) -> Result<ReanalyseSnapshot, CoreError> {
+        Ok(ReanalyseSnapshot {
+            stream: self.stream,
+            episode: self.episode,
+            rng: rng_state(&self.rng)?,
+        })
+    }
+
+    /// Continues from a saved position and stream (the options stay as configured).
+    pub fn import_state(&mut self, s: ReanalyseSnapshot) -> Result<(), CoreError> {
+        if s.stream > 1 {
+            return Err(CoreError::Snapshot {
+                what: "reanalyse cursor",
+                reason: format!("buffer {} (there are two)", s.stream),
+            });
+        }
+        self.stream = s.stream;
+        self.episode = s.episode;
+        self.rng = rng_from_state(s.rng)?;
+        Ok(())
+    }
+
     /// A cursor at the first episode of the first buffer, searching and overwriting targets
     /// as `options` say.
     pub fn new(rng: CoreRng, options: ReanalyseOptions) -> Self {

@@ -12,7 +12,7 @@
 //! the measured reason to try it is that agents trained against one frozen attacker learn to
 //! beat that attacker while a fresh one still breaks them (issue 4's notes).
 
-use crate::adversary::ppo::{PpoConfig, PpoTrainer};
+use crate::adversary::ppo::{PpoConfig, PpoSnapshot, PpoTrainer};
 use crate::adversary::{LearnedAttacker, VictimSpec};
 use crate::config::TrainConfig;
 use crate::error::CoreError;
@@ -33,6 +33,20 @@ pub struct RefreshReport {
     /// Mean return of the agent's episodes that finished during this refresh, under the
     /// exploring adversary (None when none finished).
     pub victim_return: Option<f64>,
+}
+
+/// An [`AdversaryRefresh`]'s state (checkpoints): the PPO learner whole, the schedule and the
+/// last refresh's figures.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RefreshSnapshot {
+    /// Refreshes made.
+    pub refreshes: u64,
+    /// The agent's mean return during the last refresh.
+    pub last_victim_return: Option<f64>,
+    /// Wall-clock seconds spent refreshing so far (all processes of the run).
+    pub wall_s: f64,
+    /// The PPO learner.
+    pub ppo: PpoSnapshot,
 }
 
 /// The adversary that keeps training, and how many times it has.
@@ -128,13 +142,34 @@ impl AdversaryRefresh {
         self.last_victim_return
     }
 
-    /// Wall-clock seconds spent refreshing (this process).
+    /// Wall-clock seconds spent refreshing (this process, plus the earlier ones of the run once
+    /// a checkpoint's state was imported).
     pub fn wall_s(&self) -> f64 {
         self.wall_s
     }
 
-    /// PPO environment steps so far (this process).
+    /// PPO environment steps so far (this process, or the whole run once a checkpoint's state
+    /// was imported).
     pub fn adv_env_steps(&self) -> u64 {
         self.ppo.env_steps()
+    }
+
+    /// The state a checkpoint needs to continue exactly (see [`RefreshSnapshot`]).
+    pub fn export_state(&self) -> Result<RefreshSnapshot, CoreError> {
+        Ok(RefreshSnapshot {
+            refreshes: self.refreshes,
+            last_victim_return: self.last_victim_return,
+            wall_s: self.wall_s,
+            ppo: self.ppo.export_state()?,
+        })
+    }
+
+    /// Continues from a saved state (same PPO settings and environment).
+    pub fn import_state(&mut self, s: RefreshSnapshot) -> Result<(), CoreError> {
+        self.ppo.import_state(s.ppo)?;
+        self.refreshes = s.refreshes;
+        self.last_victim_return = s.last_victim_return;
+        self.wall_s = s.wall_s;
+        Ok(())
     }
 }

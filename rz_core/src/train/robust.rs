@@ -15,7 +15,7 @@ use crate::net::grad::{clip_global_norm, grad_norm, param_norm};
 use crate::net::loss::{BatchTensors, muzero_loss};
 use crate::net::{MuZeroNet, NetSpec};
 use crate::replay::{ReplayBuffer, TrainBatch};
-use crate::rng::CoreRng;
+use crate::rng::{CoreRng, RngState, rng_from_state, rng_state};
 use crate::robust::AdaptiveWeights;
 use crate::train::learner::sample_batch;
 
@@ -157,6 +157,22 @@ impl RobustLearner {
     /// Current adaptive weights.
     pub fn weights(&self) -> AdaptiveWeights {
         self.weights
+    }
+
+    /// Sets the adaptive weights (a checkpoint's exact values).
+    pub fn set_weights(&mut self, weights: AdaptiveWeights) {
+        self.weights = weights;
+    }
+
+    /// The replay-sampling stream's state (checkpoints).
+    pub fn rng_state(&self) -> Result<RngState, CoreError> {
+        rng_state(&self.rng)
+    }
+
+    /// Continues the replay-sampling stream from a saved state.
+    pub fn set_rng_state(&mut self, state: RngState) -> Result<(), CoreError> {
+        self.rng = rng_from_state(state)?;
+        Ok(())
     }
 
     /// Optimiser state as bytes.
