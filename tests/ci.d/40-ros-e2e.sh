@@ -10,8 +10,9 @@
 #  3. deadline: a Hopper-sized agent at 400 simulations and deadline_ms 0.3 answers every round
 #     trip of rz_bench_node: with the full budget by fallbacks counted as deadline misses, with
 #     anytime search by searches stopped at the deadline.
-#  4. publishers: a second publisher mid-drill under publishers:=any, first (alarm) and first
-#     (refuse); with refuse no intruder observation is searched (checked from the agent's bag).
+#  4. publishers: a second publisher mid-drill under publishers:=any, first (alarm), first
+#     (refuse) and allow-list (refuse, the first publisher's writer GUID); with refuse no
+#     intruder observation is searched (checked from the agent's bag).
 #  5. kill and restart: the attacker, then the bridge, SIGKILLed mid-drill and started again;
 #     the agent keeps serving, counts both gaps and follows the new run.
 # Hard timeouts on every step; unique ROS_DOMAIN_ID; LOCALHOST discovery.
@@ -151,15 +152,21 @@ for mode in ("full", "anytime"):
         assert ag["simulations_p50"] < 400
 print("deadline ok")
 PYEOF
-# 4. Publisher policy: a second publisher appears mid-drill; any | first (alarm) | first (refuse).
-for policy in any:alarm first:alarm first:refuse; do
+# 4. Publisher policy: a second publisher appears mid-drill; any | first (alarm) | first (refuse) |
+#    allow-list (refuse) naming the first publisher's writer GUID (the script writes it first).
+for policy in any:alarm first:alarm first:refuse allow-list:refuse; do
   pol="${policy%%:*}"; on="${policy##*:}"; name="agent_pub_${pol}_${on}"
-  NS="/pub_${pol}_${on}_$$"
+  NS="/pub_${pol//-/_}_${on}_$$"; gid="$RZ_LOG/$name.gid"
+  timeout --kill-after=5 "$LIMIT" "$RZ_PYTHON" rz_node/tests/ros/publishers.py "$NS" "$RZ_LOG/$name.json" "$gid" \
+    > "$RZ_LOG/$name.py.out" 2>&1 &
+  py=$!
+  for _ in $(seq 100); do [ -s "$gid" ] && break; sleep 0.1; done
+  [ -s "$gid" ] || fail "publishers.py ($policy) wrote no GUID: $(tail -n 5 "$RZ_LOG/$name.py.out")"
+  allow=(); [ "$pol" = allow-list ] && allow=(-p "allowed_publishers:=[\"$(cat "$gid")\"]")
   rz_start "$name" timeout --kill-after=5 "$LIMIT" "$RZ_BIN/rz_agent" --checkpoint untrained:4:d2 \
     --num-simulations 8 --ros-args -r "__ns:=$NS" -p "publishers:=$pol" -p "on_unexpected:=$on" \
-    -p "record:=$RZ_LOG/$name.mcap"
-  timeout --kill-after=5 "$LIMIT" "$RZ_PYTHON" rz_node/tests/ros/publishers.py "$NS" "$RZ_LOG/$name.json" \
-    > "$RZ_LOG/$name.py.out" 2>&1 || fail "publishers.py ($policy): $(tail -n 5 "$RZ_LOG/$name.py.out")"
+    -p "record:=$RZ_LOG/$name.mcap" "${allow[@]}"
+  wait "$py" || fail "publishers.py ($policy): $(tail -n 5 "$RZ_LOG/$name.py.out")"
   rz_stop "$name" 5
   timeout 60 "$RZ_BIN/rz_bags" cat "$RZ_LOG/$name.mcap" > "$RZ_LOG/$name.jsonl" || fail "rz_bags cat ($policy)"
   "$RZ_PYTHON" - "$RZ_LOG" "$name" "$pol" "$on" <<'PYEOF' || fail "publisher policy $policy"

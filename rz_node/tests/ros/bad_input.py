@@ -42,16 +42,30 @@ class Driver:
     def _on_action(self, a) -> None:
         self.answers[(a.observation_stamp.sec, a.observation_stamp.nanosec)] = a
 
-    def connect(self, name: str, limit_s: float = 30.0) -> None:
+    def connect(self, name: str, limit_s: float = 30.0, gid_file: str | None = None) -> None:
         self.pub_node = rclpy.create_node(name, namespace=self.ns, context=self.ctx)
         self.pub = self.pub_node.create_publisher(self.Observation, "observation", self.qos)
         self.ex.add_node(self.pub_node)
+        if gid_file:
+            self.write_gid(name, gid_file)
         end = time.monotonic() + limit_s
         while self.pub.get_subscription_count() < 1 or self.sub_node.count_publishers(self.ns + "/action") < 1:
             if time.monotonic() > end:
                 raise SystemExit("agent not discovered")
             self.ex.spin_once(timeout_sec=0.05)
         self.spin(0.5)
+
+    def write_gid(self, name: str, path: str) -> None:
+        """Writes the DDS writer GUID (hex, 16 bytes) of node `name`'s observation publisher, as
+        the agent logs and matches it (for publishers:=allow-list)."""
+        for info in self.pub_node.get_publishers_info_by_topic(self.ns + "/observation"):
+            if info.node_name == name:
+                gid = bytes(info.endpoint_gid)[:16].hex()
+                with open(path + ".tmp", "w") as f:
+                    f.write(gid)
+                __import__("os").replace(path + ".tmp", path)
+                return
+        raise SystemExit(f"no publisher of {name} in the graph")
 
     def intruder(self, limit_s: float = 30.0):
         """A second publisher on the same topic, matched before it returns."""

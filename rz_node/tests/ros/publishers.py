@@ -1,13 +1,15 @@
 #!/usr/bin/env python3
 """Second-publisher drill against a running rz_agent (CartPole-sized: obs 4, Discrete(2)).
 
-    "$RZ_PYTHON" publishers.py NAMESPACE OUT.json
+    "$RZ_PYTHON" publishers.py NAMESPACE OUT.json [GID_FILE]
 
 A simulator-like publisher ("sim", frame_id "sim") sends three observations; then a second
 publisher (an intruder, frame_id "intruder") appears mid-drill and its observations are
 interleaved with the simulator's, five each. Every Action on NAMESPACE/action is matched to its
 observation by stamp. OUT.json lists, per publisher, the source of every answer (None when
 unanswered); the shell decides what the agent's publisher policy should have made of them.
+With GID_FILE, the simulator's writer GUID is written there before waiting for the agent (so the
+shell can start the agent with `publishers:=allow-list` naming it).
 """
 from __future__ import annotations
 
@@ -25,7 +27,7 @@ def main() -> int:
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx)
     d = Driver(ctx, ns)
-    d.connect("publishers_sim")
+    d.connect("publishers_sim", limit_s=60.0, gid_file=sys.argv[3] if len(sys.argv) > 3 else None)
     ok = [0.01, 0.02, -0.01, 0.03]
     sent: dict[str, list] = {"sim": [], "intruder": []}
 
