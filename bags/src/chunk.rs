@@ -1,13 +1,20 @@
 //! Bounded decoding of one chunk: decompress into a buffer of exactly the declared size
-//! (refusing absurd sizes), check the CRC, then split the records with bounds checks. Used
+//! (refusing absurd sizes), check the CRC, then split the records with bounds checks (the
+//! records' own length prefixes included, [`crate::guard`]). Used
 //! instead of streaming decompression so a damaged chunk costs at most one bounded pass.
 
 use mcap::records::{ChunkHeader, Record};
 
 use crate::BagError;
+use crate::guard;
 
 /// Chunks declaring more uncompressed bytes than this are rejected as damaged.
 pub(crate) const MAX_CHUNK_BYTES: u64 = 512 << 20;
+
+/// The most bytes one byte of zstd data can decompress to: every block (at most 128 KiB of
+/// output) takes at least 4 bytes (an RLE block: 3-byte header and the byte), so no frame
+/// exceeds 32768:1.
+pub(crate) const MAX_ZSTD_RATIO: usize = 1 << 15;
 
 /// The decompressed, CRC-checked records of a chunk, owned.
 pub(crate) fn chunk_records(
@@ -25,6 +32,15 @@ pub(crate) fn chunk_records(
     let size = header.uncompressed_size as usize;
     let plain: Vec<u8> = match header.compression.as_str() {
         "" => data.to_vec(),
+        // zstd::bulk reserves the declared size up front: refuse sizes no zstd stream of this
+        // many bytes can produce, so a tiny damaged chunk cannot claim 512 MiB.
+        "zstd" if size > data.len().saturating_mul(MAX_ZSTD_RATIO) => {
+            return Err(bad(format!(
+                "declared uncompressed size {size} is more than {MAX_ZSTD_RATIO} times the {} \
+                 compressed bytes",
+                data.len()
+            )));
+        }
         "zstd" => zstd::bulk::decompress(data, size)
             .map_err(|e| bad(format!("zstd: {e} (declared size {size})")))?,
         other => return Err(bad(format!("unsupported compression `{other}`"))),
@@ -45,26 +61,19 @@ pub(crate) fn chunk_records(
         }
     }
     let mut records = Vec::new();
-    let mut rest = plain.as_slice();
-    let mut at = 0usize;
-    while !rest.is_empty() {
-        let Some((&op, tail)) = rest.split_first() else {
-            break;
-        };
-        let Some((len, tail)) = tail.split_first_chunk::<8>() else {
-            return Err(bad(format!("record header cut at {at} of {size}")));
-        };
-        let len = u64::from_le_bytes(*len);
-        let Some(body) = usize::try_from(len).ok().and_then(|n| tail.get(..n)) else {
-            return Err(bad(format!(
-                "record of {len} bytes at {at} overruns the chunk ({size})"
-            )));
-        };
-        let record = mcap::parse_record(op, body)
-            .map_err(|e| bad(format!("record at {at} (opcode {op:#04x}): {e}")))?;
+    let mut pos = 0;
+    loop {
+        let raw = guard::record_at(&plain, pos, plain.len())
+            .map_err(|e| bad(format!("{e} (chunk of {size} bytes)")))?;
+        let Some(raw) = raw else { break };
+        let record = mcap::parse_record(raw.opcode, raw.body).map_err(|e| {
+            bad(format!(
+                "record at {} (opcode {:#04x}): {e}",
+                raw.at, raw.opcode
+            ))
+        })?;
         records.push(record.into_owned());
-        rest = &tail[body.len()..];
-        at += 9 + body.len();
+        pos = raw.end();
     }
     Ok(records)
 }

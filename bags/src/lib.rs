@@ -19,6 +19,7 @@ pub mod bench;
 mod chunk;
 mod episode;
 mod error;
+mod guard;
 mod reader;
 mod recorder;
 pub mod replay;

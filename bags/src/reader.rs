@@ -11,6 +11,7 @@ use rz_msgs::{AnyMessage, RosMessage};
 use serde::Serialize;
 
 use crate::chunk::chunk_records;
+use crate::guard;
 use crate::scan::{Scan, scan};
 use crate::{BagError, EPISODE_METADATA_NAME, EpisodeInfo};
 
@@ -109,7 +110,9 @@ impl BagReader {
     /// Uses the summary when it is readable, else recovers by scanning. Never fails: a file
     /// that is not MCAP at all yields an empty recovered bag whose [`Recovery`] says why.
     pub fn from_bytes(bytes: Vec<u8>) -> Self {
-        let problem = match check_summary_crc(&bytes).and_then(|()| Summary::read(&bytes)) {
+        let problem = match check_summary(&bytes)
+            .and_then(|()| Summary::read(&bytes).map_err(|e| e.to_string()))
+        {
             Ok(Some(s)) if !s.chunk_indexes.is_empty() || s.channels.is_empty() => {
                 return Self {
                     bytes,
@@ -118,7 +121,7 @@ impl BagReader {
             }
             Ok(Some(_)) => "summary has channels but no chunk index".to_owned(),
             Ok(None) => "no summary section".to_owned(),
-            Err(e) => e.to_string(),
+            Err(e) => e,
         };
         let scanned = scan(&bytes);
         let recovery = Recovery {
@@ -202,10 +205,7 @@ impl BagReader {
                 .metadata_indexes
                 .iter()
                 .filter(|i| i.name == EPISODE_METADATA_NAME)
-                .map(|i| {
-                    let m = mcap::read::metadata(&self.bytes, i)?;
-                    EpisodeInfo::from_metadata(&m.metadata)
-                })
+                .map(|i| EpisodeInfo::from_metadata(&read_metadata(&self.bytes, i)?.metadata))
                 .collect(),
             Source::Recovered(scan, _) => Ok(scan.episodes.clone()),
         }
@@ -308,26 +308,57 @@ impl BagReader {
 }
 
 /// Checks the footer's summary CRC (MCAP readers may skip this; a damaged index would
-/// otherwise point at the wrong chunks). A CRC of 0 means none was written.
-fn check_summary_crc(bytes: &[u8]) -> Result<(), mcap::McapError> {
-    let footer = mcap::read::footer(bytes)?;
-    if footer.summary_crc == 0 || footer.summary_start == 0 {
+/// otherwise point at the wrong chunks; a CRC of 0 means none was written), then the length
+/// prefixes of every summary record ([`guard::check_records`]: `mcap` would reserve whatever
+/// a damaged record declares).
+fn check_summary(bytes: &[u8]) -> Result<(), String> {
+    let footer = mcap::read::footer(bytes).map_err(|e| e.to_string())?;
+    if footer.summary_start == 0 {
         return Ok(());
     }
     // Covered: summary start up to the footer's CRC field (before the CRC and end magic).
     let end = bytes.len().saturating_sub(8 + 4);
-    let covered = usize::try_from(footer.summary_start)
+    let start = usize::try_from(footer.summary_start)
         .ok()
-        .and_then(|start| bytes.get(start..end))
-        .ok_or(mcap::McapError::BadFooter)?;
-    let crc = crc32fast::hash(covered);
-    if crc == footer.summary_crc {
-        Ok(())
-    } else {
-        Err(mcap::McapError::BadSummaryCrc {
-            saved: footer.summary_crc,
-            calculated: crc,
-        })
+        .filter(|&start| start >= 8 && start <= end)
+        .ok_or_else(|| mcap::McapError::BadFooter.to_string())?;
+    if footer.summary_crc != 0 {
+        let crc = crc32fast::hash(&bytes[start..end]);
+        if crc != footer.summary_crc {
+            return Err(mcap::McapError::BadSummaryCrc {
+                saved: footer.summary_crc,
+                calculated: crc,
+            }
+            .to_string());
+        }
+    }
+    // The summary records and the footer record, up to the end magic.
+    guard::check_records(bytes, start, bytes.len() - 8).map_err(|e| format!("summary {e}"))
+}
+
+/// The metadata record a metadata index points at, checked before `mcap` parses it (the
+/// index's offset and length are untrusted: `mcap::read::metadata` adds them unchecked).
+fn read_metadata(
+    bytes: &[u8],
+    index: &mcap::records::MetadataIndex,
+) -> Result<mcap::records::Metadata, BagError> {
+    let bad = || BagError::Mcap(mcap::McapError::BadIndex);
+    let start = usize::try_from(index.offset).map_err(|_| bad())?;
+    let end = usize::try_from(index.length)
+        .ok()
+        .and_then(|n| start.checked_add(n))
+        .filter(|&end| end <= bytes.len())
+        .ok_or_else(bad)?;
+    let record = guard::record_at(bytes, start, end)
+        .map_err(|reason| BagError::BadChunk {
+            offset: index.offset,
+            reason: format!("metadata {reason}"),
+        })?
+        .filter(|r| r.opcode == mcap::records::op::METADATA && r.end() == end)
+        .ok_or_else(bad)?;
+    match mcap::parse_record(record.opcode, record.body)? {
+        Record::Metadata(m) => Ok(m),
+        _ => Err(bad()),
     }
 }
 
@@ -353,6 +384,7 @@ fn indexed_chunk(
         .split_first()
         .filter(|(op, body)| **op == mcap::records::op::CHUNK && body.len() >= 8)
         .ok_or_else(|| bad("index does not point at a chunk record".into()))?;
+    guard::check_record(op, &body[8..]).map_err(bad)?;
     let Record::Chunk { header, data } = mcap::parse_record(op, &body[8..])? else {
         return Err(bad("index does not point at a chunk record".into()));
     };

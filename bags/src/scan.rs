@@ -5,11 +5,11 @@
 
 use std::collections::HashMap;
 
-use mcap::read::{LinearReader, Options};
 use mcap::records::Record;
 
 use crate::chunk::chunk_records;
 use crate::episode::rebuild_episodes;
+use crate::guard;
 use crate::{BagError, EPISODE_METADATA_NAME, EpisodeInfo, RawMessage};
 
 /// What a linear scan found.
@@ -83,19 +83,28 @@ fn chunk_messages(
     Ok(out)
 }
 
-/// Scans `bytes` from the start; never fails, reports why it stopped instead.
+/// Scans `bytes` from the start; never fails, reports why it stopped instead. Records are
+/// split here and length-checked ([`guard::record_at`]) before `mcap` parses them.
 pub(crate) fn scan(bytes: &[u8]) -> Scan {
     let mut result = Scan::default();
     let mut names = Names::default();
-    let reader = match LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into()) {
-        Ok(r) => r,
-        Err(e) => {
-            result.stopped_by = Some(e.to_string());
-            return result;
-        }
-    };
+    if !bytes.starts_with(mcap::MAGIC) {
+        result.stopped_by = Some(mcap::McapError::BadMagic.to_string());
+        return result;
+    }
     let mut reached_end = false;
-    for record in reader {
+    let mut pos = mcap::MAGIC.len();
+    loop {
+        let raw = match guard::record_at(bytes, pos, bytes.len()) {
+            Ok(Some(raw)) => raw,
+            Ok(None) => break,
+            Err(e) => {
+                result.stopped_by = Some(e);
+                break;
+            }
+        };
+        pos = raw.end();
+        let record = mcap::parse_record(raw.opcode, raw.body).map_err(BagError::from);
         let step = match record {
             Ok(Record::Chunk { header, data }) => {
                 // Decode into a copy of the name tables: a bad chunk must not leave half its
@@ -118,7 +127,7 @@ pub(crate) fn scan(bytes: &[u8]) -> Scan {
                 break;
             }
             Ok(other) => names.take(other).map(|m| result.messages.extend(m)),
-            Err(e) => Err(e.into()),
+            Err(e) => Err(e),
         };
         if let Err(e) = step {
             result.stopped_by = Some(e.to_string());

@@ -108,7 +108,37 @@ pub fn parse_value(v: &str) -> Value {
     if v.trim().is_empty() {
         return Value::String(String::new());
     }
+    if nesting_depth(v) > MAX_YAML_NESTING {
+        return Value::String(v.to_string());
+    }
     serde_yaml::from_str::<Value>(v).unwrap_or_else(|_| Value::String(v.to_string()))
+}
+
+/// Deepest flow or block nesting a parameter may have: serde_yaml refuses more than 128 levels
+/// anyway, but only after work that grows with the square of the depth (16,000 levels: 3.7 s),
+/// so deeper input is refused before it is parsed.
+pub const MAX_YAML_NESTING: usize = 128;
+
+/// An upper bound of the nesting depth of YAML `text`: open `[`/`{` brackets, or `- ` sequence
+/// entries and `key: ` mappings opened on one line (quotes are not special: a conservative
+/// count).
+fn nesting_depth(text: &str) -> usize {
+    let (mut depth, mut max) = (0usize, 0usize);
+    for line in text.lines() {
+        let openers = line.matches("- ").count() + line.matches(": ").count();
+        max = max.max(depth + openers);
+        for c in line.chars() {
+            match c {
+                '[' | '{' => {
+                    depth += 1;
+                    max = max.max(depth + openers);
+                }
+                ']' | '}' => depth = depth.saturating_sub(1),
+                _ => {}
+            }
+        }
+    }
+    max
 }
 
 /// Reads a params file: either a flat mapping, or the ROS layout
@@ -123,6 +153,12 @@ pub fn read_params_file(path: &Path, node: &str) -> Result<BTreeMap<String, Valu
 
 /// See [`read_params_file`].
 pub fn params_from_yaml(text: &str, node: &str) -> Result<BTreeMap<String, Value>, NodeError> {
+    let depth = nesting_depth(text);
+    if depth > MAX_YAML_NESTING {
+        return Err(NodeError::Param(format!(
+            "params YAML nests {depth} levels deep (at most {MAX_YAML_NESTING})"
+        )));
+    }
     let doc: Value =
         serde_yaml::from_str(text).map_err(|e| NodeError::Param(format!("params YAML: {e}")))?;
     let Value::Mapping(map) = doc else {
@@ -212,6 +248,19 @@ pub fn domain_id_from_env() -> Result<u16, NodeError> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn nesting_beyond_the_limit_is_refused_before_parsing() {
+        for open in ["[", "{", "{a: ", "- "] {
+            let deep = open.repeat(50_000);
+            let e = params_from_yaml(&deep, "n").expect_err(open);
+            assert!(e.to_string().contains("levels deep"), "{open}: {e}");
+            assert_eq!(parse_value(&deep), Value::String(deep.clone()));
+        }
+        let ok = "a: {b: [1, 2, {c: 3}]}\nd:\n  - 4\n";
+        assert_eq!(params_from_yaml(ok, "n").expect("shallow").len(), 2);
+        assert!(nesting_depth(&"[".repeat(MAX_YAML_NESTING)) <= MAX_YAML_NESTING);
+    }
+
     use super::*;
 
     fn args(s: &str) -> Vec<String> {
