@@ -304,7 +304,10 @@ fn anytime_search_stops_where_asked_with_the_visits_of_that_budget() {
         assert_eq!(done, stop_at);
         assert_eq!(asked.first(), Some(&1), "asked before the first simulation");
         let budget = config(stop_at, 2);
-        assert_eq!(out[0].visits, expected_visits(&[1.0, 0.0], stop_at as usize, &budget));
+        assert_eq!(
+            out[0].visits,
+            expected_visits(&[1.0, 0.0], stop_at as usize, &budget)
+        );
         assert_eq!(out[0].visits, run(&mut m, &[0.0], &budget)[0].visits);
     }
     // A stop that always says yes still gets one simulation; one that never does, all 50.
