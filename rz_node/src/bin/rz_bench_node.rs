@@ -86,6 +86,21 @@ struct Window {
 }
 
 impl Window {
+    /// Counts a received Action; one that answers an outstanding observation adds its RTT.
+    fn answer(
+        &mut self,
+        a: &Action,
+        outstanding: &mut std::collections::HashMap<(u64, u32, u32), Instant>,
+    ) {
+        self.received += 1;
+        let s = a.observation_stamp;
+        if let Some(t) = outstanding.remove(&(s.sec as u64, s.nanosec, a.step)) {
+            self.answered += 1;
+            self.rtt.push(t.elapsed().as_secs_f32() * 1e3);
+            self.fallbacks += u64::from(a.source != Action::SOURCE_SEARCH);
+        }
+    }
+
     fn line(&self, index: u64, t_s: f64, outstanding: usize) -> serde_json::Value {
         serde_json::json!({
             "rz_bench_node": "window", "window": index, "t_s": t_s, "sent": self.sent,
@@ -141,15 +156,8 @@ async fn soak(
                 index += 1;
             }
             m = stream.next() => {
-                let Some(Ok((a, _))) = m else { continue };
-                w.received += 1;
-                let s = a.observation_stamp;
-                if let Some(t) = outstanding.remove(&(s.sec as u64, s.nanosec, a.step)) {
-                    w.answered += 1;
-                    w.rtt.push(t.elapsed().as_secs_f32() * 1e3);
-                    if a.source != Action::SOURCE_SEARCH {
-                        w.fallbacks += 1;
-                    }
+                if let Some(Ok((a, _))) = m {
+                    w.answer(&a, &mut outstanding);
                 }
             }
         }
@@ -161,13 +169,8 @@ async fn soak(
         tokio::select! {
             _ = &mut drain => break,
             m = stream.next() => {
-                let Some(Ok((a, _))) = m else { continue };
-                w.received += 1;
-                let s = a.observation_stamp;
-                if let Some(t) = outstanding.remove(&(s.sec as u64, s.nanosec, a.step)) {
-                    w.answered += 1;
-                    w.rtt.push(t.elapsed().as_secs_f32() * 1e3);
-                    w.fallbacks += u64::from(a.source != Action::SOURCE_SEARCH);
+                if let Some(Ok((a, _))) = m {
+                    w.answer(&a, &mut outstanding);
                 }
             }
         }
