@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::Output;
 
 mod common;
-use common::{TINY, bin};
+use common::{TINY, bin, metrics_without_wall};
 
 fn tmp(name: &str) -> PathBuf {
     common::tmp("cli", name)
@@ -43,18 +43,6 @@ fn assert_ok(out: &Output) {
 
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).expect("read")).expect("json")
-}
-
-fn metrics_without_wall(run: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(run.join("metrics.jsonl"))
-        .expect("metrics")
-        .lines()
-        .map(|l| {
-            let mut v: serde_json::Value = serde_json::from_str(l).expect("json line");
-            v.as_object_mut().expect("object").remove("wall_s");
-            v
-        })
-        .collect()
 }
 
 #[test]

@@ -9,7 +9,7 @@ use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{TINY, bin};
+use common::{TINY, bin, metrics_without_wall as metrics};
 
 fn tmp(name: &str) -> PathBuf {
     common::tmp("resume", name)
@@ -25,19 +25,6 @@ fn assert_ok(out: &Output) {
 
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-/// The metrics lines of `run` without their wall-clock field.
-fn metrics(run: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(run.join("metrics.jsonl"))
-        .expect("metrics")
-        .lines()
-        .map(|l| {
-            let mut v: serde_json::Value = serde_json::from_str(l).expect("json line");
-            v.as_object_mut().expect("object").remove("wall_s");
-            v
-        })
-        .collect()
 }
 
 /// `rz_train train` of a tiny CartPole S-MuZero run of `steps` into `run`.

@@ -22,3 +22,17 @@ pub fn tmp(tag: &str, name: &str) -> PathBuf {
 pub const TINY: &str = r#"{"num_envs": 4, "batch_size": 32, "min_replay_steps": 200, "steps_per_iteration": 64,
   "log_interval": 300, "eval_episodes": 2, "search": {"num_simulations": 8},
   "net": {"latent_dim": 32, "hidden": 32, "head_hidden": 32}}"#;
+
+/// The metrics lines of the run in `run` without their wall-clock field (`wall_s`), the only
+/// field two runs of the same seed may differ in.
+pub fn metrics_without_wall(run: &std::path::Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .expect("metrics")
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).expect("json line");
+            v.as_object_mut().expect("object").remove("wall_s");
+            v
+        })
+        .collect()
+}
