@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::env::EnvKind;
+use crate::env::{EnvKind, EnvSpec};
 use crate::error::CoreError;
 use crate::net::NetConfig;
 use crate::net::backend::Backend;
@@ -79,8 +79,9 @@ impl Algo {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
-    /// The environment.
-    pub env: EnvKind,
+    /// The environment: a native name (`"cartpole"`, `"pendulum"`) or a gymnasium table
+    /// (`{"gym": "Hopper-v5", "kwargs": "{}", "modules": []}`, see [`EnvSpec`]).
+    pub env: EnvSpec,
     /// The learner.
     pub algo: Algo,
     /// Seed of every random stream (environments, search, replay sampling, weights).
@@ -153,6 +154,16 @@ pub struct TrainConfig {
     /// RobustZero settings (used by `robustzero` and the perturbed S-MuZero baselines).
     #[serde(default)]
     pub robust: RobustConfig,
+    /// Observation normalisation by running mean/std (see [`ObsNormMode`]; default `auto`:
+    /// on for gymnasium environments, off for the native ones, whose results predate it).
+    #[serde(default)]
+    pub obs_norm: ObsNormMode,
+    /// Rewards are stored (and values learnt) multiplied by this, so returns in the
+    /// thousands fit the categorical supports: with discount γ the largest value is about
+    /// max|r|·scale/(1−γ), which h maps below `net.value_support_range` (default 1; returns
+    /// and evaluations are reported in the environment's units).
+    #[serde(default = "unit_scale")]
+    pub reward_scale: f64,
     /// Offline retraining from recorded episodes instead of collecting (absent: online).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub offline: Option<OfflineConfig>,
@@ -235,15 +246,63 @@ impl OfflineConfig {
     }
 }
 
+fn unit_scale() -> f64 {
+    1.0
+}
+
+/// Whether a run normalises the agent's observations.
+///
+/// With it on, the trainer keeps running per-dimension mean and variance of the clean
+/// observations its collectors reach (parallel Welford, SB3 VecNormalize's update), and the
+/// representation network reads z = clip((o − μ)/σ, ±10) with the statistics frozen at the
+/// last iteration. The checkpoint stores the statistics (`checkpoint/obs_norm.json`);
+/// evaluation, the adversaries and `rz_agent` load them with the weights, so every consumer
+/// applies the same map. Replay keeps raw observations; attackers perturb raw observations.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ObsNormMode {
+    /// On for gymnasium environments, off for the native ones.
+    #[default]
+    Auto,
+    /// Always.
+    On,
+    /// Never.
+    Off,
+}
+
 impl TrainConfig {
+    /// Whether this run normalises observations ([`ObsNormMode`]).
+    pub fn normalises_observations(&self) -> bool {
+        match self.obs_norm {
+            ObsNormMode::Auto => self.env.is_gym(),
+            ObsNormMode::On => true,
+            ObsNormMode::Off => false,
+        }
+    }
+
     /// The defaults for `env` (K, supports and simulations from the released configuration).
     pub fn for_env(env: EnvKind, seed: u64, env_steps: u64) -> Self {
+        Self::for_spec(EnvSpec::Native(env), seed, env_steps)
+    }
+
+    /// The defaults for any environment. A gymnasium one gets the continuous-control recipe
+    /// (K = 20 sampled actions, 50 simulations, 5 uniform root children while exploring, no
+    /// online Reanalyse), observation normalisation and a value support for returns in the
+    /// thousands.
+    pub fn for_spec(spec: EnvSpec, seed: u64, env_steps: u64) -> Self {
         let mut search = SearchConfig::default();
         let mut net = NetConfig::default();
         let mut reanalyse_steps_per_iteration = 0;
         let mut reanalyse_targets = ReanalyseTargets::All;
-        match env {
-            EnvKind::Cartpole => {
+        match spec.native() {
+            None => {
+                search.num_sampled_actions = 20;
+                search.num_simulations = 50;
+                search.root_uniform_samples = 5;
+                net.value_support_range = 60;
+                net.reward_support_range = 5;
+            }
+            Some(EnvKind::Cartpole) => {
                 search.num_sampled_actions = 2;
                 // K = 2 covers both actions; MuZero's 0 for unvisited children measured better
                 // here (seed 0, 50k steps: 387.5 vs a ~130 plateau with parent-mean).
@@ -251,7 +310,7 @@ impl TrainConfig {
                 net.value_support_range = 25;
                 net.reward_support_range = 2;
             }
-            EnvKind::Pendulum => {
+            Some(EnvKind::Pendulum) => {
                 search.num_sampled_actions = 20;
                 // The recipe that meets -200 within 50k steps (results/core/pendulum_search,
                 // 3-seed median -177.8 against -254.8 without uniform root children and a
@@ -266,7 +325,8 @@ impl TrainConfig {
             }
         }
         Self {
-            env,
+            robust: RobustConfig::for_env(&spec),
+            env: spec,
             algo: Algo::Smuzero,
             seed,
             env_steps,
@@ -291,7 +351,8 @@ impl TrainConfig {
             search,
             net,
             loss: LossConfig::default(),
-            robust: RobustConfig::for_env(env),
+            obs_norm: ObsNormMode::Auto,
+            reward_scale: 1.0,
             offline: None,
         }
     }
@@ -349,6 +410,16 @@ impl TrainConfig {
                 field: "robust.adversary_refresh_every",
                 value: self.robust.adversary_refresh_every.to_string(),
                 reason: "only an online run that collects a worst-case buffer (smuzero-worst, robustzero without only-rc) has an attacker to refresh",
+            });
+        }
+        if let EnvSpec::Gym(g) = &self.env {
+            g.validate()?;
+        }
+        if !(self.reward_scale.is_finite() && self.reward_scale > 0.0) {
+            return Err(CoreError::InvalidConfig {
+                field: "reward_scale",
+                value: self.reward_scale.to_string(),
+                reason: "must be finite and > 0",
             });
         }
         if self.log_interval == 0 {

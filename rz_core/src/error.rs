@@ -49,8 +49,17 @@ pub enum CoreError {
         reason: &'static str,
     },
     /// An environment name that the core does not know.
-    #[error("unknown environment '{0}' (known: cartpole, pendulum)")]
+    #[error("unknown environment '{0}' (known: cartpole, pendulum, gym:ID)")]
     UnknownEnv(String),
+
+    /// An environment host failed (a gymnasium worker that died, hung or broke the protocol).
+    #[error("environment {env}: {reason}")]
+    Environment {
+        /// The environment (`gym:Hopper-v5`).
+        env: String,
+        /// What happened, in the host's words.
+        reason: String,
+    },
     /// Reading a tensor back from the backend failed.
     #[error("tensor readback failed: {0}")]
     Backend(String),

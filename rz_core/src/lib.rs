@@ -9,6 +9,7 @@ pub mod config;
 pub mod env;
 pub mod error;
 pub mod net;
+pub mod norm;
 pub mod perturb;
 pub mod policy;
 pub mod replay;

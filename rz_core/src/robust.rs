@@ -6,7 +6,9 @@
 
 use serde::{Deserialize, Serialize};
 
+#[cfg(test)]
 use crate::env::EnvKind;
+use crate::env::EnvSpec;
 use crate::error::CoreError;
 use crate::perturb::Epsilon;
 
@@ -133,7 +135,7 @@ impl Default for RobustConfig {
 
 impl RobustConfig {
     /// Defaults for `env` (both classic-control tasks use the same values).
-    pub fn for_env(_env: EnvKind) -> Self {
+    pub fn for_env(_env: &EnvSpec) -> Self {
         Self::default()
     }
 

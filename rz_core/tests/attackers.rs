@@ -35,7 +35,7 @@ fn victim(seed: u64) -> (BurnModel, TrainConfig) {
     cfg.net.hidden = 16;
     cfg.net.head_hidden = 16;
     cfg.search.num_simulations = 4;
-    let spec = net_spec(&cfg);
+    let spec = net_spec(&cfg).expect("native");
     let device = Device::flex();
     device.seed(seed);
     let net = MuZeroNet::new(&spec, &device);
@@ -156,10 +156,7 @@ fn learned_adversaries_are_deterministic_given_the_seed() {
         let mut t = adv_cfg
             .trainer(
                 algo,
-                VictimSpec {
-                    env: cfg.env,
-                    search: cfg.search.clone(),
-                },
+                VictimSpec::native(cfg.env.clone(), cfg.search.clone()),
                 eps,
                 9,
             )
@@ -183,7 +180,9 @@ fn learned_adversaries_are_deterministic_given_the_seed() {
         // One adversary evaluated twice gives the same returns.
         let (mut model, cfg) = victim(7);
         let play = |att: &LearnedAttacker, model: &mut BurnModel| {
-            evaluate(model, cfg.env, 3, 11, &cfg.search, |_| {
+            let mut env =
+                rz_core::env::NativeVecEnv::new(EnvKind::Cartpole, 3, 11, 7).expect("envs");
+            evaluate(model, &mut env, 3, 11, &cfg.search, |_| {
                 Box::new(att.with_eps(eps)) as Box<dyn Attacker>
             })
             .expect("evaluate")
@@ -214,10 +213,7 @@ fn a_warm_started_ppo_plays_the_actor_it_started_from_until_it_trains() {
     norm.update(&[0.1, -0.2, 0.03, 1.0, -0.1, 0.3, -0.02, -1.5]);
     let mut start =
         LearnedAttacker::new(AdvAlgo::Ppo, Mlp::new(4, 8, 4, &device), norm, eps, device);
-    let spec = || VictimSpec {
-        env: cfg.env,
-        search: cfg.search.clone(),
-    };
+    let spec = || VictimSpec::native(cfg.env.clone(), cfg.search.clone());
     let ppo = tiny_ppo().ppo;
     let mut t = rz_core::adversary::ppo::PpoTrainer::new(ppo.clone(), spec(), eps, 3)
         .expect("trainer")

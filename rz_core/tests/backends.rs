@@ -24,7 +24,7 @@ fn exercise(backend: Backend) {
     cfg.search.num_simulations = 6;
     cfg.search.num_sampled_actions = 4;
     cfg.search.root_uniform_samples = 1;
-    let spec = net_spec(&cfg);
+    let spec = net_spec(&cfg).expect("native");
     let device = backend.device().expect("backend compiled in");
     let train = device.clone().autodiff();
     let net = MuZeroNet::new(&spec, &train);
@@ -50,7 +50,8 @@ fn exercise(backend: Backend) {
         assert!(r.value.is_finite());
         assert!(r.continuous.iter().all(|a| (-1.0..=1.0).contains(a)));
     }
-    let mut collector = Collector::new(EnvKind::Pendulum, 2, 0, 4, |_| Box::new(NoAttack));
+    let env = rz_core::env::NativeVecEnv::new(EnvKind::Pendulum, 2, 0, 1).expect("envs");
+    let mut collector = Collector::new(Box::new(env), 0, 4, |_| Box::new(NoAttack));
     let mut buffer = ReplayBuffer::new(10_000);
     while buffer.steps() == 0 {
         for ep in collector

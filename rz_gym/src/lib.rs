@@ -22,10 +22,12 @@
 //! process outlives the learner, whether it exits, is interrupted or is killed.
 
 pub mod error;
+pub mod factory;
 pub mod protocol;
 pub mod worker;
 
 pub use error::GymError;
+pub use factory::{GymEnvs, GymVecEnv};
 
 use std::path::PathBuf;
 use std::time::Duration;

@@ -113,7 +113,7 @@ fn load_learned(algo: &str, dir: &str, eps: Epsilon) -> Result<Box<dyn Attacker>
             meta.algo.name()
         )));
     }
-    let (_, attacker) = rz_store::adversary::load(path, meta.env, meta.obs_dim, eps)
+    let (_, attacker) = rz_store::adversary::load(path, &meta.env, meta.obs_dim, eps)
         .map_err(|e| NodeError::Checkpoint(e.to_string()))?;
     Ok(Box::new(attacker))
 }

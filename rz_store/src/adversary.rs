@@ -15,7 +15,7 @@ use std::path::Path;
 
 use crate::error::{StoreError, core, read_json, write_json};
 use rz_core::adversary::{AdvAlgo, AdversaryConfig, LearnedAttacker, Mlp, RunningNorm};
-use rz_core::env::EnvKind;
+use rz_core::env::EnvSpec;
 use rz_core::perturb::{EpsUnit, Epsilon};
 
 /// Format version of `adversary.json`.
@@ -38,7 +38,7 @@ pub struct AdversaryMeta {
     /// The victim's environment steps when the adversary was trained.
     pub victim_env_steps: u64,
     /// The environment.
-    pub env: EnvKind,
+    pub env: EnvSpec,
     /// Observation size (= the actor's input and output width).
     pub obs_dim: usize,
     /// Actor hidden width.
@@ -105,7 +105,7 @@ pub fn save_refreshed(
         eps_unit: attacker.eps_unit(),
         victim: run_dir.display().to_string(),
         victim_env_steps: trainer.env_steps(),
-        env: cfg.env,
+        env: cfg.env.clone(),
         obs_dim: trainer.spec().obs_dim,
         hidden: config.hidden(AdvAlgo::Ppo),
         seed: cfg.seed,
@@ -137,12 +137,12 @@ pub fn load_meta(dir: &Path) -> Result<AdversaryMeta, StoreError> {
 /// observations; the attacker plays with budget `eps` on the flex CPU device.
 pub fn load(
     dir: &Path,
-    env: EnvKind,
+    env: &EnvSpec,
     obs_dim: usize,
     eps: Epsilon,
 ) -> Result<(AdversaryMeta, LearnedAttacker), StoreError> {
     let meta = load_meta(dir)?;
-    if meta.env != env || meta.obs_dim != obs_dim {
+    if &meta.env != env || meta.obs_dim != obs_dim {
         return Err(adv_err(
             dir,
             format!(
@@ -171,6 +171,7 @@ pub fn load(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rz_core::env::EnvKind;
 
     fn committed() -> std::path::PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -183,7 +184,8 @@ mod tests {
 
     #[test]
     fn a_committed_adversary_loads_and_saves_in_the_same_layout() {
-        let (meta, attacker) = load(&committed(), EnvKind::Cartpole, 4, eps()).expect("loads");
+        let (meta, attacker) =
+            load(&committed(), &EnvKind::Cartpole.into(), 4, eps()).expect("loads");
         assert_eq!(meta.format, FORMAT);
         assert_eq!(meta.algo, AdvAlgo::Ppo);
         assert_eq!(meta.obs_dim, 4);
@@ -213,14 +215,14 @@ mod tests {
             assert_eq!(hx, hy);
             assert!((vx - vy).abs() <= 1e-14 * vx.abs(), "{x} vs {y}");
         }
-        let (again, _) = load(&out, EnvKind::Cartpole, 4, eps()).expect("reloads");
+        let (again, _) = load(&out, &EnvKind::Cartpole.into(), 4, eps()).expect("reloads");
         assert_eq!(again.normalizer, meta.normalizer);
         let _ = std::fs::remove_dir_all(&out);
     }
 
     #[test]
     fn mismatches_and_missing_parts_say_what_is_wrong() {
-        let err = load(&committed(), EnvKind::Pendulum, 3, eps())
+        let err = load(&committed(), &EnvKind::Pendulum.into(), 3, eps())
             .err()
             .expect("wrong env");
         let text = err.to_string();
@@ -230,7 +232,13 @@ mod tests {
         );
         assert_eq!(err.path(), committed());
 
-        let err = load(Path::new("/nonexistent/adv"), EnvKind::Cartpole, 4, eps()).err();
+        let err = load(
+            Path::new("/nonexistent/adv"),
+            &EnvKind::Cartpole.into(),
+            4,
+            eps(),
+        )
+        .err();
         let err = err.expect("missing");
         assert_eq!(
             err.to_string(),
@@ -240,14 +248,14 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("rz_store_adv_bad_{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("dir");
-        let err = load(&dir, EnvKind::Cartpole, 4, eps())
+        let err = load(&dir, &EnvKind::Cartpole.into(), 4, eps())
             .err()
             .expect("no json");
         assert!(matches!(err, StoreError::Io { .. }), "{err}");
         assert_eq!(err.path(), dir.join("adversary.json"));
         let text = std::fs::read_to_string(committed().join("adversary.json")).expect("meta");
         std::fs::write(dir.join("adversary.json"), &text).expect("w");
-        let err = load(&dir, EnvKind::Cartpole, 4, eps())
+        let err = load(&dir, &EnvKind::Cartpole.into(), 4, eps())
             .err()
             .expect("no weights");
         assert!(err.to_string().contains("missing weights file"), "{err}");

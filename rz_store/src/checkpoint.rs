@@ -4,6 +4,8 @@
 //! - `checkpoint/consistency.bpk`: RobustZero's projector/predictor (robustzero runs),
 //! - `checkpoint/optimizer.bpk`: Adam's state (for `--resume`),
 //! - `checkpoint/state.json`: counters and the network spec ([`CheckpointState`]),
+//! - `checkpoint/obs_norm.json`: the observation normaliser's statistics, in a run that
+//!   normalises (`obs_norm`); [`load_agent`] puts its frozen map into the network,
 //! - `checkpoint/trainer_state.bin`: everything else a resumed run needs to continue exactly —
 //!   replay buffers, random streams, the collectors' episodes in progress, the Reanalyse
 //!   cursor, the refreshing adversary's PPO learner ([`crate::trainer_state`]),
@@ -30,6 +32,7 @@ use crate::manifest::{Located, TMP, commit, locate, write_manifest};
 use rz_core::config::TrainConfig;
 use rz_core::net::consistency::Consistency;
 use rz_core::net::{MuZeroNet, NetSpec};
+use rz_core::norm::RunningNorm;
 use rz_core::robust::AdaptiveWeights;
 use rz_core::train::{Trainer, TrainerSnapshot};
 
@@ -38,6 +41,9 @@ pub const FORMAT: u32 = 1;
 
 /// The trainer state's file name inside a checkpoint folder.
 pub const TRAINER_STATE: &str = "trainer_state.bin";
+/// The observation normaliser's statistics (count, mean and variance per dimension), in a
+/// checkpoint of a run that normalises.
+pub const OBS_NORM: &str = "obs_norm.json";
 
 /// Counters and shapes saved with the weights (`checkpoint/state.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -69,8 +75,11 @@ pub struct Agent {
     pub config: TrainConfig,
     /// Counters and spec.
     pub state: CheckpointState,
-    /// The weights, on the device given to [`load_agent`].
+    /// The weights, on the device given to [`load_agent`], reading observations through the
+    /// saved normaliser when the run had one.
     pub net: MuZeroNet,
+    /// The observation normaliser's statistics (`obs_norm.json`), when the run normalises.
+    pub obs_norm: Option<RunningNorm>,
     /// The checkpoint folder it was loaded from (`RUN/checkpoint`, or `RUN/checkpoint.old`).
     pub checkpoint: PathBuf,
     /// Why the previous checkpoint was loaded instead of `checkpoint/` (for the binary to
@@ -106,6 +115,9 @@ pub fn save(dir: &Path, trainer: &Trainer, metrics_bytes: Option<u64>) -> Result
     std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
     write_networks(&tmp, trainer)?;
     crate::adversary::save_refreshed(&tmp.join("adversary"), dir, trainer)?;
+    if let Some(norm) = trainer.obs_norm() {
+        write_json(&tmp.join(OBS_NORM), norm)?;
+    }
     let state_path = tmp.join(TRAINER_STATE);
     let snapshot = trainer.export_state().map_err(core(&state_path))?;
     std::fs::write(&state_path, crate::trainer_state::encode(&snapshot))
@@ -180,8 +192,10 @@ pub fn load_agent(dir: &Path, device: &Device) -> Result<Agent, StoreError> {
     let config = load_run_config(dir)?;
     let Located { path, fallback } = locate(dir)?;
     let state = read_state(&path)?;
-    let expected = rz_core::train::net_spec(&config);
-    if expected != state.spec {
+    // A gymnasium environment's shapes are known from state.json alone.
+    if let Ok(expected) = rz_core::train::net_spec(&config)
+        && expected != state.spec
+    {
         return Err(ckpt_err(
             dir,
             "config.json and checkpoint/state.json describe different networks",
@@ -191,16 +205,46 @@ pub fn load_agent(dir: &Path, device: &Device) -> Result<Agent, StoreError> {
     if !model.is_file() {
         return Err(ckpt_err(&model, "missing weights file"));
     }
-    let net = MuZeroNet::new(&state.spec, device)
+    let mut net = MuZeroNet::new(&state.spec, device)
         .try_load_file(&model)
         .map_err(|e| ckpt_err(&model, format!("unreadable or mismatched weights: {e:?}")))?;
+    let obs_norm = load_obs_norm(&path, &config, state.spec.obs_dim)?;
+    net.set_obs_scale(obs_norm.as_ref().map(RunningNorm::frozen));
     Ok(Agent {
         config,
         state,
         net,
+        obs_norm,
         checkpoint: path,
         fallback,
     })
+}
+
+/// The normaliser statistics of the checkpoint folder `folder`: required when `config`
+/// normalises (a run without them would act on differently scaled inputs), refused when it
+/// does not.
+fn load_obs_norm(
+    folder: &Path,
+    config: &TrainConfig,
+    obs_dim: usize,
+) -> Result<Option<RunningNorm>, StoreError> {
+    let path = folder.join(OBS_NORM);
+    match (config.normalises_observations(), path.is_file()) {
+        (false, false) => Ok(None),
+        (true, true) => {
+            let norm: RunningNorm = read_json(&path)?;
+            norm.validate(obs_dim).map_err(core(&path))?;
+            Ok(Some(norm))
+        }
+        (true, false) => Err(ckpt_err(
+            &path,
+            "missing: the run normalises its observations (obs_norm) but the checkpoint has no statistics",
+        )),
+        (false, true) => Err(ckpt_err(
+            &path,
+            "present, but config.json says the run does not normalise its observations",
+        )),
+    }
 }
 
 /// The saved projector/predictor of a RobustZero agent's checkpoint, if present.
@@ -333,6 +377,52 @@ mod tests {
         let t = crate::test_util::tiny_trainer(iterations);
         save(&dir, &t, Some(123)).expect("saves");
         (t, dir)
+    }
+
+    /// A run that normalises saves its statistics; the reloaded agent reads through the same
+    /// frozen map (it acts otherwise without it) and evaluates exactly as before saving.
+    #[test]
+    fn a_normalising_run_reloads_its_normaliser_and_evaluates_identically() {
+        use rz_core::env::{EnvKind, NativeVecEnv};
+        use rz_core::search::{Inference, Model};
+        use rz_core::train::{evaluate, inference_model, purpose};
+        let dir = crate::test_util::scratch("obs_norm");
+        let mut t = crate::test_util::tiny_trainer_with(3, |c| {
+            c.obs_norm = rz_core::config::ObsNormMode::On;
+        });
+        let before = t.evaluate(3, 77).expect("eval");
+        save(&dir, &t, None).expect("saves");
+        let agent = load_agent(&dir, &Device::flex()).expect("loads");
+        let saved = t.obs_norm().expect("kept");
+        assert!(saved.count > 100.0, "{} observations", saved.count);
+        assert_eq!(agent.obs_norm.as_ref(), Some(saved));
+        assert_eq!(agent.net.obs_scale(), Some(&saved.frozen()));
+        let (spec, backend) = (agent.state.spec.clone(), agent.config.backend);
+        let mut model = inference_model(agent.net.clone(), spec.clone(), backend).expect("model");
+        let mut env = NativeVecEnv::new(EnvKind::Cartpole, 3, 77, purpose::EVAL_ENV).expect("envs");
+        let after = evaluate(&mut model, &mut env, 3, 77, &agent.config.search, |_| {
+            Box::new(rz_core::perturb::NoAttack)
+        })
+        .expect("eval");
+        assert_eq!(before.returns, after.returns);
+        let value = |net: MuZeroNet| {
+            let mut m = inference_model(net, spec.clone(), backend).expect("model");
+            let mut inf = Inference::default();
+            m.initial(&[0.3, 1.5, -0.1, -2.0], 1, &mut inf)
+                .expect("infer");
+            inf.value[0]
+        };
+        let mut raw = agent.net.clone();
+        raw.set_obs_scale(None);
+        assert_ne!(
+            value(agent.net.clone()),
+            value(raw),
+            "the normaliser is read"
+        );
+        let cfg = &agent.config;
+        let missing = load_obs_norm(&dir, cfg, 4).expect_err("no statistics in the run folder");
+        assert!(missing.to_string().contains("missing"), "{missing}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

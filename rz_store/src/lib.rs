@@ -40,6 +40,11 @@ pub(crate) mod test_util {
     /// A tiny CartPole S-MuZero run (Reanalyse on, so every part of the state is exercised)
     /// after `iterations` iterations.
     pub fn tiny_trainer(iterations: usize) -> Trainer {
+        tiny_trainer_with(iterations, |_| {})
+    }
+
+    /// [`tiny_trainer`] with `edit` applied to its config first.
+    pub fn tiny_trainer_with(iterations: usize, edit: impl FnOnce(&mut TrainConfig)) -> Trainer {
         let mut cfg = TrainConfig::for_env(EnvKind::Cartpole, 5, 10_000);
         cfg.num_envs = 3;
         cfg.batch_size = 16;
@@ -50,6 +55,7 @@ pub(crate) mod test_util {
         cfg.net.latent_dim = 16;
         cfg.net.hidden = 16;
         cfg.net.head_hidden = 16;
+        edit(&mut cfg);
         let mut t = Trainer::new(cfg, None).expect("tiny trainer");
         for _ in 0..iterations {
             t.iterate().expect("iterates");

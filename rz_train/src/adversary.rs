@@ -67,12 +67,13 @@ pub fn train(
     let device = Device::flex();
     let agent = load_agent(victim_dir, &device)?;
     let obs_dim = agent.state.spec.obs_dim;
-    let env = agent.config.env;
+    let env = agent.config.env.clone();
     let mut victim = inference_model(agent.net, agent.state.spec.clone(), agent.config.backend)?;
     let mut trainer = config.trainer(
         algo,
         VictimSpec {
-            env,
+            env: env.clone(),
+            envs: crate::envs::factory(),
             search: agent.config.search.clone(),
         },
         eps,
@@ -139,7 +140,7 @@ pub fn train(
         eps_unit: EpsUnit::Raw,
         victim: victim_dir.display().to_string(),
         victim_env_steps: agent.state.env_steps,
-        env,
+        env: env.clone(),
         obs_dim,
         hidden: config.hidden(algo),
         seed,

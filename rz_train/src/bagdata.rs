@@ -20,7 +20,8 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use rz_bags::{BagReader, topics};
-use rz_core::env::EnvKind;
+use rz_core::env::EnvSpec;
+use rz_core::net::NetSpec;
 use rz_core::replay::Episode;
 use rz_core::space::ActionSpace;
 use rz_core::train::reanalyse::bellman_final_value;
@@ -101,13 +102,13 @@ pub fn expand(paths: &[PathBuf]) -> Result<Vec<PathBuf>, TrainError> {
 /// Reads every bag in `files` into episodes for `env` with `k` children per step.
 pub fn load(
     files: &[PathBuf],
-    env: EnvKind,
+    env: &EnvSpec,
+    spec: &NetSpec,
     k: usize,
     discount: f32,
     obs_topic: Option<&str>,
 ) -> Result<BagData, TrainError> {
-    let probe = env.make();
-    let (obs_dim, space) = (probe.observation_dim(), probe.action_space());
+    let (obs_dim, space) = (spec.obs_dim, spec.action_space.clone());
     let mut data = BagData::default();
     let mut total_return = 0.0;
     for path in files {
@@ -215,7 +216,7 @@ struct StepRecord {
 #[allow(clippy::type_complexity)]
 fn build_episode(
     steps: &BTreeMap<u32, StepRecord>,
-    env: EnvKind,
+    env: &EnvSpec,
     obs_dim: usize,
     space: &ActionSpace,
     k: usize,
@@ -515,10 +516,19 @@ mod tests {
         path
     }
 
+    fn cart() -> EnvSpec {
+        EnvSpec::Native(rz_core::env::EnvKind::Cartpole)
+    }
+
+    fn cart_spec() -> NetSpec {
+        let cfg = rz_core::config::TrainConfig::for_env(rz_core::env::EnvKind::Cartpole, 0, 1);
+        rz_core::train::net_spec(&cfg).expect("native")
+    }
+
     #[test]
     fn drill_bag_with_two_observation_topics() {
         let full = drill_bag("full", &[true, true, true]);
-        let data = load(&[full], EnvKind::Cartpole, 2, 0.99, None).expect("load");
+        let data = load(&[full], &cart(), &cart_spec(), 2, 0.99, None).expect("load");
         assert_eq!((data.report.episodes, data.report.steps), (1, 3));
         assert_eq!(data.report.modes.get("uniform"), Some(&1));
         let ep = &data.random_case[0];
@@ -529,12 +539,20 @@ mod tests {
         );
 
         let gap = drill_bag("gap", &[true, false, true]);
-        let err = load(std::slice::from_ref(&gap), EnvKind::Cartpole, 2, 0.99, None)
-            .expect_err("ambiguous");
+        let err = load(
+            std::slice::from_ref(&gap),
+            &cart(),
+            &cart_spec(),
+            2,
+            0.99,
+            None,
+        )
+        .expect_err("ambiguous");
         assert!(err.to_string().contains("--obs-topic"), "{err}");
         let named = load(
             &[gap],
-            EnvKind::Cartpole,
+            &cart(),
+            &cart_spec(),
             2,
             0.99,
             Some("/d/perturbed_observation"),
@@ -559,7 +577,7 @@ mod tests {
         // The writer closes the chunk with the episode's last message before the record.
         let cut = full.with_file_name("cut.mcap");
         std::fs::write(&cut, &bytes[..at]).expect("write cut bag");
-        let data = load(&[cut], EnvKind::Cartpole, 2, 0.99, None).expect("load");
+        let data = load(&[cut], &cart(), &cart_spec(), 2, 0.99, None).expect("load");
         assert_eq!((data.report.episodes, data.report.steps), (1, 3));
         assert_eq!(data.report.recovered_files.len(), 1);
         assert_eq!(data.report.recovered_episodes, 1);

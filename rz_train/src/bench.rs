@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use crate::error::TrainError;
 use rz_core::config::TrainConfig;
-use rz_core::env::EnvKind;
+use rz_core::env::{EnvKind, NativeVecEnv};
 use rz_core::net::MuZeroNet;
 use rz_core::net::backend::Backend;
 use rz_core::net::infer::BurnModel;
@@ -16,7 +16,7 @@ use rz_core::perturb::NoAttack;
 use rz_core::replay::ReplayBuffer;
 use rz_core::rng::stream;
 use rz_core::search::{Inference, Model, SearchArena, SearchOptions, search};
-use rz_core::train::{Collector, Learner, net_spec};
+use rz_core::train::{Collector, Learner, net_spec, purpose};
 
 /// The benchmark's output.
 #[derive(Debug, Serialize)]
@@ -70,7 +70,7 @@ pub fn run(backend: Backend, latent: usize, slice: Duration) -> Result<BenchRepo
     cfg.net.latent_dim = latent;
     cfg.net.hidden = latent;
     cfg.net.head_hidden = latent;
-    let spec = net_spec(&cfg);
+    let spec = net_spec(&cfg)?;
     let device = backend.device()?;
     let train_device = device.clone().autodiff();
     let net = MuZeroNet::new(&spec, &train_device);
@@ -121,8 +121,12 @@ pub fn run(backend: Backend, latent: usize, slice: Duration) -> Result<BenchRepo
     let fwd16 = forward(16)?;
 
     let mut collector = Collector::new(
-        EnvKind::Pendulum,
-        8,
+        Box::new(NativeVecEnv::new(
+            EnvKind::Pendulum,
+            8,
+            0,
+            purpose::COLLECT_ENV,
+        )?),
         0,
         search_cfg.num_sampled_actions as usize,
         |_| Box::new(NoAttack),

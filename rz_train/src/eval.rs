@@ -134,7 +134,7 @@ impl PreparedAttack {
         if let AttackSpec::Learned(algo, dir) = &spec {
             let (meta, att) = adversary::load(
                 dir,
-                agent.config.env,
+                &agent.config.env,
                 agent.state.spec.obs_dim,
                 eps.unwrap_or(Epsilon::ZERO),
             )?;
@@ -209,7 +209,7 @@ pub fn run_agent(
     let mut recorder = match record {
         Some(path) => Some(EvalRecorder::create(
             path,
-            agent.config.env,
+            agent.config.env.clone(),
             agent.state.spec.action_space.clone(),
             &attack.spec.name(),
             eps.get(),
@@ -252,9 +252,13 @@ pub fn run_agent(
             Box::new(move |_| Box::new(att.with_eps(eps)) as Box<dyn Attacker>)
         }
     };
+    let cfg = &agent.config;
+    let copies = rz_core::train::eval_copies(&cfg.env, episodes, cfg.num_envs);
+    let mut env =
+        crate::envs::factory().make(&cfg.env, copies, seed, rz_core::train::purpose::EVAL_ENV)?;
     let outcome: EvalOutcome = evaluate_observed(
         &mut model,
-        agent.config.env,
+        env.as_mut(),
         episodes,
         seed,
         &agent.config.search,

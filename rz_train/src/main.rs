@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use rz_core::adversary::{AdvAlgo, AdversaryConfig};
 use rz_core::config::{Algo, OfflineConfig, TrainConfig};
-use rz_core::env::EnvKind;
+use rz_core::env::EnvSpec;
 use rz_core::net::backend::Backend;
 use rz_core::perturb::Epsilon;
 use rz_core::robust::Ablation;
@@ -29,9 +29,14 @@ struct Cli {
 enum Command {
     /// Train an agent; writes OUT/config.json, OUT/checkpoint/, OUT/metrics.jsonl, OUT/learning_curve.png.
     Train {
-        /// cartpole | pendulum
+        /// cartpole | pendulum | gym:ID | gym:MODULE:ID (any registered gymnasium id, hosted
+        /// by worker processes of the project's venv, e.g. gym:Hopper-v5,
+        /// gym:rz_voltvar:rz/IEEE34-v0)
         #[arg(long)]
         env: Option<String>,
+        /// Keyword arguments of gym.make for a gym:ID environment, a JSON object.
+        #[arg(long)]
+        env_kwargs: Option<String>,
         /// smuzero | smuzero-worst | smuzero-random | robustzero
         #[arg(long, default_value = "smuzero")]
         algo: String,
@@ -240,11 +245,11 @@ fn saved_run_float_mode(dir: &std::path::Path) {
 
 /// The worst-case attacker factory of `--adversary SPEC` for the run `cfg`.
 fn worst_case(spec: &str, cfg: &TrainConfig) -> Result<rz_core::train::AttackerFactory> {
-    let obs_dim = rz_core::train::net_spec(cfg).obs_dim;
+    let obs_dim = rz_train::envs::net_spec(cfg)?.obs_dim;
     Ok(train::worst_case_factory(
         spec,
         Epsilon::new(cfg.robust.eps)?,
-        cfg.env,
+        &cfg.env,
         obs_dim,
     )?)
 }
@@ -285,9 +290,9 @@ fn worst_case_setup(
             cfg.robust.adversary_refresh_every
         ),
     };
-    let obs_dim = rz_core::train::net_spec(cfg).obs_dim;
+    let obs_dim = rz_train::envs::net_spec(cfg)?.obs_dim;
     let eps = Epsilon::new(cfg.robust.eps)?;
-    let (meta, attacker) = rz_store::adversary::load(&dir, cfg.env, obs_dim, eps)?;
+    let (meta, attacker) = rz_store::adversary::load(&dir, &cfg.env, obs_dim, eps)?;
     // PPO continues with the adversary's own settings; a DDPG actor keeps its hidden width.
     let ppo = rz_core::adversary::ppo::PpoConfig {
         hidden: meta.hidden,
@@ -301,6 +306,7 @@ fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Train {
             env,
+            env_kwargs,
             algo,
             ablation,
             adversary,
@@ -347,9 +353,10 @@ fn dispatch(cli: Cli) -> Result<()> {
                 };
                 return offline_train(offline);
             }
-            let env = EnvKind::parse(
+            let env = EnvSpec::parse(
                 env.as_deref()
-                    .context("--env is required (cartpole | pendulum)")?,
+                    .context("--env is required (cartpole | pendulum | gym:ID)")?,
+                env_kwargs.as_deref(),
             )?;
             let algo = Algo::parse(&algo)?;
             let steps = env_steps.context("--env-steps is required")?;
@@ -357,7 +364,7 @@ fn dispatch(cli: Cli) -> Result<()> {
                 bail!("--env-steps must be positive, got {steps}");
             }
             let out = out.context("--out is required")?;
-            let mut cfg = TrainConfig::for_env(env, seed, steps as u64);
+            let mut cfg = TrainConfig::for_spec(env.clone(), seed, steps as u64);
             cfg.algo = algo;
             if let Some(path) = config {
                 cfg = rz_store::config::load_overlay(&cfg, &path)?;
@@ -554,12 +561,16 @@ fn offline_train(a: OfflineArgs) -> Result<()> {
         bail!("--updates must be positive, got {updates}");
     }
     let algo = Algo::parse(&a.algo)?;
-    let env = a.env.as_deref().map(EnvKind::parse).transpose()?;
+    let env = a
+        .env
+        .as_deref()
+        .map(|e| EnvSpec::parse(e, None))
+        .transpose()?;
     let mut cfg = match &a.init {
         Some(dir) => {
             let cfg = rz_store::config::load_full(&dir.join("config.json"))
                 .with_context(|| format!("--init {}", dir.display()))?;
-            if env.is_some_and(|e| e != cfg.env) {
+            if env.as_ref().is_some_and(|e| e != &cfg.env) {
                 bail!(
                     "--env {} but --init {} is a {} run",
                     a.env.unwrap_or_default(),
@@ -569,14 +580,14 @@ fn offline_train(a: OfflineArgs) -> Result<()> {
             }
             cfg
         }
-        None => TrainConfig::for_env(
+        None => TrainConfig::for_spec(
             env.context("--env is required (cartpole | pendulum) unless --init names a run")?,
             a.seed,
             1,
         ),
     };
     if let Some(path) = &a.config {
-        let (env, steps) = (cfg.env, cfg.env_steps);
+        let (env, steps) = (cfg.env.clone(), cfg.env_steps);
         cfg = rz_store::config::load_overlay(&cfg, path)?;
         cfg.env = env;
         cfg.env_steps = steps;

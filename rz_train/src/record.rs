@@ -16,7 +16,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use rz_bags::{BagStats, BagWriter, WriterOptions, topics};
-use rz_core::env::EnvKind;
+use rz_core::env::EnvSpec;
 use rz_core::space::ActionSpace;
 use rz_core::train::EvalStep;
 use rz_msgs::{
@@ -29,7 +29,7 @@ use crate::error::TrainError;
 pub struct EvalRecorder {
     writer: Option<BagWriter<BufWriter<File>>>,
     path: PathBuf,
-    env: EnvKind,
+    env: EnvSpec,
     space: ActionSpace,
     mode: String,
     eps: f64,
@@ -45,7 +45,7 @@ impl EvalRecorder {
     /// search running `simulations` simulations (recorded in every SearchInfo).
     pub fn create(
         path: &Path,
-        env: EnvKind,
+        env: EnvSpec,
         space: ActionSpace,
         mode: &str,
         eps: f64,
@@ -56,6 +56,9 @@ impl EvalRecorder {
         }
         let writer =
             BagWriter::create(path, &WriterOptions::default()).map_err(|e| bag(path, e))?;
+        // A gymnasium id's control period is not known here: its bags use a nominal 20 ms
+        // clock (the stamps order the messages; nothing reads them as physics time).
+        let period_ns = (env.native().map_or(0.02, |k| k.step_seconds()) * 1e9) as u64;
         let start = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map(|d| d.as_nanos() as u64)
@@ -69,7 +72,7 @@ impl EvalRecorder {
             eps,
             simulations,
             clock_ns: start,
-            period_ns: (env.step_seconds() * 1e9) as u64,
+            period_ns,
             pending: BTreeMap::new(),
             error: None,
         })

@@ -158,7 +158,7 @@ pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
     let start = Instant::now();
     let device = rz_core::net::backend::Backend::Flex.device()?;
     let agent = load_agent(&args.checkpoint, &device)?;
-    let env = agent.config.env;
+    let env = &agent.config.env.clone();
     let obs_dim = agent.state.spec.obs_dim;
     // Check given adversaries before any slow work.
     for d in [&args.adversary, &args.ddpg_adversary]

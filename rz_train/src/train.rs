@@ -104,7 +104,7 @@ pub fn run(
     apply_float_mode(&cfg);
     let start = Start::of(out, resume);
     drive(
-        Trainer::new(cfg, worst_case)?,
+        Trainer::with_envs(cfg, worst_case, crate::envs::factory())?,
         refresh_from,
         out,
         start,
@@ -174,7 +174,11 @@ fn restore(trainer: &mut Trainer, out: &Path) -> Result<Resumed, TrainError> {
         metrics_bytes: st.metrics_bytes,
     };
     let (steps, updates, weights) = (st.env_steps, st.updates, st.weights);
+    let obs_norm = agent.obs_norm.clone();
     trainer.restore(agent.net, ctr, optim, weights, steps, updates)?;
+    if let Some(norm) = obs_norm {
+        trainer.set_obs_norm(norm)?;
+    }
     Ok(resumed)
 }
 
@@ -223,9 +227,11 @@ pub fn run_offline(
             reason: "not an offline run",
         })?;
     let files: Vec<std::path::PathBuf> = off.bags.iter().map(Into::into).collect();
+    let spec = crate::envs::net_spec(&cfg)?;
     let data = bagdata::load(
         &files,
-        cfg.env,
+        &cfg.env,
+        &spec,
         cfg.search.num_sampled_actions as usize,
         cfg.search.discount,
         obs_topic,
@@ -248,7 +254,13 @@ pub fn run_offline(
     );
     apply_float_mode(&cfg);
     let start = Start::of(out, resume);
-    let mut trainer = Trainer::offline(cfg, data.worst_case, data.random_case)?;
+    let mut trainer = Trainer::offline_on(
+        cfg,
+        spec,
+        crate::envs::factory(),
+        data.worst_case,
+        data.random_case,
+    )?;
     if let (false, Some(dir)) = (start == Start::Resume, off.init_checkpoint.as_deref()) {
         let dir = Path::new(dir);
         let device = trainer.train_device()?;
@@ -463,7 +475,7 @@ fn write_line(
 pub fn worst_case_factory(
     spec: &str,
     eps: rz_core::perturb::Epsilon,
-    env: rz_core::env::EnvKind,
+    env: &rz_core::env::EnvSpec,
     obs_dim: usize,
 ) -> Result<AttackerFactory, TrainError> {
     match AttackSpec::parse(spec)? {

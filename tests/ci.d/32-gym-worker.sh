@@ -14,6 +14,6 @@ timeout --kill-after=10 "${RZ_SETUP_LIMIT_S:-900}" bash sim_bridge/setup_venv.sh
 # shellcheck source=../../sim_bridge/env.sh
 source sim_bridge/env.sh
 export RZ_PYTHON
-timeout --kill-after=10 900 cargo test -q -p rz_gym --test worker -- --ignored --test-threads=2 \
+timeout --kill-after=10 900 cargo test -q -p rz_gym --test worker --test learner -- --ignored --test-threads=2 \
   || { echo "32-gym-worker: FAILED" >&2; exit 1; }
 echo "32-gym-worker: passed"

@@ -306,7 +306,7 @@ impl DdpgTrainer {
         seed: u64,
     ) -> Result<Self, CoreError> {
         cfg.validate()?;
-        let env = VictimEnv::new(victim.env, cfg.num_envs, eps, victim.search, seed)?;
+        let env = VictimEnv::new(&victim, cfg.num_envs, eps, seed)?;
         let device = Device::flex();
         device.seed(splitmix64(seed ^ purpose::ADV_INIT));
         let ad_device = device.clone().autodiff();

@@ -26,14 +26,14 @@ use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::env::{EnvKind, EnvState, Environment};
+use crate::env::{BatchStep, EnvFactory, EnvSpec, EnvState, NativeEnvs, SavedEnv, VectorEnv};
 use crate::error::CoreError;
 use crate::perturb::{Attacker, EpsUnit, Epsilon, project};
 use crate::rng::{CoreRng, RngState, rng_from_state, rng_state, stream};
 use crate::search::{
     Model, RootResult, SearchArena, SearchConfig, SearchOptions, child_action, search,
 };
-use crate::space::ActionSpace;
+use crate::space::{Action, ActionSpace};
 
 /// Purpose labels of the adversaries' random streams (disjoint from [`crate::train::purpose`]).
 pub mod purpose {
@@ -82,108 +82,7 @@ impl AdvAlgo {
     }
 }
 
-/// Running mean and variance per dimension (parallel Welford), used to normalise the
-/// adversary's input and to scale its rewards. Saved with every adversary.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct RunningNorm {
-    /// Samples seen (starts at a tiny positive count, as in SB3's VecNormalize).
-    pub count: f64,
-    /// Mean per dimension.
-    pub mean: Vec<f64>,
-    /// Variance per dimension.
-    pub var: Vec<f64>,
-}
-
-/// Normalised values are clipped to ±this.
-pub const NORM_CLIP: f32 = 10.0;
-
-impl RunningNorm {
-    /// A fresh normaliser of width `dim` (mean 0, variance 1).
-    pub fn new(dim: usize) -> Self {
-        Self {
-            count: 1e-4,
-            mean: vec![0.0; dim],
-            var: vec![1.0; dim],
-        }
-    }
-
-    /// Width.
-    pub fn dim(&self) -> usize {
-        self.mean.len()
-    }
-
-    /// Folds a batch (`rows × dim`, row-major) into the statistics.
-    pub fn update(&mut self, batch: &[f32]) {
-        let d = self.dim();
-        if d == 0 || batch.len() < d {
-            return;
-        }
-        let n = (batch.len() / d) as f64;
-        for j in 0..d {
-            let col = batch.chunks_exact(d).map(|r| f64::from(r[j]));
-            let m = col.clone().sum::<f64>() / n;
-            let v = col.map(|x| (x - m).powi(2)).sum::<f64>() / n;
-            let delta = m - self.mean[j];
-            let tot = self.count + n;
-            let new_mean = self.mean[j] + delta * n / tot;
-            let m2 = self.var[j] * self.count + v * n + delta * delta * self.count * n / tot;
-            self.mean[j] = new_mean;
-            self.var[j] = m2 / tot;
-        }
-        self.count += n;
-    }
-
-    /// Writes the normalised, clipped rows of `x` into `out` (same length).
-    pub fn normalize_into(&self, x: &[f32], out: &mut Vec<f32>) {
-        let d = self.dim();
-        out.clear();
-        for (i, &v) in x.iter().enumerate() {
-            let j = i % d;
-            let z = (f64::from(v) - self.mean[j]) / (self.var[j] + 1e-8).sqrt();
-            out.push((z as f32).clamp(-NORM_CLIP, NORM_CLIP));
-        }
-    }
-
-    /// The normalised, clipped rows of `x`.
-    pub fn normalize(&self, x: &[f32]) -> Vec<f32> {
-        let mut out = Vec::with_capacity(x.len());
-        self.normalize_into(x, &mut out);
-        out
-    }
-
-    /// Checks the stored state (width and finiteness), e.g. after loading it from a file.
-    pub fn validate(&self, dim: usize) -> Result<(), CoreError> {
-        if self.mean.len() != dim || self.var.len() != dim {
-            return Err(CoreError::DimensionMismatch {
-                what: "adversary normaliser",
-                expected: dim,
-                got: self.mean.len().min(self.var.len()),
-            });
-        }
-        let bad = self
-            .mean
-            .iter()
-            .chain(&self.var)
-            .chain(std::iter::once(&self.count))
-            .enumerate()
-            .find(|(_, v)| !v.is_finite());
-        if let Some((index, &value)) = bad {
-            return Err(CoreError::NonFinite {
-                what: "adversary normaliser",
-                index,
-                value,
-            });
-        }
-        if self.var.iter().any(|&v| v < 0.0) || self.count <= 0.0 {
-            return Err(CoreError::InvalidConfig {
-                field: "adversary normaliser",
-                value: format!("count {}", self.count),
-                reason: "variances must be >= 0 and the count > 0",
-            });
-        }
-        Ok(())
-    }
-}
+pub use crate::norm::{NORM_CLIP, RunningNorm};
 
 /// Scales rewards by the running standard deviation of the discounted return (per environment),
 /// as PPO implementations (and SB3's VecNormalize) do.
@@ -325,8 +224,7 @@ pub(crate) fn readback<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, CoreErr
 /// observations, steps every environment and returns the adversary's reward −r. Finished
 /// environments restart at once.
 pub struct VictimEnv {
-    envs: Vec<Box<dyn Environment>>,
-    env_rngs: Vec<CoreRng>,
+    env: Box<dyn VectorEnv>,
     clean: Vec<f32>,
     seen: Vec<f32>,
     eps: Epsilon,
@@ -357,16 +255,16 @@ pub struct VictimStep {
 }
 
 impl VictimEnv {
-    /// `num_envs` environments of `env` under budget `eps`, the victim searching with
-    /// `search_cfg`; every random stream derives from `seed`.
+    /// `num_envs` copies of the victim's environment (made by its factory with purpose
+    /// [`purpose::ADV_ENV`]) under budget `eps`, the victim searching with its search
+    /// settings; every random stream derives from `seed`.
     pub fn new(
-        env: EnvKind,
+        victim: &VictimSpec,
         num_envs: usize,
         eps: Epsilon,
-        search_cfg: SearchConfig,
         seed: u64,
     ) -> Result<Self, CoreError> {
-        search_cfg.validate()?;
+        victim.search.validate()?;
         if num_envs == 0 {
             return Err(CoreError::InvalidConfig {
                 field: "num_envs",
@@ -374,25 +272,18 @@ impl VictimEnv {
                 reason: "must be >= 1",
             });
         }
-        let mut envs: Vec<Box<dyn Environment>> = (0..num_envs).map(|_| env.make()).collect();
-        let mut env_rngs: Vec<CoreRng> = (0..num_envs)
-            .map(|i| stream(seed, purpose::ADV_ENV, i as u64))
-            .collect();
-        let obs_dim = envs[0].observation_dim();
-        let space = envs[0].action_space();
-        let mut clean = Vec::with_capacity(num_envs * obs_dim);
-        for (e, r) in envs.iter_mut().zip(&mut env_rngs) {
-            clean.extend(e.reset(r));
-        }
+        let env = victim
+            .envs
+            .make(&victim.env, num_envs, seed, purpose::ADV_ENV)?;
+        let clean = env.observations().to_vec();
         Ok(Self {
-            envs,
-            env_rngs,
+            obs_dim: env.observation_dim(),
+            space: env.action_space().clone(),
+            env,
             seen: clean.clone(),
             clean,
             eps,
-            obs_dim,
-            space,
-            search_cfg,
+            search_cfg: victim.search.clone(),
             search_rng: stream(seed, purpose::ADV_SEARCH, 0),
             arena: SearchArena::default(),
             results: Vec::new(),
@@ -405,7 +296,7 @@ impl VictimEnv {
 
     /// Number of parallel environments.
     pub fn num_envs(&self) -> usize {
-        self.envs.len()
+        self.env.num_envs()
     }
 
     /// Observation width (= the adversary's action width).
@@ -435,23 +326,14 @@ impl VictimEnv {
 
     /// The state a checkpoint needs to continue exactly (see [`VictimEnvSnapshot`]).
     pub fn export_state(&self) -> Result<VictimEnvSnapshot, CoreError> {
-        let envs = self
-            .envs
-            .iter()
-            .map(|e| {
-                e.export_state().ok_or(CoreError::Snapshot {
-                    what: "adversary environment",
-                    reason: "this environment cannot save its state".into(),
-                })
-            })
-            .collect::<Result<_, _>>()?;
+        let saved = self.env.export_state().ok_or_else(|| CoreError::Snapshot {
+            what: "adversary environment",
+            reason: format!("{} cannot save its state", self.env.name()),
+        })?;
+        let (envs, env_rngs) = saved.into_iter().map(|s| (s.env, s.rng)).unzip();
         Ok(VictimEnvSnapshot {
             envs,
-            env_rngs: self
-                .env_rngs
-                .iter()
-                .map(rng_state)
-                .collect::<Result<_, _>>()?,
+            env_rngs,
             clean: self.clean.clone(),
             seen: self.seen.clone(),
             search_rng: rng_state(&self.search_rng)?,
@@ -489,14 +371,13 @@ impl VictimEnv {
                 });
             }
         }
-        for (env, state) in self.envs.iter_mut().zip(&s.envs) {
-            env.import_state(state)?;
-        }
-        self.env_rngs = s
-            .env_rngs
+        let saved: Vec<SavedEnv> = s
+            .envs
             .into_iter()
-            .map(rng_from_state)
-            .collect::<Result<_, _>>()?;
+            .zip(s.env_rngs)
+            .map(|(env, rng)| SavedEnv { env, rng })
+            .collect();
+        self.env.import_state(&saved, &s.clean)?;
         self.clean = s.clean;
         self.seen = s.seen;
         self.search_rng = rng_from_state(s.search_rng)?;
@@ -552,6 +433,12 @@ impl VictimEnv {
             &mut self.arena,
             &mut self.results,
         )?;
+        let actions: Vec<Action> = self
+            .results
+            .iter()
+            .map(|res| child_action(res, res.most_visited(), &self.space))
+            .collect();
+        let step = self.env.step(&actions)?;
         let mut out = VictimStep {
             reward: Vec::with_capacity(n),
             terminated: Vec::with_capacity(n),
@@ -559,26 +446,21 @@ impl VictimEnv {
             final_obs: Vec::with_capacity(n),
         };
         for i in 0..n {
-            let res = &self.results[i];
-            let action = child_action(res, res.most_visited(), &self.space);
-            let step = self.envs[i].step(&action)?;
             self.steps += 1;
-            self.victim_returns[i] += step.reward;
-            out.reward.push(-(step.reward as f32));
-            out.terminated.push(step.terminated);
-            out.truncated.push(step.truncated && !step.terminated);
-            let rows = i * d..(i + 1) * d;
-            if step.terminated || step.truncated {
+            self.victim_returns[i] += step.reward[i];
+            out.reward.push(-(step.reward[i] as f32));
+            out.terminated.push(step.terminated[i]);
+            out.truncated.push(step.truncated[i]);
+            if step.done(i) {
                 self.finished.push(self.victim_returns[i]);
                 self.victim_returns[i] = 0.0;
-                out.final_obs.push(Some(step.obs));
-                let first = self.envs[i].reset(&mut self.env_rngs[i]);
-                self.clean[rows].copy_from_slice(&first);
+                out.final_obs
+                    .push(Some(BatchStep::row(&step.final_obs, i, d).to_vec()));
             } else {
                 out.final_obs.push(None);
-                self.clean[rows].copy_from_slice(&step.obs);
             }
         }
+        self.clean.copy_from_slice(&step.obs);
         Ok(out)
     }
 }
@@ -737,9 +619,22 @@ impl AdversaryTrainer {
 #[derive(Clone, Debug)]
 pub struct VictimSpec {
     /// The victim's environment.
-    pub env: EnvKind,
+    pub env: EnvSpec,
+    /// Makes its copies.
+    pub envs: std::sync::Arc<dyn EnvFactory>,
     /// The victim's search settings (used as deployed: greedy, no root noise).
     pub search: SearchConfig,
+}
+
+impl VictimSpec {
+    /// A victim on native environments.
+    pub fn native(env: impl Into<EnvSpec>, search: SearchConfig) -> Self {
+        Self {
+            env: env.into(),
+            envs: std::sync::Arc::new(NativeEnvs),
+            search,
+        }
+    }
 }
 
 /// Hyperparameters of both learners, saved with every adversary.

@@ -268,7 +268,7 @@ impl PpoTrainer {
         seed: u64,
     ) -> Result<Self, CoreError> {
         cfg.validate()?;
-        let env = VictimEnv::new(victim.env, cfg.num_envs, eps, victim.search, seed)?;
+        let env = VictimEnv::new(&victim, cfg.num_envs, eps, seed)?;
         let device = Device::flex();
         device.seed(splitmix64(seed ^ purpose::ADV_INIT));
         let ad_device = device.clone().autodiff();

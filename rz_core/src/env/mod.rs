@@ -1,14 +1,21 @@
-//! Native environments with gymnasium-exact dynamics (CartPole-v1, Pendulum-v1) behind one
-//! trait, so the trainer runs many of them in-process without Python.
+//! Environments: the native ones with gymnasium-exact dynamics (CartPole-v1, Pendulum-v1)
+//! behind one trait, so the trainer runs many of them in-process without Python, and the
+//! batched [`VectorEnv`] every collector, evaluator and adversary steps — native copies
+//! ([`NativeVecEnv`]) or any gymnasium environment hosted elsewhere (the `rz_gym` crate
+//! implements [`EnvFactory`] for [`EnvSpec::Gym`]; the core never starts a process).
 //!
 //! Exactness against gymnasium 1.4 is proven by golden-trajectory tests
 //! (`tests/golden_envs.rs`, fixtures made by `scripts/gen_golden_trajectories.py`).
 
 mod cartpole;
 mod pendulum;
+mod spec;
+mod vector;
 
 pub use cartpole::CartPole;
 pub use pendulum::Pendulum;
+pub use spec::{EnvSpec, GymEnv};
+pub use vector::{BatchStep, EnvFactory, NativeEnvs, NativeVecEnv, SavedEnv, VectorEnv};
 
 use serde::{Deserialize, Serialize};
 

@@ -14,10 +14,11 @@ pub mod loss;
 use burn::module::Module;
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::relu;
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use crate::error::CoreError;
+use crate::norm::ObsScale;
 use crate::space::ActionSpace;
 use crate::support::Support;
 
@@ -149,6 +150,10 @@ pub struct MuZeroNet {
     pred_hidden: LinearNorm,
     value_out: Linear,
     policy_out: Linear,
+    /// The frozen observation normaliser h reads through (none: raw observations). Not a
+    /// parameter: checkpoints store its statistics beside the weights.
+    #[module(skip)]
+    obs_scale: Option<ObsScale>,
 }
 
 impl MuZeroNet {
@@ -168,14 +173,40 @@ impl MuZeroNet {
             pred_hidden: LinearNorm::new(l, hh, device),
             value_out: LinearConfig::new(hh, c.value_support().bins()).init(device),
             policy_out: LinearConfig::new(hh, spec.action_space.policy_dim()).init(device),
+            obs_scale: None,
         }
     }
 
-    /// Representation h(o).
+    /// Sets (or, with `None`, removes) the observation normaliser h reads through.
+    pub fn set_obs_scale(&mut self, scale: Option<ObsScale>) {
+        self.obs_scale = scale;
+    }
+
+    /// The observation normaliser, when there is one.
+    pub fn obs_scale(&self) -> Option<&ObsScale> {
+        self.obs_scale.as_ref()
+    }
+
+    /// `obs` through the normaliser (unchanged without one).
+    ///
+    /// # Shapes
+    /// `[B, obs_dim] -> [B, obs_dim]`
+    fn normalise(&self, obs: Tensor<2>) -> Tensor<2> {
+        let Some(s) = &self.obs_scale else {
+            return obs;
+        };
+        let device = obs.device();
+        let d = s.dim();
+        let row = |v: &[f32]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [1, d]), &device);
+        ((obs - row(&s.mean)) * row(&s.inv_std)).clamp(-s.clip, s.clip)
+    }
+
+    /// Representation h(o), reading `o` through the observation normaliser when set.
     ///
     /// # Shapes
     /// `obs: [B, obs_dim] -> latent: [B, latent_dim]`
     pub fn represent(&self, obs: Tensor<2>) -> Tensor<2> {
+        let obs = self.normalise(obs);
         self.repr_out.forward(relu(self.repr_hidden.forward(obs)))
     }
 

@@ -4,7 +4,7 @@
 
 use rand::RngExt;
 
-use crate::env::{EnvKind, EnvState, Environment};
+use crate::env::{BatchStep, EnvState, SavedEnv, VectorEnv};
 use crate::error::CoreError;
 use crate::perturb::Attacker;
 use crate::replay::Episode;
@@ -61,11 +61,10 @@ pub fn select_child(res: &RootResult, temperature: f32, rng: &mut CoreRng) -> us
 /// where it used to live).
 pub use crate::search::child_action;
 
-/// One environment slot of a collector or evaluator.
+/// One environment copy's episode in a collector or evaluator: its attacker, the observation
+/// in hand (clean and as the agent sees it) and the episode so far.
 struct Slot {
-    env: Box<dyn Environment>,
     attacker: Box<dyn Attacker>,
-    env_rng: CoreRng,
     clean: Vec<f32>,
     seen: Vec<f32>,
     episode: Episode,
@@ -73,8 +72,20 @@ struct Slot {
 }
 
 impl Slot {
-    fn start(&mut self, attack_rng: &mut CoreRng) {
-        self.clean = self.env.reset(&mut self.env_rng);
+    fn new(attacker: Box<dyn Attacker>) -> Self {
+        Self {
+            attacker,
+            clean: Vec::new(),
+            seen: Vec::new(),
+            episode: Episode::default(),
+            episode_return: 0.0,
+        }
+    }
+
+    /// Starts an episode at the first observation `first`.
+    fn start(&mut self, first: &[f32], attack_rng: &mut CoreRng) {
+        self.clean.clear();
+        self.clean.extend_from_slice(first);
         self.attacker.reset();
         self.seen.resize(self.clean.len(), 0.0);
         self.attacker
@@ -123,6 +134,7 @@ pub struct CollectorSnapshot {
 
 /// Self-play with N environments and one batched search per step.
 pub struct Collector {
+    env: Box<dyn VectorEnv>,
     slots: Vec<Slot>,
     space: ActionSpace,
     obs_dim: usize,
@@ -134,39 +146,36 @@ pub struct Collector {
     arena: SearchArena,
     results: Vec<RootResult>,
     batch_obs: Vec<f32>,
+    actions: Vec<Action>,
     /// Returns of episodes finished since the last [`Collector::take_returns`].
     returns: Vec<f64>,
+    /// Stored rewards are the environment's times this (returns stay unscaled).
+    reward_scale: f64,
+    /// Clean observations reached since the last [`Collector::take_observations`], when
+    /// tracked (`[steps, obs_dim]`).
+    observed: Option<Vec<f32>>,
 }
 
 impl Collector {
-    /// `num_envs` environments of `env`, each behind the attacker `make_attacker(i)` builds.
+    /// Collects from the copies of `env` (made with purpose [`purpose::COLLECT_ENV`]), copy
+    /// i behind the attacker `make_attacker(i)`; the other streams derive from `seed`.
     pub fn new(
-        env: EnvKind,
-        num_envs: usize,
+        env: Box<dyn VectorEnv>,
         seed: u64,
         k: usize,
         mut make_attacker: impl FnMut(usize) -> Box<dyn Attacker>,
     ) -> Self {
         let mut attack_rng = stream(seed, purpose::COLLECT_ATTACK, 0);
-        let mut slots: Vec<Slot> = (0..num_envs)
-            .map(|i| Slot {
-                env: env.make(),
-                attacker: make_attacker(i),
-                env_rng: stream(seed, purpose::COLLECT_ENV, i as u64),
-                clean: Vec::new(),
-                seen: Vec::new(),
-                episode: Episode::default(),
-                episode_return: 0.0,
-            })
-            .collect();
-        for s in &mut slots {
-            s.start(&mut attack_rng);
+        let (n, d) = (env.num_envs(), env.observation_dim());
+        let mut slots: Vec<Slot> = (0..n).map(|i| Slot::new(make_attacker(i))).collect();
+        for (i, s) in slots.iter_mut().enumerate() {
+            s.start(BatchStep::row(env.observations(), i, d), &mut attack_rng);
         }
         let record_clean = slots.iter().any(|s| s.attacker.eps().get() > 0.0);
-        let probe = env.make();
         Self {
-            space: probe.action_space(),
-            obs_dim: probe.observation_dim(),
+            space: env.action_space().clone(),
+            obs_dim: d,
+            env,
             k,
             record_clean,
             slots,
@@ -176,8 +185,31 @@ impl Collector {
             arena: SearchArena::default(),
             results: Vec::new(),
             batch_obs: Vec::new(),
+            actions: Vec::new(),
             returns: Vec::new(),
+            reward_scale: 1.0,
+            observed: None,
         }
+    }
+
+    /// Stores rewards multiplied by `scale` (the value and reward targets' units; default 1,
+    /// see `TrainConfig::reward_scale`). Returns are reported unscaled.
+    pub fn set_reward_scale(&mut self, scale: f64) {
+        self.reward_scale = scale;
+    }
+
+    /// Keeps (or stops keeping) the clean observations reached, for a running normaliser.
+    pub fn track_observations(&mut self, on: bool) {
+        self.observed = on.then(Vec::new);
+    }
+
+    /// The clean observations reached since the last call (`[steps, obs_dim]`; empty when not
+    /// tracked).
+    pub fn take_observations(&mut self) -> Vec<f32> {
+        self.observed
+            .as_mut()
+            .map(std::mem::take)
+            .unwrap_or_default()
     }
 
     /// Replaces every environment's attacker with `make(i)`. Episodes in progress go on; their
@@ -194,25 +226,31 @@ impl Collector {
         std::mem::take(&mut self.returns)
     }
 
+    /// Whether [`Collector::export_state`] can save the episodes in progress (not when a
+    /// gymnasium worker hosts the environments: a resumed run restarts them).
+    pub fn can_snapshot(&self) -> bool {
+        self.env.export_state().is_some()
+    }
+
     /// The state a checkpoint needs to continue exactly (see [`CollectorSnapshot`]).
     pub fn export_state(&self) -> Result<CollectorSnapshot, CoreError> {
+        let envs = self.env.export_state().ok_or_else(|| CoreError::Snapshot {
+            what: "collector environment",
+            reason: format!("{} cannot save its state", self.env.name()),
+        })?;
         let slots = self
             .slots
             .iter()
-            .map(|s| {
-                Ok(SlotSnapshot {
-                    env: s.env.export_state().ok_or(CoreError::Snapshot {
-                        what: "collector environment",
-                        reason: "this environment cannot save its state".into(),
-                    })?,
-                    env_rng: rng_state(&s.env_rng)?,
-                    clean: s.clean.clone(),
-                    seen: s.seen.clone(),
-                    episode: s.episode.clone(),
-                    episode_return: s.episode_return,
-                })
+            .zip(envs)
+            .map(|(s, e)| SlotSnapshot {
+                env: e.env,
+                env_rng: e.rng,
+                clean: s.clean.clone(),
+                seen: s.seen.clone(),
+                episode: s.episode.clone(),
+                episode_return: s.episode_return,
             })
-            .collect::<Result<_, CoreError>>()?;
+            .collect();
         Ok(CollectorSnapshot {
             slots,
             search_rng: rng_state(&self.search_rng)?,
@@ -235,17 +273,23 @@ impl Collector {
         }
         let (o, k) = (self.obs_dim, self.k);
         let (dc, dd) = (self.space.continuous_dim(), self.space.discrete_dim());
+        let mut envs = Vec::with_capacity(s.slots.len());
+        let mut clean = Vec::with_capacity(s.slots.len() * o);
         for (slot, saved) in self.slots.iter_mut().zip(s.slots) {
             crate::error::check_vector("saved clean observation", &saved.clean, o)?;
             crate::error::check_vector("saved seen observation", &saved.seen, o)?;
             saved.episode.check_shapes(o, k, dc, dd)?;
-            slot.env.import_state(&saved.env)?;
-            slot.env_rng = rng_from_state(saved.env_rng)?;
+            clean.extend_from_slice(&saved.clean);
+            envs.push(SavedEnv {
+                env: saved.env,
+                rng: saved.env_rng,
+            });
             slot.clean = saved.clean;
             slot.seen = saved.seen;
             slot.episode = saved.episode;
             slot.episode_return = saved.episode_return;
         }
+        self.env.import_state(&envs, &clean)?;
         self.search_rng = rng_from_state(s.search_rng)?;
         self.select_rng = rng_from_state(s.select_rng)?;
         self.attack_rng = rng_from_state(s.attack_rng)?;
@@ -265,8 +309,12 @@ impl Collector {
     ) -> Result<Vec<Episode>, CoreError> {
         let mut done = Vec::new();
         let mut taken = 0;
-        let (o, k) = (self.obs_dim, self.k);
-        let (dc, dd) = (self.space.continuous_dim(), self.space.discrete_dim());
+        let o = self.obs_dim;
+        let shape = ChildShape {
+            k: self.k,
+            dc: self.space.continuous_dim(),
+            dd: self.space.discrete_dim(),
+        };
         while taken < steps {
             self.batch_obs.clear();
             for s in &self.slots {
@@ -285,50 +333,89 @@ impl Collector {
                 &mut self.arena,
                 &mut self.results,
             )?;
-            for (i, slot) in self.slots.iter_mut().enumerate() {
-                let res = &self.results[i];
+            self.actions.clear();
+            for (slot, res) in self.slots.iter_mut().zip(&self.results) {
                 let c = select_child(res, temperature, &mut self.select_rng);
                 let action = child_action(res, c, &self.space);
-                let step = slot.env.step(&action)?;
-                let ep = &mut slot.episode;
-                ep.obs.extend_from_slice(&slot.seen);
-                if self.record_clean {
-                    ep.clean_obs
-                        .get_or_insert_with(Vec::new)
-                        .extend_from_slice(&slot.clean);
-                }
-                ep.act_c.extend_from_slice(&action.continuous);
-                ep.act_d.extend_from_slice(&action.discrete);
-                ep.rewards.push(step.reward as f32);
-                ep.root_values.push(res.value);
-                let m = res.num_children;
-                ep.child_c.extend_from_slice(&res.continuous[..m * dc]);
-                ep.child_c.resize(ep.child_c.len() + (k - m) * dc, 0.0);
-                ep.child_d.extend_from_slice(&res.discrete[..m * dd]);
-                ep.child_d.resize(ep.child_d.len() + (k - m) * dd, 0);
-                ep.child_policy.extend_from_slice(&res.policy);
-                ep.child_policy.resize(ep.child_policy.len() + (k - m), 0.0);
-                slot.episode_return += step.reward;
+                slot.record_decision(res, &action, self.record_clean, shape);
+                self.actions.push(action);
+            }
+            let step = self.env.step(&self.actions)?;
+            if let Some(seen) = self.observed.as_mut() {
+                seen.extend_from_slice(&step.obs);
+            }
+            for (i, slot) in self.slots.iter_mut().enumerate() {
+                slot.episode
+                    .rewards
+                    .push((step.reward[i] * self.reward_scale) as f32);
+                slot.episode_return += step.reward[i];
                 taken += 1;
-                slot.clean = step.obs;
+                if !step.done(i) {
+                    slot.clean.copy_from_slice(BatchStep::row(&step.obs, i, o));
+                    slot.attacker
+                        .perturb(&slot.clean, &mut slot.seen, &mut self.attack_rng);
+                    continue;
+                }
+                // The finished episode's last observation, as the agent would have seen it:
+                // a truncated episode's value target bootstraps from it.
+                slot.clean
+                    .copy_from_slice(BatchStep::row(&step.final_obs, i, o));
                 slot.attacker
                     .perturb(&slot.clean, &mut slot.seen, &mut self.attack_rng);
-                if step.terminated || step.truncated {
-                    let mut finished = std::mem::take(&mut slot.episode);
-                    finished.terminated = step.terminated;
-                    if !step.terminated {
-                        let mut inf = crate::search::Inference::default();
-                        model.initial(&slot.seen, 1, &mut inf)?;
-                        finished.final_value = inf.value[0];
-                    }
-                    debug_assert_eq!(finished.obs.len(), finished.len() * o);
-                    self.returns.push(slot.episode_return);
-                    done.push(finished);
-                    slot.start(&mut self.attack_rng);
+                let mut finished = std::mem::take(&mut slot.episode);
+                finished.terminated = step.terminated[i];
+                if !finished.terminated {
+                    let mut inf = crate::search::Inference::default();
+                    model.initial(&slot.seen, 1, &mut inf)?;
+                    finished.final_value = inf.value[0];
                 }
+                debug_assert_eq!(finished.obs.len(), finished.len() * o);
+                self.returns.push(slot.episode_return);
+                done.push(finished);
+                slot.start(BatchStep::row(&step.obs, i, o), &mut self.attack_rng);
             }
         }
         Ok(done)
+    }
+}
+
+/// K children and the action widths an episode's search statistics are padded to.
+#[derive(Clone, Copy)]
+struct ChildShape {
+    k: usize,
+    dc: usize,
+    dd: usize,
+}
+
+impl Slot {
+    /// Appends one decision (observation, action, search statistics) to the episode; the
+    /// reward follows when the environment has stepped. Children beyond the root's are padded
+    /// to K.
+    fn record_decision(
+        &mut self,
+        res: &RootResult,
+        action: &Action,
+        record_clean: bool,
+        s: ChildShape,
+    ) {
+        let ep = &mut self.episode;
+        ep.obs.extend_from_slice(&self.seen);
+        if record_clean {
+            ep.clean_obs
+                .get_or_insert_with(Vec::new)
+                .extend_from_slice(&self.clean);
+        }
+        ep.act_c.extend_from_slice(&action.continuous);
+        ep.act_d.extend_from_slice(&action.discrete);
+        ep.root_values.push(res.value);
+        let m = res.num_children;
+        ep.child_c.extend_from_slice(&res.continuous[..m * s.dc]);
+        ep.child_c.resize(ep.child_c.len() + (s.k - m) * s.dc, 0.0);
+        ep.child_d.extend_from_slice(&res.discrete[..m * s.dd]);
+        ep.child_d.resize(ep.child_d.len() + (s.k - m) * s.dd, 0);
+        ep.child_policy.extend_from_slice(&res.policy);
+        ep.child_policy
+            .resize(ep.child_policy.len() + (s.k - m), 0.0);
     }
 }
 
@@ -347,7 +434,7 @@ pub struct EvalOutcome {
 /// batched search, each environment behind its own attacker. Deterministic given `seed`.
 pub fn evaluate<M: Model + ?Sized>(
     model: &mut M,
-    env: EnvKind,
+    env: &mut dyn VectorEnv,
     episodes: usize,
     seed: u64,
     config: &SearchConfig,
@@ -384,9 +471,14 @@ pub struct EvalStep<'a> {
 
 /// [`evaluate`] with an observer called after every step (for recording episodes); the
 /// observer sees the steps of the batched episodes interleaved, each with its episode index.
+///
+/// Copy j of `env` plays episode j first; when it finishes, the next unplayed episode starts
+/// on it (its first observation is the copy's autoreset one). With at least `episodes` copies
+/// (what [`crate::env::NativeEnvs`] is asked for) every episode has its own copy and reset
+/// stream. Copies without an episode step with a neutral action whose outcome is discarded.
 pub fn evaluate_observed<M: Model + ?Sized>(
     model: &mut M,
-    env: EnvKind,
+    env: &mut dyn VectorEnv,
     episodes: usize,
     seed: u64,
     config: &SearchConfig,
@@ -395,79 +487,89 @@ pub fn evaluate_observed<M: Model + ?Sized>(
 ) -> Result<EvalOutcome, CoreError> {
     let mut attack_rng = stream(seed, purpose::EVAL_ATTACK, 0);
     let mut search_rng = stream(seed, purpose::EVAL_SEARCH, 0);
-    let mut slots: Vec<Slot> = (0..episodes)
-        .map(|i| Slot {
-            env: env.make(),
-            attacker: make_attacker(i),
-            env_rng: stream(seed, purpose::EVAL_ENV, i as u64),
-            clean: Vec::new(),
-            seen: Vec::new(),
-            episode: Episode::default(),
-            episode_return: 0.0,
-        })
-        .collect();
-    let mut max_linf = 0.0f32;
-    for s in &mut slots {
-        s.start(&mut attack_rng);
-        max_linf = max_linf.max(linf(&s.clean, &s.seen));
-    }
+    let (n, d) = (env.num_envs(), env.observation_dim());
     let space = model.action_space().clone();
-    let mut active: Vec<usize> = (0..episodes).collect();
+    let idle = Action {
+        continuous: vec![0.0; space.continuous_dim()],
+        discrete: vec![0; space.discrete_dim()],
+    };
+    let mut slots: Vec<Option<(usize, Slot)>> = Vec::with_capacity(n);
+    let mut max_linf = 0.0f32;
+    for j in 0..n {
+        slots.push((j < episodes).then(|| {
+            let mut s = Slot::new(make_attacker(j));
+            s.start(BatchStep::row(env.observations(), j, d), &mut attack_rng);
+            max_linf = max_linf.max(linf(&s.clean, &s.seen));
+            (j, s)
+        }));
+    }
+    let mut next = n.min(episodes);
     let mut returns = vec![0.0; episodes];
     let mut step_index = vec![0u32; episodes];
-    let mut arena = SearchArena::default();
-    let mut results = Vec::new();
-    let mut batch = Vec::new();
+    let (mut arena, mut results, mut batch) = (SearchArena::default(), Vec::new(), Vec::new());
+    let mut actions = vec![idle.clone(); n];
     let mut steps = 0;
-    while !active.is_empty() {
+    while slots.iter().any(Option::is_some) {
         batch.clear();
-        for &i in &active {
-            batch.extend_from_slice(&slots[i].seen);
+        let active: Vec<usize> = (0..n).filter(|&j| slots[j].is_some()).collect();
+        for (_, s) in slots.iter().flatten() {
+            batch.extend_from_slice(&s.seen);
         }
+        let options = SearchOptions {
+            add_exploration_noise: false,
+        };
         search(
             model,
             &batch,
             active.len(),
             config,
-            SearchOptions {
-                add_exploration_noise: false,
-            },
+            options,
             &mut search_rng,
             &mut arena,
             &mut results,
         )?;
-        let mut still = Vec::with_capacity(active.len());
-        for (j, &i) in active.iter().enumerate() {
-            let res = &results[j];
-            let action = child_action(res, res.most_visited(), &space);
-            let slot = &mut slots[i];
-            let step = slot.env.step(&action)?;
+        actions.fill(idle.clone());
+        for (r, &j) in active.iter().enumerate() {
+            actions[j] = child_action(&results[r], results[r].most_visited(), &space);
+        }
+        let step = env.step(&actions)?;
+        for (r, &j) in active.iter().enumerate() {
+            let Some((episode, slot)) = slots[j].as_mut() else {
+                continue;
+            };
+            let (e, res) = (*episode, &results[r]);
             steps += 1;
-            returns[i] += step.reward;
+            returns[e] += step.reward[j];
             observer(&EvalStep {
-                episode: i,
-                step: step_index[i],
+                episode: e,
+                step: step_index[e],
                 clean: &slot.clean,
                 seen: &slot.seen,
                 root: res,
                 chosen: res.most_visited(),
-                action: &action,
-                reward: step.reward,
-                terminated: step.terminated,
-                truncated: step.truncated,
-                episode_return: returns[i],
+                action: &actions[j],
+                reward: step.reward[j],
+                terminated: step.terminated[j],
+                truncated: step.truncated[j],
+                episode_return: returns[e],
             });
-            step_index[i] += 1;
-            if step.terminated || step.truncated {
+            step_index[e] += 1;
+            let obs = BatchStep::row(&step.obs, j, d);
+            if !step.done(j) {
+                slot.clean.copy_from_slice(obs);
+                slot.attacker
+                    .perturb(&slot.clean, &mut slot.seen, &mut attack_rng);
+            } else if next < episodes {
+                *slot = Slot::new(make_attacker(next));
+                slot.start(obs, &mut attack_rng);
+                *episode = next;
+                next += 1;
+            } else {
+                slots[j] = None;
                 continue;
             }
-            slot.clean = step.obs;
-            slot.attacker
-                .perturb(&slot.clean, &mut slot.seen, &mut attack_rng);
             max_linf = max_linf.max(linf(&slot.clean, &slot.seen));
-            still.push(i);
         }
-        active = still;
     }
     Ok(EvalOutcome {
         returns,

@@ -116,6 +116,13 @@ impl Learner {
             .expect("the network is only taken inside update")
     }
 
+    /// Sets the observation normaliser θ's representation reads through.
+    pub fn set_obs_scale(&mut self, scale: Option<crate::norm::ObsScale>) {
+        if let Some(n) = self.net.as_mut() {
+            n.set_obs_scale(scale);
+        }
+    }
+
     /// An inference copy (no autodiff) of the current weights.
     pub fn inference_net(&self) -> MuZeroNet {
         self.net().valid()

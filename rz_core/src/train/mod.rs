@@ -20,16 +20,20 @@ pub use learner::{Learner, UpdateStats};
 pub use robust::{RobustLearner, RobustStats};
 pub use snapshot::TrainerSnapshot;
 
+use std::sync::Arc;
+
 use burn::module::Module;
 use burn::tensor::{Bytes, Device};
 
 use crate::adversary::LearnedAttacker;
 use crate::adversary::ppo::PpoConfig;
 use crate::config::{Algo, TrainConfig};
+use crate::env::{EnvFactory, EnvSpec, NativeEnvs, VectorEnv};
 use crate::error::CoreError;
 use crate::net::consistency::{Consistency, RobustNet};
 use crate::net::infer::BurnModel;
 use crate::net::{MuZeroNet, NetSpec};
+use crate::norm::RunningNorm;
 use crate::perturb::{Attacker, Epsilon, NoAttack, UniformNoise};
 use crate::replay::{Episode, ReplayBuffer};
 use crate::rng::{CoreRng, splitmix64, stream};
@@ -60,13 +64,29 @@ pub struct IterationReport {
     pub reanalysed_steps: usize,
 }
 
-/// The network spec of `cfg`'s environment.
-pub fn net_spec(cfg: &TrainConfig) -> NetSpec {
-    let probe = cfg.env.make();
-    NetSpec {
+/// The network spec of `cfg`'s environment when it is native (a gymnasium environment's
+/// shapes are known once its host describes it: [`net_spec_of`]).
+pub fn net_spec(cfg: &TrainConfig) -> Result<NetSpec, CoreError> {
+    let kind = cfg.env.native().ok_or_else(|| {
+        CoreError::UnknownEnv(format!(
+            "{} (its shapes come from its gymnasium host, not the core)",
+            cfg.env.name()
+        ))
+    })?;
+    let probe = kind.make();
+    Ok(NetSpec {
         config: cfg.net.clone(),
         obs_dim: probe.observation_dim(),
         action_space: probe.action_space(),
+    })
+}
+
+/// The network spec of `cfg` on the environments `env`.
+pub fn net_spec_of(cfg: &TrainConfig, env: &dyn VectorEnv) -> NetSpec {
+    NetSpec {
+        config: cfg.net.clone(),
+        obs_dim: env.observation_dim(),
+        action_space: env.action_space().clone(),
     }
 }
 
@@ -117,6 +137,14 @@ impl LearnerKind {
         }
     }
 
+    /// Sets the observation normaliser θ's representation reads through.
+    fn set_obs_scale(&mut self, scale: Option<crate::norm::ObsScale>) {
+        match self {
+            Self::Plain(l) => l.set_obs_scale(scale),
+            Self::Robust(l) => l.set_obs_scale(scale),
+        }
+    }
+
     /// The adaptive weights (RobustZero only).
     pub fn weights(&self) -> Option<AdaptiveWeights> {
         match self {
@@ -147,25 +175,54 @@ pub struct Trainer {
     reanalyse: Option<reanalyse::ReanalyseCursor>,
     /// Present when the worst-case attacker keeps training against the agent.
     refresh: Option<refresh::AdversaryRefresh>,
+    /// Makes the environments (collectors, evaluation, the refreshing adversary).
+    envs: Arc<dyn EnvFactory>,
+    /// The observation normaliser's running statistics, when the run normalises
+    /// (`obs_norm`); the networks read through its frozen map, refreshed every iteration.
+    obs_norm: Option<RunningNorm>,
 }
 
 impl Trainer {
-    /// A fresh run. `worst_case` builds the worst-case attacker of each collector environment;
-    /// it is required by `smuzero-worst` and `robustzero` (unless only-rc) and ignored otherwise.
+    /// A fresh run on native environments (see [`Trainer::with_envs`]).
     pub fn new(cfg: TrainConfig, worst_case: Option<AttackerFactory>) -> Result<Self, CoreError> {
+        Self::with_envs(cfg, worst_case, Arc::new(NativeEnvs))
+    }
+
+    /// A fresh run whose environments `envs` makes. `worst_case` builds the worst-case
+    /// attacker of each collector environment; it is required by `smuzero-worst` and
+    /// `robustzero` (unless only-rc) and ignored otherwise.
+    pub fn with_envs(
+        cfg: TrainConfig,
+        worst_case: Option<AttackerFactory>,
+        envs: Arc<dyn EnvFactory>,
+    ) -> Result<Self, CoreError> {
         cfg.validate()?;
-        let (spec, actor, learner) = fresh_networks(&cfg)?;
         let k = cfg.search.num_sampled_actions as usize;
         let eps = Epsilon::new(cfg.robust.eps)?;
-        let make = |attacker: AttackerFactory, offset: u64| Stream {
-            collector: Some(Collector::new(
-                cfg.env,
+        let make_env = |offset: u64| {
+            envs.make(
+                &cfg.env,
                 cfg.num_envs,
                 cfg.seed.wrapping_add(offset),
-                k,
-                |i| attacker(i),
-            )),
-            buffer: ReplayBuffer::new(cfg.replay_capacity),
+                purpose::COLLECT_ENV,
+            )
+        };
+        let first = make_env(0)?;
+        let spec = net_spec_of(&cfg, first.as_ref());
+        let (actor, learner) = fresh_networks(&cfg, &spec)?;
+        let mut first = Some(first);
+        let mut make = |attacker: AttackerFactory, offset: u64| -> Result<Stream, CoreError> {
+            let env = match first.take() {
+                Some(e) if offset == 0 => e,
+                _ => make_env(offset)?,
+            };
+            let mut c = Collector::new(env, cfg.seed.wrapping_add(offset), k, |i| attacker(i));
+            c.set_reward_scale(cfg.reward_scale);
+            c.track_observations(cfg.normalises_observations());
+            Ok(Stream {
+                collector: Some(c),
+                buffer: ReplayBuffer::new(cfg.replay_capacity),
+            })
         };
         let uniform: AttackerFactory = Box::new(move |_| Box::new(UniformNoise(eps)));
         let wc_factory = if cfg.collects_worst_case() {
@@ -179,14 +236,20 @@ impl Trainer {
         };
         let none: AttackerFactory = Box::new(|_| Box::new(NoAttack));
         let (wc, rc) = match cfg.algo {
-            Algo::Smuzero => (None, Some(make(none, 0))),
-            Algo::SmuzeroRandom => (None, Some(make(uniform, 0))),
-            Algo::SmuzeroWorst => (wc_factory.map(|f| make(f, 0)), None),
+            Algo::Smuzero => (None, Some(make(none, 0)?)),
+            Algo::SmuzeroRandom => (None, Some(make(uniform, 0)?)),
+            Algo::SmuzeroWorst => (wc_factory.map(|f| make(f, 0)).transpose()?, None),
             Algo::Robustzero => (
-                wc_factory.map(|f| make(f, 0)),
-                cfg.robust.uses_rc().then(|| make(uniform, 7_777)),
+                wc_factory.map(|f| make(f, 0)).transpose()?,
+                cfg.robust
+                    .uses_rc()
+                    .then(|| make(uniform, 7_777))
+                    .transpose()?,
             ),
         };
+        let obs_norm = cfg
+            .normalises_observations()
+            .then(|| RunningNorm::new(spec.obs_dim));
         Ok(Self {
             // Online targets are refreshed the way the collector made them, with root noise
             // (as EfficientZero's and LightZero's reanalyse).
@@ -200,15 +263,31 @@ impl Trainer {
             actor,
             env_steps: 0,
             refresh: None,
+            envs,
+            obs_norm,
         })
     }
 
-    /// An offline run on recorded episodes: `worst_case` fills D_WC, `random_case` D_RC (see
+    /// An offline run on recorded episodes of a native environment (see
+    /// [`Trainer::offline_on`]).
+    pub fn offline(
+        cfg: TrainConfig,
+        worst_case: Vec<Episode>,
+        random_case: Vec<Episode>,
+    ) -> Result<Self, CoreError> {
+        let spec = net_spec(&cfg)?;
+        Self::offline_on(cfg, spec, Arc::new(NativeEnvs), worst_case, random_case)
+    }
+
+    /// An offline run on recorded episodes of networks shaped `spec`, evaluated on
+    /// environments `envs` makes: `worst_case` fills D_WC, `random_case` D_RC (see
     /// [`crate::config::OfflineConfig`]). S-MuZero trains on both sets as one buffer,
     /// `smuzero-worst` on D_WC, `smuzero-random` on D_RC, RobustZero on the buffers its
     /// ablation uses. `cfg.offline` must be set; the budget is `offline.updates`.
-    pub fn offline(
+    pub fn offline_on(
         cfg: TrainConfig,
+        spec: NetSpec,
+        envs: Arc<dyn EnvFactory>,
         worst_case: Vec<Episode>,
         random_case: Vec<Episode>,
     ) -> Result<Self, CoreError> {
@@ -220,7 +299,18 @@ impl Trainer {
                 reason: "an offline run needs its offline settings (updates budget)",
             });
         }
-        let (spec, actor, learner) = fresh_networks(&cfg)?;
+        let (mut actor, mut learner) = fresh_networks(&cfg, &spec)?;
+        // A normalising run takes its statistics from the recorded observations (clean ones
+        // where the recording kept them).
+        let obs_norm = cfg.normalises_observations().then(|| {
+            let mut norm = RunningNorm::new(spec.obs_dim);
+            for ep in worst_case.iter().chain(&random_case) {
+                norm.update(ep.clean_obs.as_ref().unwrap_or(&ep.obs));
+            }
+            learner.set_obs_scale(Some(norm.frozen()));
+            actor.set_net(learner.inference_net());
+            norm
+        });
         let (use_wc, use_rc) = match cfg.algo {
             Algo::Smuzero => (false, true),
             Algo::SmuzeroWorst => (true, false),
@@ -281,6 +371,8 @@ impl Trainer {
             actor,
             env_steps,
             refresh: None,
+            envs,
+            obs_norm,
         })
     }
 
@@ -411,6 +503,9 @@ impl Trainer {
                 fresh,
             ))),
         };
+        if let Some(norm) = &self.obs_norm {
+            self.learner.set_obs_scale(Some(norm.frozen()));
+        }
         self.actor.set_net(self.learner.inference_net());
         Ok(())
     }
@@ -434,6 +529,7 @@ impl Trainer {
         }
         self.refresh = Some(refresh::AdversaryRefresh::new(
             &self.cfg,
+            self.envs.clone(),
             ppo,
             initial,
             refreshes_done,
@@ -544,6 +640,7 @@ impl Trainer {
             }
         }
         self.env_steps += taken as u64;
+        self.fold_observations();
         self.actor.set_net(self.learner.inference_net());
         let reanalysed_steps = self.reanalyse_some(self.cfg.reanalyse_steps_per_iteration)?;
         Ok(IterationReport {
@@ -614,11 +711,50 @@ impl Trainer {
         )
     }
 
+    /// Folds the clean observations the collectors saw into the normaliser, when the run
+    /// normalises, and hands its new frozen map to the learner's networks (the acting
+    /// snapshot takes it with the weights).
+    fn fold_observations(&mut self) {
+        let Some(norm) = self.obs_norm.as_mut() else {
+            return;
+        };
+        for s in [&mut self.wc, &mut self.rc].into_iter().flatten() {
+            if let Some(c) = &mut s.collector {
+                norm.update(&c.take_observations());
+            }
+        }
+        self.learner.set_obs_scale(Some(norm.frozen()));
+    }
+
+    /// The observation normaliser's statistics, when the run normalises.
+    pub fn obs_norm(&self) -> Option<&RunningNorm> {
+        self.obs_norm.as_ref()
+    }
+
+    /// Continues with saved normaliser statistics (a resumed run; after [`Trainer::restore`]).
+    pub fn set_obs_norm(&mut self, norm: RunningNorm) -> Result<(), CoreError> {
+        if self.obs_norm.is_none() {
+            return Err(CoreError::Snapshot {
+                what: "observation normaliser",
+                reason: "the checkpoint has one but this run does not normalise (obs_norm)".into(),
+            });
+        }
+        norm.validate(self.spec.obs_dim)?;
+        self.learner.set_obs_scale(Some(norm.frozen()));
+        self.obs_norm = Some(norm);
+        self.actor.set_net(self.learner.inference_net());
+        Ok(())
+    }
+
     /// Greedy evaluation of the current weights on clean observations.
     pub fn evaluate(&mut self, episodes: usize, seed: u64) -> Result<EvalOutcome, CoreError> {
+        let copies = eval_copies(&self.cfg.env, episodes, self.cfg.num_envs);
+        let mut env = self
+            .envs
+            .make(&self.cfg.env, copies, seed, purpose::EVAL_ENV)?;
         evaluate(
             &mut self.actor,
-            self.cfg.env,
+            env.as_mut(),
             episodes,
             seed,
             &self.cfg.search,
@@ -647,9 +783,12 @@ fn reanalyse_cursor(cfg: &TrainConfig, exploration_noise: bool) -> reanalyse::Re
     )
 }
 
-/// Seeded fresh networks for `cfg`: the spec, the acting snapshot and the learner.
-fn fresh_networks(cfg: &TrainConfig) -> Result<(NetSpec, BurnModel, LearnerKind), CoreError> {
-    let spec = net_spec(cfg);
+/// Seeded fresh networks for `cfg` of shapes `spec`: the acting snapshot and the learner.
+fn fresh_networks(
+    cfg: &TrainConfig,
+    spec: &NetSpec,
+) -> Result<(BurnModel, LearnerKind), CoreError> {
+    let spec = spec.clone();
     let device = cfg.backend.device()?;
     device.seed(splitmix64(cfg.seed ^ purpose::INIT));
     let train_device = device.clone().autodiff();
@@ -657,7 +796,7 @@ fn fresh_networks(cfg: &TrainConfig) -> Result<(NetSpec, BurnModel, LearnerKind)
     let actor = BurnModel::new(mu.valid(), spec.clone(), device);
     let rng = stream(cfg.seed, purpose::LEARNER, 0);
     let learner = build_learner(cfg, &spec, mu, train_device, rng);
-    Ok((spec, actor, learner))
+    Ok((actor, learner))
 }
 
 /// The learner of `cfg`'s algorithm on fresh networks `mu`.
@@ -690,6 +829,18 @@ fn build_learner(
         train_device,
         rng,
     )))
+}
+
+/// How many copies an evaluation of `episodes` episodes runs: one per episode for native
+/// environments (each with its own reset stream), at most `num_envs` gymnasium ones (worker
+/// processes are not free); further episodes follow on freed copies.
+pub fn eval_copies(env: &EnvSpec, episodes: usize, num_envs: usize) -> usize {
+    let n = if env.is_gym() {
+        episodes.min(num_envs)
+    } else {
+        episodes
+    };
+    n.max(1)
 }
 
 /// Up to `n` updates of `learner` on the buffers (stops early when a buffer is empty).

@@ -67,6 +67,7 @@ impl AdversaryRefresh {
     /// checkpoint's count on resume).
     pub fn new(
         cfg: &TrainConfig,
+        envs: std::sync::Arc<dyn crate::env::EnvFactory>,
         ppo: PpoConfig,
         initial: &LearnedAttacker,
         refreshes: u64,
@@ -81,7 +82,8 @@ impl AdversaryRefresh {
         }
         let eps = Epsilon::new(cfg.robust.eps)?;
         let victim = VictimSpec {
-            env: cfg.env,
+            env: cfg.env.clone(),
+            envs,
             search: cfg.search.clone(),
         };
         let seed = splitmix64(cfg.seed ^ REFRESH_SEED_SALT);

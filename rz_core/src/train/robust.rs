@@ -144,6 +144,13 @@ impl RobustLearner {
             .expect("the network is only taken inside update")
     }
 
+    /// Sets the observation normaliser θ's representation reads through (φ reads latents).
+    pub fn set_obs_scale(&mut self, scale: Option<crate::norm::ObsScale>) {
+        if let Some(n) = self.net.as_mut() {
+            n.mu.set_obs_scale(scale);
+        }
+    }
+
     /// An inference copy of θ.
     pub fn inference_net(&self) -> MuZeroNet {
         self.net().mu.valid()

@@ -66,7 +66,14 @@ fn export_stream(s: &Option<Stream>) -> Result<Option<StreamSnapshot>, CoreError
         .map(|s| {
             Ok(StreamSnapshot {
                 buffer: s.buffer.snapshot(),
-                collector: s.collector.as_ref().map(|c| c.export_state()).transpose()?,
+                // A collector whose environments cannot save their state (a gymnasium
+                // worker) is left out: a resumed run restarts its episodes in progress.
+                collector: s
+                    .collector
+                    .as_ref()
+                    .filter(|c| c.can_snapshot())
+                    .map(|c| c.export_state())
+                    .transpose()?,
             })
         })
         .transpose()
@@ -182,6 +189,7 @@ fn import_stream(
         (Some(st), Some(saved)) => {
             match (st.collector.as_mut(), saved.collector) {
                 (Some(c), Some(sc)) => c.import_state(sc)?,
+                (Some(c), None) if !c.can_snapshot() => {}
                 (None, None) => {}
                 (_, sc) => return Err(mismatch(what, sc.is_some())),
             }

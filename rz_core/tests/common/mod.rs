@@ -3,13 +3,13 @@
 
 use burn::module::Module;
 use rz_core::config::TrainConfig;
-use rz_core::env::EnvKind;
+use rz_core::env::{EnvFactory, EnvKind, NativeEnvs};
 use rz_core::net::MuZeroNet;
 use rz_core::net::infer::BurnModel;
 use rz_core::perturb::NoAttack;
 use rz_core::replay::Episode;
 use rz_core::train::reanalyse::ReanalyseTargets;
-use rz_core::train::{Collector, net_spec};
+use rz_core::train::{Collector, net_spec, purpose};
 
 /// `env`'s defaults shrunk to test size: 2 environments, batch 16, width-16 networks, 6
 /// simulations over 4 sampled actions (none uniform), 1 evaluation episode, online Reanalyse
@@ -37,12 +37,15 @@ pub fn collected(
     steps: usize,
     min_episodes: usize,
 ) -> (BurnModel, Vec<Episode>) {
-    let spec = net_spec(cfg);
+    let spec = net_spec(cfg).expect("native");
     let device = cfg.backend.device().expect("flex");
     let net = MuZeroNet::new(&spec, &device.clone().autodiff());
     let mut model = BurnModel::new(net.valid(), spec, device);
     let k = cfg.search.num_sampled_actions as usize;
-    let mut c = Collector::new(cfg.env, cfg.num_envs, 1, k, |_| Box::new(NoAttack));
+    let env = NativeEnvs
+        .make(&cfg.env, cfg.num_envs, 1, purpose::COLLECT_ENV)
+        .expect("envs");
+    let mut c = Collector::new(env, 1, k, |_| Box::new(NoAttack));
     let mut eps = Vec::new();
     while eps.len() < min_episodes {
         eps.extend(
