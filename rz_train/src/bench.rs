@@ -1,5 +1,6 @@
 //! `rz_train bench`: search, self-play, learner and network-forward throughput in the
-//! Pendulum setting (K = 20, 50 simulations, learner batch 256), written as JSON. Each figure
+//! Pendulum setting (K = 20, 50 simulations, learner batch 256), written as JSON, and with
+//! `--gym ID` self-play on gymnasium environments beside their worker's own rate. Each figure
 //! runs for a fixed wall-clock slice so the whole benchmark stays under 30 s.
 
 use burn::module::Module;
@@ -8,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use crate::error::TrainError;
 use rz_core::config::TrainConfig;
-use rz_core::env::{EnvKind, NativeVecEnv};
+use rz_core::env::{EnvKind, EnvSpec, NativeVecEnv};
 use rz_core::net::MuZeroNet;
 use rz_core::net::backend::Backend;
 use rz_core::net::infer::BurnModel;
@@ -16,6 +17,7 @@ use rz_core::perturb::NoAttack;
 use rz_core::replay::ReplayBuffer;
 use rz_core::rng::stream;
 use rz_core::search::{Inference, Model, SearchArena, SearchOptions, search};
+use rz_core::space::Action;
 use rz_core::train::{Collector, Learner, net_spec, purpose};
 
 /// The benchmark's output.
@@ -45,6 +47,77 @@ pub struct BenchReport {
     pub simulations: u32,
     /// Build profile of this binary.
     pub profile: String,
+    /// Self-play on gymnasium environments (`--gym`), when asked for.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub gym: Vec<GymSelfplay>,
+}
+
+/// Self-play on a gymnasium environment hosted by an `rz_gym` worker, beside the worker's
+/// own stepping rate (fixed actions through the same framing, no search), which bounds it.
+#[derive(Debug, Serialize)]
+pub struct GymSelfplay {
+    /// The gymnasium id.
+    pub env: String,
+    /// Copies in the worker's vector env.
+    pub num_envs: usize,
+    /// Sampled actions per node.
+    pub k: u32,
+    /// Simulations per search.
+    pub simulations: u32,
+    /// Environment steps per second of the collector (batched search + worker step).
+    pub selfplay_env_steps_per_s: f64,
+    /// Environment steps per second of the worker alone.
+    pub worker_env_steps_per_s: f64,
+    /// Share of self-play wall time spent waiting for the worker (worker rate bound).
+    pub worker_share: f64,
+}
+
+/// Measures [`GymSelfplay`] on `id` with a fresh network of width `latent`.
+pub fn run_gym(
+    id: &str,
+    backend: Backend,
+    latent: usize,
+    slice: Duration,
+) -> Result<GymSelfplay, TrainError> {
+    let spec = EnvSpec::parse(&format!("gym:{id}"), None)?;
+    let mut cfg = TrainConfig::for_spec(spec.clone(), 0, 1_000_000);
+    cfg.backend = backend;
+    (cfg.net.latent_dim, cfg.net.hidden, cfg.net.head_hidden) = (latent, latent, latent);
+    let factory = crate::envs::factory();
+    let n = cfg.num_envs;
+    let mut env = factory.make(&spec, n, 0, purpose::COLLECT_ENV)?;
+    let space = env.action_space().clone();
+    let fixed = vec![
+        Action {
+            continuous: vec![0.0; space.continuous_dim()],
+            discrete: vec![0; space.discrete_dim()],
+        };
+        n
+    ];
+    let worker = timed(slice, || {
+        env.step(&fixed)?;
+        Ok(n as u64)
+    })?;
+    let env = factory.make(&spec, n, 1, purpose::COLLECT_ENV)?;
+    let net_spec = rz_core::train::net_spec_of(&cfg, env.as_ref());
+    let device = backend.device()?;
+    let net = MuZeroNet::new(&net_spec, &device);
+    let mut model = BurnModel::new(net, net_spec, device);
+    let k = cfg.search.num_sampled_actions as usize;
+    let mut collector = Collector::new(env, 0, k, |_| Box::new(NoAttack));
+    let selfplay = timed(slice, || {
+        collector.collect(&mut model, &cfg.search, 64, 1.0)?;
+        Ok(64)
+    })?;
+    Ok(GymSelfplay {
+        env: id.to_string(),
+        num_envs: n,
+        k: cfg.search.num_sampled_actions,
+        simulations: cfg.search.num_simulations,
+        selfplay_env_steps_per_s: selfplay,
+        worker_env_steps_per_s: worker,
+        worker_share: selfplay / worker,
+    })
 }
 
 fn timed<F: FnMut() -> Result<u64, TrainError>>(
@@ -166,5 +239,6 @@ pub fn run(backend: Backend, latent: usize, slice: Duration) -> Result<BenchRepo
         } else {
             "release".into()
         },
+        gym: Vec::new(),
     })
 }

@@ -182,6 +182,11 @@ enum Command {
         /// Seconds per figure (the total is about 6x this).
         #[arg(long, default_value_t = 3.0)]
         slice_s: f64,
+        /// Also measure self-play on these gymnasium ids (e.g. Hopper-v5), 8 copies in a
+        /// worker, the gymnasium recipe (K 20, 50 simulations), beside the worker's own
+        /// stepping rate; needs the venv.
+        #[arg(long, num_args = 1..)]
+        gym: Vec<String>,
     },
     /// Plot the evaluation curves of several run folders into one PNG.
     Curves {
@@ -504,6 +509,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             latent,
             backend,
             slice_s,
+            gym,
         } => {
             if latent == 0 {
                 bail!("--latent must be positive");
@@ -512,7 +518,11 @@ fn dispatch(cli: Cli) -> Result<()> {
                 bail!("--slice-s must be positive, got {slice_s}");
             }
             let backend = Backend::parse(&backend)?;
-            let report = bench::run(backend, latent, Duration::from_secs_f64(slice_s))?;
+            let slice = Duration::from_secs_f64(slice_s);
+            let mut report = bench::run(backend, latent, slice)?;
+            for id in &gym {
+                report.gym.push(bench::run_gym(id, backend, latent, slice)?);
+            }
             let text = serde_json::to_string_pretty(&report)?;
             println!("{text}");
             if let Some(path) = json {

@@ -485,39 +485,24 @@ pub fn evaluate_observed<M: Model + ?Sized>(
     mut make_attacker: impl FnMut(usize) -> Box<dyn Attacker>,
     mut observer: impl FnMut(&EvalStep),
 ) -> Result<EvalOutcome, CoreError> {
-    let mut attack_rng = stream(seed, purpose::EVAL_ATTACK, 0);
     let mut search_rng = stream(seed, purpose::EVAL_SEARCH, 0);
-    let (n, d) = (env.num_envs(), env.observation_dim());
     let space = model.action_space().clone();
     let idle = Action {
         continuous: vec![0.0; space.continuous_dim()],
         discrete: vec![0; space.discrete_dim()],
     };
-    let mut slots: Vec<Option<(usize, Slot)>> = Vec::with_capacity(n);
-    let mut max_linf = 0.0f32;
-    for j in 0..n {
-        slots.push((j < episodes).then(|| {
-            let mut s = Slot::new(make_attacker(j));
-            s.start(BatchStep::row(env.observations(), j, d), &mut attack_rng);
-            max_linf = max_linf.max(linf(&s.clean, &s.seen));
-            (j, s)
-        }));
-    }
-    let mut next = n.min(episodes);
-    let mut returns = vec![0.0; episodes];
-    let mut step_index = vec![0u32; episodes];
+    let mut run = EvalRun::start(env, episodes, seed, &mut make_attacker);
     let (mut arena, mut results, mut batch) = (SearchArena::default(), Vec::new(), Vec::new());
-    let mut actions = vec![idle.clone(); n];
-    let mut steps = 0;
-    while slots.iter().any(Option::is_some) {
+    let mut actions = vec![idle.clone(); run.slots.len()];
+    let options = SearchOptions {
+        add_exploration_noise: false,
+    };
+    while run.slots.iter().any(Option::is_some) {
+        let active = run.active();
         batch.clear();
-        let active: Vec<usize> = (0..n).filter(|&j| slots[j].is_some()).collect();
-        for (_, s) in slots.iter().flatten() {
+        for (_, s) in run.slots.iter().flatten() {
             batch.extend_from_slice(&s.seen);
         }
-        let options = SearchOptions {
-            add_exploration_noise: false,
-        };
         search(
             model,
             &batch,
@@ -534,48 +519,125 @@ pub fn evaluate_observed<M: Model + ?Sized>(
         }
         let step = env.step(&actions)?;
         for (r, &j) in active.iter().enumerate() {
-            let Some((episode, slot)) = slots[j].as_mut() else {
-                continue;
-            };
-            let (e, res) = (*episode, &results[r]);
-            steps += 1;
-            returns[e] += step.reward[j];
-            observer(&EvalStep {
-                episode: e,
-                step: step_index[e],
-                clean: &slot.clean,
-                seen: &slot.seen,
-                root: res,
-                chosen: res.most_visited(),
-                action: &actions[j],
-                reward: step.reward[j],
-                terminated: step.terminated[j],
-                truncated: step.truncated[j],
-                episode_return: returns[e],
-            });
-            step_index[e] += 1;
-            let obs = BatchStep::row(&step.obs, j, d);
-            if !step.done(j) {
-                slot.clean.copy_from_slice(obs);
-                slot.attacker
-                    .perturb(&slot.clean, &mut slot.seen, &mut attack_rng);
-            } else if next < episodes {
-                *slot = Slot::new(make_attacker(next));
-                slot.start(obs, &mut attack_rng);
-                *episode = next;
-                next += 1;
-            } else {
-                slots[j] = None;
-                continue;
-            }
-            max_linf = max_linf.max(linf(&slot.clean, &slot.seen));
+            run.advance(
+                j,
+                step,
+                &results[r],
+                &actions[j],
+                &mut make_attacker,
+                &mut observer,
+            );
         }
     }
     Ok(EvalOutcome {
-        returns,
-        max_linf,
-        steps,
+        returns: run.returns,
+        max_linf: run.max_linf,
+        steps: run.steps,
     })
+}
+
+/// The episodes of an evaluation on the copies of a [`VectorEnv`]: which episode each copy
+/// plays (none once all are handed out), and what was measured so far.
+struct EvalRun {
+    slots: Vec<Option<(usize, Slot)>>,
+    next: usize,
+    returns: Vec<f64>,
+    step_index: Vec<u32>,
+    max_linf: f32,
+    steps: u64,
+    attack_rng: CoreRng,
+    obs_dim: usize,
+}
+
+impl EvalRun {
+    /// Copy j starts episode j (for j < `episodes`) at its first observation.
+    fn start(
+        env: &dyn VectorEnv,
+        episodes: usize,
+        seed: u64,
+        make_attacker: &mut impl FnMut(usize) -> Box<dyn Attacker>,
+    ) -> Self {
+        let (n, d) = (env.num_envs(), env.observation_dim());
+        let mut run = Self {
+            slots: Vec::with_capacity(n),
+            next: n.min(episodes),
+            returns: vec![0.0; episodes],
+            step_index: vec![0; episodes],
+            max_linf: 0.0,
+            steps: 0,
+            attack_rng: stream(seed, purpose::EVAL_ATTACK, 0),
+            obs_dim: d,
+        };
+        for j in 0..n {
+            let slot = (j < episodes).then(|| {
+                let mut s = Slot::new(make_attacker(j));
+                s.start(
+                    BatchStep::row(env.observations(), j, d),
+                    &mut run.attack_rng,
+                );
+                run.max_linf = run.max_linf.max(linf(&s.clean, &s.seen));
+                (j, s)
+            });
+            run.slots.push(slot);
+        }
+        run
+    }
+
+    /// The copies playing an episode.
+    fn active(&self) -> Vec<usize> {
+        (0..self.slots.len())
+            .filter(|&j| self.slots[j].is_some())
+            .collect()
+    }
+
+    /// Books copy j's step (search result `res`, action played `action`): reports it to the
+    /// observer, then goes on with the episode, starts the next unplayed one on the copy, or
+    /// retires the copy.
+    fn advance(
+        &mut self,
+        j: usize,
+        step: &BatchStep,
+        res: &RootResult,
+        action: &Action,
+        make_attacker: &mut impl FnMut(usize) -> Box<dyn Attacker>,
+        observer: &mut impl FnMut(&EvalStep),
+    ) {
+        let Some((episode, slot)) = self.slots[j].as_mut() else {
+            return;
+        };
+        let e = *episode;
+        self.steps += 1;
+        self.returns[e] += step.reward[j];
+        observer(&EvalStep {
+            episode: e,
+            step: self.step_index[e],
+            clean: &slot.clean,
+            seen: &slot.seen,
+            root: res,
+            chosen: res.most_visited(),
+            action,
+            reward: step.reward[j],
+            terminated: step.terminated[j],
+            truncated: step.truncated[j],
+            episode_return: self.returns[e],
+        });
+        self.step_index[e] += 1;
+        let obs = BatchStep::row(&step.obs, j, self.obs_dim);
+        if !step.done(j) {
+            slot.clean.copy_from_slice(obs);
+            slot.attacker
+                .perturb(&slot.clean, &mut slot.seen, &mut self.attack_rng);
+        } else if self.next < self.returns.len() {
+            *slot = Slot::new(make_attacker(self.next));
+            slot.start(obs, &mut self.attack_rng);
+            *episode = self.next;
+            self.next += 1;
+        } else {
+            self.slots[j] = None;
+            return;
+        }
+        self.max_linf = self.max_linf.max(linf(&slot.clean, &slot.seen));
+    }
 }
 
 fn linf(a: &[f32], b: &[f32]) -> f32 {
