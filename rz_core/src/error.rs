@@ -3,7 +3,7 @@
 use thiserror::Error;
 
 /// Everything that can go wrong inside the core, for callers to report or map to exit codes.
-#[derive(Debug, Error, PartialEq)]
+#[derive(Clone, Debug, Error, PartialEq)]
 pub enum CoreError {
     /// A vector's length does not match what the environment, space or network expects.
     #[error("{what}: expected length {expected}, got {got}")]
@@ -54,6 +54,34 @@ pub enum CoreError {
     /// Reading a tensor back from the backend failed.
     #[error("tensor readback failed: {0}")]
     Backend(String),
+    /// An attacker could not perturb an observation: its network failed, or its input or
+    /// output width does not fit the observations it was given. What it left the agent is
+    /// the clean observation, so the collection or evaluation it played in measured no attack
+    /// and must not be reported (see [`crate::perturb::AttackFaults`]).
+    #[error("attacker '{attacker}' (eps {eps}) could not perturb an observation: {cause}")]
+    AttackerFailed {
+        /// The attacker's name (`ppo`, `ddpg`, `mad`, ...).
+        attacker: String,
+        /// Its budget.
+        eps: f64,
+        /// What went wrong (a dimension mismatch names both widths).
+        cause: Box<CoreError>,
+    },
+    /// A RobustZero batch for the consistency term L_ctr has positions whose episode stored
+    /// no clean observation, so the target P1(h(o)) cannot be built. Online collectors record
+    /// the clean observation of every perturbed step, so this is a bug there; offline data
+    /// (bags without PerturbationInfo) is counted instead (`RobustStats::ctr_clean_missing`).
+    #[error(
+        "consistency target: {missing} of the {batch} positions sampled from {buffer} have no clean observation (an online run records one for every perturbed step)"
+    )]
+    MissingCleanObservations {
+        /// `D_WC` or `D_RC`.
+        buffer: &'static str,
+        /// Positions without a clean observation.
+        missing: usize,
+        /// Positions sampled.
+        batch: usize,
+    },
     /// A saved training state (checkpoint's trainer state) does not fit the run restoring it,
     /// or a state could not be taken.
     #[error("saved trainer state: {what}: {reason}")]

@@ -5,6 +5,8 @@
 //! whatever the attacker proposes. ε is in the units of the observation the attacker is given
 //! (raw observations here; see [`EpsUnit`]).
 
+use std::sync::{Arc, Mutex, PoisonError};
+
 use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
@@ -82,6 +84,12 @@ pub fn project(clean: &[f32], perturbed: &mut [f32], eps: Epsilon) -> f32 {
 }
 
 /// Turns clean observations into the ones an agent sees.
+///
+/// `perturb` cannot fail: the collector and the evaluator call it once per environment step
+/// in their inner loop. An attacker that can fail (a learned or white-box one running a
+/// network) writes the clean observation, which is inside the ball, and records the failure in
+/// the [`AttackFaults`] it reports to; whoever runs the collection or evaluation checks those
+/// after it and returns the failure, so a broken attacker never reads as "no attack".
 pub trait Attacker: Send {
     /// A short name (`none`, `uniform`, `gaussian`, ...).
     fn name(&self) -> &str;
@@ -91,6 +99,39 @@ pub trait Attacker: Send {
     fn perturb(&mut self, clean: &[f32], out: &mut [f32], rng: &mut CoreRng);
     /// Called at every episode start (learned attackers reset recurrent state here).
     fn reset(&mut self) {}
+    /// Makes this attacker record its failures in `faults` from now on. The default does
+    /// nothing: the noise attackers cannot fail.
+    fn report_to(&mut self, _faults: &AttackFaults) {}
+}
+
+/// The first failure of the attackers that report to it ([`Attacker::report_to`]), shared by
+/// those attackers and the code that runs them: the trainer checks it after every collection,
+/// `rz_train eval` after every evaluation. Sticky: once an attacker failed, every check fails.
+#[derive(Clone, Debug, Default)]
+pub struct AttackFaults(Arc<Mutex<Option<CoreError>>>);
+
+impl AttackFaults {
+    /// Records `error` unless an earlier failure is already recorded (the first one explains).
+    pub fn record(&self, error: CoreError) {
+        let mut first = self.0.lock().unwrap_or_else(PoisonError::into_inner);
+        if first.is_none() {
+            *first = Some(error);
+        }
+    }
+
+    /// The first recorded failure as an error; `Ok` when every attacker ran.
+    pub fn check(&self) -> Result<(), CoreError> {
+        match &*self.0.lock().unwrap_or_else(PoisonError::into_inner) {
+            Some(e) => Err(e.clone()),
+            None => Ok(()),
+        }
+    }
+}
+
+/// `attacker`, reporting its failures to `faults` (for attacker factories).
+pub fn reporting(mut attacker: Box<dyn Attacker>, faults: &AttackFaults) -> Box<dyn Attacker> {
+    attacker.report_to(faults);
+    attacker
 }
 
 /// The identity.

@@ -295,3 +295,70 @@ fn a_refreshing_run_trains_its_attacker_against_the_agent_on_schedule() {
     let r = t.adversary_refresh().expect("refreshing");
     assert_eq!(r.refreshes(), 3);
 }
+
+/// An actor for 3-d observations given CartPole's 4-d ones.
+fn mismatched_attacker(eps: f64) -> LearnedAttacker {
+    let device = Device::flex();
+    LearnedAttacker::new(
+        AdvAlgo::Ppo,
+        Mlp::new(3, 8, 3, &device),
+        RunningNorm::new(3),
+        Epsilon::new(eps).expect("valid"),
+        device,
+    )
+}
+
+#[test]
+fn a_learned_attacker_that_cannot_run_reports_it() {
+    let _g = init_lock();
+    let mut att = mismatched_attacker(0.1);
+    let clean = [0.01f32, -0.02, 0.03, 0.0];
+    let mut out = [9.0f32; 4];
+    att.perturb(&clean, &mut out, &mut stream(1, 0, 0));
+    assert_eq!(
+        out, clean,
+        "nothing it could compute: the observation stays clean"
+    );
+    let err = att.faults().check().expect_err("the failure is recorded");
+    let text = err.to_string();
+    assert!(
+        text.contains("'ppo'") && text.contains("expected length 3, got 4"),
+        "{text}"
+    );
+    // Copies report where the original does; the first failure is the one kept.
+    let copy = att.with_eps(Epsilon::new(0.2).expect("valid"));
+    assert_eq!(copy.faults().check(), Err(err));
+    // Fitting widths: no failure.
+    let mut ok = mismatched_attacker(0.1);
+    let mut out3 = [0.0f32; 3];
+    ok.perturb(&[0.1, 0.2, 0.3], &mut out3, &mut stream(1, 0, 0));
+    assert!(ok.faults().check().is_ok());
+}
+
+#[test]
+fn a_run_whose_worst_case_attacker_cannot_run_fails() {
+    let _g = init_lock();
+    let mut cfg = TrainConfig::for_env(EnvKind::Cartpole, 3, 200);
+    cfg.algo = rz_core::config::Algo::SmuzeroWorst;
+    cfg.num_envs = 2;
+    cfg.steps_per_iteration = 8;
+    cfg.search.num_simulations = 2;
+    cfg.net.latent_dim = 8;
+    cfg.net.hidden = 8;
+    cfg.net.head_hidden = 8;
+    cfg.robust.eps = 0.1;
+    let att = mismatched_attacker(0.1);
+    let factory: rz_core::train::AttackerFactory =
+        Box::new(move |_| Box::new(att.with_eps(att.eps())));
+    let mut t = rz_core::train::Trainer::new(cfg, Some(factory)).expect("trainer");
+    let err = t.iterate().expect_err("no silent 'no attack'");
+    assert!(
+        matches!(&err, rz_core::CoreError::AttackerFailed { attacker, .. } if attacker == "ppo"),
+        "{err}"
+    );
+    assert_eq!(
+        t.env_steps(),
+        0,
+        "nothing collected under the broken attacker counts"
+    );
+}

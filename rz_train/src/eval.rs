@@ -17,7 +17,7 @@ use crate::stats::mean_std;
 use rz_core::adversary::AdvAlgo;
 use rz_core::adversary::mad::{MadAttacker, MadConfig};
 use rz_core::net::infer::BurnModel;
-use rz_core::perturb::{Attacker, EpsUnit, Epsilon, noise_attacker};
+use rz_core::perturb::{AttackFaults, Attacker, EpsUnit, Epsilon, noise_attacker, reporting};
 use rz_core::train::{EvalOutcome, EvalStep, evaluate_observed, inference_model};
 use rz_store::adversary::{self, AdversaryMeta};
 use rz_store::checkpoint::{Agent, load_agent};
@@ -252,15 +252,18 @@ pub fn run_agent(
             Box::new(move |_| Box::new(att.with_eps(eps)) as Box<dyn Attacker>)
         }
     };
+    // An attacker that could not run fails the evaluation instead of reading as no attack.
+    let faults = AttackFaults::default();
     let outcome: EvalOutcome = evaluate_observed(
         &mut model,
         agent.config.env,
         episodes,
         seed,
         &agent.config.search,
-        make_attacker,
+        |i| reporting(make_attacker(i), &faults),
         &mut observe,
     )?;
+    faults.check()?;
     if let Some(r) = recorder {
         r.finish()?;
     }

@@ -15,7 +15,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use rand::RngExt;
 
-use crate::perturb::{Attacker, Epsilon, project};
+use crate::error::CoreError;
+use crate::perturb::{AttackFaults, Attacker, Epsilon, project};
 use crate::policy::{MIN_STD, softplus};
 use crate::rng::CoreRng;
 use crate::search::{Inference, Model};
@@ -88,6 +89,7 @@ pub struct MadAttacker {
     queries: Arc<AtomicU64>,
     inf: Inference,
     batch: Vec<f32>,
+    faults: AttackFaults,
 }
 
 impl MadAttacker {
@@ -107,34 +109,33 @@ impl MadAttacker {
             queries,
             inf: Inference::default(),
             batch: Vec::new(),
+            faults: AttackFaults::default(),
         }
     }
 
     /// Evaluates the candidates in `self.batch` and returns each one's KL against `clean_pi`.
-    fn score(&mut self, d: usize, clean_pi: &[f32]) -> Option<Vec<f32>> {
+    fn score(&mut self, d: usize, clean_pi: &[f32]) -> Result<Vec<f32>, CoreError> {
         let rows = self.batch.len() / d;
         if rows == 0 {
-            return Some(Vec::new());
+            return Ok(Vec::new());
         }
-        self.model.initial(&self.batch, rows, &mut self.inf).ok()?;
+        self.model.initial(&self.batch, rows, &mut self.inf)?;
         self.queries.fetch_add(rows as u64, Ordering::Relaxed);
         let p = self.model.action_space().policy_dim();
         let space = self.model.action_space().clone();
-        Some(
-            (0..rows)
-                .map(|r| policy_kl(&space, clean_pi, &self.inf.policy[r * p..(r + 1) * p]))
-                .collect(),
-        )
+        Ok((0..rows)
+            .map(|r| policy_kl(&space, clean_pi, &self.inf.policy[r * p..(r + 1) * p]))
+            .collect())
     }
 
-    fn search(&mut self, clean: &[f32], rng: &mut CoreRng) -> Option<Vec<f32>> {
+    fn search(&mut self, clean: &[f32], rng: &mut CoreRng) -> Result<Vec<f32>, CoreError> {
         let d = clean.len();
         let e = self.eps.get() as f32;
         let p = self.model.action_space().policy_dim();
         // The clean policy.
         self.batch.clear();
         self.batch.extend_from_slice(clean);
-        self.model.initial(&self.batch, 1, &mut self.inf).ok()?;
+        self.model.initial(&self.batch, 1, &mut self.inf)?;
         self.queries.fetch_add(1, Ordering::Relaxed);
         let clean_pi = self.inf.policy[..p].to_vec();
         let mut used = 1usize;
@@ -195,7 +196,7 @@ impl MadAttacker {
                 step *= 0.5;
             }
         }
-        Some(best)
+        Ok(best)
     }
 }
 
@@ -211,12 +212,21 @@ impl Attacker for MadAttacker {
     fn perturb(&mut self, clean: &[f32], out: &mut [f32], rng: &mut CoreRng) {
         out.copy_from_slice(clean);
         if self.eps.get() > 0.0 {
-            // A failed model call leaves the observation clean.
-            if let Some(best) = self.search(clean, rng) {
-                out.copy_from_slice(&best);
+            // A failed model call leaves the observation clean and is reported.
+            match self.search(clean, rng) {
+                Ok(best) => out.copy_from_slice(&best),
+                Err(cause) => self.faults.record(CoreError::AttackerFailed {
+                    attacker: "mad".into(),
+                    eps: self.eps.get(),
+                    cause: Box::new(cause),
+                }),
             }
         }
         project(clean, out, self.eps);
+    }
+
+    fn report_to(&mut self, faults: &AttackFaults) {
+        self.faults = faults.clone();
     }
 }
 

@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::env::{EnvKind, EnvState, Environment};
 use crate::error::CoreError;
-use crate::perturb::{Attacker, EpsUnit, Epsilon, project};
+use crate::perturb::{AttackFaults, Attacker, EpsUnit, Epsilon, project};
 use crate::rng::{CoreRng, RngState, rng_from_state, rng_state, stream};
 use crate::search::{
     Model, RootResult, SearchArena, SearchConfig, SearchOptions, child_action, search,
@@ -586,6 +586,11 @@ impl VictimEnv {
 /// A trained adversary actor played as an [`Attacker`]: δ = ε·tanh(μ(normalise(o))), the
 /// deterministic mean action, projected onto the ball. Black-box at evaluation too: it reads
 /// only the clean observation.
+///
+/// An actor that cannot run (a backend failure, or an observation whose width is not the one
+/// it was trained on) leaves the observation clean and records a [`CoreError::AttackerFailed`]
+/// in its [`AttackFaults`] (shared by every copy made with [`Self::with_eps`], or the ones the
+/// trainer or evaluator hands it), which the code running the collection or evaluation returns.
 pub struct LearnedAttacker {
     name: String,
     actor: Mlp,
@@ -593,6 +598,7 @@ pub struct LearnedAttacker {
     eps: Epsilon,
     device: Device,
     buf: Vec<f32>,
+    faults: AttackFaults,
 }
 
 impl LearnedAttacker {
@@ -606,10 +612,11 @@ impl LearnedAttacker {
             eps,
             device,
             buf: Vec::new(),
+            faults: AttackFaults::default(),
         }
     }
 
-    /// The same actor with another budget.
+    /// The same actor with another budget, reporting its failures where this one does.
     pub fn with_eps(&self, eps: Epsilon) -> Self {
         Self {
             name: self.name.clone(),
@@ -618,6 +625,7 @@ impl LearnedAttacker {
             eps,
             device: self.device.clone(),
             buf: Vec::new(),
+            faults: self.faults.clone(),
         }
     }
 
@@ -636,6 +644,11 @@ impl LearnedAttacker {
         EpsUnit::Raw
     }
 
+    /// Where this attacker (and its copies) record a failure to perturb.
+    pub fn faults(&self) -> &AttackFaults {
+        &self.faults
+    }
+
     /// tanh(μ) for a batch of clean observations (`rows × obs_dim`), in [-1, 1].
     pub fn mean_actions(&mut self, clean: &[f32]) -> Result<Vec<f32>, CoreError> {
         let d = self.norm.dim();
@@ -643,6 +656,34 @@ impl LearnedAttacker {
         self.norm.normalize_into(clean, &mut self.buf);
         let x = matrix(self.buf.clone(), rows, d, &self.device);
         readback(self.actor.forward(x).tanh())
+    }
+
+    /// Writes `clean + ε·tanh(μ)` into `out` (which holds `clean`), before projection; an
+    /// error when the widths do not fit or the backend fails. At ε = 0 the actor is not run.
+    fn try_perturb(&mut self, clean: &[f32], out: &mut [f32]) -> Result<(), CoreError> {
+        if clean.len() != self.norm.dim() {
+            return Err(CoreError::DimensionMismatch {
+                what: "observation given to the learned attacker (its normaliser's width)",
+                expected: self.norm.dim(),
+                got: clean.len(),
+            });
+        }
+        if self.eps.get() == 0.0 {
+            return Ok(());
+        }
+        let a = self.mean_actions(clean)?;
+        if a.len() != clean.len() {
+            return Err(CoreError::DimensionMismatch {
+                what: "learned attacker's action (one offset per observation dimension)",
+                expected: clean.len(),
+                got: a.len(),
+            });
+        }
+        let e = self.eps.get() as f32;
+        for ((o, &c), &a) in out.iter_mut().zip(clean).zip(&a) {
+            *o = c + e * a;
+        }
+        Ok(())
     }
 }
 
@@ -657,17 +698,19 @@ impl Attacker for LearnedAttacker {
 
     fn perturb(&mut self, clean: &[f32], out: &mut [f32], _rng: &mut CoreRng) {
         out.copy_from_slice(clean);
-        if self.eps.get() == 0.0 || clean.len() != self.norm.dim() {
-            return;
-        }
-        // A backend failure leaves the observation clean (never outside the ball).
-        if let Ok(a) = self.mean_actions(clean) {
-            let e = self.eps.get() as f32;
-            for ((o, &c), &a) in out.iter_mut().zip(clean).zip(&a) {
-                *o = c + e * a;
-            }
+        if let Err(cause) = self.try_perturb(clean, out) {
+            out.copy_from_slice(clean);
+            self.faults.record(CoreError::AttackerFailed {
+                attacker: self.name.clone(),
+                eps: self.eps.get(),
+                cause: Box::new(cause),
+            });
         }
         project(clean, out, self.eps);
+    }
+
+    fn report_to(&mut self, faults: &AttackFaults) {
+        self.faults = faults.clone();
     }
 }
 

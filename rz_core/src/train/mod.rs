@@ -30,7 +30,7 @@ use crate::error::CoreError;
 use crate::net::consistency::{Consistency, RobustNet};
 use crate::net::infer::BurnModel;
 use crate::net::{MuZeroNet, NetSpec};
-use crate::perturb::{Attacker, Epsilon, NoAttack, UniformNoise};
+use crate::perturb::{AttackFaults, Attacker, Epsilon, NoAttack, UniformNoise, reporting};
 use crate::replay::{Episode, ReplayBuffer};
 use crate::rng::{CoreRng, splitmix64, stream};
 use crate::robust::AdaptiveWeights;
@@ -147,6 +147,10 @@ pub struct Trainer {
     reanalyse: Option<reanalyse::ReanalyseCursor>,
     /// Present when the worst-case attacker keeps training against the agent.
     refresh: Option<refresh::AdversaryRefresh>,
+    /// Where every collector attacker records a failure to perturb; checked after every
+    /// collection, so a learned attacker that cannot run stops the run instead of reading as
+    /// "no attack".
+    faults: AttackFaults,
 }
 
 impl Trainer {
@@ -157,13 +161,14 @@ impl Trainer {
         let (spec, actor, learner) = fresh_networks(&cfg)?;
         let k = cfg.search.num_sampled_actions as usize;
         let eps = Epsilon::new(cfg.robust.eps)?;
+        let faults = AttackFaults::default();
         let make = |attacker: AttackerFactory, offset: u64| Stream {
             collector: Some(Collector::new(
                 cfg.env,
                 cfg.num_envs,
                 cfg.seed.wrapping_add(offset),
                 k,
-                |i| attacker(i),
+                |i| reporting(attacker(i), &faults),
             )),
             buffer: ReplayBuffer::new(cfg.replay_capacity),
         };
@@ -200,6 +205,7 @@ impl Trainer {
             actor,
             env_steps: 0,
             refresh: None,
+            faults,
         })
     }
 
@@ -281,6 +287,7 @@ impl Trainer {
             actor,
             env_steps,
             refresh: None,
+            faults: AttackFaults::default(),
         })
     }
 
@@ -464,10 +471,18 @@ impl Trainer {
         }
         let report = r.run(&mut self.actor)?;
         let attacker = r.attacker();
-        if let Some(c) = self.wc.as_mut().and_then(|s| s.collector.as_mut()) {
-            c.set_attackers(|_| Box::new(attacker.with_eps(attacker.eps())));
-        }
+        self.set_wc_attacker(&attacker);
         Ok(Some(report))
+    }
+
+    /// Every D_WC collector environment plays a copy of `attacker`, reporting to the run's
+    /// faults.
+    fn set_wc_attacker(&mut self, attacker: &LearnedAttacker) {
+        if let Some(c) = self.wc.as_mut().and_then(|s| s.collector.as_mut()) {
+            c.set_attackers(|_| {
+                reporting(Box::new(attacker.with_eps(attacker.eps())), &self.faults)
+            });
+        }
     }
 
     fn replay_steps(&self) -> usize {
@@ -527,6 +542,8 @@ impl Trainer {
         });
         let (plain, robust) = updates?;
         let (wc_eps, rc_eps) = episodes?;
+        // A failed attacker left clean observations in these episodes: none enters replay.
+        self.faults.check()?;
         let mut returns = Vec::new();
         let mut wc_returns = Vec::new();
         for (is_wc, stream, eps) in [(true, &mut self.wc, wc_eps), (false, &mut self.rc, rc_eps)] {

@@ -11,7 +11,6 @@
 use super::{LearnerKind, Stream, Trainer};
 use crate::adversary::LearnedAttacker;
 use crate::error::CoreError;
-use crate::perturb::Attacker;
 use crate::replay::{ReplayBuffer, ReplaySnapshot};
 use crate::rng::RngState;
 use crate::robust::AdaptiveWeights;
@@ -161,9 +160,7 @@ impl Trainer {
             (Some(r), Some(saved)) => {
                 r.import_state(saved)?;
                 let attacker: LearnedAttacker = r.attacker();
-                if let Some(c) = self.wc.as_mut().and_then(|s| s.collector.as_mut()) {
-                    c.set_attackers(|_| Box::new(attacker.with_eps(attacker.eps())));
-                }
+                self.set_wc_attacker(&attacker);
                 Ok(())
             }
             (None, None) => Ok(()),
@@ -199,7 +196,7 @@ mod tests {
     use crate::adversary::{AdvAlgo, Mlp, RunningNorm};
     use crate::config::{Algo, TrainConfig};
     use crate::env::EnvKind;
-    use crate::perturb::Epsilon;
+    use crate::perturb::{Attacker, Epsilon};
     use burn::tensor::Device;
 
     fn tiny(algo: Algo) -> TrainConfig {
