@@ -75,6 +75,18 @@ impl Algo {
     }
 }
 
+/// The S-MuZero baselines' decoupled decay coefficient w (`weight_decay`), also the default of
+/// RobustZero's fixed w2 (`robust.w2_fixed`) and the scale RobustZero's adaptive w2 is
+/// calibrated to (`robust.lambda2`), so every variant decays by about the same ς·w per step.
+///
+/// Why this value: the baselines used to decay with Adam's coupled L2 term λ = 1e-4, whose
+/// per-step effect is about ς·λ/√v̂ (Adam's normaliser v̂ of the clipped gradient; with a
+/// clipped norm of 0.5 over ~1e5 weights, √v̂ ≈ 1.6e-3), i.e. ≈ 2e-4 of θ per step at ς = 3e-3.
+/// A decoupled w with the same ς·w would be ≈ 0.06; we take the rounder 0.05, a common AdamW
+/// setting, so the baselines keep the order of decay they were measured with. The paper's
+/// λ2 = 5e-6, by contrast, gives a w2 near 1e-7, ~1e-10 per step: no decay at all.
+pub const DEFAULT_WEIGHT_DECAY: f32 = 0.05;
+
 /// Everything a training run needs. See each field for its default.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -93,7 +105,14 @@ pub struct TrainConfig {
     pub batch_size: usize,
     /// Adam learning rate (default 3e-3).
     pub learning_rate: f64,
-    /// Coupled L2 weight decay added to the gradient (default 1e-4, LightZero's).
+    /// Decoupled (AdamW-style) weight decay coefficient w of the S-MuZero learners (`smuzero`,
+    /// `smuzero-worst`, `smuzero-random`): after every clipped Adam step θ ← (1 − ς·w)·θ with
+    /// ς = `learning_rate`, so the decay per step is exactly ς·w (logged as `decay_per_step`;
+    /// see [`crate::train::learner`]). Default [`DEFAULT_WEIGHT_DECAY`]. RobustZero decays with
+    /// its adaptive w2 instead (`robust.lambda2`), its `w2` ablation with `robust.w2_fixed`.
+    /// Before issue 28 this was a coupled L2 term inside Adam (LightZero's 1e-4), whose effect
+    /// depended on the gradients' size; a config file of that time keeps its 1e-4, which now
+    /// reads as this decoupled coefficient (a much weaker decay).
     pub weight_decay: f32,
     /// Global gradient-norm clip (default 0.5; 0 disables).
     pub grad_clip_norm: f32,
@@ -273,7 +292,7 @@ impl TrainConfig {
             num_envs: 8,
             batch_size: 256,
             learning_rate: 3e-3,
-            weight_decay: 1e-4,
+            weight_decay: DEFAULT_WEIGHT_DECAY,
             grad_clip_norm: 0.5,
             unroll_steps: 5,
             td_steps: 5,

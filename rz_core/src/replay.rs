@@ -172,8 +172,12 @@ pub struct TrainBatch {
     pub reward_bins: usize,
     /// `[B, obs_dim]` observations searched from.
     pub obs: Vec<f32>,
-    /// `[B, obs_dim]` clean observations (empty unless every sampled episode has them).
+    /// `[B, obs_dim]` clean observations. A row whose episode stored none (no attacker with
+    /// ε > 0 played in it) repeats its `obs` row; `clean_missing` counts those rows.
     pub clean_obs: Vec<f32>,
+    /// Rows of `clean_obs` that repeat `obs` because their episode stored no clean
+    /// observation.
+    pub clean_missing: usize,
     /// `[B, U, enc_dim]` encoded actions.
     pub actions: Vec<f32>,
     /// `[B, U+1, value_bins]` two-hot value targets.
@@ -365,6 +369,7 @@ pub fn build_batch(
         value_bins: vb,
         reward_bins: rb,
         obs: Vec::with_capacity(n * o),
+        clean_obs: Vec::with_capacity(n * o),
         actions: vec![0.0; n * u * enc],
         value_target: vec![0.0; n * (u + 1) * vb],
         value_mask: vec![0.0; n * (u + 1)],
@@ -377,15 +382,16 @@ pub fn build_batch(
         value_scalar: vec![0.0; n * (u + 1)],
         ..TrainBatch::default()
     };
-    let all_clean = items.iter().all(|(e, _)| e.clean_obs.is_some());
     let zeros_c = vec![0.0f32; dc];
     let zeros_d = vec![0u32; dd];
     for (row, &(ep, i)) in items.iter().enumerate() {
         let t = ep.len();
         b.obs.extend_from_slice(&ep.obs[i * o..(i + 1) * o]);
-        if all_clean && let Some(clean) = &ep.clean_obs {
-            b.clean_obs.extend_from_slice(&clean[i * o..(i + 1) * o]);
-        }
+        let clean = ep.clean_obs.as_ref().unwrap_or_else(|| {
+            b.clean_missing += 1;
+            &ep.obs
+        });
+        b.clean_obs.extend_from_slice(&clean[i * o..(i + 1) * o]);
         for step in 0..=u {
             let p = i + step;
             let s = row * (u + 1) + step;
@@ -522,5 +528,39 @@ mod tests {
         assert_eq!(b.actions.len(), 64 * 2 * 2);
         // every step-0 policy target is trained
         assert!((0..64).all(|r| b.policy_mask[r * 3] == 1.0));
+    }
+
+    #[test]
+    fn clean_targets_row_by_row_with_the_missing_ones_counted() {
+        let mk = |obs: f32, clean: Option<f32>| Episode {
+            obs: vec![obs, obs],
+            clean_obs: clean.map(|c| vec![c, c]),
+            act_d: vec![0; 2],
+            rewards: vec![1.0; 2],
+            root_values: vec![0.0; 2],
+            child_d: vec![0; 2],
+            child_policy: vec![1.0; 2],
+            terminated: true,
+            ..Episode::default()
+        };
+        let (with, without) = (mk(0.5, Some(0.25)), mk(-1.0, None));
+        let shape = BatchShape {
+            obs_dim: 1,
+            unroll: 1,
+            k: 1,
+            td_steps: 1,
+            discount: 0.9,
+        };
+        let b = build_batch(
+            &[(&with, 0), (&without, 1), (&with, 1)],
+            shape,
+            &ActionSpace::discrete(2),
+            Support { range: 1 },
+            Support { range: 1 },
+        );
+        // One episode without clean observations no longer drops the others' targets.
+        assert_eq!(b.obs, vec![0.5, -1.0, 0.5]);
+        assert_eq!(b.clean_obs, vec![0.25, -1.0, 0.25]);
+        assert_eq!(b.clean_missing, 1);
     }
 }

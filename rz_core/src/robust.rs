@@ -4,8 +4,11 @@
 //! The tensor side (projector, predictor, consistency loss) is in [`crate::net::consistency`],
 //! the update in [`crate::train::robust`].
 
+use std::collections::VecDeque;
+
 use serde::{Deserialize, Serialize};
 
+use crate::config::DEFAULT_WEIGHT_DECAY;
 use crate::env::EnvKind;
 use crate::error::CoreError;
 use crate::perturb::Epsilon;
@@ -19,7 +22,8 @@ pub enum Ablation {
     Cl,
     /// /w1: w1 fixed to 1.
     W1,
-    /// /w2: w2 fixed to `w2_fixed`.
+    /// /w2: w2 fixed to `w2_fixed` (by default the baselines' decay, so the ablation differs
+    /// from RobustZero only in w2 not adapting).
     W2,
     /// −D_RC: the worst-case buffer only.
     OnlyWc,
@@ -51,8 +55,13 @@ fn c3() -> f32 {
 fn lambda1() -> f32 {
     1.0
 }
+/// λ2 when a config file has none: the released configuration's 5e-6 (the paper's; configs
+/// written before issue 28 all have the key). New runs get [`RobustConfig::for_env`]'s.
 fn lambda2() -> f32 {
-    5e-6
+    PAPER_LAMBDA2
+}
+fn w2_fixed() -> f32 {
+    DEFAULT_WEIGHT_DECAY
 }
 fn two() -> f32 {
     2.0
@@ -70,7 +79,11 @@ fn refresh_steps() -> u64 {
     10_240
 }
 
-/// RobustZero's settings (defaults: the released configuration, the paper's factor 2).
+/// λ2 of the released configuration for CartPole and Pendulum (and of the paper).
+pub const PAPER_LAMBDA2: f32 = 5e-6;
+
+/// RobustZero's settings (defaults: the released configuration, the paper's factor 2, and a λ2
+/// that makes w2 a decay comparable with the baselines', see `lambda2`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobustConfig {
@@ -83,14 +96,31 @@ pub struct RobustConfig {
     /// λ1 of Eq. 7 (default 1).
     #[serde(default = "lambda1")]
     pub lambda1: f32,
-    /// λ2 of Eq. 10 (default 5e-6, the released CartPole/Pendulum value).
+    /// λ2 of Eq. 10, w2 = λ2·‖∇θ L'‖₂/‖θ‖₂, which decays θ decoupled, ς·w2 per step (see
+    /// [`crate::train::learner`]). Default per environment ([`Self::for_env`]): 2.0 for
+    /// CartPole, 0.7 for Pendulum, chosen as [`DEFAULT_WEIGHT_DECAY`] / r̄ with r̄ the mean
+    /// ‖∇θ L'‖/‖θ‖ of the 50k-step RobustZero runs in `results/robust` (0.026 and 0.074), so
+    /// w2 averages about the baselines' w and the variants differ in w2 adapting, not in how
+    /// much they decay. The released 5e-6 ([`PAPER_LAMBDA2`]) gives w2 ≈ 6e-8 (CartPole) to
+    /// 3e-7 (Pendulum), ~1e-10 of θ per step: set it to reproduce the paper's numbers, knowing
+    /// that its decay term is then inert. Absent from a config file: 5e-6.
     #[serde(default = "lambda2")]
     pub lambda2: f32,
     /// The factor in front of Eq. 7's sigmoid (default 2, the paper's; the released code uses 1).
     #[serde(default = "two")]
     pub w1_scale: f32,
-    /// w2 under the `w2` ablation (default 5e-6, the paper's Pendulum value).
-    #[serde(default = "lambda2")]
+    /// What Eq. 7 reads for L̃_ctr (default 0: the paper's L̃_ctr itself). With SimSiam's
+    /// L̃_ctr near −1 after a few hundred updates, the paper's w1 stays within 1% of 1 from
+    /// then on (inert: the `w1` ablation in effect). N ≥ 2 is an option, not the paper:
+    /// L̃_ctr is min-max normalised over the last N updates' values onto [−1, 1] before Eq. 7,
+    /// so w1 follows how consistent the worst case is now relative to the recent past (see
+    /// [`CtrWindow`]). The window is not saved in checkpoints: it refills after `--resume`.
+    #[serde(default)]
+    pub w1_ctr_window: usize,
+    /// w2 under the `w2` ablation (default [`DEFAULT_WEIGHT_DECAY`], the baselines' decay
+    /// coefficient, so RobustZero/w2 decays exactly as S-MuZero does; the paper's Pendulum
+    /// value was 5e-6, ~1e-8 of θ per step here).
+    #[serde(default = "w2_fixed")]
     pub w2_fixed: f32,
     /// Output width of the projector P1 (default 128).
     #[serde(default = "proj")]
@@ -121,7 +151,8 @@ impl Default for RobustConfig {
             lambda1: lambda1(),
             lambda2: lambda2(),
             w1_scale: two(),
-            w2_fixed: lambda2(),
+            w1_ctr_window: 0,
+            w2_fixed: w2_fixed(),
             projector_dim: proj(),
             predictor_hidden: pred(),
             ablation: None,
@@ -132,9 +163,16 @@ impl Default for RobustConfig {
 }
 
 impl RobustConfig {
-    /// Defaults for `env` (both classic-control tasks use the same values).
-    pub fn for_env(_env: EnvKind) -> Self {
-        Self::default()
+    /// Defaults for `env`: λ2 per task (see `lambda2`), the rest shared.
+    pub fn for_env(env: EnvKind) -> Self {
+        let lambda2 = match env {
+            EnvKind::Cartpole => 2.0,
+            EnvKind::Pendulum => 0.7,
+        };
+        Self {
+            lambda2,
+            ..Self::default()
+        }
     }
 
     /// Rejects invalid values.
@@ -154,6 +192,13 @@ impl RobustConfig {
                     reason: "must be finite and >= 0",
                 });
             }
+        }
+        if self.w1_ctr_window == 1 {
+            return Err(CoreError::InvalidConfig {
+                field: "robust.w1_ctr_window",
+                value: "1".into(),
+                reason: "0 (the paper's L̃_ctr) or a window of >= 2 updates to normalise over",
+            });
         }
         if self.adversary_refresh_every > 0 && self.adversary_refresh_steps == 0 {
             return Err(CoreError::InvalidConfig {
@@ -186,7 +231,9 @@ impl RobustConfig {
     }
 }
 
-/// Eq. 7 before smoothing: `scale · 1 / (1 + exp(λ1 (L̃_ctr + 1)))`.
+/// Eq. 7 before smoothing, w1 = 2·sg(1 / (1 + exp(λ1·(L̃_ctr + 1)))), with the factor 2 as
+/// `scale`. For L̃_ctr ∈ [−1, 1] it lies in [scale/(1 + e^{2λ1}), scale/2]: at the paper's
+/// scale 2, w1 ≤ 1, reaching 1 when L̃_ctr = −1.
 pub fn w1_raw(l_ctr_wc: f32, lambda1: f32, scale: f32) -> f32 {
     scale / (1.0 + (lambda1 * (l_ctr_wc + 1.0)).exp())
 }
@@ -203,6 +250,40 @@ pub fn w2_raw(grad_norm_theta: f32, param_norm_theta: f32, lambda2: f32) -> f32 
 /// Eq. 12 / 13: `0.1 · previous + 0.9 · new`.
 pub fn smooth(previous: f32, new: f32) -> f32 {
     0.1 * previous + 0.9 * new
+}
+
+/// The last `w1_ctr_window` values of L̃_ctr, for the normalised-w1 option.
+#[derive(Clone, Debug, Default)]
+pub struct CtrWindow {
+    recent: VecDeque<f32>,
+}
+
+impl CtrWindow {
+    /// What Eq. 7 reads for this update's L̃_ctr `l`: `l` itself when `window` is 0 (the
+    /// paper); otherwise `l` joins the last `window` values and is mapped onto [−1, 1] by
+    /// their range, −1 + 2·(l − min)/(max − min): −1 (w1 = w1_scale/2) when this update is
+    /// the most consistent of the window, 1 when it is the least. While the window's values
+    /// are all equal (its first update) `l` itself.
+    pub fn input(&mut self, window: usize, l: f32) -> f32 {
+        if window == 0 {
+            return l;
+        }
+        while self.recent.len() >= window {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(l);
+        let (lo, hi) = self
+            .recent
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
+                (lo.min(v), hi.max(v))
+            });
+        if hi > lo {
+            -1.0 + 2.0 * (l - lo) / (hi - lo)
+        } else {
+            l
+        }
+    }
 }
 
 /// The adaptive weights' state across updates (Algorithm 2 starts both at 0).
@@ -341,6 +422,65 @@ mod tests {
         assert!(
             !RobustConfig::default().refreshes_adversary(),
             "off by default"
+        );
+    }
+
+    #[test]
+    fn the_ctr_window_maps_the_recent_range_onto_minus_one_to_one() {
+        let mut w = CtrWindow::default();
+        // Window 0 is the paper: L̃_ctr as it is.
+        assert_eq!(w.input(0, -0.99), -0.99);
+        // The first value of a window has no range: itself.
+        assert_eq!(w.input(3, -0.99), -0.99);
+        assert_eq!(
+            w.input(3, -0.995),
+            -1.0,
+            "the most consistent of the window"
+        );
+        assert_eq!(w.input(3, -0.98), 1.0, "the least consistent");
+        assert!(
+            (w.input(3, -0.9875) - 0.0).abs() < 1e-4,
+            "midway in [−0.995, −0.98]"
+        );
+        // A window of 3 now holds −0.98, −0.9875, −0.99: −0.995 has left it, so −0.99 is its
+        // most consistent value.
+        assert_eq!(w.input(3, -0.99), -1.0);
+        // Through Eq. 7: the paper's w1 at L̃_ctr = −0.98 is ~0.99, the window's 2/(1+e²).
+        assert!(w1_raw(-0.98, 1.0, 2.0) > 0.98);
+        assert!((w1_raw(1.0, 1.0, 2.0) - 2.0 / (1.0 + 2f32.exp())).abs() < 1e-6);
+        let cfg = RobustConfig {
+            w1_ctr_window: 1,
+            ..RobustConfig::default()
+        };
+        assert!(cfg.validate().is_err(), "a window of one has no range");
+    }
+
+    #[test]
+    fn every_variant_decays_on_the_same_scale_by_default() {
+        use crate::config::TrainConfig;
+        for env in [EnvKind::Cartpole, EnvKind::Pendulum] {
+            let cfg = TrainConfig::for_env(env, 0, 1000);
+            assert_eq!(cfg.weight_decay, DEFAULT_WEIGHT_DECAY);
+            assert_eq!(
+                cfg.robust.w2_fixed, cfg.weight_decay,
+                "/w2 decays like S-MuZero"
+            );
+            // λ2 = w / r̄: at the measured mean ratio ‖∇θ L'‖/‖θ‖, w2 is the baselines' w.
+            let r_mean = match env {
+                EnvKind::Cartpole => 0.026,
+                EnvKind::Pendulum => 0.074,
+            };
+            let w2 = w2_raw(r_mean, 1.0, cfg.robust.lambda2);
+            assert!(
+                (0.5..=2.0).contains(&(w2 / cfg.weight_decay)),
+                "{env:?}: w2 {w2} vs w {}",
+                cfg.weight_decay
+            );
+        }
+        assert_eq!(
+            RobustConfig::default().lambda2,
+            PAPER_LAMBDA2,
+            "absent key: paper"
         );
     }
 

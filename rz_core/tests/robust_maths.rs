@@ -1,6 +1,6 @@
 //! RobustZero's tensor maths: the stop-gradient really stops (the clean branch contributes no
-//! gradient), the adaptive decay touches θ and never φ, and w2 = λ2‖g‖/‖θ‖ on a hand-made
-//! gradient.
+//! gradient), the decoupled decay scales θ by 1 − ς·w and never touches φ, and
+//! w2 = λ2‖g‖/‖θ‖ on a hand-made gradient.
 
 use std::collections::HashMap;
 
@@ -14,7 +14,7 @@ use rz_core::net::grad::{grad_norm, param_norm};
 use rz_core::net::{MuZeroNet, NetConfig, NetSpec};
 use rz_core::robust::w2_raw;
 use rz_core::space::ActionSpace;
-use rz_core::train::robust::add_decay;
+use rz_core::train::learner::decay_decoupled;
 
 fn device() -> Device {
     let d = Device::flex();
@@ -124,51 +124,44 @@ fn stop_gradient_stops_the_clean_branch() {
     );
 }
 
-#[test]
-fn decay_touches_theta_and_not_phi() {
-    let d = device();
-    let n = net(&d);
-    let x = n.mu.represent(obs(vec![0.3; 6], &d));
-    let loss = n.ctr.loss(x.clone(), x * 0.5) + n.mu.represent(obs(vec![0.1; 6], &d)).sum();
-    let mut grads = GradientsParams::from_grads(loss.backward(), &n);
-    let theta_before = collect(&n.mu, &grads);
-    let phi_before = collect(&n.ctr, &grads);
-    assert!(!phi_before.is_empty() && !theta_before.is_empty());
-    add_decay(&n.mu, &mut grads, 0.5);
-    assert_eq!(
-        collect(&n.ctr, &grads),
-        phi_before,
-        "φ's gradients are untouched"
-    );
-    // θ's gradients gained 0.5·θ.
-    struct Check<'a> {
-        before: &'a HashMap<ParamId, Vec<f32>>,
-        after: HashMap<ParamId, Vec<f32>>,
-        worst: f32,
-    }
-    impl ModuleVisitor for Check<'_> {
+/// Every float parameter's value as a flat vector, by id.
+fn values<M: Module>(m: &M) -> HashMap<ParamId, Vec<f32>> {
+    struct V(HashMap<ParamId, Vec<f32>>);
+    impl ModuleVisitor for V {
         fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-            let (Some(b), Some(a)) = (self.before.get(&p.id), self.after.get(&p.id)) else {
-                return;
-            };
-            let theta = p
-                .val()
-                .inner()
-                .into_data()
-                .try_into_vec::<f32>()
-                .expect("f32");
-            for ((a, b), t) in a.iter().zip(b).zip(theta) {
-                self.worst = self.worst.max((a - (b + 0.5 * t)).abs());
-            }
+            let v = p.val().into_data().try_into_vec::<f32>().expect("f32");
+            self.0.insert(p.id, v);
         }
     }
-    let mut c = Check {
-        before: &theta_before,
-        after: collect(&n.mu, &grads),
-        worst: 0.0,
-    };
-    n.mu.visit(&mut c);
-    assert!(c.worst < 1e-5, "decayed gradient off by {}", c.worst);
+    let mut v = V(HashMap::new());
+    m.visit(&mut v);
+    v.0
+}
+
+#[test]
+fn decoupled_decay_scales_theta_by_one_minus_lr_w_and_leaves_phi() {
+    let d = device();
+    let n = net(&d);
+    let (theta0, phi0) = (values(&n.mu), values(&n.ctr));
+    let RobustNet { mu, ctr } = n;
+    let (mu, per_step) = decay_decoupled(mu, 0.1, 2.0);
+    assert!((per_step - 0.2).abs() < 1e-7, "ς·w = 0.1·2, got {per_step}");
+    let n = RobustNet { mu, ctr };
+    assert_eq!(values(&n.ctr), phi0, "φ is never decayed");
+    let theta1 = values(&n.mu);
+    assert_eq!(theta1.len(), theta0.len());
+    let worst = theta0
+        .iter()
+        .flat_map(|(id, v0)| v0.iter().zip(&theta1[id]).map(|(a, b)| (b - 0.8 * a).abs()))
+        .fold(0.0f32, f32::max);
+    assert!(worst < 1e-6, "θ ← (1 − 0.2)·θ, off by {worst}");
+    // The decayed θ still trains: its parameters keep requiring gradients.
+    let loss = n.mu.represent(obs(vec![0.3; 6], &d)).sum();
+    let g = GradientsParams::from_grads(loss.backward(), &n.mu);
+    assert!(grad_norm(&n.mu, &g) > 0.0, "decayed θ lost its gradients");
+    // No decay: the module comes back as it was.
+    let (mu, zero) = decay_decoupled(n.mu, 3e-3, 0.0);
+    assert_eq!((zero, values(&mu)), (0.0, theta1));
 }
 
 #[test]

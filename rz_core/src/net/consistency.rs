@@ -78,3 +78,59 @@ pub struct RobustNet {
     /// φ.
     pub ctr: Consistency,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::TensorData;
+
+    fn leaf(v: [f32; 2], device: &Device) -> Tensor<2> {
+        Tensor::<2>::from_data(TensorData::new(v.to_vec(), [1, 2]), device).require_grad()
+    }
+
+    fn read(t: Option<Tensor<2>>) -> Option<Vec<f32>> {
+        t.map(|t| t.into_data().try_into_vec::<f32>().expect("f32"))
+    }
+
+    #[test]
+    fn negative_cosine_and_its_gradient_by_hand() {
+        let d = Device::flex().autodiff();
+        let (a, t) = (leaf([1.0, 0.0], &d), leaf([1.0, 1.0], &d));
+        let l = negative_cosine(a.clone(), t.clone());
+        let r = std::f32::consts::FRAC_1_SQRT_2;
+        let v = l.clone().into_data().try_into_vec::<f32>().expect("f32");
+        assert!((v[0] + r).abs() < 1e-6, "−cos 45° = −1/√2, got {}", v[0]);
+        let g = l.backward();
+        // ∂(−cos)/∂a = −(t/(|a||t|) − (a·t)·a/(|a|³|t|)) = (0, −1/√2): a turns towards t.
+        let ga = read(a.grad(&g)).expect("a has a gradient");
+        assert!(ga[0].abs() < 1e-6 && (ga[1] + r).abs() < 1e-6, "{ga:?}");
+        // ∂(−cos)/∂t = (−1/(2√2), 1/(2√2)) when nothing stops it.
+        let gt = read(t.grad(&g)).expect("t has a gradient");
+        assert!(
+            (gt[0] + 0.5 * r).abs() < 1e-6 && (gt[1] - 0.5 * r).abs() < 1e-6,
+            "{gt:?}"
+        );
+    }
+
+    #[test]
+    fn the_clean_branch_is_the_stopped_target() {
+        let d = Device::flex().autodiff();
+        d.seed(2);
+        let ctr = Consistency::new(2, 3, 4, &d);
+        let (perturbed, clean) = (leaf([0.3, -0.8], &d), leaf([0.5, 0.1], &d));
+        let g = ctr.loss(perturbed.clone(), clean.clone()).backward();
+        let gp = read(perturbed.grad(&g)).expect("the perturbed branch is trained");
+        assert!(gp.iter().any(|x| x.abs() > 1e-6), "{gp:?}");
+        let gc = read(clean.grad(&g));
+        assert!(
+            gc.as_ref().is_none_or(|v| v.iter().all(|x| *x == 0.0)),
+            "sg(P1(h(o))): no gradient reaches the clean latent, got {gc:?}"
+        );
+        // The loss is not symmetric: swapping the branches changes it (the predictor side).
+        let value = |a: [f32; 2], b: [f32; 2]| {
+            let l = ctr.loss(leaf(a, &d), leaf(b, &d));
+            l.into_data().try_into_vec::<f32>().expect("f32")[0]
+        };
+        assert!((value([0.3, -0.8], [0.5, 0.1]) - value([0.5, 0.1], [0.3, -0.8])).abs() > 1e-4);
+    }
+}

@@ -252,3 +252,195 @@ pub fn muzero_loss(
         latent0,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! The loss on a one-position batch whose heads output constants (zero weights, chosen
+    //! biases), so every value and bias gradient is worked out by hand below: value, reward and
+    //! policy softmaxes are (1/4, 1/2, 1/4), (1/4, 1/4, 1/2) and (3/4, 1/4).
+
+    use super::*;
+    use crate::net::NetConfig;
+    use crate::space::ActionSpace;
+    use burn::module::Param;
+    use burn::nn::Linear;
+    use burn::optim::GradientsParams;
+
+    const LN2: f32 = std::f32::consts::LN_2;
+    const LN3: f32 = 1.098_612_3;
+
+    fn spec() -> NetSpec {
+        NetSpec {
+            config: NetConfig {
+                latent_dim: 4,
+                hidden: 4,
+                head_hidden: 4,
+                value_support_range: 1,
+                reward_support_range: 1,
+            },
+            obs_dim: 2,
+            action_space: ActionSpace::discrete(2),
+        }
+    }
+
+    /// A head that outputs `bias` whatever its input.
+    fn constant(hidden: usize, bias: &[f32], device: &Device) -> Linear {
+        Linear {
+            weight: Param::from_tensor(Tensor::zeros([hidden, bias.len()], device)),
+            bias: Some(Param::from_tensor(Tensor::from_data(
+                TensorData::new(bias.to_vec(), [bias.len()]),
+                device,
+            ))),
+        }
+    }
+
+    fn net(device: &Device) -> MuZeroNet {
+        device.seed(3);
+        let mut net = MuZeroNet::new(&spec(), device);
+        net.value_out = constant(4, &[0.0, LN2, 0.0], device);
+        net.reward_out = constant(4, &[0.0, 0.0, LN2], device);
+        net.policy_out = constant(4, &[LN3, 0.0], device);
+        net
+    }
+
+    /// One position, unroll 1, K = 2 sampled actions (0 and 1 at both steps).
+    /// Targets: value bin 1 then bin 0, reward bin 2, policy (1, 0) then (0, 1); the masks of
+    /// the value at step 1, the reward and the policy at step 1 as given.
+    fn batch([value1, reward, policy1]: [f32; 3]) -> TrainBatch {
+        TrainBatch {
+            batch: 1,
+            unroll: 1,
+            k: 2,
+            obs_dim: 2,
+            enc_dim: 2,
+            dc: 0,
+            dd: 1,
+            value_bins: 3,
+            reward_bins: 3,
+            obs: vec![0.5, -0.5],
+            clean_obs: vec![0.5, -0.5],
+            clean_missing: 0,
+            actions: vec![1.0, 0.0],
+            value_target: vec![0.0, 1.0, 0.0, 1.0, 0.0, 0.0],
+            value_mask: vec![1.0, value1],
+            reward_target: vec![0.0, 0.0, 1.0],
+            reward_mask: vec![reward],
+            policy_u: Vec::new(),
+            policy_d: vec![0, 1, 0, 1],
+            policy_target: vec![1.0, 0.0, 0.0, 1.0],
+            policy_mask: vec![1.0, policy1],
+            value_scalar: vec![0.0, 0.0],
+        }
+    }
+
+    const ALL: [f32; 3] = [1.0; 3];
+
+    /// Distinct weights, so a swapped or dropped weight changes the total.
+    fn weights() -> LossConfig {
+        LossConfig {
+            value_weight: 0.25,
+            reward_weight: 2.0,
+            policy_weight: 0.5,
+            entropy_weight: 0.1,
+        }
+    }
+
+    fn read<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        t.into_data().try_into_vec::<f32>().expect("f32")
+    }
+
+    fn close(got: &[f32], want: &[f32], what: &str) {
+        assert_eq!(got.len(), want.len(), "{what}");
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 1e-5, "{what}: got {got:?}, want {want:?}");
+        }
+    }
+
+    fn bias_grad(g: &GradientsParams, head: &Linear) -> Vec<f32> {
+        let id = head.bias.as_ref().expect("bias").id;
+        read(g.get::<1>(id).expect("the head's bias has a gradient"))
+    }
+
+    // Hand values. Entropy of (3/4, 1/4): H = ln 4 − (3/4) ln 3.
+    const H: f32 = 2.0 * LN2 - 0.75 * LN3;
+
+    #[test]
+    fn loss_parts_and_total_match_the_hand_values() {
+        let d = Device::flex().autodiff();
+        let (n, cfg) = (net(&d), weights());
+        let out = muzero_loss(&n, &spec(), &BatchTensors::new(&batch(ALL), &d), &cfg);
+        // value: CE((0,1,0), (1/4,1/2,1/4)) + CE((1,0,0), ·) = ln 2 + ln 4.
+        let value = 3.0 * LN2;
+        // reward (k = 1 only): CE((0,0,1), (1/4,1/4,1/2)) = ln 2.
+        let reward = LN2;
+        // policy: −ln(3/4) − ln(1/4) = ln(4/3) + ln 4.
+        let policy = 4.0 * LN2 - LN3;
+        // entropy: the mean over both steps of H.
+        let entropy = H;
+        close(&read(out.value), &[value], "value");
+        close(&read(out.reward), &[reward], "reward");
+        close(&read(out.policy), &[policy], "policy");
+        close(&read(out.entropy), &[entropy], "entropy");
+        let total = 0.25 * value + 2.0 * reward + 0.5 * policy - 0.1 * entropy;
+        close(&read(out.total), &[total], "total");
+    }
+
+    #[test]
+    fn each_term_reads_its_own_mask() {
+        let d = Device::flex().autodiff();
+        let (n, cfg) = (net(&d), weights());
+        let loss = |masks| muzero_loss(&n, &spec(), &BatchTensors::new(&batch(masks), &d), &cfg);
+        // Value at step 1 masked: step 0's ln 2 only; reward and policy untouched.
+        let out = loss([0.0, 1.0, 1.0]);
+        close(&read(out.value), &[LN2], "value of step 0 only");
+        close(&read(out.reward), &[LN2], "reward");
+        close(&read(out.policy), &[4.0 * LN2 - LN3], "policy");
+        // Reward masked: nothing else moves.
+        let out = loss([1.0, 0.0, 1.0]);
+        close(&read(out.value), &[3.0 * LN2], "value");
+        close(&read(out.reward), &[0.0], "no reward target");
+        close(&read(out.policy), &[4.0 * LN2 - LN3], "policy");
+        // Policy at step 1 masked: step 0's ln(4/3), and the entropy (a mean over the U + 1
+        // steps) loses step 1's H.
+        let out = loss([1.0, 1.0, 0.0]);
+        close(&read(out.value), &[3.0 * LN2], "value");
+        close(
+            &read(out.policy),
+            &[2.0 * LN2 - LN3],
+            "policy of step 0 only",
+        );
+        close(&read(out.entropy), &[0.5 * H], "entropy");
+    }
+
+    #[test]
+    fn head_gradients_point_from_the_prediction_to_the_target() {
+        let d = Device::flex().autodiff();
+        let (n, cfg) = (net(&d), weights());
+        let out = muzero_loss(&n, &spec(), &BatchTensors::new(&batch(ALL), &d), &cfg);
+        let g = GradientsParams::from_grads(out.total.backward(), &n);
+        // d CE / d logits = softmax − target, weighted and summed over the steps.
+        // value: 0.25·((1/4,1/2,1/4) − (0,1,0) + (1/4,1/2,1/4) − (1,0,0)).
+        close(
+            &bias_grad(&g, &n.value_out),
+            &[-0.125, 0.0, 0.125],
+            "value head",
+        );
+        // reward: 2·((1/4,1/4,1/2) − (0,0,1)).
+        close(
+            &bias_grad(&g, &n.reward_out),
+            &[0.5, 0.5, -1.0],
+            "reward head",
+        );
+        // policy: 0.5·(2·(3/4,1/4) − (1,0) − (0,1)) = (0.25, −0.25), minus the entropy bonus
+        // 0.1·dH/db = 0.1·(−p_j(ln p_j + H)) averaged over the two steps.
+        let dh = |p: f32| -p * (p.ln() + H);
+        let bonus = [0.1 * dh(0.75), 0.1 * dh(0.25)];
+        close(
+            &bias_grad(&g, &n.policy_out),
+            &[0.25 - bonus[0], -0.25 - bonus[1]],
+            "policy head",
+        );
+        // The bonus pushes towards the uniform policy: it lowers the larger logit.
+        assert!(bonus[0] < 0.0 && bonus[1] > 0.0);
+    }
+}

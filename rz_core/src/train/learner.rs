@@ -1,14 +1,31 @@
-//! The learner: samples unrolled batches from replay and takes Adam steps on the MuZero loss
-//! with global-norm gradient clipping.
+//! The learner of S-MuZero and its perturbed baselines (`smuzero`, `smuzero-worst`,
+//! `smuzero-random`): samples unrolled batches from replay and takes Adam steps on the MuZero
+//! loss with global-norm gradient clipping and a decoupled weight decay.
+//!
+//! # Decay: one semantics for every variant
+//! Every learner, RobustZero's included ([`crate::train::robust`]), decays θ the same way:
+//! decoupled from the gradient, AdamW-style (Loshchilov & Hutter, 2019), after clipping,
+//!
+//! ```text
+//! θ ← (1 − ς·w)·θ − ς·Adam(clip(∇θ L))
+//! ```
+//!
+//! with ς the learning rate and w the decay coefficient ([`decay_decoupled`]). The fraction of
+//! θ the decay removes per step is exactly ς·w, whatever the gradients, and every update logs
+//! it (`decay_per_step`), so the variants' regularisation can be compared number for number.
+//! The baselines' w is the constant `weight_decay`; RobustZero's is its adaptive w2 (Eq. 10),
+//! under the `w2` ablation the constant `robust.w2_fixed`. An L2 term added to the gradient
+//! instead (Adam's built-in decay, or the paper's w2·θ before clipping) is rescaled by Adam's
+//! per-element normaliser: its effect then depends on the gradients' size, which is what made
+//! the old coupled baselines (L2 1e-4) and RobustZero (w2 ≈ 1e-7) incomparable.
 
-use burn::module::Module;
-use burn::optim::decay::WeightDecayConfig;
+use burn::module::{Module, ModuleMapper, Param};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Bytes, Device, Tensor};
 
 use crate::config::TrainConfig;
 use crate::error::CoreError;
-use crate::net::grad::clip_global_norm;
+use crate::net::grad::{clip_global_norm, param_norm};
 use crate::net::loss::{BatchTensors, muzero_loss};
 use crate::net::{MuZeroNet, NetSpec};
 use crate::replay::{BatchShape, ReplayBuffer, TrainBatch};
@@ -29,6 +46,11 @@ pub struct UpdateStats {
     pub entropy: f32,
     /// Global gradient norm before clipping.
     pub grad_norm: f32,
+    /// ‖θ‖₂ before the step.
+    pub param_norm: f32,
+    /// The effective decay of the step: the fraction ς·w of θ the decoupled decay removed
+    /// (`learning_rate · weight_decay`; see the module docs).
+    pub decay_per_step: f32,
 }
 
 impl UpdateStats {
@@ -46,9 +68,44 @@ impl UpdateStats {
             m.policy += s.policy / n;
             m.entropy += s.entropy / n;
             m.grad_norm += s.grad_norm / n;
+            m.param_norm += s.param_norm / n;
+            m.decay_per_step += s.decay_per_step / n;
         }
         Some(m)
     }
+}
+
+/// Decoupled weight decay (see the module docs): every float parameter of `theta` multiplied
+/// by 1 − ς·w, outside the optimiser, so neither Adam's normaliser nor gradient clipping
+/// rescales it. Apply it to θ alone (never to RobustZero's φ) right before the optimiser step;
+/// the gradients, taken at the old θ, still match the parameters by id. Returns the decayed
+/// module and ς·w, the fraction of θ removed (0 and `theta` unchanged when ς·w is 0).
+pub fn decay_decoupled<M: Module>(theta: M, learning_rate: f64, w: f32) -> (M, f32) {
+    struct Shrink(f32);
+    impl ModuleMapper for Shrink {
+        fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            let factor = self.0;
+            param.map(|t| {
+                // A fresh leaf with the parameter's autodiff settings, like the optimiser's own.
+                let require_grad = t.is_require_grad();
+                let strategy = t.gradient_checkpointing_strategy();
+                let mut out = Tensor::from_inner(t.inner().mul_scalar(factor));
+                if let Some(strategy) = strategy {
+                    out = out.with_gradient_checkpointing_strategy(strategy);
+                }
+                if require_grad {
+                    out.require_grad()
+                } else {
+                    out
+                }
+            })
+        }
+    }
+    let per_step = (learning_rate * f64::from(w)) as f32;
+    if per_step == 0.0 {
+        return (theta, 0.0);
+    }
+    (theta.map(&mut Shrink(1.0 - per_step)), per_step)
 }
 
 /// Samples an unrolled batch of `cfg.batch_size` positions from `buffer` for `spec`'s network;
@@ -87,21 +144,19 @@ pub struct Learner {
 }
 
 impl Learner {
-    /// A learner for `net` (on an autodiff device) with Adam as configured.
+    /// A learner for `net` (on an autodiff device): Adam without a decay of its own. The decay
+    /// is decoupled and read from the config of every [`Self::update`] (`weight_decay`, see
+    /// the module docs), so `_cfg` configures nothing here.
     pub fn new(
         net: MuZeroNet,
         spec: NetSpec,
         device: Device,
-        cfg: &TrainConfig,
+        _cfg: &TrainConfig,
         rng: CoreRng,
     ) -> Self {
-        let mut adam = AdamConfig::new();
-        if cfg.weight_decay > 0.0 {
-            adam = adam.with_weight_decay(Some(WeightDecayConfig::new(cfg.weight_decay)));
-        }
         Self {
             net: Some(net),
-            optim: adam.init(),
+            optim: AdamConfig::new().init(),
             spec,
             device,
             rng,
@@ -157,7 +212,8 @@ impl Learner {
         Ok(())
     }
 
-    /// One Adam step on a fresh batch; `None` while replay is empty.
+    /// One step on a fresh batch (clipped Adam plus the decoupled decay `cfg.weight_decay`);
+    /// `None` while replay is empty.
     pub fn update(
         &mut self,
         buffer: &ReplayBuffer,
@@ -181,6 +237,8 @@ impl Learner {
         );
         let mut grads = GradientsParams::from_grads(out.total.backward(), &net);
         let grad_norm = clip_global_norm(&net, &mut grads, cfg.grad_clip_norm);
+        let param_norm = param_norm(&net);
+        let (net, decay_per_step) = decay_decoupled(net, cfg.learning_rate, cfg.weight_decay);
         self.net = Some(self.optim.step(cfg.learning_rate, net, grads));
         self.updates += 1;
         let v = parts
@@ -194,6 +252,8 @@ impl Learner {
             policy: v[3],
             entropy: v[4],
             grad_norm,
+            param_norm,
+            decay_per_step,
         }))
     }
 

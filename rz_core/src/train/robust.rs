@@ -1,10 +1,26 @@
-//! The RobustZero update (paper Algorithm 2): a worst-case batch from D_WC and a random-case
-//! batch from D_RC, L̃ and L̂ each the S-MuZero loss plus c3·L_ctr, w1 from L̃_ctr (Eq. 7, 12),
-//! L' = L̃ + w1·L̂, then w2 from ‖∇θ L'‖ / ‖θ‖ (Eq. 10, 13) and the step on ∇θ L' + w2·θ for θ and
-//! ∇φ L' for φ (the decay never touches φ). Gradients are clipped to the global norm after the
-//! decay is added; Adam replaces the paper's plain step.
+//! The RobustZero update (paper Algorithm 2), on a worst-case batch B̃ from D_WC and a
+//! random-case batch B̂ from D_RC:
+//!
+//! ```text
+//! L̃ = S-MuZero loss on B̃ (perturbed õ into h) + c3·L̃_ctr,   L̃_ctr = −cos(P2(P1(h(õ))), sg(P1(h(o))))   (Eq. 2, 3)
+//! L̂ = S-MuZero loss on B̂ (perturbed ô into h) + c3·L̂_ctr,   L̂_ctr likewise on B̂                    (Eq. 2, 4)
+//! w1 = 0.1·w1' + 0.9·2·sg(1/(1 + exp(λ1(L̃_ctr + 1))))                                                (Eq. 7, 12)
+//! L' = L̃ + w1·L̂                                                                                     (Eq. 6 without the decay)
+//! w2 = 0.1·w2' + 0.9·sg(λ2·‖∇θ L'‖₂/‖θ‖₂)                                                             (Eq. 10, 13)
+//! θ ← (1 − ς·w2)·θ − ς·Adam(clip(∇θ L')),   φ ← φ − ς·Adam(clip(∇φ L'))
+//! ```
+//!
+//! o is the clean observation recorded with õ (ô); the consistency target sg(P1(h(o))) gets
+//! no gradient. The paper's step θ ← θ − ς(∇θ L' + w2·θ) is plain gradient descent; with Adam
+//! in its place, a w2·θ added to the gradient is rescaled by Adam's normaliser and vanishes
+//! (w2 ≈ 1e-7 is ~1e-5 of a gradient element), so w2 decays θ decoupled instead, after
+//! clipping, exactly as the baselines' `weight_decay` does ([`crate::train::learner`]): the
+//! decay part of the paper's step, ς·w2·θ, is kept as it is, Adam replaces the gradient part.
+//! The decay never touches φ. A position without a clean observation is an error online and
+//! is counted offline (its target is then the perturbed observation; see
+//! [`RobustStats::ctr_clean_missing`]).
 
-use burn::module::{Module, ModuleVisitor, Param};
+use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Bytes, Device, Tensor};
 
@@ -16,10 +32,11 @@ use crate::net::loss::{BatchTensors, muzero_loss};
 use crate::net::{MuZeroNet, NetSpec};
 use crate::replay::{ReplayBuffer, TrainBatch};
 use crate::rng::{CoreRng, RngState, rng_from_state, rng_state};
-use crate::robust::AdaptiveWeights;
-use crate::train::learner::sample_batch;
+use crate::robust::{AdaptiveWeights, CtrWindow};
+use crate::train::learner::{decay_decoupled, sample_batch};
 
-/// What one RobustZero update measured (logged every interval in `metrics.jsonl`).
+/// What one RobustZero update measured (logged every interval in `metrics.jsonl`, as the
+/// mean over the interval's updates unless a field says otherwise).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct RobustStats {
     /// L' = L̃ + w1·L̂ (without the decay term).
@@ -32,14 +49,30 @@ pub struct RobustStats {
     pub ctr_wc: f32,
     /// L̂_ctr; NaN without D_RC or the consistency term.
     pub ctr_rc: f32,
+    /// What Eq. 7 read for L̃_ctr: L̃_ctr itself, or its window-normalised value under
+    /// `robust.w1_ctr_window`; NaN when w1 is not derived from it.
+    pub w1_input: f32,
     /// w1 used; NaN with one buffer (nothing to weigh).
     pub w1: f32,
-    /// w2 used.
+    /// The smallest w1 of the updates a metrics line covers (one update: its w1).
+    pub w1_min: f32,
+    /// The largest w1 of the updates a metrics line covers.
+    pub w1_max: f32,
+    /// The w1 of the last update a metrics line covers (the checkpoint's w1).
+    pub w1_last: f32,
+    /// w2 used: the decoupled decay coefficient of θ.
     pub w2: f32,
-    /// ‖∇θ L'‖₂ before the decay and clipping.
+    /// The effective decay of the step: the fraction ς·w2 of θ removed (comparable with the
+    /// baselines' `loss.decay_per_step`).
+    pub decay_per_step: f32,
+    /// ‖∇θ L'‖₂ before clipping.
     pub grad_norm_theta: f32,
-    /// ‖θ‖₂.
+    /// ‖θ‖₂ before the step.
     pub param_norm_theta: f32,
+    /// Positions of the consistency term whose episode stored no clean observation, so that
+    /// the perturbed one stood in for the target (offline data only; online it is an error),
+    /// summed over the updates a metrics line covers.
+    pub ctr_clean_missing: u64,
 }
 
 impl RobustStats {
@@ -52,51 +85,53 @@ impl RobustStats {
             loss_rc: f32::NAN,
             ctr_wc: f32::NAN,
             ctr_rc: f32::NAN,
+            w1_input: f32::NAN,
             w1: f32::NAN,
+            w1_min: f32::NAN,
+            w1_max: f32::NAN,
+            w1_last: f32::NAN,
             ..Self::default()
         }
     }
 
-    /// The mean over several updates.
+    /// The mean over several updates (`w1_min`, `w1_max`, `w1_last` and `ctr_clean_missing`
+    /// as their names say).
     pub fn mean(all: &[RobustStats]) -> Option<RobustStats> {
-        if all.is_empty() {
-            return None;
-        }
+        let last = all.last()?;
         let n = all.len() as f32;
-        let mut m = RobustStats::default();
+        let mut m = RobustStats {
+            w1_min: f32::NAN,
+            w1_max: f32::NAN,
+            w1_last: last.w1_last,
+            ..RobustStats::default()
+        };
         for s in all {
             m.total += s.total / n;
             m.loss_wc += s.loss_wc / n;
             m.loss_rc += s.loss_rc / n;
             m.ctr_wc += s.ctr_wc / n;
             m.ctr_rc += s.ctr_rc / n;
+            m.w1_input += s.w1_input / n;
             m.w1 += s.w1 / n;
+            // f32::min/max skip NaN: the range of the measured w1, NaN when none is.
+            m.w1_min = m.w1_min.min(s.w1_min);
+            m.w1_max = m.w1_max.max(s.w1_max);
             m.w2 += s.w2 / n;
+            m.decay_per_step += s.decay_per_step / n;
             m.grad_norm_theta += s.grad_norm_theta / n;
             m.param_norm_theta += s.param_norm_theta / n;
+            m.ctr_clean_missing += s.ctr_clean_missing;
         }
         Some(m)
     }
 }
 
-/// Adds `w2 · θ` to the gradient of every parameter of `theta` (a sub-module of the optimised
-/// module); parameters outside it (φ) keep their gradients.
-pub fn add_decay<M: Module>(theta: &M, grads: &mut GradientsParams, w2: f32) {
-    struct Decay<'a> {
-        grads: &'a mut GradientsParams,
-        w2: f32,
-    }
-    impl ModuleVisitor for Decay<'_> {
-        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-            if let Some(g) = self.grads.remove::<D>(param.id) {
-                let decay = param.val().inner().mul_scalar(self.w2);
-                self.grads.register(param.id, g + decay);
-            }
-        }
-    }
-    if w2 != 0.0 {
-        theta.visit(&mut Decay { grads, w2 });
-    }
+/// One buffer's part of L': its loss (S-MuZero loss + c3·L_ctr) and L_ctr.
+struct Branch {
+    loss: Tensor<1>,
+    ctr: Option<Tensor<1>>,
+    /// Positions whose consistency target had to be the perturbed observation.
+    clean_missing: usize,
 }
 
 /// θ, φ, their optimiser and the adaptive weights.
@@ -107,6 +142,7 @@ pub struct RobustLearner {
     device: Device,
     rng: CoreRng,
     weights: AdaptiveWeights,
+    ctr_window: CtrWindow,
     updates: u64,
 }
 
@@ -124,7 +160,7 @@ fn scalar_or_nan(t: Option<Tensor<1>>) -> Result<f32, CoreError> {
 
 impl RobustLearner {
     /// A learner for `net` on an autodiff device. Adam has no weight decay of its own: w2 is
-    /// the decay.
+    /// the decay, decoupled (see the module docs).
     pub fn new(net: RobustNet, spec: NetSpec, device: Device, rng: CoreRng) -> Self {
         Self {
             net: Some(net),
@@ -133,6 +169,7 @@ impl RobustLearner {
             device,
             rng,
             weights: AdaptiveWeights::default(),
+            ctr_window: CtrWindow::default(),
             updates: 0,
         }
     }
@@ -201,29 +238,109 @@ impl RobustLearner {
         Ok(())
     }
 
-    /// The loss of one buffer's batch: S-MuZero loss + c3·L_ctr; returns (loss, L_ctr).
+    /// One buffer's part of L' (Eq. 3 or 4): the S-MuZero loss of `batch`, whose perturbed
+    /// observations feed h, plus c3·L_ctr with the clean observations as the target. A
+    /// position without a clean observation is an error online (`buffer` names where it was
+    /// sampled) and counted offline.
     fn branch(
         &self,
         net: &RobustNet,
         batch: &TrainBatch,
         cfg: &TrainConfig,
-    ) -> (Tensor<1>, Option<Tensor<1>>) {
+        buffer: &'static str,
+    ) -> Result<Branch, CoreError> {
         let t = BatchTensors::new(batch, &self.device);
         let out = muzero_loss(&net.mu, &self.spec, &t, &cfg.loss);
         if !cfg.robust.uses_consistency() {
-            return (out.total, None);
+            return Ok(Branch {
+                loss: out.total,
+                ctr: None,
+                clean_missing: 0,
+            });
         }
-        let clean = if batch.clean_obs.is_empty() {
-            &batch.obs
-        } else {
-            &batch.clean_obs
-        };
+        // Online with ε = 0 nothing is recorded, and the observation is the clean one.
+        let online = cfg.offline.is_none();
+        if batch.clean_missing > 0 && online && cfg.robust.eps > 0.0 {
+            return Err(CoreError::MissingCleanObservations {
+                buffer,
+                missing: batch.clean_missing,
+                batch: batch.batch,
+            });
+        }
         let clean = Tensor::<2>::from_data(
-            burn::tensor::TensorData::new(clean.clone(), [batch.batch, batch.obs_dim]),
+            burn::tensor::TensorData::new(batch.clean_obs.clone(), [batch.batch, batch.obs_dim]),
             &self.device,
         );
         let ctr = net.ctr.loss(out.latent0, net.mu.represent(clean));
-        (out.total + ctr.clone().mul_scalar(cfg.robust.c3), Some(ctr))
+        Ok(Branch {
+            loss: out.total + ctr.clone().mul_scalar(cfg.robust.c3),
+            ctr: Some(ctr),
+            clean_missing: if online { 0 } else { batch.clean_missing },
+        })
+    }
+
+    /// A batch from `buffer` when `used`; `Err(())` while that buffer is empty.
+    fn sample_if(
+        &mut self,
+        used: bool,
+        buffer: &ReplayBuffer,
+        cfg: &TrainConfig,
+    ) -> Result<Option<TrainBatch>, ()> {
+        if !used {
+            return Ok(None);
+        }
+        sample_batch(buffer, &self.spec, cfg, &mut self.rng)
+            .map(Some)
+            .ok_or(())
+    }
+
+    /// L' = L̃ + w1·L̂ (Eq. 6 without the decay) from the branches present, with w1 from
+    /// L̃_ctr (Eq. 7, 12); fills the losses, L_ctr and w1 of `stats`.
+    fn combine(
+        &mut self,
+        wc: Option<Branch>,
+        rc: Option<Branch>,
+        cfg: &TrainConfig,
+        stats: &mut RobustStats,
+    ) -> Result<Tensor<1>, CoreError> {
+        let r = &cfg.robust;
+        let ctr_wc = wc
+            .as_ref()
+            .and_then(|b| b.ctr.clone())
+            .map(scalar)
+            .transpose()?;
+        let w1_input = ctr_wc.map(|l| self.ctr_window.input(r.w1_ctr_window, l));
+        let w1 = self.weights.next_w1(r, w1_input);
+        stats.ctr_wc = ctr_wc.unwrap_or(f32::NAN);
+        for b in [&wc, &rc].into_iter().flatten() {
+            stats.ctr_clean_missing += b.clean_missing as u64;
+        }
+        if let Some(b) = &rc {
+            stats.ctr_rc = scalar_or_nan(b.ctr.clone())?;
+        }
+        match (wc, rc) {
+            (Some(lw), Some(lr)) => {
+                stats.loss_wc = scalar(lw.loss.clone())?;
+                stats.loss_rc = scalar(lr.loss.clone())?;
+                stats.w1_input = w1_input.unwrap_or(f32::NAN);
+                (stats.w1, stats.w1_min, stats.w1_max, stats.w1_last) = (w1, w1, w1, w1);
+                Ok(lw.loss + lr.loss.mul_scalar(w1))
+            }
+            // One buffer (only-wc / only-rc): nothing is weighed, w1 stays unmeasured.
+            (Some(lw), None) => {
+                stats.loss_wc = scalar(lw.loss.clone())?;
+                Ok(lw.loss)
+            }
+            (None, Some(lr)) => {
+                stats.loss_rc = scalar(lr.loss.clone())?;
+                Ok(lr.loss)
+            }
+            (None, None) => Err(CoreError::InvalidConfig {
+                field: "robust.ablation",
+                value: "none".into(),
+                reason: "no buffer left to train on",
+            }),
+        }
     }
 
     /// One update; `None` while a buffer the configuration trains on is empty.
@@ -234,73 +351,368 @@ impl RobustLearner {
         cfg: &TrainConfig,
     ) -> Result<Option<RobustStats>, CoreError> {
         let r = &cfg.robust;
-        let batch_wc = if r.uses_wc() {
-            match sample_batch(wc, &self.spec, cfg, &mut self.rng) {
-                Some(b) => Some(b),
-                None => return Ok(None),
-            }
-        } else {
-            None
+        let Ok(batch_wc) = self.sample_if(r.uses_wc(), wc, cfg) else {
+            return Ok(None);
         };
-        let batch_rc = if r.uses_rc() {
-            match sample_batch(rc, &self.spec, cfg, &mut self.rng) {
-                Some(b) => Some(b),
-                None => return Ok(None),
-            }
-        } else {
-            None
+        let Ok(batch_rc) = self.sample_if(r.uses_rc(), rc, cfg) else {
+            return Ok(None);
         };
         let net = self.net.take().expect("network present between updates");
         let mut stats = RobustStats::unmeasured();
-        let wc_part = batch_wc.as_ref().map(|b| self.branch(&net, b, cfg));
-        let rc_part = batch_rc.as_ref().map(|b| self.branch(&net, b, cfg));
-        let ctr_wc = wc_part
-            .as_ref()
-            .and_then(|(_, c)| c.clone())
-            .map(scalar)
-            .transpose()?;
-        let w1 = self.weights.next_w1(r, ctr_wc);
-        stats.ctr_wc = ctr_wc.unwrap_or(f32::NAN);
-        if let Some((_, cr)) = &rc_part {
-            stats.ctr_rc = scalar_or_nan(cr.clone())?;
-        }
-        let total = match (wc_part, rc_part) {
-            (Some((lw, _)), Some((lr, _))) => {
-                stats.loss_wc = scalar(lw.clone())?;
-                stats.loss_rc = scalar(lr.clone())?;
-                stats.w1 = w1;
-                lw + lr.mul_scalar(w1)
-            }
-            // One buffer (only-wc / only-rc): nothing is weighed, w1 stays unmeasured.
-            (Some((lw, _)), None) => {
-                stats.loss_wc = scalar(lw.clone())?;
-                lw
-            }
-            (None, Some((lr, _))) => {
-                stats.loss_rc = scalar(lr.clone())?;
-                lr
-            }
-            (None, None) => {
+        let total = self.loss(
+            &net,
+            [batch_wc.as_ref(), batch_rc.as_ref()],
+            cfg,
+            &mut stats,
+        );
+        let total = match total {
+            Ok(t) => t,
+            Err(e) => {
                 self.net = Some(net);
-                return Err(CoreError::InvalidConfig {
-                    field: "robust.ablation",
-                    value: "none".into(),
-                    reason: "no buffer left to train on",
-                });
+                return Err(e);
             }
         };
         stats.total = scalar(total.clone())?;
         let mut grads = GradientsParams::from_grads(total.backward(), &net);
         stats.grad_norm_theta = grad_norm(&net.mu, &grads);
         stats.param_norm_theta = param_norm(&net.mu);
-        let w2 = self
+        stats.w2 = self
             .weights
             .next_w2(r, stats.grad_norm_theta, stats.param_norm_theta);
-        stats.w2 = w2;
-        add_decay(&net.mu, &mut grads, w2);
         clip_global_norm(&net, &mut grads, cfg.grad_clip_norm);
+        // The decoupled decay, on θ only (φ is never decayed), then Adam on θ and φ.
+        let RobustNet { mu, ctr } = net;
+        let (mu, decay_per_step) = decay_decoupled(mu, cfg.learning_rate, stats.w2);
+        stats.decay_per_step = decay_per_step;
+        let net = RobustNet { mu, ctr };
         self.net = Some(self.optim.step(cfg.learning_rate, net, grads));
         self.updates += 1;
         Ok(Some(stats))
+    }
+
+    /// L' of the worst-case and random-case batches present (see [`Self::combine`]).
+    fn loss(
+        &mut self,
+        net: &RobustNet,
+        [wc, rc]: [Option<&TrainBatch>; 2],
+        cfg: &TrainConfig,
+        stats: &mut RobustStats,
+    ) -> Result<Tensor<1>, CoreError> {
+        let wc = wc.map(|b| self.branch(net, b, cfg, "D_WC")).transpose()?;
+        let rc = rc.map(|b| self.branch(net, b, cfg, "D_RC")).transpose()?;
+        self.combine(wc, rc, cfg, stats)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! One update on buffers holding a single one-step episode each, so every sampled
+    //! position is that step and each figure of the update can be recomputed from the
+    //! episodes' observations: which observations feed which term, c3, w1 mixing, and a decay
+    //! that is decoupled and touches θ only.
+
+    use std::collections::HashMap;
+
+    use burn::module::{ModuleVisitor, Param, ParamId};
+    use burn::tensor::TensorData;
+
+    use super::*;
+    use crate::config::{OfflineConfig, TrainConfig};
+    use crate::env::EnvKind;
+    use crate::net::NetConfig;
+    use crate::net::consistency::Consistency;
+    use crate::replay::Episode;
+    use crate::rng::stream;
+    use crate::robust::{Ablation, w1_raw};
+    use crate::space::ActionSpace;
+
+    const O_WC: [f32; 3] = [0.4, -0.3, 0.2];
+    const SEEN_WC: [f32; 3] = [0.6, -0.1, 0.0];
+    const O_RC: [f32; 3] = [-0.5, 0.1, 0.3];
+    const SEEN_RC: [f32; 3] = [-0.45, 0.05, 0.38];
+    const B: usize = 4;
+
+    fn spec() -> NetSpec {
+        NetSpec {
+            config: NetConfig {
+                latent_dim: 6,
+                hidden: 6,
+                head_hidden: 6,
+                value_support_range: 2,
+                reward_support_range: 1,
+            },
+            obs_dim: 3,
+            action_space: ActionSpace::discrete(2),
+        }
+    }
+
+    fn cfg() -> TrainConfig {
+        let mut cfg = TrainConfig::for_env(EnvKind::Cartpole, 0, 1000);
+        cfg.batch_size = B;
+        cfg.unroll_steps = 1;
+        cfg.td_steps = 1;
+        cfg.learning_rate = 1e-2;
+        cfg.robust.eps = 0.2;
+        cfg.robust.c3 = 0.7;
+        cfg.robust.lambda1 = 1.5;
+        cfg
+    }
+
+    /// A terminated one-step episode seen as `seen`, clean `clean` (absent: not recorded).
+    /// The random-case buffers (their `seen` is `SEEN_RC`) get other targets, so that L̃ and
+    /// L̂ differ and a swapped weight shows.
+    fn buffer(seen: [f32; 3], clean: Option<[f32; 3]>) -> ReplayBuffer {
+        let rc = seen == SEEN_RC;
+        let mut b = ReplayBuffer::new(100);
+        b.push(Episode {
+            obs: seen.to_vec(),
+            clean_obs: clean.map(|c| c.to_vec()),
+            act_d: vec![1],
+            rewards: vec![if rc { -2.0 } else { 1.0 }],
+            root_values: vec![0.5],
+            child_d: vec![0, 1],
+            child_policy: if rc { vec![0.05, 0.95] } else { vec![0.6, 0.4] },
+            terminated: true,
+            ..Episode::default()
+        });
+        b
+    }
+
+    fn device() -> Device {
+        Device::flex().autodiff()
+    }
+
+    fn fresh_net(device: &Device) -> RobustNet {
+        let s = spec();
+        RobustNet {
+            mu: MuZeroNet::new(&s, device),
+            ctr: Consistency::new(6, 5, 4, device),
+        }
+    }
+
+    fn learner(net: RobustNet, device: &Device) -> RobustLearner {
+        RobustLearner::new(net, spec(), device.clone(), stream(4, 0, 0))
+    }
+
+    /// `B` copies of one observation.
+    fn rows(o: [f32; 3], device: &Device) -> Tensor<2> {
+        let v: Vec<f32> = (0..B).flat_map(|_| o).collect();
+        Tensor::from_data(TensorData::new(v, [B, 3]), device)
+    }
+
+    /// The S-MuZero loss of the buffer's batch and −cos(P2(P1(h(seen))), sg(P1(h(target)))),
+    /// recomputed outside the learner from the observations themselves.
+    fn expected(
+        net: &RobustNet,
+        buf: &ReplayBuffer,
+        seen: [f32; 3],
+        target: [f32; 3],
+    ) -> (f32, f32) {
+        let (d, cfg) = (device(), cfg());
+        let batch = sample_batch(buf, &spec(), &cfg, &mut stream(9, 9, 9)).expect("batch");
+        let seen_rows: Vec<f32> = (0..B).flat_map(|_| seen).collect();
+        assert_eq!(batch.obs, seen_rows, "the batch holds what the agent saw");
+        let mu = muzero_loss(&net.mu, &spec(), &BatchTensors::new(&batch, &d), &cfg.loss).total;
+        let ctr = net.ctr.loss(
+            net.mu.represent(rows(seen, &d)),
+            net.mu.represent(rows(target, &d)),
+        );
+        (scalar(mu).expect("mu"), scalar(ctr).expect("ctr"))
+    }
+
+    fn near(got: f32, want: f32, what: &str) {
+        assert!(
+            (got - want).abs() <= 1e-5 * want.abs().max(1.0),
+            "{what}: got {got}, want {want}"
+        );
+    }
+
+    #[test]
+    fn one_update_combines_the_terms_as_eqs_3_4_6_7() {
+        let d = device();
+        let net = fresh_net(&d);
+        let (wc, rc) = (buffer(SEEN_WC, Some(O_WC)), buffer(SEEN_RC, Some(O_RC)));
+        // Recomputed before the update changes the weights.
+        let (mu_wc, ctr_wc) = expected(&net, &wc, SEEN_WC, O_WC);
+        let (mu_rc, ctr_rc) = expected(&net, &rc, SEEN_RC, O_RC);
+        // The swapped wiring gives other numbers, so the checks below can tell them apart.
+        let (_, ctr_swapped) = expected(&net, &wc, SEEN_WC, SEEN_WC);
+        assert!((ctr_swapped - ctr_wc).abs() > 1e-4 && (ctr_rc - ctr_wc).abs() > 1e-4);
+        let cfg = cfg();
+        let s = learner(net, &d)
+            .update(&wc, &rc, &cfg)
+            .expect("update")
+            .expect("stats");
+        // L̃_ctr from the perturbed worst-case observations against their clean ones.
+        near(s.ctr_wc, ctr_wc, "L̃_ctr");
+        near(s.ctr_rc, ctr_rc, "L̂_ctr");
+        // Eq. 3 and 4: L = S-MuZero loss on the perturbed batch + c3·L_ctr (c3 = 0.7).
+        near(s.loss_wc, mu_wc + 0.7 * ctr_wc, "L̃");
+        near(s.loss_rc, mu_rc + 0.7 * ctr_rc, "L̂");
+        // Eq. 7 and 12 from w1 = 0: 0.9·2/(1 + exp(1.5·(L̃_ctr + 1))).
+        let w1 = 0.9 * 2.0 / (1.0 + (1.5 * (ctr_wc + 1.0)).exp());
+        near(s.w1, w1, "w1");
+        near(s.w1_input, ctr_wc, "w1 reads L̃_ctr itself by default");
+        assert_eq!((s.w1_min, s.w1_max, s.w1_last), (s.w1, s.w1, s.w1));
+        // Eq. 6 without the decay: L' = L̃ + w1·L̂ (w1 weighs the random case).
+        near(s.total, s.loss_wc + w1 * s.loss_rc, "L'");
+        assert!(
+            (s.loss_wc - s.loss_rc).abs() > 0.1 && (w1 - 1.0).abs() > 0.05,
+            "{s:?}"
+        );
+        assert_eq!(s.ctr_clean_missing, 0);
+    }
+
+    #[test]
+    fn c3_gates_the_consistency_term_and_phi_trains_only_through_it() {
+        let d = device();
+        let net = fresh_net(&d);
+        let (wc, rc) = (buffer(SEEN_WC, Some(O_WC)), buffer(SEEN_RC, Some(O_RC)));
+        let phi0 = values(&net.ctr);
+        let (mu_wc, _) = expected(&net, &wc, SEEN_WC, O_WC);
+        let mut c = cfg();
+        c.robust.c3 = 0.0;
+        let mut l = learner(net.clone(), &d);
+        let s = l.update(&wc, &rc, &c).expect("update").expect("stats");
+        near(s.loss_wc, mu_wc, "c3 = 0 leaves the S-MuZero loss alone");
+        assert!(s.ctr_wc.is_finite(), "L̃_ctr is still measured");
+        assert_eq!(
+            values(&l.net().ctr),
+            phi0,
+            "no consistency term: φ gets no step"
+        );
+        let mut l = learner(net, &d);
+        l.update(&wc, &rc, &cfg()).expect("update");
+        assert!(
+            max_change(&phi0, &values(&l.net().ctr)) > 1e-4,
+            "with c3 > 0 the consistency term trains φ"
+        );
+    }
+
+    #[test]
+    fn decay_is_decoupled_after_clipping_and_touches_theta_only() {
+        let d = device();
+        let net = fresh_net(&d);
+        let (wc, rc) = (buffer(SEEN_WC, Some(O_WC)), buffer(SEEN_RC, Some(O_RC)));
+        let theta0 = values(&net.mu);
+        let run = |w2: f32| {
+            let mut c = cfg();
+            c.robust.ablation = Some(Ablation::W2);
+            c.robust.w2_fixed = w2;
+            let mut l = learner(net.clone(), &d);
+            let s = l.update(&wc, &rc, &c).expect("update").expect("stats");
+            (s, values(&l.net().mu), values(&l.net().ctr))
+        };
+        let (s_on, theta_on, phi_on) = run(10.0);
+        let (s_off, theta_off, phi_off) = run(0.0);
+        near(s_on.decay_per_step, 0.1, "ς·w2 = 1e-2 · 10");
+        assert_eq!(s_off.decay_per_step, 0.0);
+        assert_eq!(s_on.w2, 10.0);
+        assert_eq!(phi_on, phi_off, "φ: same gradient step, no decay");
+        // Same gradients and Adam steps, so the only difference is −ς·w2·θ0: a decay added to
+        // the gradient (coupled, or before clipping) would leave another difference.
+        let mut worst = 0.0f32;
+        for (id, t0) in &theta0 {
+            for ((a, b), t) in theta_on[id].iter().zip(&theta_off[id]).zip(t0) {
+                worst = worst.max((a - b + 0.1 * t).abs());
+            }
+        }
+        assert!(worst < 1e-5, "θ_on − θ_off = −0.1·θ0, off by {worst}");
+        assert_eq!(s_on.grad_norm_theta, s_off.grad_norm_theta);
+    }
+
+    #[test]
+    fn missing_clean_observations_fail_online_and_are_counted_offline() {
+        let d = device();
+        let net = fresh_net(&d);
+        let (wc, rc) = (buffer(SEEN_WC, None), buffer(SEEN_RC, Some(O_RC)));
+        let err = learner(net.clone(), &d)
+            .update(&wc, &rc, &cfg())
+            .expect_err("online: no clean target");
+        assert_eq!(
+            err,
+            CoreError::MissingCleanObservations {
+                buffer: "D_WC",
+                missing: B,
+                batch: B
+            }
+        );
+        // Offline (bags): the perturbed observation stands in for the target, counted.
+        let (_, ctr_self) = expected(&net, &wc, SEEN_WC, SEEN_WC);
+        let mut c = cfg();
+        c.offline = Some(OfflineConfig::new(10));
+        let mut l = learner(net, &d);
+        let s = l.update(&wc, &rc, &c).expect("update").expect("stats");
+        assert_eq!(s.ctr_clean_missing, B as u64);
+        near(
+            s.ctr_wc,
+            ctr_self,
+            "offline target: the perturbed observation",
+        );
+        let two = RobustStats::mean(&[s, s]).expect("mean");
+        assert_eq!(
+            two.ctr_clean_missing,
+            2 * B as u64,
+            "summed over a line's updates"
+        );
+        // The learner keeps its network after an error and trains on.
+        let mut online = learner(fresh_net(&d), &d);
+        assert!(online.update(&wc, &rc, &cfg()).is_err());
+        let good = buffer(SEEN_WC, Some(O_WC));
+        assert!(online.update(&good, &rc, &cfg()).expect("update").is_some());
+    }
+
+    #[test]
+    fn the_window_option_feeds_eq_7_a_normalised_ctr() {
+        let d = device();
+        let (wc, rc) = (buffer(SEEN_WC, Some(O_WC)), buffer(SEEN_RC, Some(O_RC)));
+        let mut c = cfg();
+        c.robust.w1_ctr_window = 4;
+        let mut l = learner(fresh_net(&d), &d);
+        let mut inputs = Vec::new();
+        let mut prev = 0.0;
+        for _ in 0..3 {
+            let s = l.update(&wc, &rc, &c).expect("update").expect("stats");
+            // Eq. 7 and 12 applied to what was read.
+            near(s.w1, 0.1 * prev + 0.9 * w1_raw(s.w1_input, 1.5, 2.0), "w1");
+            prev = s.w1;
+            inputs.push((s.ctr_wc, s.w1_input));
+        }
+        // The first update reads L̃_ctr itself, each later one ±1 at the window's extremes.
+        assert_eq!(inputs[0].0, inputs[0].1);
+        for &(ctr, input) in &inputs[1..] {
+            let (lo, hi) = inputs
+                .iter()
+                .map(|p| p.0)
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), v| {
+                    (a.min(v), b.max(v))
+                });
+            assert!((-1.0..=1.0).contains(&input));
+            if ctr == lo {
+                assert_eq!(input, -1.0);
+            }
+            if ctr == hi {
+                assert_eq!(input, 1.0);
+            }
+        }
+    }
+
+    fn values<M: Module>(m: &M) -> HashMap<ParamId, Vec<f32>> {
+        struct V(HashMap<ParamId, Vec<f32>>);
+        impl ModuleVisitor for V {
+            fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+                let v = p.val().into_data().try_into_vec::<f32>().expect("f32");
+                self.0.insert(p.id, v);
+            }
+        }
+        let mut v = V(HashMap::new());
+        m.visit(&mut v);
+        v.0
+    }
+
+    fn max_change(a: &HashMap<ParamId, Vec<f32>>, b: &HashMap<ParamId, Vec<f32>>) -> f32 {
+        a.iter()
+            .flat_map(|(id, va)| va.iter().zip(&b[id]).map(|(x, y)| (x - y).abs()))
+            .fold(0.0, f32::max)
     }
 }
