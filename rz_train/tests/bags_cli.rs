@@ -161,6 +161,8 @@ fn record_then_retrain_offline() {
     let line: serde_json::Value =
         serde_json::from_str(last.lines().last().expect("line")).expect("json");
     assert!(line["robust"]["w1"].as_f64().expect("w1").is_finite());
+    // Every recorded step carried its clean observation (PerturbationInfo): none is missing.
+    assert_eq!(line["robust"]["ctr_clean_missing"], 0, "{line}");
     assert!(off.join("learning_curve.png").is_file());
     // The retrained agent is an ordinary checkpoint.
     ok(bin()

@@ -41,6 +41,13 @@ fn assert_ok(out: &Output) {
     );
 }
 
+fn assert_close(got: f64, want: f64, what: &str) {
+    assert!(
+        (got - want).abs() <= 1e-6 * want.abs().max(1e-12) + 1e-15,
+        "{what}: {got} vs {want}"
+    );
+}
+
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).expect("read")).expect("json")
 }
@@ -78,6 +85,16 @@ fn train_eval_resume_smoke() {
             .expect("eval")
             .is_finite()
     );
+    // The decoupled decay per step is learning_rate · weight_decay, logged with every line.
+    let per_step =
+        cfg["learning_rate"].as_f64().expect("lr") * cfg["weight_decay"].as_f64().expect("w");
+    let loss = &lines.last().expect("line")["loss"];
+    assert_close(
+        loss["decay_per_step"].as_f64().expect("decay"),
+        per_step,
+        "decay per step",
+    );
+    assert!(loss["param_norm"].as_f64().expect("‖θ‖") > 0.0);
 
     let eval_json = dir.join("eval.json");
     let out = bin()
@@ -366,11 +383,39 @@ fn robustzero_smoke_logs_adaptive_weights() {
     ] {
         assert!(robust[key].as_f64().expect(key).is_finite(), "{key}");
     }
-    let ctr = robust["ctr_wc"].as_f64().expect("ctr");
-    assert!((-1.0..=1.0).contains(&ctr));
-    assert!(robust["w1"].as_f64().expect("w1") > 0.0);
+    // The consistency term trains: L̃_ctr falls from the first logged interval to the last,
+    // and with it the paper's w1 = 2/(1 + exp(λ1(L̃_ctr + 1))) rises, never above 1 (L̃_ctr ≥ −1).
+    let robust_lines: Vec<&serde_json::Value> =
+        lines.iter().filter_map(|l| l.get("robust")).collect();
+    assert!(robust_lines.len() >= 2, "{lines:?}");
+    let (first, last) = (robust_lines[0], robust_lines[robust_lines.len() - 1]);
+    let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        f(last, "ctr_wc") < f(first, "ctr_wc") - 0.01,
+        "{first} → {last}"
+    );
+    assert!(f(last, "w1") > f(first, "w1"), "{first} → {last}");
+    for r in &robust_lines {
+        assert!(
+            f(r, "w1_min") <= f(r, "w1") && f(r, "w1") <= f(r, "w1_max"),
+            "{r}"
+        );
+        assert!(
+            f(r, "w1_max") <= 1.0 + 1e-6,
+            "the paper's w1 is at most 1: {r}"
+        );
+        assert_close(f(r, "w1_input"), f(r, "ctr_wc"), "w1 reads L̃_ctr");
+        // RobustZero's decay is ς·w2 (ς = 3e-3), decoupled like the baselines'.
+        assert_close(f(r, "decay_per_step"), 3e-3 * f(r, "w2"), "decay per step");
+    }
+    // The last line's w1 is the one the checkpoint saved (what a resume continues from).
     let state = json(&run.join("checkpoint/state.json"));
+    assert_eq!(last["w1_last"], state["weights"]["w1"], "{last}");
     assert!(state["weights"]["w2"].as_f64().expect("w2") > 0.0);
+    assert_eq!(
+        last["ctr_clean_missing"], 0,
+        "online: every target is clean"
+    );
     // The agent evaluates like any other checkpoint.
     assert_ok(
         &bin()
