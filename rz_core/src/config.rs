@@ -79,13 +79,14 @@ impl Algo {
 /// RobustZero's fixed w2 (`robust.w2_fixed`) and the scale RobustZero's adaptive w2 is
 /// calibrated to (`robust.lambda2`), so every variant decays by about the same ς·w per step.
 ///
-/// Why this value: the baselines used to decay with Adam's coupled L2 term λ = 1e-4, whose
-/// per-step effect is about ς·λ/√v̂ (Adam's normaliser v̂ of the clipped gradient; with a
-/// clipped norm of 0.5 over ~1e5 weights, √v̂ ≈ 1.6e-3), i.e. ≈ 2e-4 of θ per step at ς = 3e-3.
-/// A decoupled w with the same ς·w would be ≈ 0.06; we take the rounder 0.05, a common AdamW
-/// setting, so the baselines keep the order of decay they were measured with. The paper's
-/// λ2 = 5e-6, by contrast, gives a w2 near 1e-7, ~1e-10 per step: no decay at all.
-pub const DEFAULT_WEIGHT_DECAY: f32 = 0.05;
+/// Why this value: the baselines used to decay with Adam's coupled L2 term λ = 1e-4. Measured
+/// (`cargo test -p rz_core --test decay_measure -- --ignored --nocapture`) after 625 updates of a 3k-step run (CartPole and Pendulum alike, the same step taken with
+/// and without the term from the same Adam state), that term shrank θ by 2.6e-4 to 2.9e-4 of
+/// ‖θ‖ per step, about ς·λ/√v̂ with Adam's normaliser √v̂ ≈ 1e-3. A decoupled w = 0.1 shrinks it by
+/// ς·w = 3e-4 at ς = 3e-3: the baselines keep the decay they were measured with, now in a
+/// form whose size does not depend on the gradients. The paper's λ2 = 5e-6, by contrast,
+/// gives a w2 near 1e-7, ~1e-10 of θ per step: no decay at all.
+pub const DEFAULT_WEIGHT_DECAY: f32 = 0.1;
 
 /// Everything a training run needs. See each field for its default.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -98,12 +98,15 @@ pub struct RobustConfig {
     pub lambda1: f32,
     /// λ2 of Eq. 10, w2 = λ2·‖∇θ L'‖₂/‖θ‖₂, which decays θ decoupled, ς·w2 per step (see
     /// [`crate::train::learner`]). Default per environment ([`Self::for_env`]): 2.0 for
-    /// CartPole, 0.7 for Pendulum, chosen as [`DEFAULT_WEIGHT_DECAY`] / r̄ with r̄ the mean
-    /// ‖∇θ L'‖/‖θ‖ of the 50k-step RobustZero runs in `results/robust` (0.026 and 0.074), so
-    /// w2 averages about the baselines' w and the variants differ in w2 adapting, not in how
-    /// much they decay. The released 5e-6 ([`PAPER_LAMBDA2`]) gives w2 ≈ 6e-8 (CartPole) to
-    /// 3e-7 (Pendulum), ~1e-10 of θ per step: set it to reproduce the paper's numbers, knowing
-    /// that its decay term is then inert. Absent from a config file: 5e-6.
+    /// CartPole, 0.8 for Pendulum, chosen as [`DEFAULT_WEIGHT_DECAY`] / r̄ so that w2 averages
+    /// about the baselines' w and the variants differ in w2 adapting, not in how much they
+    /// decay. r̄ = ḡ/‖θ‖: ḡ the mean ‖∇θ L'‖ of the 50k-step RobustZero runs in
+    /// `results/robust` (1.6 CartPole, 4.5 Pendulum), ‖θ‖ ≈ 35 the norm the baselines keep
+    /// under that decay (3k-step runs). Adaptive, w2 is larger while gradients are large:
+    /// ~3.5× w over the first hundred updates, ~1.3× after 600 (CartPole, 3k steps).
+    /// The released 5e-6 ([`PAPER_LAMBDA2`]) gives w2 ≈ 6e-8 (CartPole) to 3e-7 (Pendulum),
+    /// ~1e-10 of θ per step: set it to reproduce the paper's numbers, knowing that its decay
+    /// term is then inert. Absent from a config file: 5e-6.
     #[serde(default = "lambda2")]
     pub lambda2: f32,
     /// The factor in front of Eq. 7's sigmoid (default 2, the paper's; the released code uses 1).
@@ -167,7 +170,7 @@ impl RobustConfig {
     pub fn for_env(env: EnvKind) -> Self {
         let lambda2 = match env {
             EnvKind::Cartpole => 2.0,
-            EnvKind::Pendulum => 0.7,
+            EnvKind::Pendulum => 0.8,
         };
         Self {
             lambda2,
@@ -465,12 +468,13 @@ mod tests {
                 cfg.robust.w2_fixed, cfg.weight_decay,
                 "/w2 decays like S-MuZero"
             );
-            // λ2 = w / r̄: at the measured mean ratio ‖∇θ L'‖/‖θ‖, w2 is the baselines' w.
-            let r_mean = match env {
-                EnvKind::Cartpole => 0.026,
-                EnvKind::Pendulum => 0.074,
+            // λ2 = w / r̄: at the mean gradient norm of past runs over the ‖θ‖ ≈ 35 the
+            // baselines keep, w2 is the baselines' w.
+            let g_mean = match env {
+                EnvKind::Cartpole => 1.6,
+                EnvKind::Pendulum => 4.5,
             };
-            let w2 = w2_raw(r_mean, 1.0, cfg.robust.lambda2);
+            let w2 = w2_raw(g_mean, 35.0, cfg.robust.lambda2);
             assert!(
                 (0.5..=2.0).contains(&(w2 / cfg.weight_decay)),
                 "{env:?}: w2 {w2} vs w {}",

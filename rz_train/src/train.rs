@@ -39,10 +39,14 @@ pub struct MetricsLine {
     pub updates: u64,
     /// Seconds since this process started training.
     pub wall_s: f64,
-    /// Mean loss parts over the interval's updates (absent before learning starts).
+    /// Mean loss parts, norms and effective decay per step (`decay_per_step`, the fraction
+    /// of θ the decoupled decay removes per update) over the interval's updates (S-MuZero
+    /// variants; absent before learning starts).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub loss: Option<UpdateStats>,
-    /// Mean RobustZero statistics over the interval's updates (robustzero runs).
+    /// Mean RobustZero statistics over the interval's updates (robustzero runs): losses,
+    /// L_ctr, w1 with its range and last value over the interval (`w1_min`, `w1_max`,
+    /// `w1_last`), w2 and its `decay_per_step`, comparable with `loss.decay_per_step`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub robust: Option<RobustStats>,
     /// Mean return of collector episodes finished in the interval (with exploration).

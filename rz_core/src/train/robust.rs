@@ -279,21 +279,6 @@ impl RobustLearner {
         })
     }
 
-    /// A batch from `buffer` when `used`; `Err(())` while that buffer is empty.
-    fn sample_if(
-        &mut self,
-        used: bool,
-        buffer: &ReplayBuffer,
-        cfg: &TrainConfig,
-    ) -> Result<Option<TrainBatch>, ()> {
-        if !used {
-            return Ok(None);
-        }
-        sample_batch(buffer, &self.spec, cfg, &mut self.rng)
-            .map(Some)
-            .ok_or(())
-    }
-
     /// L' = L̃ + w1·L̂ (Eq. 6 without the decay) from the branches present, with w1 from
     /// L̃_ctr (Eq. 7, 12); fills the losses, L_ctr and w1 of `stats`.
     fn combine(
@@ -343,7 +328,9 @@ impl RobustLearner {
         }
     }
 
-    /// One update; `None` while a buffer the configuration trains on is empty.
+    /// One update (see the module docs): D_WC then D_RC sampled, L' and its gradients, w2,
+    /// clipping, the decoupled decay of θ and the Adam step; `None` while a buffer the
+    /// configuration trains on is empty.
     pub fn update(
         &mut self,
         wc: &ReplayBuffer,
@@ -351,21 +338,22 @@ impl RobustLearner {
         cfg: &TrainConfig,
     ) -> Result<Option<RobustStats>, CoreError> {
         let r = &cfg.robust;
-        let Ok(batch_wc) = self.sample_if(r.uses_wc(), wc, cfg) else {
-            return Ok(None);
-        };
-        let Ok(batch_rc) = self.sample_if(r.uses_rc(), rc, cfg) else {
-            return Ok(None);
-        };
+        let mut batches = [None, None];
+        for (slot, (used, buffer)) in batches
+            .iter_mut()
+            .zip([(r.uses_wc(), wc), (r.uses_rc(), rc)])
+        {
+            if used {
+                match sample_batch(buffer, &self.spec, cfg, &mut self.rng) {
+                    Some(b) => *slot = Some(b),
+                    None => return Ok(None),
+                }
+            }
+        }
         let net = self.net.take().expect("network present between updates");
         let mut stats = RobustStats::unmeasured();
-        let total = self.loss(
-            &net,
-            [batch_wc.as_ref(), batch_rc.as_ref()],
-            cfg,
-            &mut stats,
-        );
-        let total = match total {
+        let batches = batches.each_ref().map(Option::as_ref);
+        let total = match self.loss(&net, batches, cfg, &mut stats) {
             Ok(t) => t,
             Err(e) => {
                 self.net = Some(net);
