@@ -13,10 +13,11 @@
 //! o is the clean observation recorded with õ (ô); the consistency target sg(P1(h(o))) gets
 //! no gradient. The paper's step θ ← θ − ς(∇θ L' + w2·θ) is plain gradient descent; with Adam
 //! in its place, a w2·θ added to the gradient is rescaled by Adam's normaliser and vanishes
-//! (w2 ≈ 1e-7 is ~1e-5 of a gradient element), so w2 decays θ decoupled instead, after
-//! clipping, exactly as the baselines' `weight_decay` does ([`crate::train::learner`]): the
-//! decay part of the paper's step, ς·w2·θ, is kept as it is, Adam replaces the gradient part.
-//! The decay never touches φ. A position without a clean observation is an error online and
+//! (with the released λ2, w2 ≈ 1e-7 is ~1e-5 of a gradient element). So w2 decays θ
+//! decoupled instead, after clipping, exactly as the baselines' `weight_decay` does
+//! ([`crate::train::learner`]): the decay part of the paper's step, ς·w2·θ, is kept as it is,
+//! Adam replaces the gradient part; and λ2's default is rescaled so that w2 is a decay of the
+//! baselines' size (see [`crate::robust::RobustConfig::lambda2`]). The decay never touches φ. A position without a clean observation is an error online and
 //! is counted offline (its target is then the perturbed observation; see
 //! [`RobustStats::ctr_clean_missing`]).
 
