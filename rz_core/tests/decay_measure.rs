@@ -8,34 +8,24 @@
 
 use std::collections::HashMap;
 
-use burn::module::{Module, ModuleVisitor, Param, ParamId};
+use burn::module::{Module, ParamId};
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams};
-use burn::tensor::Tensor;
 
 use rz_core::config::TrainConfig;
 use rz_core::env::EnvKind;
-use rz_core::net::grad::clip_global_norm;
+use rz_core::net::grad::{clip_global_norm, param_values};
 use rz_core::net::loss::{BatchTensors, muzero_loss};
 use rz_core::replay::ReplayBuffer;
 use rz_core::train::learner::sample_batch;
 use rz_core::train::{LearnerKind, Trainer};
 
 fn values<M: Module>(m: &M) -> HashMap<ParamId, Vec<f32>> {
-    struct V(HashMap<ParamId, Vec<f32>>);
-    impl ModuleVisitor for V {
-        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-            let v = p.val().into_data().try_into_vec::<f32>().expect("f32");
-            self.0.insert(p.id, v);
-        }
-    }
-    let mut v = V(HashMap::new());
-    m.visit(&mut v);
-    v.0
+    param_values(m).expect("readback")
 }
 
 #[test]
-#[ignore = "a measurement (about two minutes), not a check"]
+#[ignore = "a measurement (about a minute), not a check"]
 fn coupled_l2_decay_per_adam_step() {
     for env in [EnvKind::Cartpole, EnvKind::Pendulum] {
         let mut cfg = TrainConfig::for_env(env, 0, 3000);

@@ -10,7 +10,7 @@ use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
 
 use rz_core::net::consistency::{Consistency, RobustNet, negative_cosine};
-use rz_core::net::grad::{grad_norm, param_norm};
+use rz_core::net::grad::{grad_norm, param_norm, param_values};
 use rz_core::net::{MuZeroNet, NetConfig, NetSpec};
 use rz_core::robust::w2_raw;
 use rz_core::space::ActionSpace;
@@ -124,18 +124,8 @@ fn stop_gradient_stops_the_clean_branch() {
     );
 }
 
-/// Every float parameter's value as a flat vector, by id.
 fn values<M: Module>(m: &M) -> HashMap<ParamId, Vec<f32>> {
-    struct V(HashMap<ParamId, Vec<f32>>);
-    impl ModuleVisitor for V {
-        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-            let v = p.val().into_data().try_into_vec::<f32>().expect("f32");
-            self.0.insert(p.id, v);
-        }
-    }
-    let mut v = V(HashMap::new());
-    m.visit(&mut v);
-    v.0
+    param_values(m).expect("readback")
 }
 
 #[test]

@@ -1,9 +1,14 @@
 //! Global-norm gradient utilities (burn's clipping is per tensor): the l2 norm of all
-//! gradients or parameters of a module, and scaling every gradient in place.
+//! gradients or parameters of a module, scaling every gradient in place, and a module's
+//! parameter values by id (to compare two modules, e.g. before and after a step).
 
-use burn::module::{Module, ModuleVisitor, Param};
+use std::collections::HashMap;
+
+use burn::module::{Module, ModuleVisitor, Param, ParamId};
 use burn::optim::GradientsParams;
 use burn::tensor::Tensor;
+
+use crate::error::CoreError;
 
 struct GradNorm<'a> {
     grads: &'a GradientsParams,
@@ -67,6 +72,24 @@ pub fn param_norm<M: Module>(module: &M) -> f32 {
     let mut v = ParamNorm { sq: Vec::new() };
     module.visit(&mut v);
     sum_sqrt(v.sq)
+}
+
+/// Every float parameter of `module` read back as a flat vector, by id.
+pub fn param_values<M: Module>(module: &M) -> Result<HashMap<ParamId, Vec<f32>>, CoreError> {
+    struct Values(HashMap<ParamId, Vec<f32>>, Option<CoreError>);
+    impl ModuleVisitor for Values {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            match param.val().into_data().try_into_vec::<f32>() {
+                Ok(v) => {
+                    self.0.insert(param.id, v);
+                }
+                Err(e) => self.1 = Some(CoreError::Backend(format!("{e:?}"))),
+            }
+        }
+    }
+    let mut v = Values(HashMap::new(), None);
+    module.visit(&mut v);
+    v.1.map_or(Ok(v.0), Err)
 }
 
 /// Multiplies every gradient of `module`'s parameters by `factor`.

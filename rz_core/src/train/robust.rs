@@ -402,7 +402,7 @@ mod tests {
 
     use std::collections::HashMap;
 
-    use burn::module::{ModuleVisitor, Param, ParamId};
+    use burn::module::ParamId;
     use burn::tensor::TensorData;
 
     use super::*;
@@ -687,16 +687,7 @@ mod tests {
     }
 
     fn values<M: Module>(m: &M) -> HashMap<ParamId, Vec<f32>> {
-        struct V(HashMap<ParamId, Vec<f32>>);
-        impl ModuleVisitor for V {
-            fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-                let v = p.val().into_data().try_into_vec::<f32>().expect("f32");
-                self.0.insert(p.id, v);
-            }
-        }
-        let mut v = V(HashMap::new());
-        m.visit(&mut v);
-        v.0
+        crate::net::grad::param_values(m).expect("readback")
     }
 
     fn max_change(a: &HashMap<ParamId, Vec<f32>>, b: &HashMap<ParamId, Vec<f32>>) -> f32 {
