@@ -34,7 +34,7 @@ use crate::net::consistency::{Consistency, RobustNet};
 use crate::net::infer::BurnModel;
 use crate::net::{MuZeroNet, NetSpec};
 use crate::norm::RunningNorm;
-use crate::perturb::{Attacker, Epsilon, NoAttack, UniformNoise};
+use crate::perturb::{AttackFaults, Attacker, Epsilon, NoAttack, UniformNoise, reporting};
 use crate::replay::{Episode, ReplayBuffer};
 use crate::rng::{CoreRng, splitmix64, stream};
 use crate::robust::AdaptiveWeights;
@@ -180,6 +180,10 @@ pub struct Trainer {
     /// The observation normaliser's running statistics, when the run normalises
     /// (`obs_norm`); the networks read through its frozen map, refreshed every iteration.
     obs_norm: Option<RunningNorm>,
+    /// Where every collector attacker records a failure to perturb; checked after every
+    /// collection, so a learned attacker that cannot run stops the run instead of reading as
+    /// "no attack".
+    faults: AttackFaults,
 }
 
 impl Trainer {
@@ -207,6 +211,7 @@ impl Trainer {
                 purpose::COLLECT_ENV,
             )
         };
+        let faults = AttackFaults::default();
         let first = make_env(0)?;
         let spec = net_spec_of(&cfg, first.as_ref());
         let (actor, learner) = fresh_networks(&cfg, &spec)?;
@@ -216,7 +221,9 @@ impl Trainer {
                 Some(e) if offset == 0 => e,
                 _ => make_env(offset)?,
             };
-            let mut c = Collector::new(env, cfg.seed.wrapping_add(offset), k, |i| attacker(i));
+            let mut c = Collector::new(env, cfg.seed.wrapping_add(offset), k, |i| {
+                reporting(attacker(i), &faults)
+            });
             c.set_reward_scale(cfg.reward_scale);
             c.track_observations(cfg.normalises_observations());
             Ok(Stream {
@@ -265,6 +272,7 @@ impl Trainer {
             refresh: None,
             envs,
             obs_norm,
+            faults,
         })
     }
 
@@ -373,6 +381,7 @@ impl Trainer {
             refresh: None,
             envs,
             obs_norm,
+            faults: AttackFaults::default(),
         })
     }
 
@@ -560,10 +569,18 @@ impl Trainer {
         }
         let report = r.run(&mut self.actor)?;
         let attacker = r.attacker();
-        if let Some(c) = self.wc.as_mut().and_then(|s| s.collector.as_mut()) {
-            c.set_attackers(|_| Box::new(attacker.with_eps(attacker.eps())));
-        }
+        self.set_wc_attacker(&attacker);
         Ok(Some(report))
+    }
+
+    /// Every D_WC collector environment plays a copy of `attacker`, reporting to the run's
+    /// faults.
+    fn set_wc_attacker(&mut self, attacker: &LearnedAttacker) {
+        if let Some(c) = self.wc.as_mut().and_then(|s| s.collector.as_mut()) {
+            c.set_attackers(|_| {
+                reporting(Box::new(attacker.with_eps(attacker.eps())), &self.faults)
+            });
+        }
     }
 
     fn replay_steps(&self) -> usize {
@@ -623,6 +640,8 @@ impl Trainer {
         });
         let (plain, robust) = updates?;
         let (wc_eps, rc_eps) = episodes?;
+        // A failed attacker left clean observations in these episodes: none enters replay.
+        self.faults.check()?;
         let mut returns = Vec::new();
         let mut wc_returns = Vec::new();
         for (is_wc, stream, eps) in [(true, &mut self.wc, wc_eps), (false, &mut self.rc, rc_eps)] {
