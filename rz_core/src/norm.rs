@@ -128,6 +128,15 @@ impl RunningNorm {
     pub fn std(&self) -> Vec<f64> {
         self.var.iter().map(|&v| (v + 1e-8).sqrt()).collect()
     }
+
+    /// The mean and standard deviation an ε in std units is measured with (σ ≥ 1e-4 > 0 by
+    /// construction; call [`RunningNorm::validate`] on loaded statistics first).
+    pub fn std_scale(&self) -> crate::perturb::StdScale {
+        crate::perturb::StdScale {
+            mean: self.mean.iter().map(|&m| m as f32).collect(),
+            std: self.std().into_iter().map(|s| s as f32).collect(),
+        }
+    }
 }
 
 /// A frozen observation normaliser: z_j = clip((x_j − mean_j) · inv_std_j, ±clip), applied by

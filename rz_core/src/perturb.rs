@@ -58,8 +58,162 @@ pub enum EpsUnit {
     /// Raw environment observations (what this project uses for CartPole and Pendulum).
     #[default]
     Raw,
-    /// Running mean/std normalised observations (the robust-RL convention for MuJoCo).
-    Normalized,
+    /// Standard deviations of the agent's frozen observation normaliser, per dimension: the
+    /// ball is |õ_d − o_d| ≤ ε·σ_d (the SA-PPO / ATLA convention for MuJoCo). See [`StdUnits`].
+    #[serde(alias = "normalized")]
+    Std,
+}
+
+impl EpsUnit {
+    /// Parses `raw` or `std`.
+    pub fn parse(name: &str) -> Result<Self, CoreError> {
+        match name {
+            "raw" => Ok(Self::Raw),
+            "std" => Ok(Self::Std),
+            _ => Err(CoreError::InvalidConfig {
+                field: "eps_unit",
+                value: name.to_string(),
+                reason: "expected raw or std",
+            }),
+        }
+    }
+
+    /// The name used in configs and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Raw => "raw",
+            Self::Std => "std",
+        }
+    }
+}
+
+/// The per-dimension mean and standard deviation an ε in [`EpsUnit::Std`] is measured with
+/// (the agent's frozen normaliser: [`crate::norm::RunningNorm::std_scale`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StdScale {
+    /// Mean per dimension.
+    pub mean: Vec<f32>,
+    /// Standard deviation per dimension (> 0).
+    pub std: Vec<f32>,
+}
+
+impl StdScale {
+    /// Validates the widths, finiteness and σ > 0.
+    pub fn new(mean: Vec<f32>, std: Vec<f32>) -> Result<Self, CoreError> {
+        crate::error::check_vector("normaliser mean", &mean, std.len())?;
+        crate::error::check_vector("normaliser std", &std, mean.len())?;
+        if let Some(index) = std.iter().position(|&s| s <= 0.0) {
+            return Err(CoreError::NonFinite {
+                what: "normaliser std (must be > 0)",
+                index,
+                value: f64::from(std[index]),
+            });
+        }
+        Ok(Self { mean, std })
+    }
+
+    /// Writes z = (o − μ)/σ of the rows of `obs` into `out` (same length).
+    pub fn standardise(&self, obs: &[f32], out: &mut [f32]) {
+        let d = self.mean.len();
+        for (i, (z, &o)) in out.iter_mut().zip(obs).enumerate() {
+            *z = (o - self.mean[i % d]) / self.std[i % d];
+        }
+    }
+}
+
+/// An attacker whose budget is in standard deviations of a normaliser ([`EpsUnit::Std`]).
+///
+/// The inner attacker works on the standardised observation z = (o − μ)/σ with its own
+/// scalar ε; its answer is mapped back, õ = μ + σ·z̃, and clamped per dimension into
+/// [o_d − ε·σ_d, o_d + ε·σ_d]. A learned attacker used this way must have been trained in the
+/// same units (its input normaliser saw z, see `VictimEnv` with units).
+pub struct StdUnits {
+    inner: Box<dyn Attacker>,
+    mean: Vec<f32>,
+    std: Vec<f32>,
+    z: Vec<f32>,
+    z_out: Vec<f32>,
+    faults: Option<AttackFaults>,
+}
+
+impl StdUnits {
+    /// Wraps `inner`, measuring its budget in `scale`'s standard deviations.
+    pub fn new(inner: Box<dyn Attacker>, scale: StdScale) -> Self {
+        Self {
+            inner,
+            mean: scale.mean,
+            std: scale.std,
+            z: Vec::new(),
+            z_out: Vec::new(),
+            faults: None,
+        }
+    }
+}
+
+impl Attacker for StdUnits {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn eps(&self) -> Epsilon {
+        self.inner.eps()
+    }
+
+    fn perturb(&mut self, clean: &[f32], out: &mut [f32], rng: &mut CoreRng) {
+        out.copy_from_slice(clean);
+        if clean.len() != self.mean.len() {
+            if let Some(f) = &self.faults {
+                f.record(CoreError::AttackerFailed {
+                    attacker: format!("{} (eps in std units)", self.inner.name()),
+                    eps: self.inner.eps().get(),
+                    cause: Box::new(CoreError::DimensionMismatch {
+                        what: "observation for the std-unit normaliser",
+                        expected: self.mean.len(),
+                        got: clean.len(),
+                    }),
+                });
+            }
+            return;
+        }
+        self.z.clear();
+        self.z.extend(
+            clean
+                .iter()
+                .zip(&self.mean)
+                .zip(&self.std)
+                .map(|((&o, &m), &s)| (o - m) / s),
+        );
+        self.z_out.resize(self.z.len(), 0.0);
+        self.inner.perturb(&self.z, &mut self.z_out, rng);
+        let e = self.inner.eps().get() as f32;
+        for (d, o) in out.iter_mut().enumerate() {
+            let proposal = self.mean[d] + self.std[d] * self.z_out[d];
+            *o = proposal;
+            project_dim(clean[d], o, e * self.std[d]);
+        }
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+
+    fn report_to(&mut self, faults: &AttackFaults) {
+        self.faults = Some(faults.clone());
+        self.inner.report_to(faults);
+    }
+}
+
+/// Clamps one component into [c − r, c + r] (non-finite proposals collapse to `c`), shrinking
+/// by ulps where f32 rounding would carry it outside.
+pub fn project_dim(c: f32, p: &mut f32, r: f32) {
+    if !p.is_finite() {
+        *p = c;
+    }
+    let mut v = c + (*p - c).clamp(-r, r);
+    while (v - c).abs() > r {
+        v = if v > c { v.next_down() } else { v.next_up() };
+    }
+    *p = v;
 }
 
 /// Clamps `perturbed` into the l_inf ball of radius `eps` around `clean`, in place, and
@@ -212,6 +366,46 @@ pub fn noise_attacker(mode: &str, eps: Epsilon) -> Result<Box<dyn Attacker>, Cor
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// In std units each dimension's offset reaches ε·σ_d and never exceeds it; a width the
+    /// normaliser does not have is a recorded failure, never a silent "no attack".
+    #[test]
+    fn std_units_scale_the_ball_per_dimension() {
+        let eps = Epsilon::new(0.1).expect("eps");
+        let std = vec![0.01f32, 1.0, 250.0];
+        let inner = noise_attacker("uniform", eps).expect("uniform");
+        let scale = StdScale::new(vec![5.0, -1.0, 1e3], std.clone()).expect("scale");
+        let mut att = StdUnits::new(inner, scale);
+        let faults = AttackFaults::default();
+        att.report_to(&faults);
+        let mut rng = crate::rng::stream(3, 0, 0);
+        let clean = [5.2f32, 0.0, 900.0];
+        let mut widest = [0.0f32; 3];
+        for _ in 0..2000 {
+            let mut out = [0.0f32; 3];
+            att.perturb(&clean, &mut out, &mut rng);
+            for d in 0..3 {
+                let off = (out[d] - clean[d]).abs();
+                assert!(off <= 0.1 * std[d], "dim {d}: {off}");
+                widest[d] = widest[d].max(off);
+            }
+        }
+        for d in 0..3 {
+            assert!(
+                widest[d] > 0.09 * std[d],
+                "dim {d} reached only {}",
+                widest[d]
+            );
+        }
+        faults.check().expect("no failure yet");
+        let mut out = [0.0f32; 2];
+        att.perturb(&[1.0, 2.0], &mut out, &mut rng);
+        assert_eq!(out, [1.0, 2.0]);
+        let err = faults.check().expect_err("recorded");
+        assert!(err.to_string().contains("std-unit"), "{err}");
+        assert!(StdScale::new(vec![0.0], vec![0.0]).is_err());
+        assert!(StdScale::new(vec![0.0, 1.0], vec![1.0]).is_err());
+    }
 
     #[test]
     fn epsilon_rejects_negative_and_nan() {

@@ -358,3 +358,38 @@ fn a_run_whose_worst_case_attacker_cannot_run_fails() {
         "nothing collected under the broken attacker counts"
     );
 }
+
+/// With ε in std units the adversary sees z = (o − μ)/σ and an action of all ones moves every
+/// dimension by exactly ε·σ_d (in raw units it would move each by ε).
+#[test]
+fn a_victim_env_in_std_units_moves_each_dimension_by_eps_sigma() {
+    use rz_core::adversary::VictimEnv;
+    use rz_core::perturb::StdScale;
+    let (mut model, cfg) = victim(1);
+    let std = [0.1f32, 2.0, 0.01, 4.0];
+    let mean = [0.0f32, 0.5, 0.0, -1.0];
+    let mut spec = VictimSpec::native(cfg.env.clone(), cfg.search.clone());
+    spec.std_units = Some(StdScale::new(mean.to_vec(), std.to_vec()).expect("scale"));
+    let eps = Epsilon::new(0.2).expect("eps");
+    let mut env = VictimEnv::new(&spec, 2, eps, 4).expect("env");
+    let before = env.export_state().expect("state").clean;
+    for (i, (&z, &o)) in env.obs().iter().zip(&before).enumerate() {
+        let d = i % 4;
+        assert!((z - (o - mean[d]) / std[d]).abs() < 1e-4, "view {i}");
+    }
+    env.step(&mut model, &[1.0; 8]).expect("step");
+    let seen = env.export_state().expect("state").seen;
+    for (i, (&s, &o)) in seen.iter().zip(&before).enumerate() {
+        let want = 0.2 * std[i % 4];
+        assert!(
+            ((s - o) - want).abs() <= 1e-6 * want.max(1.0),
+            "dim {i}: {}",
+            s - o
+        );
+    }
+    assert!(
+        (env.max_linf() - 0.2).abs() < 1e-5,
+        "in ball units: {}",
+        env.max_linf()
+    );
+}

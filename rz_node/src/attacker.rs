@@ -113,6 +113,12 @@ fn load_learned(algo: &str, dir: &str, eps: Epsilon) -> Result<Box<dyn Attacker>
             meta.algo.name()
         )));
     }
+    if meta.eps_unit != rz_core::perturb::EpsUnit::Raw {
+        return Err(NodeError::Param(format!(
+            "{dir} was trained with eps in {} units; rz_attacker perturbs in raw units only",
+            meta.eps_unit.name()
+        )));
+    }
     let (_, attacker) = rz_store::adversary::load(path, &meta.env, meta.obs_dim, eps)
         .map_err(|e| NodeError::Checkpoint(e.to_string()))?;
     Ok(Box::new(attacker))

@@ -50,6 +50,7 @@ pub fn train(
     victim_dir: &Path,
     algo: AdvAlgo,
     eps: Epsilon,
+    unit: EpsUnit,
     env_steps: u64,
     seed: u64,
     out: &Path,
@@ -68,6 +69,9 @@ pub fn train(
     let agent = load_agent(victim_dir, &device)?;
     let obs_dim = agent.state.spec.obs_dim;
     let env = agent.config.env.clone();
+    // In std units the adversary sees the standardised observation and moves each dimension by
+    // up to ε·σ_d of the victim's normaliser; it plays wrapped in the same scale.
+    let std_units = crate::eval::std_scale(unit, &agent)?;
     let mut victim = inference_model(agent.net, agent.state.spec.clone(), agent.config.backend)?;
     let mut trainer = config.trainer(
         algo,
@@ -75,6 +79,7 @@ pub fn train(
             env: env.clone(),
             envs: crate::envs::factory(),
             search: agent.config.search.clone(),
+            std_units,
         },
         eps,
         seed,
@@ -137,7 +142,7 @@ pub fn train(
         format: FORMAT,
         algo,
         eps,
-        eps_unit: EpsUnit::Raw,
+        eps_unit: unit,
         victim: victim_dir.display().to_string(),
         victim_env_steps: agent.state.env_steps,
         env: env.clone(),

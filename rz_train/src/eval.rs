@@ -17,7 +17,9 @@ use crate::stats::mean_std;
 use rz_core::adversary::AdvAlgo;
 use rz_core::adversary::mad::{MadAttacker, MadConfig};
 use rz_core::net::infer::BurnModel;
-use rz_core::perturb::{AttackFaults, Attacker, EpsUnit, Epsilon, noise_attacker, reporting};
+use rz_core::perturb::{
+    AttackFaults, Attacker, EpsUnit, Epsilon, StdScale, StdUnits, noise_attacker, reporting,
+};
 use rz_core::train::{EvalOutcome, EvalStep, evaluate_observed, inference_model};
 use rz_store::adversary::{self, AdversaryMeta};
 use rz_store::checkpoint::{Agent, load_agent};
@@ -123,14 +125,31 @@ pub struct EvalReport {
 pub struct PreparedAttack {
     spec: AttackSpec,
     eps: Epsilon,
+    unit: EpsUnit,
+    /// In std units: the agent's normaliser scale every attacker is wrapped in.
+    scale: Option<StdScale>,
     learned: Option<(AdversaryMeta, rz_core::adversary::LearnedAttacker)>,
     adversary_dir: Option<PathBuf>,
 }
 
 impl PreparedAttack {
-    /// Loads what `spec` needs for `agent`. `eps` defaults to the adversary's training budget
-    /// for learned attacks and to 0 otherwise.
-    pub fn new(spec: AttackSpec, eps: Option<Epsilon>, agent: &Agent) -> Result<Self, TrainError> {
+    /// Loads what `spec` needs for `agent`. `eps` (in `unit`) defaults to the adversary's
+    /// training budget for learned attacks and to 0 otherwise. In std units every attacker is
+    /// measured with the agent's frozen normaliser ([`StdUnits`]); that needs one, the white-box
+    /// `mad` is raw-only, and a learned adversary must have been trained in the same unit.
+    pub fn new(
+        spec: AttackSpec,
+        eps: Option<Epsilon>,
+        unit: EpsUnit,
+        agent: &Agent,
+    ) -> Result<Self, TrainError> {
+        let scale = std_scale(unit, agent)?;
+        if scale.is_some() && spec == AttackSpec::Mad {
+            return Err(unit_err(
+                "mad",
+                "the white-box attack takes raw units only (--eps-unit raw)",
+            ));
+        }
         if let AttackSpec::Learned(algo, dir) = &spec {
             let (meta, att) = adversary::load(
                 dir,
@@ -148,12 +167,24 @@ impl PreparedAttack {
                     ),
                 });
             }
+            if meta.eps_unit != unit {
+                return Err(TrainError::Adversary {
+                    path: dir.clone(),
+                    reason: format!(
+                        "trained with eps in {} units, evaluated in {} (--eps-unit)",
+                        meta.eps_unit.name(),
+                        unit.name()
+                    ),
+                });
+            }
             let eps = eps.unwrap_or(meta.eps);
             let att = att.with_eps(eps);
             return Ok(Self {
                 adversary_dir: Some(dir.clone()),
                 spec,
                 eps,
+                unit,
+                scale,
                 learned: Some((meta, att)),
             });
         }
@@ -165,6 +196,8 @@ impl PreparedAttack {
         Ok(Self {
             spec,
             eps,
+            unit,
+            scale,
             learned: None,
             adversary_dir: None,
         })
@@ -175,6 +208,8 @@ impl PreparedAttack {
         Self {
             spec: self.spec.clone(),
             eps,
+            unit: self.unit,
+            scale: self.scale.clone(),
             learned: self
                 .learned
                 .as_ref()
@@ -252,6 +287,12 @@ pub fn run_agent(
             Box::new(move |_| Box::new(att.with_eps(eps)) as Box<dyn Attacker>)
         }
     };
+    let make_attacker: Box<dyn Fn(usize) -> Box<dyn Attacker> + '_> = match &attack.scale {
+        Some(scale) => Box::new(move |i| {
+            Box::new(StdUnits::new(make_attacker(i), scale.clone())) as Box<dyn Attacker>
+        }),
+        None => make_attacker,
+    };
     let cfg = &agent.config;
     let copies = rz_core::train::eval_copies(&cfg.env, episodes, cfg.num_envs);
     let mut env =
@@ -282,7 +323,7 @@ pub fn run_agent(
         attack: attack.spec.name(),
         white_box: attack.spec.white_box(),
         eps: eps.get(),
-        eps_unit: EpsUnit::Raw,
+        eps_unit: attack.unit,
         max_linf_observed: outcome.max_linf,
         queries: matches!(attack.spec, AttackSpec::Mad).then(|| queries.load(Ordering::Relaxed)),
         adversary: attack
@@ -304,6 +345,7 @@ pub fn run(
     seed: u64,
     attack: &str,
     eps: Option<Epsilon>,
+    unit: EpsUnit,
     simulations: Option<u32>,
     record: Option<&Path>,
 ) -> Result<EvalReport, TrainError> {
@@ -330,8 +372,31 @@ pub fn run(
     if let Some(n) = simulations {
         agent.config.search.num_simulations = n;
     }
-    let prepared = PreparedAttack::new(spec, eps, &agent)?;
+    let prepared = PreparedAttack::new(spec, eps, unit, &agent)?;
     run_agent(&agent, dir, &prepared, episodes, seed, record)
+}
+
+/// The agent's normaliser scale for an ε in `unit` (none in raw units).
+pub fn std_scale(unit: EpsUnit, agent: &Agent) -> Result<Option<StdScale>, TrainError> {
+    if unit == EpsUnit::Raw {
+        return Ok(None);
+    }
+    let norm = agent.obs_norm.as_ref().ok_or_else(|| {
+        unit_err(
+            "std",
+            "the agent has no observation normaliser (obs_norm), so std units are undefined",
+        )
+    })?;
+    Ok(Some(norm.std_scale()))
+}
+
+fn unit_err(value: &str, reason: &'static str) -> TrainError {
+    rz_core::CoreError::InvalidConfig {
+        field: "eps_unit",
+        value: value.to_string(),
+        reason,
+    }
+    .into()
 }
 
 /// Writes the report as pretty JSON.

@@ -10,7 +10,7 @@ use rz_core::adversary::{AdvAlgo, AdversaryConfig};
 use rz_core::config::{Algo, OfflineConfig, TrainConfig};
 use rz_core::env::EnvSpec;
 use rz_core::net::backend::Backend;
-use rz_core::perturb::Epsilon;
+use rz_core::perturb::{EpsUnit, Epsilon};
 use rz_core::robust::Ablation;
 use rz_train::{adversary, bench, eval, plot, robustness, train};
 
@@ -102,6 +102,10 @@ enum Command {
         /// adversary's training budget).
         #[arg(long, allow_negative_numbers = true)]
         eps: Option<f64>,
+        /// Unit of eps: raw (observation units) | std (standard deviations of the agent's
+        /// frozen observation normaliser, per dimension; the SA-PPO/ATLA convention).
+        #[arg(long, default_value = "raw")]
+        eps_unit: String,
         /// Where to write the JSON report.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -122,9 +126,13 @@ enum Command {
         /// ppo | ddpg
         #[arg(long, default_value = "ppo")]
         algo: String,
-        /// l_inf budget (raw observation units).
+        /// l_inf budget (in --eps-unit).
         #[arg(long, allow_negative_numbers = true)]
         eps: f64,
+        /// Unit of eps: raw (observation units) | std (standard deviations of the agent's
+        /// frozen observation normaliser, per dimension; the SA-PPO/ATLA convention).
+        #[arg(long, default_value = "raw")]
+        eps_unit: String,
         /// Environment-step budget of the adversary's training.
         #[arg(long, allow_negative_numbers = true)]
         env_steps: i64,
@@ -142,9 +150,13 @@ enum Command {
         /// The agent's run folder.
         #[arg(long)]
         checkpoint: PathBuf,
-        /// Headline l_inf budget (raw observation units).
+        /// Headline l_inf budget (in --eps-unit).
         #[arg(long, allow_negative_numbers = true)]
         eps: f64,
+        /// Unit of eps: raw (observation units) | std (standard deviations of the agent's
+        /// frozen observation normaliser, per dimension; the SA-PPO/ATLA convention).
+        #[arg(long, default_value = "raw")]
+        eps_unit: String,
         /// Report folder.
         #[arg(long)]
         out: PathBuf,
@@ -401,6 +413,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             seed,
             attack,
             eps,
+            eps_unit,
             json,
             simulations,
             record,
@@ -420,6 +433,7 @@ fn dispatch(cli: Cli) -> Result<()> {
                 seed,
                 &attack,
                 eps,
+                EpsUnit::parse(&eps_unit)?,
                 simulations,
                 record.as_deref(),
             )?;
@@ -427,11 +441,12 @@ fn dispatch(cli: Cli) -> Result<()> {
                 eprintln!("recorded {} episodes: {}", report.episodes, path.display());
             }
             println!(
-                "{} {} | attack {} eps {} | {} episodes: {:.2} ± {:.2}",
+                "{} {} | attack {} eps {} {} | {} episodes: {:.2} ± {:.2}",
                 report.env,
                 report.algo,
                 report.attack,
                 report.eps,
+                report.eps_unit.name(),
                 report.episodes,
                 report.mean,
                 report.std
@@ -445,18 +460,21 @@ fn dispatch(cli: Cli) -> Result<()> {
             victim,
             algo,
             eps,
+            eps_unit,
             env_steps,
             seed,
             out,
             config,
         } => {
             let eps = Epsilon::new(eps)?;
+            let unit = EpsUnit::parse(&eps_unit)?;
             let algo = AdvAlgo::parse(&algo)?;
             if env_steps <= 0 {
                 bail!("--env-steps must be positive, got {env_steps}");
             }
             let cfg = adversary_config(config.as_deref())?;
-            let t = adversary::train(&victim, algo, eps, env_steps as u64, seed, &out, cfg, false)?;
+            let steps = env_steps as u64;
+            let t = adversary::train(&victim, algo, eps, unit, steps, seed, &out, cfg, false)?;
             eprintln!(
                 "trained {} adversary in {:.0} s: victim return in the last tenth {}; wrote {}",
                 algo.name(),
@@ -471,6 +489,7 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Robustness {
             checkpoint,
             eps,
+            eps_unit,
             out,
             adversary,
             ddpg_adversary,
@@ -490,6 +509,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             let args = robustness::RobustnessArgs {
                 checkpoint,
                 eps,
+                eps_unit: EpsUnit::parse(&eps_unit)?,
                 out,
                 adversary,
                 ddpg_adversary,

@@ -25,6 +25,9 @@ pub struct RobustnessArgs {
     pub checkpoint: PathBuf,
     /// The headline budget.
     pub eps: Epsilon,
+    /// Its unit (and that of every attack and adversary here). In std units the white-box
+    /// `mad` row is left out: it takes raw units only.
+    pub eps_unit: EpsUnit,
     /// Report folder.
     pub out: PathBuf,
     /// A PPO (worst-case) adversary to use instead of training one.
@@ -144,6 +147,7 @@ fn adversary_for(
         &args.checkpoint,
         algo,
         args.eps,
+        args.eps_unit,
         args.adv_steps,
         args.adv_seed,
         &dir,
@@ -174,7 +178,7 @@ pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
     let evals = args.out.join("evals");
     let run = |scenario: &str, spec: AttackSpec, e: Option<Epsilon>, file: String| {
         let t = Instant::now();
-        let prepared = PreparedAttack::new(spec, e, &agent)?;
+        let prepared = PreparedAttack::new(spec, e, args.eps_unit, &agent)?;
         let r = run_agent(
             &agent,
             &args.checkpoint,
@@ -236,6 +240,10 @@ pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
     let mut rows = Vec::new();
     let mut by_scenario = std::collections::HashMap::new();
     for (scenario, spec, ee, file) in plan {
+        if args.eps_unit == EpsUnit::Std && spec == AttackSpec::Mad {
+            eprintln!("robustness: the white-box mad row is left out in std units (raw only)");
+            continue;
+        }
         let (r, wall) = run(scenario, spec, ee, file)?;
         rows.push(Row {
             scenario: scenario.into(),

@@ -484,7 +484,14 @@ pub fn worst_case_factory(
 ) -> Result<AttackerFactory, TrainError> {
     match AttackSpec::parse(spec)? {
         AttackSpec::Learned(_, dir) => {
-            let (_, attacker) = rz_store::adversary::load(&dir, env, obs_dim, eps)?;
+            let (meta, attacker) = rz_store::adversary::load(&dir, env, obs_dim, eps)?;
+            if meta.eps_unit != rz_core::perturb::EpsUnit::Raw {
+                return Err(TrainError::Adversary {
+                    path: dir,
+                    reason: "trained with eps in std units; training collects in raw units only"
+                        .into(),
+                });
+            }
             Ok(learned_factory(attacker))
         }
         AttackSpec::Noise(mode) => {

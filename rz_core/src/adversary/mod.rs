@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::env::{BatchStep, EnvFactory, EnvSpec, EnvState, NativeEnvs, SavedEnv, VectorEnv};
 use crate::error::CoreError;
-use crate::perturb::{AttackFaults, Attacker, EpsUnit, Epsilon, project};
+use crate::perturb::{AttackFaults, Attacker, EpsUnit, Epsilon, StdScale, project, project_dim};
 use crate::rng::{CoreRng, RngState, rng_from_state, rng_state, stream};
 use crate::search::{
     Model, RootResult, SearchArena, SearchConfig, SearchOptions, child_action, search,
@@ -238,6 +238,8 @@ pub struct VictimEnv {
     finished: Vec<f64>,
     steps: u64,
     max_linf: f32,
+    /// With ε in std units: the scale, and the adversary's view of the observations, z.
+    units: Option<(StdScale, Vec<f32>)>,
 }
 
 /// What one batched step of a [`VictimEnv`] returns (one entry per environment).
@@ -276,7 +278,16 @@ impl VictimEnv {
             .envs
             .make(&victim.env, num_envs, seed, purpose::ADV_ENV)?;
         let clean = env.observations().to_vec();
+        if let Some(u) = &victim.std_units {
+            crate::error::check_vector("std-unit mean", &u.mean, env.observation_dim())?;
+        }
+        let units = victim.std_units.clone().map(|u| {
+            let mut view = vec![0.0; clean.len()];
+            u.standardise(&clean, &mut view);
+            (u, view)
+        });
         Ok(Self {
+            units,
             obs_dim: env.observation_dim(),
             space: env.action_space().clone(),
             env,
@@ -304,9 +315,20 @@ impl VictimEnv {
         self.obs_dim
     }
 
-    /// The current clean observations, `num_envs × obs_dim`.
+    /// The adversary's observations, `num_envs × obs_dim`: the clean ones, standardised when
+    /// ε is in std units ([`VictimSpec::std_units`]).
     pub fn obs(&self) -> &[f32] {
-        &self.clean
+        match &self.units {
+            Some((_, view)) => view,
+            None => &self.clean,
+        }
+    }
+
+    /// Refreshes the standardised view after `clean` changed.
+    fn refresh_view(&mut self) {
+        if let Some((scale, view)) = &mut self.units {
+            scale.standardise(&self.clean, view);
+        }
     }
 
     /// Environment steps taken (all environments together).
@@ -385,7 +407,32 @@ impl VictimEnv {
         self.finished = s.finished;
         self.steps = s.steps;
         self.max_linf = s.max_linf;
+        self.refresh_view();
         Ok(())
+    }
+
+    /// Puts õ = o + ε·s_d·a (a clamped to [-1, 1], non-finite components 0; s_d = σ_d in std
+    /// units, else 1) into `seen`, projected per dimension onto the ball.
+    fn apply(&mut self, actions: &[f32]) {
+        let e = self.eps.get() as f32;
+        let d = self.obs_dim;
+        for (j, ((s, &c), &a)) in self
+            .seen
+            .iter_mut()
+            .zip(&self.clean)
+            .zip(actions)
+            .enumerate()
+        {
+            let a = if a.is_finite() {
+                a.clamp(-1.0, 1.0)
+            } else {
+                0.0
+            };
+            let unit = self.units.as_ref().map_or(1.0, |(u, _)| u.std[j % d]);
+            *s = c + e * unit * a;
+            project_dim(c, s, e * unit);
+            self.max_linf = self.max_linf.max((*s - c).abs() / unit);
+        }
     }
 
     /// One batched step. `actions` is `num_envs × obs_dim`, each component in [-1, 1]
@@ -403,24 +450,7 @@ impl VictimEnv {
                 got: actions.len(),
             });
         }
-        let e = self.eps.get() as f32;
-        for i in 0..n {
-            let rows = i * d..(i + 1) * d;
-            for ((s, &c), &a) in self.seen[rows.clone()]
-                .iter_mut()
-                .zip(&self.clean[rows.clone()])
-                .zip(&actions[rows.clone()])
-            {
-                let a = if a.is_finite() {
-                    a.clamp(-1.0, 1.0)
-                } else {
-                    0.0
-                };
-                *s = c + e * a;
-            }
-            let linf = project(&self.clean[rows.clone()], &mut self.seen[rows], self.eps);
-            self.max_linf = self.max_linf.max(linf);
-        }
+        self.apply(actions);
         search(
             victim,
             &self.seen,
@@ -454,13 +484,18 @@ impl VictimEnv {
             if step.done(i) {
                 self.finished.push(self.victim_returns[i]);
                 self.victim_returns[i] = 0.0;
-                out.final_obs
-                    .push(Some(BatchStep::row(&step.final_obs, i, d).to_vec()));
+                let mut last = BatchStep::row(&step.final_obs, i, d).to_vec();
+                if let Some((scale, _)) = &self.units {
+                    let raw = last.clone();
+                    scale.standardise(&raw, &mut last);
+                }
+                out.final_obs.push(Some(last));
             } else {
                 out.final_obs.push(None);
             }
         }
         self.clean.copy_from_slice(&step.obs);
+        self.refresh_view();
         Ok(out)
     }
 }
@@ -667,6 +702,8 @@ pub struct VictimSpec {
     pub envs: std::sync::Arc<dyn EnvFactory>,
     /// The victim's search settings (used as deployed: greedy, no root noise).
     pub search: SearchConfig,
+    /// ε in std units of this scale (the victim's frozen normaliser); `None`: raw units.
+    pub std_units: Option<StdScale>,
 }
 
 impl VictimSpec {
@@ -676,6 +713,7 @@ impl VictimSpec {
             env: env.into(),
             envs: std::sync::Arc::new(NativeEnvs),
             search,
+            std_units: None,
         }
     }
 }
