@@ -2,7 +2,8 @@
 # Reproduces results/robots/: S-MuZero on gymnasium robots hosted by rz_gym workers (issue 27),
 # the gymnasium recipe of TrainConfig::for_spec (K 20, 50 simulations, running observation
 # normalisation) with scripts/configs/robots.json (a metrics line and a 5-episode greedy eval
-# every 10,000 env steps). ENVS="Hopper-v5 HalfCheetah-v5" SEEDS="0 1 2" STEPS=300000 by default.
+# every 10,000 env steps). ENVS="Hopper-v5 HalfCheetah-v5" SEEDS="0 1 2" STEPS=300000 by default;
+# a recipe variant: CONFIG=scripts/configs/robots_upd05.json TAG=_upd05 (run names get the tag).
 # A run folder that exists is continued with --resume (a session that ends mid-run loses at
 # most the last 10,000 steps; the gymnasium episodes in progress restart). Each finished run is
 # evaluated greedily over 10 episodes (seed 12345); results/robots/README.md is rebuilt.
@@ -19,10 +20,12 @@ OUT=results/robots
 SEEDS="${SEEDS:-0 1 2}"
 ENVS="${ENVS:-Hopper-v5 HalfCheetah-v5}"
 STEPS="${STEPS:-300000}"
+CONFIG="${CONFIG:-scripts/configs/robots.json}"   # a recipe variant: CONFIG=... TAG=_name
+TAG="${TAG:-}"
 mkdir -p "$RUNS" "$OUT"
 for env in $ENVS; do
   for seed in $SEEDS; do
-    name="smuzero_${env}_seed${seed}"
+    name="smuzero_${env}${TAG}_seed${seed}"
     run="$RUNS/$name"
     if [ -f "$run/checkpoint/state.json" ]; then
       echo "== continue $env seed $seed"
@@ -31,7 +34,7 @@ for env in $ENVS; do
       rm -rf "$run"
       echo "== train $env seed $seed ($STEPS steps)"
       /usr/bin/time -f "%e s wall" "$BIN" train --env "gym:$env" --algo smuzero --env-steps "$STEPS" \
-        --seed "$seed" --config scripts/configs/robots.json --out "$run"
+        --seed "$seed" --config "$CONFIG" --out "$run"
     fi
     echo "== eval $env seed $seed"
     "$BIN" eval --checkpoint "$run" --episodes 10 --seed 12345 --json "$OUT/${name}_eval.json"
@@ -40,5 +43,5 @@ for env in $ENVS; do
     cp "$run/learning_curve.png" "$OUT/${name}_learning_curve.png"
   done
 done
-python3 scripts/summarize_evals.py "$OUT" scripts/reproduce_robot_results.sh > "$OUT/README.md"
+python3 scripts/summarize_robots.py "$OUT" scripts/reproduce_robot_results.sh > "$OUT/README.md"
 cat "$OUT/README.md"

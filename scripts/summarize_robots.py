@@ -1,0 +1,72 @@
+#!/usr/bin/env python3
+"""Writes results/robots/README.md and summary.json from the *_eval.json and *_metrics.jsonl
+files there (stdlib only): the greedy evaluation of every run, its learning curve at every
+50,000 env steps, its training wall clock, and each task's target from issue 27 with the
+median agent's distance to it.
+
+Usage: summarize_robots.py FOLDER PRODUCING_COMMAND
+"""
+
+import json
+import pathlib
+import statistics
+import sys
+
+# Natural-return targets of issue 27 at 300k env steps (median of 3 seeds).
+TARGETS = {"gym:Hopper-v5": 2500.0, "gym:HalfCheetah-v5": 4000.0}
+
+
+def curve(metrics: pathlib.Path) -> list:
+    points = []
+    for line in metrics.read_text().splitlines():
+        if not line.strip():
+            continue
+        d = json.loads(line)
+        if "eval_return" in d:
+            points.append((d["env_steps"], d["eval_return"], d["wall_s"]))
+    return points
+
+
+def main() -> None:
+    if len(sys.argv) != 3:
+        sys.exit("usage: summarize_robots.py FOLDER PRODUCING_COMMAND")
+    folder, producer = pathlib.Path(sys.argv[1]), sys.argv[2]
+    runs = []
+    for path in sorted(folder.glob("*_eval.json")):
+        r = json.loads(path.read_text())
+        name = path.name.removesuffix("_eval.json")
+        pts = curve(folder / f"{name}_metrics.jsonl")
+        runs.append({
+            "run": name, "env": r["env"], "algo": r["algo"], "episodes": r["episodes"],
+            "mean": r["mean"], "std": r["std"], "env_steps": pts[-1][0] if pts else None,
+            "train_wall_min": pts[-1][2] / 60 if pts else None,
+            "curve": [{"env_steps": s, "eval_return": e} for s, e, _ in pts],
+        })
+    (folder / "summary.json").write_text(json.dumps({"producer": producer, "runs": runs}, indent=1) + "\n")
+    out = [f"# Robots: S-MuZero on gymnasium environments (issue 27)\n",
+           f"Produced by `{producer}` (figures read from the JSON files; `summary.json` holds them).",
+           "Greedy evaluation: 10 episodes, seed 12345, the run's own 50 simulations.\n",
+           "| run | env steps | train wall (min) | natural return (mean ± std) | target | median vs target |",
+           "|---|---|---|---|---|---|"]
+    by_env = {}
+    for r in runs:
+        by_env.setdefault(r["env"], []).append(r["mean"])
+    for r in runs:
+        t = TARGETS.get(r["env"])
+        med = statistics.median(by_env[r["env"]])
+        verdict = "" if t is None else f"{med:.0f} of {t:.0f} ({100 * med / t:.0f} %, {len(by_env[r['env']])} seed(s))"
+        out.append(f"| {r['run']} | {r['env_steps']} | {r['train_wall_min']:.0f} | {r['mean']:.1f} ± {r['std']:.1f} "
+                   f"| {'' if t is None else f'{t:.0f}'} | {verdict} |")
+    out.append("\nLearning curves (in-training greedy eval, 5 episodes, every 50,000 env steps):\n")
+    for r in runs:
+        pts, mark = [], 50000
+        for p in r["curve"]:
+            if p["env_steps"] >= mark or p is r["curve"][-1]:
+                pts.append(p)
+                mark = (p["env_steps"] // 50000 + 1) * 50000
+        out.append(f"- {r['run']}: " + ", ".join(f"{p['env_steps'] // 1000}k {p['eval_return']:.0f}" for p in pts))
+    print("\n".join(out))
+
+
+if __name__ == "__main__":
+    main()
