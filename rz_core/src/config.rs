@@ -435,6 +435,15 @@ impl TrainConfig {
         if let EnvSpec::Gym(g) = &self.env {
             g.validate()?;
         }
+        if self.robust.eps_unit == crate::perturb::EpsUnit::Std
+            && (!self.normalises_observations() || self.robust.refreshes_adversary())
+        {
+            return Err(CoreError::InvalidConfig {
+                field: "robust.eps_unit",
+                value: "std".into(),
+                reason: "std units need the run's observation normaliser (obs_norm on) and no adversary refresh (it trains in raw units)",
+            });
+        }
         if !(self.reward_scale.is_finite() && self.reward_scale > 0.0) {
             return Err(CoreError::InvalidConfig {
                 field: "reward_scale",

@@ -129,6 +129,7 @@ impl StdScale {
 /// same units (its input normaliser saw z, see `VictimEnv` with units).
 pub struct StdUnits {
     inner: Box<dyn Attacker>,
+    scale: SharedScale,
     mean: Vec<f32>,
     std: Vec<f32>,
     z: Vec<f32>,
@@ -139,10 +140,18 @@ pub struct StdUnits {
 impl StdUnits {
     /// Wraps `inner`, measuring its budget in `scale`'s standard deviations.
     pub fn new(inner: Box<dyn Attacker>, scale: StdScale) -> Self {
+        Self::shared(inner, SharedScale::new(scale))
+    }
+
+    /// Wraps `inner` with a scale its owner keeps updating (a training run's normaliser,
+    /// frozen anew every iteration); read at every episode start.
+    pub fn shared(inner: Box<dyn Attacker>, scale: SharedScale) -> Self {
+        let now = scale.get();
         Self {
             inner,
-            mean: scale.mean,
-            std: scale.std,
+            scale,
+            mean: now.mean,
+            std: now.std,
             z: Vec::new(),
             z_out: Vec::new(),
             faults: None,
@@ -194,12 +203,39 @@ impl Attacker for StdUnits {
     }
 
     fn reset(&mut self) {
+        let now = self.scale.get();
+        (self.mean, self.std) = (now.mean, now.std);
         self.inner.reset();
     }
 
     fn report_to(&mut self, faults: &AttackFaults) {
         self.faults = Some(faults.clone());
         self.inner.report_to(faults);
+    }
+}
+
+/// A [`StdScale`] shared between its owner, who replaces it, and the [`StdUnits`] attackers
+/// that read it at every episode start.
+#[derive(Clone, Debug)]
+pub struct SharedScale(Arc<Mutex<StdScale>>);
+
+impl SharedScale {
+    /// A handle on `scale`.
+    pub fn new(scale: StdScale) -> Self {
+        Self(Arc::new(Mutex::new(scale)))
+    }
+
+    /// The current scale.
+    pub fn get(&self) -> StdScale {
+        self.0
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
+    }
+
+    /// Replaces the scale (attackers pick it up at their next episode).
+    pub fn set(&self, scale: StdScale) {
+        *self.0.lock().unwrap_or_else(PoisonError::into_inner) = scale;
     }
 }
 

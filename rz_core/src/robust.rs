@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::DEFAULT_WEIGHT_DECAY;
 use crate::env::{EnvKind, EnvSpec};
 use crate::error::CoreError;
-use crate::perturb::Epsilon;
+use crate::perturb::{EpsUnit, Epsilon};
 
 /// The paper's ablations, each a switch.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -87,9 +87,14 @@ pub const PAPER_LAMBDA2: f32 = 5e-6;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobustConfig {
-    /// l_inf budget of both attackers during training (raw observation units; default 0.2).
+    /// l_inf budget of both attackers during training (in `eps_unit`; default 0.2).
     #[serde(default = "eps")]
     pub eps: f64,
+    /// Unit of `eps` (default `raw`). `std`: standard deviations of the run's own observation
+    /// normaliser, frozen at each iteration (the collectors' attackers work on z = (o − μ)/σ,
+    /// see [`crate::perturb::StdUnits`]); needs `obs_norm` on, and no adversary refresh.
+    #[serde(default)]
+    pub eps_unit: EpsUnit,
     /// c3, weight of the consistency loss in L̃ and L̂ (default 0.5).
     #[serde(default = "c3")]
     pub c3: f32,
@@ -150,6 +155,7 @@ impl Default for RobustConfig {
     fn default() -> Self {
         Self {
             eps: eps(),
+            eps_unit: EpsUnit::Raw,
             c3: c3(),
             lambda1: lambda1(),
             lambda2: lambda2(),

@@ -393,3 +393,45 @@ fn a_victim_env_in_std_units_moves_each_dimension_by_eps_sigma() {
         env.max_linf()
     );
 }
+
+/// A run with ε in std units collects under noise whose per-dimension reach follows its own
+/// normaliser: on CartPole the pole angle's σ is far below 1, so its offsets stay far below
+/// ε (in raw units they would reach ε in every dimension).
+#[test]
+fn training_in_std_units_scales_the_collectors_noise_by_the_normaliser() {
+    use rz_core::config::{Algo, ObsNormMode};
+    use rz_core::perturb::EpsUnit;
+    let mut cfg = common::tiny(EnvKind::Cartpole, 4, 2_000);
+    cfg.algo = Algo::SmuzeroRandom;
+    cfg.obs_norm = ObsNormMode::On;
+    cfg.robust.eps = 0.5;
+    cfg.robust.eps_unit = EpsUnit::Std;
+    cfg.steps_per_iteration = 128;
+    cfg.min_replay_steps = 100_000; // collection only
+    let mut t = rz_core::train::Trainer::new(cfg.clone(), None).expect("trainer");
+    for _ in 0..6 {
+        t.iterate().expect("iterate");
+    }
+    let sigma = t.obs_norm().expect("normaliser").std();
+    assert!(sigma[2] < 0.2, "pole angle σ {}", sigma[2]);
+    let state = t.export_state().expect("state");
+    let episodes = &state.rc.expect("D_RC").buffer.episodes;
+    let late = &episodes[episodes.len() / 2..];
+    let mut widest = 0.0f32;
+    for ep in late {
+        let clean = ep.clean_obs.as_ref().expect("clean observations kept");
+        for (o, c) in ep.obs.chunks(4).zip(clean.chunks(4)) {
+            widest = widest.max((o[2] - c[2]).abs());
+        }
+    }
+    assert!(widest > 0.0, "no noise on the pole angle");
+    assert!(
+        widest < 0.25,
+        "pole-angle offsets up to {widest}: not scaled by σ"
+    );
+    cfg.obs_norm = ObsNormMode::Off;
+    assert!(
+        cfg.validate().is_err(),
+        "std units without a normaliser are refused"
+    );
+}

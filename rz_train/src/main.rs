@@ -46,9 +46,13 @@ enum Command {
         /// Worst-case attacker used while collecting (smuzero-worst, robustzero).
         #[arg(long)]
         adversary: Option<String>,
-        /// l_inf budget of the training attackers (raw units; default per env config: 0.2).
+        /// l_inf budget of the training attackers (default per env config: 0.2).
         #[arg(long, allow_negative_numbers = true)]
         eps: Option<f64>,
+        /// Unit of --eps: raw | std (standard deviations of the run's own observation
+        /// normaliser; needs a normalising run). Default: the config's (`robust.eps_unit`, raw).
+        #[arg(long)]
+        eps_unit: Option<String>,
         /// Environment-step budget.
         #[arg(long, allow_negative_numbers = true)]
         env_steps: Option<i64>,
@@ -266,6 +270,7 @@ fn worst_case(spec: &str, cfg: &TrainConfig) -> Result<rz_core::train::AttackerF
     Ok(train::worst_case_factory(
         spec,
         Epsilon::new(cfg.robust.eps)?,
+        cfg.robust.eps_unit,
         &cfg.env,
         obs_dim,
     )?)
@@ -328,6 +333,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             ablation,
             adversary,
             eps,
+            eps_unit,
             env_steps,
             seed,
             out,
@@ -399,6 +405,9 @@ fn dispatch(cli: Cli) -> Result<()> {
             }
             if let Some(e) = eps {
                 cfg.robust.eps = Epsilon::new(e)?.get();
+            }
+            if let Some(u) = eps_unit {
+                cfg.robust.eps_unit = EpsUnit::parse(&u)?;
             }
             cfg.validate()?;
             let (wc, refresh_from) = worst_case_setup(adversary.as_deref(), &cfg, None)?;

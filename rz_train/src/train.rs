@@ -479,17 +479,21 @@ fn write_line(
 pub fn worst_case_factory(
     spec: &str,
     eps: rz_core::perturb::Epsilon,
+    unit: rz_core::perturb::EpsUnit,
     env: &rz_core::env::EnvSpec,
     obs_dim: usize,
 ) -> Result<AttackerFactory, TrainError> {
     match AttackSpec::parse(spec)? {
         AttackSpec::Learned(_, dir) => {
             let (meta, attacker) = rz_store::adversary::load(&dir, env, obs_dim, eps)?;
-            if meta.eps_unit != rz_core::perturb::EpsUnit::Raw {
+            if meta.eps_unit != unit {
                 return Err(TrainError::Adversary {
                     path: dir,
-                    reason: "trained with eps in std units; training collects in raw units only"
-                        .into(),
+                    reason: format!(
+                        "trained with eps in {} units, the run collects in {} (robust.eps_unit)",
+                        meta.eps_unit.name(),
+                        unit.name()
+                    ),
                 });
             }
             Ok(learned_factory(attacker))

@@ -34,7 +34,10 @@ use crate::net::consistency::{Consistency, RobustNet};
 use crate::net::infer::BurnModel;
 use crate::net::{MuZeroNet, NetSpec};
 use crate::norm::RunningNorm;
-use crate::perturb::{AttackFaults, Attacker, Epsilon, NoAttack, UniformNoise, reporting};
+use crate::perturb::{
+    AttackFaults, Attacker, EpsUnit, Epsilon, NoAttack, SharedScale, StdUnits, UniformNoise,
+    reporting,
+};
 use crate::replay::{Episode, ReplayBuffer};
 use crate::rng::{CoreRng, splitmix64, stream};
 use crate::robust::AdaptiveWeights;
@@ -180,6 +183,9 @@ pub struct Trainer {
     /// The observation normaliser's running statistics, when the run normalises
     /// (`obs_norm`); the networks read through its frozen map, refreshed every iteration.
     obs_norm: Option<RunningNorm>,
+    /// With ε in std units: the scale the collectors' attackers measure it with (the
+    /// normaliser's, refreshed with it).
+    std_scale: Option<SharedScale>,
     /// Where every collector attacker records a failure to perturb; checked after every
     /// collection, so a learned attacker that cannot run stops the run instead of reading as
     /// "no attack".
@@ -231,7 +237,10 @@ impl Trainer {
                 buffer: ReplayBuffer::new(cfg.replay_capacity),
             })
         };
-        let uniform: AttackerFactory = Box::new(move |_| Box::new(UniformNoise(eps)));
+        let std_scale = (cfg.robust.eps_unit == EpsUnit::Std)
+            .then(|| SharedScale::new(RunningNorm::new(spec.obs_dim).std_scale()));
+        let uniform: AttackerFactory =
+            in_units(Box::new(move |_| Box::new(UniformNoise(eps))), &std_scale);
         let wc_factory = if cfg.collects_worst_case() {
             Some(worst_case.ok_or(CoreError::InvalidConfig {
                 field: "adversary",
@@ -240,7 +249,8 @@ impl Trainer {
             })?)
         } else {
             None
-        };
+        }
+        .map(|f| in_units(f, &std_scale));
         let none: AttackerFactory = Box::new(|_| Box::new(NoAttack));
         let (wc, rc) = match cfg.algo {
             Algo::Smuzero => (None, Some(make(none, 0)?)),
@@ -272,6 +282,7 @@ impl Trainer {
             refresh: None,
             envs,
             obs_norm,
+            std_scale,
             faults,
         })
     }
@@ -381,6 +392,7 @@ impl Trainer {
             refresh: None,
             envs,
             obs_norm,
+            std_scale: None,
             faults: AttackFaults::default(),
         })
     }
@@ -743,6 +755,9 @@ impl Trainer {
             }
         }
         self.learner.set_obs_scale(Some(norm.frozen()));
+        if let Some(s) = &self.std_scale {
+            s.set(norm.std_scale());
+        }
     }
 
     /// The observation normaliser's statistics, when the run normalises.
@@ -760,6 +775,9 @@ impl Trainer {
         }
         norm.validate(self.spec.obs_dim)?;
         self.learner.set_obs_scale(Some(norm.frozen()));
+        if let Some(s) = &self.std_scale {
+            s.set(norm.std_scale());
+        }
         self.obs_norm = Some(norm);
         self.actor.set_net(self.learner.inference_net());
         Ok(())
@@ -848,6 +866,14 @@ fn build_learner(
         train_device,
         rng,
     )))
+}
+
+/// `f`'s attackers measuring ε in `scale`'s standard deviations, when given.
+fn in_units(f: AttackerFactory, scale: &Option<SharedScale>) -> AttackerFactory {
+    match scale.clone() {
+        None => f,
+        Some(s) => Box::new(move |i| Box::new(StdUnits::shared(f(i), s.clone()))),
+    }
 }
 
 /// How many copies an evaluation of `episodes` episodes runs: one per episode for native
