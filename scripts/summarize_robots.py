@@ -48,13 +48,16 @@ def main() -> None:
            "Greedy evaluation: 10 episodes, seed 12345, the run's own 50 simulations.\n",
            "| run | env steps | train wall (min) | natural return (mean ± std) | target | median vs target |",
            "|---|---|---|---|---|---|"]
-    by_env = {}
+    # Seeds of one recipe (the run name without its seed) share a median.
+    recipe = lambda r: r["run"].rsplit("_seed", 1)[0]
+    by_recipe = {}
     for r in runs:
-        by_env.setdefault(r["env"], []).append(r["mean"])
+        by_recipe.setdefault(recipe(r), []).append(r["mean"])
     for r in runs:
         t = TARGETS.get(r["env"])
-        med = statistics.median(by_env[r["env"]])
-        verdict = "" if t is None else f"{med:.0f} of {t:.0f} ({100 * med / t:.0f} %, {len(by_env[r['env']])} seed(s))"
+        seeds = by_recipe[recipe(r)]
+        med = statistics.median(seeds)
+        verdict = "" if t is None else f"{med:.0f} of {t:.0f} ({100 * med / t:.0f} %, {len(seeds)} seed(s))"
         out.append(f"| {r['run']} | {r['env_steps']} | {r['train_wall_min']:.0f} | {r['mean']:.1f} ± {r['std']:.1f} "
                    f"| {'' if t is None else f'{t:.0f}'} | {verdict} |")
     out.append("\nLearning curves (in-training greedy eval, 5 episodes, every 50,000 env steps):\n")
