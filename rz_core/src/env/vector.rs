@@ -67,8 +67,13 @@ pub trait VectorEnv: Send {
     fn observations(&self) -> &[f32];
     /// Steps every copy with its action (continuous parts normalised to [-1, 1]).
     fn step(&mut self, actions: &[Action]) -> Result<&BatchStep, CoreError>;
+    /// Whether [`VectorEnv::export_state`] can save the copies (the default: no, as for a
+    /// gymnasium worker).
+    fn saves_state(&self) -> bool {
+        false
+    }
     /// Every copy's state, for a checkpoint that resumes the episodes in progress; `None`
-    /// where the copies cannot save it (the default: a gymnasium worker cannot).
+    /// where the copies cannot save it (see [`VectorEnv::saves_state`]).
     fn export_state(&self) -> Option<Vec<SavedEnv>> {
         None
     }
@@ -215,6 +220,10 @@ impl VectorEnv for NativeVecEnv {
             }
         }
         Ok(&self.step)
+    }
+
+    fn saves_state(&self) -> bool {
+        true
     }
 
     fn export_state(&self) -> Option<Vec<SavedEnv>> {

@@ -229,7 +229,7 @@ impl Collector {
     /// Whether [`Collector::export_state`] can save the episodes in progress (not when a
     /// gymnasium worker hosts the environments: a resumed run restarts them).
     pub fn can_snapshot(&self) -> bool {
-        self.env.export_state().is_some()
+        self.env.saves_state()
     }
 
     /// The state a checkpoint needs to continue exactly (see [`CollectorSnapshot`]).
