@@ -130,8 +130,8 @@ impl StdScale {
 pub struct StdUnits {
     inner: Box<dyn Attacker>,
     scale: SharedScale,
-    mean: Vec<f32>,
-    std: Vec<f32>,
+    /// The scale as read at the last episode start.
+    now: StdScale,
     z: Vec<f32>,
     z_out: Vec<f32>,
     faults: Option<AttackFaults>,
@@ -146,12 +146,10 @@ impl StdUnits {
     /// Wraps `inner` with a scale its owner keeps updating (a training run's normaliser,
     /// frozen anew every iteration); read at every episode start.
     pub fn shared(inner: Box<dyn Attacker>, scale: SharedScale) -> Self {
-        let now = scale.get();
         Self {
             inner,
+            now: scale.get(),
             scale,
-            mean: now.mean,
-            std: now.std,
             z: Vec::new(),
             z_out: Vec::new(),
             faults: None,
@@ -170,41 +168,34 @@ impl Attacker for StdUnits {
 
     fn perturb(&mut self, clean: &[f32], out: &mut [f32], rng: &mut CoreRng) {
         out.copy_from_slice(clean);
-        if clean.len() != self.mean.len() {
+        if clean.len() != self.now.mean.len() {
             if let Some(f) = &self.faults {
                 f.record(CoreError::AttackerFailed {
                     attacker: format!("{} (eps in std units)", self.inner.name()),
                     eps: self.inner.eps().get(),
                     cause: Box::new(CoreError::DimensionMismatch {
                         what: "observation for the std-unit normaliser",
-                        expected: self.mean.len(),
+                        expected: self.now.mean.len(),
                         got: clean.len(),
                     }),
                 });
             }
             return;
         }
-        self.z.clear();
-        self.z.extend(
-            clean
-                .iter()
-                .zip(&self.mean)
-                .zip(&self.std)
-                .map(|((&o, &m), &s)| (o - m) / s),
-        );
+        self.z.resize(clean.len(), 0.0);
+        self.now.standardise(clean, &mut self.z);
         self.z_out.resize(self.z.len(), 0.0);
         self.inner.perturb(&self.z, &mut self.z_out, rng);
         let e = self.inner.eps().get() as f32;
+        let (mean, std) = (&self.now.mean, &self.now.std);
         for (d, o) in out.iter_mut().enumerate() {
-            let proposal = self.mean[d] + self.std[d] * self.z_out[d];
-            *o = proposal;
-            project_dim(clean[d], o, e * self.std[d]);
+            *o = mean[d] + std[d] * self.z_out[d];
+            project_dim(clean[d], o, e * std[d]);
         }
     }
 
     fn reset(&mut self) {
-        let now = self.scale.get();
-        (self.mean, self.std) = (now.mean, now.std);
+        self.now = self.scale.get();
         self.inner.reset();
     }
 
@@ -258,17 +249,8 @@ pub fn project(clean: &[f32], perturbed: &mut [f32], eps: Epsilon) -> f32 {
     let e = eps.get() as f32;
     let mut linf = 0.0f32;
     for (p, &c) in perturbed.iter_mut().zip(clean) {
-        if !p.is_finite() {
-            *p = c;
-        }
-        // Clamp the offset, then re-check: c + δ rounds in f32, so shrink by one ulp step when
-        // rounding would carry the result outside the ball.
-        let mut v = c + (*p - c).clamp(-e, e);
-        while (v - c).abs() > e {
-            v = if v > c { v.next_down() } else { v.next_up() };
-        }
-        *p = v;
-        linf = linf.max((v - c).abs());
+        project_dim(c, p, e);
+        linf = linf.max((*p - c).abs());
     }
     linf
 }
