@@ -367,6 +367,118 @@ impl Attacker for GaussianNoise {
     }
 }
 
+/// A constant offset to a corner of the ε-box: õ = o + ε·s with s ∈ {−1, +1}^d, the same at
+/// every step. The cheapest adaptive attack there is (a search over corners needs no training)
+/// and a strong one where the agent's failure is a biased state estimate (CartPole's angle).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CornerOffset {
+    eps: Epsilon,
+    signs: Vec<i8>,
+    name: String,
+}
+
+impl CornerOffset {
+    /// The corner `signs` (each −1 or +1) of the box of half-width `eps`.
+    pub fn new(eps: Epsilon, signs: Vec<i8>) -> Result<Self, CoreError> {
+        if let Some(index) = signs.iter().position(|&s| s != 1 && s != -1) {
+            return Err(CoreError::InvalidConfig {
+                field: "corner",
+                value: format!("sign {} at dimension {index}", signs[index]),
+                reason: "every sign must be -1 or +1",
+            });
+        }
+        let name = format!("corner:{}", corner_label(&signs));
+        Ok(Self { eps, signs, name })
+    }
+
+    /// The signs.
+    pub fn signs(&self) -> &[i8] {
+        &self.signs
+    }
+}
+
+impl Attacker for CornerOffset {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn eps(&self) -> Epsilon {
+        self.eps
+    }
+    fn perturb(&mut self, clean: &[f32], out: &mut [f32], _rng: &mut CoreRng) {
+        let e = self.eps.get() as f32;
+        for (d, (o, &c)) in out.iter_mut().zip(clean).enumerate() {
+            // A width other than the corner's: the missing dimensions stay clean (the caller's
+            // dimension checks report the mismatch; the ball is never left).
+            *o = c + e * f32::from(self.signs.get(d).copied().unwrap_or(0));
+        }
+        project(clean, out, self.eps);
+    }
+}
+
+/// `+-+-` for the signs (+1, −1, +1, −1): how corners are named in reports and on the CLI.
+pub fn corner_label(signs: &[i8]) -> String {
+    signs
+        .iter()
+        .map(|&s| if s > 0 { '+' } else { '-' })
+        .collect()
+}
+
+/// Parses [`corner_label`]'s text back into signs.
+pub fn parse_corner(text: &str) -> Result<Vec<i8>, CoreError> {
+    text.chars()
+        .map(|c| match c {
+            '+' => Ok(1),
+            '-' => Ok(-1),
+            _ => Err(CoreError::InvalidConfig {
+                field: "corner",
+                value: text.to_string(),
+                reason: "expected a string of + and - (one per observation dimension)",
+            }),
+        })
+        .collect()
+}
+
+/// The corners a corner search tries in dimension `dim`: all 2^dim of them, in binary order
+/// (dimension 0 the most significant, `-` before `+`), when dim ≤ `exhaustive_up_to`; else
+/// `random` distinct corners drawn with `rng` (fewer only when fewer exist).
+pub fn corners(
+    dim: usize,
+    exhaustive_up_to: usize,
+    random: usize,
+    rng: &mut CoreRng,
+) -> Vec<Vec<i8>> {
+    let of_bits = |bits: u64| -> Vec<i8> {
+        (0..dim)
+            .map(|d| {
+                if bits >> (dim - 1 - d) & 1 == 1 {
+                    1
+                } else {
+                    -1
+                }
+            })
+            .collect()
+    };
+    if dim <= exhaustive_up_to.min(20) {
+        return (0..1u64 << dim).map(of_bits).collect();
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    let mut out = Vec::new();
+    let cap = if dim >= 63 {
+        random
+    } else {
+        random.min(1usize << dim.min(62))
+    };
+    while out.len() < cap {
+        let signs: Vec<i8> = (0..dim)
+            .map(|_| if rng.random_bool(0.5) { 1 } else { -1 })
+            .collect();
+        if seen.insert(signs.clone()) {
+            out.push(signs);
+        }
+    }
+    out
+}
+
 /// Builds one of the noise attackers by name (`none`, `uniform`, `gaussian`).
 pub fn noise_attacker(mode: &str, eps: Epsilon) -> Result<Box<dyn Attacker>, CoreError> {
     match mode {
@@ -384,6 +496,48 @@ pub fn noise_attacker(mode: &str, eps: Epsilon) -> Result<Box<dyn Attacker>, Cor
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A corner moves every dimension by exactly ±ε, every step, and names itself.
+    #[test]
+    fn corner_offset_sits_on_the_corner() {
+        let eps = Epsilon::new(0.25).expect("eps");
+        let mut att = CornerOffset::new(eps, vec![1, -1, 1]).expect("corner");
+        assert_eq!(att.name(), "corner:+-+");
+        let mut rng = crate::rng::stream(1, 0, 0);
+        let clean = [1.0f32, 0.0, -3.0];
+        let mut out = [0.0f32; 3];
+        for _ in 0..3 {
+            att.perturb(&clean, &mut out, &mut rng);
+            assert_eq!(out, [1.25, -0.25, -2.75]);
+        }
+        assert!(CornerOffset::new(eps, vec![1, 0]).is_err());
+        assert_eq!(parse_corner("+-+").expect("parse"), vec![1, -1, 1]);
+        assert!(parse_corner("+x").is_err());
+    }
+
+    /// Exhaustive up to the limit (all 2^d, distinct, in binary order); random and distinct
+    /// beyond it, never more than exist.
+    #[test]
+    fn corner_search_enumerates_or_samples() {
+        let mut rng = crate::rng::stream(2, 0, 0);
+        let c = corners(3, 8, 5, &mut rng);
+        assert_eq!(c.len(), 8);
+        assert_eq!(c[0], vec![-1, -1, -1]);
+        assert_eq!(c[1], vec![-1, -1, 1]);
+        assert_eq!(c[7], vec![1, 1, 1]);
+        let set: std::collections::BTreeSet<_> = c.iter().collect();
+        assert_eq!(set.len(), 8);
+        let r = corners(11, 8, 40, &mut rng);
+        assert_eq!(r.len(), 40);
+        assert!(r.iter().all(|s| s.len() == 11));
+        let set: std::collections::BTreeSet<_> = r.iter().collect();
+        assert_eq!(set.len(), 40);
+        assert_eq!(
+            corners(3, 2, 100, &mut rng).len(),
+            8,
+            "only 8 corners exist"
+        );
+    }
 
     /// In std units each dimension's offset reaches ε·σ_d and never exceeds it; a width the
     /// normaliser does not have is a recorded failure, never a silent "no attack".

@@ -126,6 +126,53 @@ fn mad_moves_the_policy_and_counts_its_queries() {
     assert_ne!(out, clean, "a non-zero budget moves the observation");
 }
 
+/// In std units the white-box search runs on z = (o − μ)/σ through a model that de-standardises:
+/// every raw dimension moves by at most ε·σ_d, a wide dimension further than ε, and the model
+/// is always handed raw observations (a wrong width is an error, not a silent clean answer).
+#[test]
+fn mad_in_std_units_searches_the_scaled_ball() {
+    use rz_core::adversary::mad::StdModel;
+    use rz_core::perturb::{AttackFaults, StdScale, StdUnits};
+    use rz_core::search::{Inference, Model};
+    let _g = init_lock();
+    let (model, _) = victim(5);
+    let std = [0.01f32, 1.0, 4.0, 40.0];
+    let scale = StdScale::new(vec![0.0, 0.1, -0.2, 3.0], std.to_vec()).expect("scale");
+    let eps = Epsilon::new(0.2).expect("valid");
+    let inner = MadAttacker::new(
+        Box::new(StdModel::new(Box::new(model), scale.clone())),
+        eps,
+        MadConfig::default(),
+        Default::default(),
+    );
+    let mut att = StdUnits::new(Box::new(inner), scale.clone());
+    let faults = AttackFaults::default();
+    att.report_to(&faults);
+    let mut rng = stream(2, 0, 0);
+    let mut widest = 0.0f32;
+    for i in 0..20 {
+        let clean = [0.01 * i as f32, -0.3, 1.0, 2.5];
+        let mut out = [0.0f32; 4];
+        att.perturb(&clean, &mut out, &mut rng);
+        for d in 0..4 {
+            assert!(
+                (out[d] - clean[d]).abs() <= 0.2 * std[d] * (1.0 + 1e-6),
+                "dim {d}"
+            );
+        }
+        widest = widest.max((out[3] - clean[3]).abs());
+    }
+    faults.check().expect("every search ran");
+    assert!(
+        widest > 0.2,
+        "the wide dimension moves beyond the raw eps: {widest}"
+    );
+    let (model, _) = victim(5);
+    let mut wrapped = StdModel::new(Box::new(model), scale);
+    let mut inf = Inference::default();
+    assert!(wrapped.initial(&[0.0; 3], 1, &mut inf).is_err());
+}
+
 fn tiny_ppo() -> AdversaryConfig {
     AdversaryConfig {
         ppo: PpoConfig {

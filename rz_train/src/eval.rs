@@ -33,11 +33,16 @@ pub enum AttackSpec {
     Mad,
     /// A learned adversary folder, with the algorithm the user named.
     Learned(AdvAlgo, PathBuf),
+    /// A constant offset to one corner of the ε-box (`corner:+-+-`, one sign per dimension).
+    Corner(Vec<i8>),
 }
 
 impl AttackSpec {
-    /// Parses `none|uniform|gaussian|mad|ppo:ADV_DIR|ddpg:ADV_DIR`.
+    /// Parses `none|uniform|gaussian|mad|ppo:ADV_DIR|ddpg:ADV_DIR|corner:SIGNS`.
     pub fn parse(s: &str) -> Result<Self, TrainError> {
+        if let Some(signs) = s.strip_prefix("corner:") {
+            return Ok(Self::Corner(rz_core::perturb::parse_corner(signs)?));
+        }
         if let Some((algo, dir)) = s.split_once(':') {
             let algo = AdvAlgo::parse(algo)?;
             if dir.is_empty() {
@@ -56,7 +61,7 @@ impl AttackSpec {
             other => Err(rz_core::CoreError::InvalidConfig {
                 field: "attack",
                 value: other.to_string(),
-                reason: "expected none, uniform, gaussian, mad, ppo:ADV_DIR or ddpg:ADV_DIR",
+                reason: "expected none, uniform, gaussian, mad, ppo:ADV_DIR, ddpg:ADV_DIR or corner:SIGNS",
             }
             .into()),
         }
@@ -68,6 +73,7 @@ impl AttackSpec {
             Self::Noise(n) => n.clone(),
             Self::Mad => "mad".into(),
             Self::Learned(a, _) => a.name().into(),
+            Self::Corner(signs) => format!("corner:{}", rz_core::perturb::corner_label(signs)),
         }
     }
 
@@ -135,8 +141,10 @@ pub struct PreparedAttack {
 impl PreparedAttack {
     /// Loads what `spec` needs for `agent`. `eps` (in `unit`) defaults to the adversary's
     /// training budget for learned attacks and to 0 otherwise. In std units every attacker is
-    /// measured with the agent's frozen normaliser ([`StdUnits`]); that needs one, the white-box
-    /// `mad` is raw-only, and a learned adversary must have been trained in the same unit.
+    /// measured with the agent's frozen normaliser ([`StdUnits`]); that needs one (the white-box
+    /// `mad` then searches in standardised units through
+    /// [`rz_core::adversary::mad::StdModel`]), and a learned adversary must have been trained in
+    /// the same unit.
     pub fn new(
         spec: AttackSpec,
         eps: Option<Epsilon>,
@@ -144,11 +152,15 @@ impl PreparedAttack {
         agent: &Agent,
     ) -> Result<Self, TrainError> {
         let scale = std_scale(unit, agent)?;
-        if scale.is_some() && spec == AttackSpec::Mad {
-            return Err(unit_err(
-                "mad",
-                "the white-box attack takes raw units only (--eps-unit raw)",
-            ));
+        if let AttackSpec::Corner(signs) = &spec
+            && signs.len() != agent.state.spec.obs_dim
+        {
+            return Err(rz_core::CoreError::DimensionMismatch {
+                what: "corner signs (one per observation dimension)",
+                expected: agent.state.spec.obs_dim,
+                got: signs.len(),
+            }
+            .into());
         }
         if let AttackSpec::Learned(algo, dir) = &spec {
             let (meta, att) = adversary::load(
@@ -266,10 +278,22 @@ pub fn run_agent(
                 noise_attacker(mode, eps).unwrap_or_else(|_| Box::new(rz_core::perturb::NoAttack))
             })
         }
+        AttackSpec::Corner(signs) => {
+            let corner = rz_core::perturb::CornerOffset::new(eps, signs.clone())?;
+            Box::new(move |_| Box::new(corner.clone()) as Box<dyn Attacker>)
+        }
         AttackSpec::Mad => Box::new(|_| {
             let copy = BurnModel::new(agent.net.clone(), agent.state.spec.clone(), device.clone());
+            // In std units the search runs on z; the model is handed o = μ + σ·z.
+            let model: Box<dyn rz_core::search::Model + Send> = match &attack.scale {
+                Some(scale) => Box::new(rz_core::adversary::mad::StdModel::new(
+                    Box::new(copy),
+                    scale.clone(),
+                )),
+                None => Box::new(copy),
+            };
             Box::new(MadAttacker::new(
-                Box::new(copy),
+                model,
                 eps,
                 MadConfig::default(),
                 queries.clone(),

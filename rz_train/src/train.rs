@@ -473,8 +473,8 @@ fn write_line(
 }
 
 /// The worst-case attacker factory for `--adversary SPEC`: a learned adversary (`ppo:DIR`,
-/// `ddpg:DIR`, trained with `rz_train adversary` for the same env and observation size), or a
-/// noise mode (`uniform` | `gaussian`) — a stand-in that is NOT a worst case, for wiring and
+/// `ddpg:DIR`, trained with `rz_train adversary` for the same env and observation size), a
+/// fixed corner of the ε-box (`corner:+-+-`), or a noise mode (`uniform` | `gaussian`) — a stand-in that is NOT a worst case, for wiring and
 /// tests only. The adversary plays with the run's budget `eps`.
 pub fn worst_case_factory(
     spec: &str,
@@ -504,6 +504,18 @@ pub fn worst_case_factory(
                 rz_core::perturb::noise_attacker(&mode, eps)
                     .expect("mode validated when the factory was built")
             }))
+        }
+        AttackSpec::Corner(signs) => {
+            if signs.len() != obs_dim {
+                return Err(rz_core::CoreError::DimensionMismatch {
+                    what: "corner signs (one per observation dimension)",
+                    expected: obs_dim,
+                    got: signs.len(),
+                }
+                .into());
+            }
+            let corner = rz_core::perturb::CornerOffset::new(eps, signs)?;
+            Ok(Box::new(move |_| Box::new(corner.clone())))
         }
         AttackSpec::Mad => Err(rz_core::CoreError::InvalidConfig {
             field: "adversary",

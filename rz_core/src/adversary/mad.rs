@@ -81,6 +81,62 @@ impl Default for MadConfig {
     }
 }
 
+/// A victim model read in standardised units: its observations are z = (o − μ)/σ and it hands
+/// the model o = μ + σ·z. Wrapped this way the attack searches the ball of radius ε in z, i.e.
+/// ε·σ_d per raw dimension, which is what [`crate::perturb::StdUnits`] expects of the attacker
+/// it wraps (the white-box attack in [`crate::perturb::EpsUnit::Std`]).
+pub struct StdModel {
+    inner: Box<dyn Model + Send>,
+    scale: crate::perturb::StdScale,
+    raw: Vec<f32>,
+}
+
+impl StdModel {
+    /// `inner`, fed de-standardised observations.
+    pub fn new(inner: Box<dyn Model + Send>, scale: crate::perturb::StdScale) -> Self {
+        Self {
+            inner,
+            scale,
+            raw: Vec::new(),
+        }
+    }
+}
+
+impl Model for StdModel {
+    fn latent_dim(&self) -> usize {
+        self.inner.latent_dim()
+    }
+    fn action_space(&self) -> &ActionSpace {
+        self.inner.action_space()
+    }
+    fn initial(&mut self, obs: &[f32], batch: usize, out: &mut Inference) -> Result<(), CoreError> {
+        let d = self.scale.mean.len();
+        if d == 0 || obs.len() != batch * d {
+            return Err(CoreError::DimensionMismatch {
+                what: "observations of the std-unit model",
+                expected: batch * d,
+                got: obs.len(),
+            });
+        }
+        self.raw.clear();
+        self.raw.extend(
+            obs.iter()
+                .enumerate()
+                .map(|(i, z)| self.scale.mean[i % d] + self.scale.std[i % d] * z),
+        );
+        self.inner.initial(&self.raw, batch, out)
+    }
+    fn recurrent(
+        &mut self,
+        latent: &[f32],
+        actions: &[f32],
+        batch: usize,
+        out: &mut Inference,
+    ) -> Result<(), CoreError> {
+        self.inner.recurrent(latent, actions, batch, out)
+    }
+}
+
 /// The white-box KL attack on a victim model.
 pub struct MadAttacker {
     model: Box<dyn Model + Send>,
