@@ -2,7 +2,7 @@
 //! Errors print as one line and exit with status 1 (2 for usage errors, from clap).
 
 use anyhow::{Context, Result, bail};
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -149,42 +149,9 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
     },
-    /// The robustness table of one agent: natural, worst-case, random, unseen attacks, eps sweep.
-    Robustness {
-        /// The agent's run folder.
-        #[arg(long)]
-        checkpoint: PathBuf,
-        /// Headline l_inf budget (in --eps-unit).
-        #[arg(long, allow_negative_numbers = true)]
-        eps: f64,
-        /// Unit of eps: raw (observation units) | std (standard deviations of the agent's
-        /// frozen observation normaliser, per dimension; the SA-PPO/ATLA convention).
-        #[arg(long, default_value = "raw")]
-        eps_unit: String,
-        /// Report folder.
-        #[arg(long)]
-        out: PathBuf,
-        /// A PPO adversary folder to use as the worst case (else one is trained).
-        #[arg(long)]
-        adversary: Option<PathBuf>,
-        /// A DDPG adversary folder for the unseen attack (else one is trained).
-        #[arg(long)]
-        ddpg_adversary: Option<PathBuf>,
-        #[arg(long, default_value_t = 50, allow_negative_numbers = true)]
-        episodes: i64,
-        /// Environment steps of each adversary trained here.
-        #[arg(long, default_value_t = 30_000, allow_negative_numbers = true)]
-        adv_steps: i64,
-        /// Evaluation seed.
-        #[arg(long, default_value_t = 12345)]
-        seed: u64,
-        /// Seed of the adversaries' training.
-        #[arg(long, default_value_t = 0)]
-        adv_seed: u64,
-        /// JSON of adversary hyperparameters.
-        #[arg(long)]
-        adv_config: Option<PathBuf>,
-    },
+    /// Judge one agent under every protocol (seen, transfer, adaptive portfolio, random) at
+    /// one or more budgets; writes OUT/report.json, OUT/report.md, OUT/return_vs_eps.png.
+    Robustness(RobustnessCli),
     /// Measure search, self-play, learner and forward throughput (Pendulum setting).
     Bench {
         #[arg(long)]
@@ -241,9 +208,8 @@ fn main() {
 /// The saved run whose agent `command` plays (and whose float mode it therefore takes).
 fn played_run(command: &Command) -> Option<&std::path::Path> {
     match command {
-        Command::Eval { checkpoint, .. } | Command::Robustness { checkpoint, .. } => {
-            Some(checkpoint.as_path())
-        }
+        Command::Eval { checkpoint, .. } => Some(checkpoint.as_path()),
+        Command::Robustness(cli) => Some(cli.checkpoint.as_path()),
         Command::Adversary { victim, .. } => Some(victim.as_path()),
         Command::Train {
             init: Some(init),
@@ -495,44 +461,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
-        Command::Robustness {
-            checkpoint,
-            eps,
-            eps_unit,
-            out,
-            adversary,
-            ddpg_adversary,
-            episodes,
-            adv_steps,
-            seed,
-            adv_seed,
-            adv_config,
-        } => {
-            let eps = Epsilon::new(eps)?;
-            if episodes <= 0 {
-                bail!("--episodes must be positive, got {episodes}");
-            }
-            if adv_steps <= 0 {
-                bail!("--adv-steps must be positive, got {adv_steps}");
-            }
-            let args = robustness::RobustnessArgs {
-                checkpoint,
-                eps,
-                eps_unit: EpsUnit::parse(&eps_unit)?,
-                out,
-                adversary,
-                ddpg_adversary,
-                episodes: episodes as usize,
-                adv_steps: adv_steps as u64,
-                seed,
-                adv_seed,
-                adv_config: adversary_config(adv_config.as_deref())?,
-            };
-            let report = robustness::run(&args)?;
-            println!("{}", robustness::markdown(&report));
-            eprintln!("wrote {}", args.out.join("report.md").display());
-            Ok(())
-        }
+        Command::Robustness(cli) => robustness_cmd(cli),
         Command::Bench {
             json,
             latent,
@@ -654,6 +583,131 @@ fn offline_train(a: OfflineArgs) -> Result<()> {
     if train::run_offline(cfg, a.obs_topic.as_deref(), &out, false, a.stop_at)? {
         eprintln!("trained offline: {}", out.display());
     }
+    Ok(())
+}
+
+/// `rz_train robustness` (see `rz_train::robustness`).
+#[derive(Args)]
+struct RobustnessCli {
+    /// The agent's run folder.
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// l_inf budgets (in --eps-unit), comma-separated, the headline first; each gets its own
+    /// adaptive portfolio.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        required = true,
+        allow_negative_numbers = true
+    )]
+    eps: Vec<f64>,
+    /// Unit of eps: raw (observation units) | std (standard deviations of the agent's
+    /// frozen observation normaliser, per dimension; the SA-PPO/ATLA convention).
+    #[arg(long, default_value = "raw")]
+    eps_unit: String,
+    /// Report folder (a rerun into it reuses the adversaries it already trained).
+    #[arg(long)]
+    out: PathBuf,
+    /// The fixed attacker the agent was trained against (the paper's protocol).
+    #[arg(long)]
+    seen: Option<PathBuf>,
+    /// A fixed attacker trained against another agent (repeatable).
+    #[arg(long)]
+    transfer: Vec<PathBuf>,
+    /// An adversary already trained against this agent, ppo:DIR or ddpg:DIR (repeatable);
+    /// it joins the adaptive portfolio at the eps it was trained at.
+    #[arg(long)]
+    adaptive: Vec<String>,
+    /// PPO adversaries per setting trained against the agent at every eps (seeds adv-seed,
+    /// adv-seed + 1, ...).
+    #[arg(long, default_value_t = 3)]
+    ppo_seeds: usize,
+    /// PPO settings of the portfolio: default (the adversary config) and entropy (entropy
+    /// bonus 0.01, a third of the learning rate), comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "default,entropy")]
+    ppo_settings: Vec<String>,
+    /// Leave DDPG out of the portfolio.
+    #[arg(long)]
+    no_ddpg: bool,
+    /// Leave the white-box mad out of the portfolio.
+    #[arg(long)]
+    no_mad: bool,
+    /// Random corners of the eps-box screened when the observation has more than 8
+    /// dimensions (up to 8 all 2^d are); 0: no corner search.
+    #[arg(long, default_value_t = 64)]
+    corners: usize,
+    /// Screening episodes per corner.
+    #[arg(long, default_value_t = 5)]
+    corner_episodes: usize,
+    #[arg(long, default_value_t = 50, allow_negative_numbers = true)]
+    episodes: i64,
+    /// Environment steps of each adversary trained here.
+    #[arg(long, default_value_t = 30_000, allow_negative_numbers = true)]
+    adv_steps: i64,
+    /// Evaluation seed (corners are screened on seed + 1).
+    #[arg(long, default_value_t = 12345)]
+    seed: u64,
+    /// First seed of the adversaries' training.
+    #[arg(long, default_value_t = 0)]
+    adv_seed: u64,
+    /// JSON of adversary hyperparameters.
+    #[arg(long)]
+    adv_config: Option<PathBuf>,
+}
+
+fn robustness_cmd(c: RobustnessCli) -> Result<()> {
+    let eps = c
+        .eps
+        .iter()
+        .map(|&e| Epsilon::new(e))
+        .collect::<Result<Vec<_>, _>>()?;
+    if c.episodes <= 0 {
+        bail!("--episodes must be positive, got {}", c.episodes);
+    }
+    if c.adv_steps <= 0 {
+        bail!("--adv-steps must be positive, got {}", c.adv_steps);
+    }
+    if c.corners > 0 && c.corner_episodes == 0 {
+        bail!("--corner-episodes must be positive when corners are searched");
+    }
+    let given = c
+        .adaptive
+        .iter()
+        .map(|s| match eval::AttackSpec::parse(s)? {
+            eval::AttackSpec::Learned(algo, dir) => Ok((algo, dir)),
+            _ => bail!("--adaptive takes ppo:DIR or ddpg:DIR, got '{s}'"),
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let ppo_settings = c
+        .ppo_settings
+        .iter()
+        .map(|s| robustness::PpoSetting::parse(s))
+        .collect::<Result<Vec<_>, _>>()?;
+    let args = robustness::RobustnessArgs {
+        checkpoint: c.checkpoint,
+        eps,
+        eps_unit: EpsUnit::parse(&c.eps_unit)?,
+        out: c.out,
+        seen: c.seen,
+        transfer: c.transfer,
+        portfolio: robustness::Portfolio {
+            ppo_seeds: c.ppo_seeds,
+            ppo_settings,
+            ddpg: !c.no_ddpg,
+            mad: !c.no_mad,
+            corners: c.corners,
+            corner_episodes: c.corner_episodes,
+            given,
+        },
+        episodes: c.episodes as usize,
+        adv_steps: c.adv_steps as u64,
+        seed: c.seed,
+        adv_seed: c.adv_seed,
+        adv_config: adversary_config(c.adv_config.as_deref())?,
+    };
+    let report = robustness::run(&args)?;
+    println!("{}", robustness::markdown(&report));
+    eprintln!("wrote {}", args.out.join("report.md").display());
     Ok(())
 }
 

@@ -1,5 +1,6 @@
 //! End-to-end tests of the attack commands: a tiny adversary training (PPO and DDPG) + eval +
-//! robustness smoke test on a tiny CartPole victim, the determinism of an adversary's
+//! the robustness protocols (seen, transfer, adaptive portfolio with corners, random; reuse of
+//! trained members) smoke test on a tiny CartPole victim, the determinism of an adversary's
 //! evaluation, and one-line errors for bad input (ε < 0 or NaN, an adversary trained for another
 //! env or observation size, a missing victim). The real measurements are made by
 //! `scripts/reproduce_attack_results.sh`.
@@ -163,29 +164,129 @@ fn adversary_training_eval_and_robustness_smoke() {
     assert_eq!(m["white_box"], true);
     assert!(m["max_linf_observed"].as_f64().expect("linf") <= 0.05 + 1e-7);
 
-    // The whole protocol, with the adversaries given so it stays fast.
+    // The whole protocol at two budgets, with the learned adversaries given so it stays
+    // fast: they play seen and transfer, and join the portfolio at their own eps (0.1) only.
     let rep = dir.join("report");
     let out = bin()
         .args(["robustness", "--checkpoint"])
         .arg(&victim)
-        .args(["--eps", "0.1", "--episodes", "2", "--adversary"])
+        .args([
+            "--eps",
+            "0.1,0.05",
+            "--episodes",
+            "2",
+            "--ppo-seeds",
+            "0",
+            "--no-ddpg",
+        ])
+        .args(["--corner-episodes", "1", "--seen"])
         .arg(dir.join("ppo"))
-        .arg("--ddpg-adversary")
+        .arg("--transfer")
         .arg(dir.join("ddpg"))
+        .arg(format!("--adaptive=ppo:{}", dir.join("ppo").display()))
+        .arg(format!("--adaptive=ddpg:{}", dir.join("ddpg").display()))
         .arg("--out")
         .arg(&rep)
         .output()
         .expect("runs");
     assert_ok(&out);
-    for f in ["report.json", "report.md", "return_vs_eps.png"] {
+    for f in [
+        "report.json",
+        "report.md",
+        "return_vs_eps.png",
+        "eps0.1/evals/mad.json",
+    ] {
         assert!(rep.join(f).is_file(), "missing {f}");
     }
     let r = json(&rep.join("report.json"));
-    assert_eq!(r["rows"].as_array().expect("rows").len(), 6);
-    assert_eq!(r["sweep_uniform"].as_array().expect("sweep").len(), 5);
-    assert_eq!(r["sweep_ppo"].as_array().expect("sweep").len(), 5);
+    assert_eq!(r["format"], 2);
+    assert_eq!(r["natural"]["eps"], 0.0);
+    let at = r["at"].as_array().expect("at");
+    assert_eq!(at.len(), 2);
+    let attacks = |a: &serde_json::Value, group: &str| -> Vec<String> {
+        a[group]
+            .as_array()
+            .expect(group)
+            .iter()
+            .map(|x| x["attack"].as_str().expect("attack").to_string())
+            .collect()
+    };
+    assert_eq!(attacks(&at[0], "seen"), ["seen"]);
+    assert_eq!(attacks(&at[0], "transfer"), ["transfer-1"]);
+    assert_eq!(attacks(&at[0], "random"), ["uniform", "gaussian"]);
+    let adaptive = attacks(&at[0], "adaptive");
+    assert_eq!(adaptive[..3], ["given-1-ppo", "given-2-ddpg", "mad"]);
+    assert!(adaptive[3].starts_with("corner:"), "{adaptive:?}");
+    assert_eq!(
+        at[0]["corner_search"]["tried"], 16,
+        "all 2^4 corners of CartPole"
+    );
+    // At 0.05 the given adversaries (trained at 0.1) are left out, and say so.
+    assert_eq!(attacks(&at[1], "adaptive").len(), 2);
+    assert_eq!(at[1]["skipped"].as_array().expect("skipped").len(), 2);
+    for a in at {
+        let eps = a["eps"].as_f64().expect("eps");
+        let means: Vec<f64> = a["adaptive"]
+            .as_array()
+            .expect("rows")
+            .iter()
+            .map(|x| x["mean"].as_f64().expect("mean"))
+            .collect();
+        let lowest = means.iter().copied().fold(f64::INFINITY, f64::min);
+        assert_eq!(a["adaptive_worst"]["mean"].as_f64(), Some(lowest));
+        for group in ["seen", "transfer", "adaptive", "random"] {
+            for row in a[group].as_array().expect(group) {
+                assert_eq!(row["eps"].as_f64(), Some(eps), "{group} row at its own eps");
+                assert!(row["max_linf_observed"].as_f64().expect("linf") <= eps + 1e-6);
+            }
+        }
+    }
     let md = std::fs::read_to_string(rep.join("report.md")).expect("md");
-    assert!(md.contains("white-box") && md.contains("raw"));
+    assert!(md.contains("| 0.05 |") && md.contains("adaptive") && md.contains("raw units"));
+
+    // A portfolio member trained here is reused by a rerun into the same folder.
+    let small = |out_dir: &Path| {
+        bin()
+            .args(["robustness", "--checkpoint"])
+            .arg(&victim)
+            .args([
+                "--eps",
+                "0.1",
+                "--episodes",
+                "2",
+                "--ppo-seeds",
+                "1",
+                "--ppo-settings",
+            ])
+            .args([
+                "default",
+                "--no-ddpg",
+                "--no-mad",
+                "--corners",
+                "0",
+                "--adv-steps",
+                "64",
+            ])
+            .arg("--adv-config")
+            .arg(&adv_cfg)
+            .arg("--out")
+            .arg(out_dir)
+            .output()
+            .expect("runs")
+    };
+    let rep2 = dir.join("report2");
+    let first = small(&rep2);
+    assert_ok(&first);
+    assert!(String::from_utf8_lossy(&first.stderr).contains("training ppo-default-s0"));
+    let again = small(&rep2);
+    assert_ok(&again);
+    assert!(String::from_utf8_lossy(&again.stderr).contains("reusing ppo-default-s0"));
+    let r2 = json(&rep2.join("report.json"));
+    assert_eq!(
+        r2["at"][0]["adaptive"][0]["adversary"]["trained_here"],
+        false
+    );
+    assert_eq!(r2["at"][0]["adaptive"][0]["adversary"]["seed"], 0);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
