@@ -69,17 +69,20 @@ import time
 import tomllib
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import reports  # noqa: E402
 import rzenv  # noqa: E402
 
 ENVS = ("cartpole", "pendulum")
 ALGOS = ("smuzero", "robustzero", "smuzero-worst", "smuzero-random")
 ABLATIONS = ("cl", "w1", "w2", "only-wc", "only-rc")
 ATTACKED = ("robustzero", "smuzero-worst")  # trained under the worst-case attacker
-POST = ("reference_returns", "pendulum_failures", "summarize")
+POST = ("reference_returns", "pendulum_failures", "summarize", "protocols")
 FAMILY_KEYS = {"kind", "about", "runs", "steps", "eps", "attacker", "smuzero_from", "post", "judges", "group",
                "command", "headline"}
-GROUP_KEYS = {"envs", "seeds", "variants", "config", "overrides", "suffix"}
+GROUP_KEYS = {"envs", "seeds", "variants", "config", "overrides", "suffix", "judge_eps"}
 HEADLINES = ("robust", "evals", "reports", "none")
+# [judges.protocols]: `rz_train robustness` with seen/transfer attackers and the adaptive portfolio.
+PROTOCOL_KEYS = {"eps", "ppo_seeds", "ppo_settings", "corners", "corner_episodes", "transfer"}
 
 
 class ManifestError(Exception):
@@ -110,6 +113,7 @@ class Run:
     name: str  # robustzero-cl-refresh
     config: str | None  # overlay passed as --config (written by the driver for inline overrides)
     overrides: dict | None
+    judge_eps: list | None = None  # [judges.protocols]: the group's budgets after the family's eps
 
     @property
     def run_name(self) -> str:
@@ -141,6 +145,30 @@ class Run:
 
     def own_dir(self) -> str:
         return f"{self.family.runs}/{self.run_name}"
+
+    @property
+    def protocols(self) -> bool:
+        return self.family.judge.get("kind") == "protocols"
+
+    @property
+    def budgets(self) -> list:
+        """[judges.protocols]: every budget judged, the family's eps first."""
+        if self.judge_eps is not None:
+            return [self.eps] + self.judge_eps
+        return self.family.judge["budgets"][self.env]
+
+    def transfer_seed(self) -> int | None:
+        """[judges.protocols]: the seed whose training attacker is RUN's transfer attacker (the next
+        seed of its group's S-MuZero runs, cyclically); None without transfer or another seed."""
+        if not self.protocols or not self.family.judge["transfer"]:
+            return None
+        seeds = sorted({r.seed for r in self.family.members if r.algo == "smuzero" and r.env == self.env})
+        if self.seed not in seeds or len(seeds) < 2:
+            return None
+        return seeds[(seeds.index(self.seed) + 1) % len(seeds)]
+
+    def attacker_of(self, seed: int) -> str:
+        return f"{self.family.runs}/attacker_{self.env}_seed{seed}_eps{num(self.eps)}"
 
 
 @dataclasses.dataclass
@@ -199,11 +227,12 @@ class Catalogue:
             raise ManifestError(f"family {name}: no {rel(path, self.root)}")
         return self.load_path(path)
 
-    def source_of(self, run: Run) -> Run:
-        """The S-MuZero run whose PPO judge is RUN's training attacker."""
+    def source_of(self, run: Run, seed: int | None = None) -> Run:
+        """The S-MuZero run whose PPO judge is RUN's training attacker (or seed SEED's)."""
+        seed = run.seed if seed is None else seed
         for name in run.family.attacker:
             fam = run.family if name == "self" else self.get(name)
-            src = fam.find("smuzero", run.env, run.seed)
+            src = fam.find("smuzero", run.env, seed)
             if src is not None:
                 if abs(src.eps - run.eps) > 1e-12:
                     raise ManifestError(
@@ -211,7 +240,7 @@ class Catalogue:
                         f"{num(src.eps)}, not the eps {num(run.eps)} it trains under")
                 return src
         raise ManifestError(f"{run.key}: no family of attacker = {run.family.attacker} has smuzero "
-                            f"{run.env} seed {run.seed}, whose PPO judge would be its training attacker")
+                            f"{run.env} seed {seed}, whose PPO judge would be its training attacker")
 
     def check(self, fams: list[Family]) -> None:
         """Every attacked run has a source; no run folder or report is planned twice."""
@@ -226,6 +255,26 @@ class Catalogue:
                     if path in seen and seen[path] is not run:
                         raise ManifestError(f"{run.key} and {seen[path].key} both write {path}")
                     seen[path] = run
+
+
+def protocol_judge(where: str, judge: dict, kind: str, eps: dict) -> dict:
+    """The [judges.protocols] settings: every env's budgets (the family's eps first) and the
+    portfolio; {} for [judges.robustness]."""
+    if kind != "protocols":
+        return {}
+    budgets = {}
+    for env, e in eps.items():
+        extra = [float(x) for x in judge.get("eps", {}).get(env, [])]
+        if any(abs(x - e) < 1e-12 for x in extra):
+            raise ManifestError(f"{where}: [judges.protocols] eps for {env} repeats the family's eps {num(e)}")
+        budgets[env] = [e] + extra
+    settings = list(judge.get("ppo_settings", ["default", "entropy"]))
+    if "default" not in settings or set(settings) - {"default", "entropy"}:
+        raise ManifestError(f"{where}: ppo_settings are default (required: it makes the training attacker) "
+                            f"and entropy, got {settings}")
+    return {"budgets": budgets, "ppo_seeds": int(judge.get("ppo_seeds", 3)), "ppo_settings": settings,
+            "corners": int(judge.get("corners", 64)), "corner_episodes": int(judge.get("corner_episodes", 5)),
+            "transfer": bool(judge.get("transfer", True))}
 
 
 def parse_family(name: str, path: pathlib.Path, data: dict, root: pathlib.Path) -> Family:
@@ -247,12 +296,15 @@ def parse_family(name: str, path: pathlib.Path, data: dict, root: pathlib.Path) 
         if key not in data:
             raise ManifestError(f"{where}: missing {key}")
     judges = data["judges"]
-    if set(judges) != {"robustness"}:
-        raise ManifestError(f"{where}: judges must be exactly [judges.robustness] (the only judge "
-                            f"implemented), got {sorted(judges)}")
-    judge = judges["robustness"]
-    if set(judge) - {"episodes", "seed", "adv_steps"} or "adv_steps" not in judge:
-        raise ManifestError(f"{where}: [judges.robustness] takes episodes, seed and adv_steps")
+    if len(judges) != 1 or set(judges) - {"robustness", "protocols"}:
+        raise ManifestError(f"{where}: judges must be exactly one of [judges.robustness] or "
+                            f"[judges.protocols], got {sorted(judges)}")
+    judge_kind = next(iter(judges))
+    judge = judges[judge_kind]
+    allowed = {"episodes", "seed", "adv_steps"} | (PROTOCOL_KEYS if judge_kind == "protocols" else set())
+    if set(judge) - allowed or "adv_steps" not in judge:
+        raise ManifestError(f"{where}: [judges.{judge_kind}] takes adv_steps and optionally "
+                            f"{', '.join(sorted(allowed - {'adv_steps'}))}")
     attacker = data.get("attacker", "self")
     attacker = [attacker] if isinstance(attacker, str) else list(attacker)
     post = list(data.get("post", POST))
@@ -260,14 +312,23 @@ def parse_family(name: str, path: pathlib.Path, data: dict, root: pathlib.Path) 
         raise ManifestError(f"{where}: post steps are {POST}, got {post}")
     fam = Family(name, where, out, kind, about=data.get("about", ""), runs=data["runs"], steps=int(data["steps"]),
                  eps=dict(data["eps"]), attacker=attacker, smuzero_from=data.get("smuzero_from") or None,
-                 post=post, judge={"episodes": int(judge.get("episodes", 50)), "seed": int(judge.get("seed", 12345)),
-                                   "adv_steps": dict(judge["adv_steps"])},
+                 post=post, judge={"kind": judge_kind, "episodes": int(judge.get("episodes", 50)),
+                                   "seed": int(judge.get("seed", 12345)), "adv_steps": dict(judge["adv_steps"]),
+                                   **protocol_judge(where, judge, judge_kind, dict(data["eps"]))},
                  command=data.get("command", f"python3 scripts/experiments.py run {where}"), headline="robust")
     for i, group in enumerate(data["group"]):
         gwhere = f"{where} group {i + 1}"
         if set(group) - GROUP_KEYS or not {"envs", "seeds", "variants"} <= set(group):
-            raise ManifestError(f"{gwhere}: takes envs, seeds, variants and optionally config, overrides, suffix")
+            raise ManifestError(f"{gwhere}: takes envs, seeds, variants and optionally config, overrides, suffix, "
+                                "judge_eps")
         suffix = group.get("suffix", "")
+        judge_eps = group.get("judge_eps")
+        if judge_eps is not None:
+            if fam.judge["kind"] != "protocols":
+                raise ManifestError(f"{gwhere}: judge_eps needs [judges.protocols]")
+            judge_eps = [float(x) for x in judge_eps]
+            if any(abs(x - e) < 1e-12 for x in judge_eps for e in fam.eps.values()):
+                raise ManifestError(f"{gwhere}: judge_eps repeats the family's eps")
         for env in group["envs"]:
             if env not in ENVS:
                 raise ManifestError(f"{gwhere}: unknown env {env!r}")
@@ -286,7 +347,7 @@ def parse_family(name: str, path: pathlib.Path, data: dict, root: pathlib.Path) 
                                             "(it is the plain recipe every attacker is trained against)")
                     rname = "smuzero" if algo == "smuzero" else f"{algo}{'-' + ablation if ablation else ''}{suffix}"
                     run = Run(fam, env, int(seed), variant, algo, ablation, rname, group.get("config"),
-                              group.get("overrides"))
+                              group.get("overrides"), judge_eps)
                     if fam.find(run.name, env, run.seed):
                         raise ManifestError(f"{gwhere}: {run.run_name} twice")
                     fam.members.append(run)
@@ -348,6 +409,7 @@ class Job:
     run_dir: str
     deps: list = dataclasses.field(default_factory=list)  # Jobs whose reports this one waits for
     source: Run | None = None  # the S-MuZero whose judge is copied as the training attacker
+    copies: list = dataclasses.field(default_factory=list)  # (attacker folder, source) the judge reads
     added: bool = False  # not selected, needed as a training attacker
     status: str = "pending"  # pending | running | done | failed
     why: str = ""
@@ -413,7 +475,27 @@ class Planner:
             dep = self.add(job.source)
             if dep is not None:
                 job.deps.append(dep)
+        for dest, src in self.judge_attackers(run):
+            if (self.path(dest) / "adversary.json").is_file() or (job.source is not None and dest == run.attacker_dir):
+                continue
+            job.copies.append((dest, src))
+            dep = self.add(src)
+            if dep is not None and dep not in job.deps:
+                job.deps.append(dep)
         return job
+
+    def judge_attackers(self, run: Run) -> list:
+        """[judges.protocols]: the (attacker folder, source S-MuZero) pairs RUN's judge reads: its
+        seed's training attacker (--seen) and the transfer seed's (--transfer). None for S-MuZero:
+        its judge trains the training attacker (its adaptive ppo-default-s<seed>), and reading
+        another seed's would make two S-MuZero judges wait for each other."""
+        if not run.protocols or run.algo == "smuzero":
+            return []
+        out = [(run.attacker_dir, self.cat.source_of(run))]
+        t = run.transfer_seed()
+        if t is not None:
+            out.append((run.attacker_of(t), self.cat.source_of(run, t)))
+        return out
 
     def order(self) -> list[Job]:
         """Sources of waiting agents first, then the attacked (longest) agents, then the rest."""
@@ -494,9 +576,48 @@ def resume_argv(run: Run, run_dir: str, attacker: str | None) -> list[str]:
 
 def judge_argv(run: Run, run_dir: str) -> list[str]:
     j = run.family.judge
-    return ["robustness", "--checkpoint", run_dir, "--eps", num(run.eps), "--out", run.rep,
-            "--episodes", str(j["episodes"]), "--adv-steps", str(j["adv_steps"][run.env]),
-            "--seed", str(j["seed"]), "--adv-seed", str(run.seed)]
+    if not run.protocols:
+        # The former protocol: one PPO (worst case), DDPG, mad, uniform, gaussian at one eps.
+        return ["robustness", "--checkpoint", run_dir, "--eps", num(run.eps), "--out", run.rep,
+                "--episodes", str(j["episodes"]), "--adv-steps", str(j["adv_steps"][run.env]),
+                "--seed", str(j["seed"]), "--adv-seed", str(run.seed), "--ppo-seeds", "1",
+                "--ppo-settings", "default", "--corners", "0"]
+    args = ["robustness", "--checkpoint", run_dir, "--eps", ",".join(num(e) for e in run.budgets),
+            "--out", run.rep, "--episodes", str(j["episodes"]), "--adv-steps", str(j["adv_steps"][run.env]),
+            "--seed", str(j["seed"]), "--adv-seed", str(run.seed), "--ppo-seeds", str(j["ppo_seeds"]),
+            "--ppo-settings", ",".join(j["ppo_settings"]), "--corners", str(j["corners"]),
+            "--corner-episodes", str(j["corner_episodes"])]
+    if run.algo != "smuzero":
+        args += ["--seen", run.attacker_dir]
+        t = run.transfer_seed()
+        if t is not None:
+            args += ["--transfer", run.attacker_of(t)]
+    return args
+
+
+AGENT_FILES = ("model.bpk", "consistency.bpk", "state.json", "obs_norm.json")
+
+
+def export_agent(run_dir: pathlib.Path, dest: pathlib.Path) -> None:
+    """What evaluating RUN_DIR's agent needs (config.json and the checkpoint's weights, counters
+    and normaliser, as scripts/export_asset.sh copies): a few hundred kB, no optimiser or replay."""
+    tmp = dest.with_name(dest.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    (tmp / "checkpoint").mkdir(parents=True)
+    shutil.copy2(run_dir / "config.json", tmp / "config.json")
+    for f in AGENT_FILES:
+        if (run_dir / "checkpoint" / f).is_file():
+            shutil.copy2(run_dir / "checkpoint" / f, tmp / "checkpoint" / f)
+    shutil.rmtree(dest, ignore_errors=True)
+    os.rename(tmp, dest)
+
+
+def judge_attacker_dir(src: Run, root: pathlib.Path) -> str:
+    """Where SRC's (an S-MuZero's) judge leaves the PPO adversary that is the training attacker."""
+    old = f"{src.rep}/adversary_ppo"  # format-1 reports (before issue 28)
+    if not src.protocols and (root / old).is_dir():
+        return old
+    return f"{src.rep}/eps{num(src.eps)}/adversaries/ppo-default-s{src.seed}"
 
 
 class Driver:
@@ -516,6 +637,8 @@ class Driver:
         attacker = run.attacker_dir if run.algo not in ("smuzero", "smuzero-random") else None
         if job.source is not None:
             steps.append(("py", f"training attacker {run.attacker_dir}", lambda: self.copy_attacker(job)))
+        for dest, src in job.copies:
+            steps.append(("py", f"judge's attacker {dest}", lambda d=dest, s=src: self.copy_attacker(job, d, s)))
         if job.state == "train":
             steps.append(("py", f"fresh {job.run_dir}", lambda: shutil.rmtree(self.root / job.run_dir, ignore_errors=True)))
             steps.append(("cmd", train_argv(run, job.run_dir, attacker, config)))
@@ -525,13 +648,14 @@ class Driver:
         steps.append(("py", f"copy {job.run_dir} metrics and config to {run.rep}", lambda: self.copy_outputs(job)))
         return steps
 
-    def copy_attacker(self, job: Job) -> None:
+    def copy_attacker(self, job: Job, dest_dir: str | None = None, src: Run | None = None) -> None:
         """The source's PPO judge into RUNS/attacker_..., copied aside and renamed into place."""
-        run, src = job.run, job.source
-        dest = self.root / run.attacker_dir
+        run, src = job.run, src or job.source
+        dest_dir = dest_dir or run.attacker_dir
+        dest = self.root / dest_dir
         if (dest / "adversary.json").is_file():
             return
-        judge = self.root / src.rep / "adversary_ppo"
+        judge = self.root / judge_attacker_dir(src, self.root)
         why = same_attacker(judge, src)
         if why:
             raise RuntimeError(f"no reusable training attacker: {why}")
@@ -547,7 +671,7 @@ class Driver:
             shutil.rmtree(tmp)
             if not (dest / "adversary.json").is_file():
                 raise
-        self.log(job, f"training attacker: {rel(judge, self.root)} -> {run.attacker_dir}")
+        self.log(job, f"training attacker: {rel(judge, self.root)} -> {dest_dir}")
 
     def copy_outputs(self, job: Job) -> None:
         run_dir, rep = self.root / job.run_dir, self.root / job.run.rep
@@ -557,6 +681,8 @@ class Driver:
         refreshed = run_dir / "checkpoint" / "adversary" / "adversary.json"
         if refreshed.is_file():
             shutil.copy2(refreshed, rep / "refreshed_adversary.json")
+        if job.run.protocols:  # the agent itself, so any later attack can re-judge it (issue 28)
+            export_agent(run_dir, rep / "agent")
         for png in ("learning_curve.png", "robust_weights.png"):  # not committed (results/.gitignore)
             if (run_dir / png).is_file():
                 shutil.copy2(run_dir / png, rep / png)
@@ -684,6 +810,8 @@ def post_commands(fam: Family, py: str) -> list[list[str]]:
             cmds.append(["python3", "scripts/pendulum_failures.py", fam.out])
         elif step == "summarize":
             cmds.append([py, "scripts/summarize_robust.py", fam.out])
+        elif step == "protocols":
+            cmds.append([py, "scripts/summarize_protocols.py", fam.out])
     return cmds
 
 
@@ -724,10 +852,20 @@ def headline(fam: Family, folder: pathlib.Path) -> dict:
     """The numbers a reader looks for first, read from the committed JSON."""
     def rows(report: pathlib.Path) -> dict:
         r = read_json(report) or {}
-        by = {x["scenario"]: x["mean"] for x in r.get("rows", [])}
+        by = {x["scenario"]: x["mean"] for x in reports.legacy_rows(r)}
         return {k: round(by[s], 1) for k, s in (("natural", "natural"), ("worst", "worst-case"), ("random", "random"))
                 if s in by}
 
+    if fam.headline == "robust" and fam.judge.get("kind") == "protocols":
+        summary = read_json(folder / "summary.json") or {}
+        return {"what": "median over seeds of each agent's mean return per protocol (seen, transfer, adaptive, "
+                        "single PPO, random) at each eps",
+                **{env: {"unit": s["unit"], "separating_eps": (s.get("separating") or {}).get("eps"),
+                         "natural": {a: round(c["median"], 1) for a, c in s["natural"].items()},
+                         **{f"eps {e}": {a: {p: round(c[p]["median"], 1) for p in
+                                             ("seen", "transfer", "adaptive", "single_ppo", "random") if p in c}
+                                         for a, c in at.items()} for e, at in s["at"].items()}}
+                   for env, s in sorted(summary.items())}}
     if fam.headline == "robust":
         import summarize_robust as sr
 
@@ -821,7 +959,7 @@ def answers(cat: Catalogue, fams: list[Family]) -> list[str]:
     """One row per task, setting and robust agent: is it above every S-MuZero variant?"""
     rows = []
     for fam in fams:
-        if fam.kind != "robust":
+        if fam.kind != "robust" or fam.judge.get("kind") == "protocols":
             continue
         summary = read_json(cat.root / fam.out / "summary.json") or {}
         for env, cells in summary.items():
@@ -856,7 +994,7 @@ def verify(cat: Catalogue, fam: Family, run_name: str, lines: int, bin_path: pat
     attacker = None
     if run.algo not in ("smuzero", "smuzero-random"):
         src = cat.source_of(run)
-        attacker = f"{src.rep}/adversary_ppo"
+        attacker = judge_attacker_dir(src, cat.root)
         why = same_attacker(cat.root / attacker, src)
         if why:
             print(why, file=sys.stderr)

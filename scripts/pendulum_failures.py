@@ -27,6 +27,7 @@ import statistics
 import sys
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import reports  # noqa: E402
 import rzenv  # noqa: E402
 from pendulum_replay import replay  # noqa: E402
 
@@ -49,7 +50,7 @@ def classify(obs: list) -> str:
 
 def agent_row(bin_dir: pathlib.Path, report: dict) -> dict:
     eps, mean = replay(bin_dir, report["checkpoint"], report["episodes"], report["seed"])
-    natural = next(r for r in report["rows"] if r["scenario"] == "natural")
+    natural = next(r for r in reports.legacy_rows(report) if r["scenario"] == "natural")
     if abs(mean - natural["mean"]) > 1e-6 * max(1.0, abs(mean)):
         sys.exit(f"{report['checkpoint']}: replayed natural mean {mean} != report's {natural['mean']}")
     classes: dict = collections.defaultdict(list)

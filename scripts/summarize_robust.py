@@ -15,6 +15,9 @@ import re
 import statistics
 import sys
 
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import reports  # noqa: E402
+
 SCENARIOS = ["natural", "worst-case", "random", "unseen: gaussian", "unseen: ddpg", "unseen: mad"]
 ORDER = ["robustzero", "smuzero", "smuzero-worst", "smuzero-random", "robustzero-refresh",
          "smuzero-worst-refresh", "robustzero-cl", "robustzero-w1", "robustzero-w2", "robustzero-only-wc",
@@ -33,9 +36,9 @@ def load(out: pathlib.Path) -> dict:
         if not m:
             continue
         r = json.loads(path.read_text())
-        rows = {x["scenario"]: (x["mean"], x["std"]) for x in r["rows"]}
+        rows = {x["scenario"]: (x["mean"], x["std"]) for x in reports.legacy_rows(r)}
         rows["_steps"] = r["agent_env_steps"]
-        rows["_eps"] = r["eps"]
+        rows["_eps"] = reports.headline_eps(r)
         rows["_episodes"] = r["episodes"]
         rows["_sweep"] = {kind: {pt["eps"]: pt["mean"] for pt in r.get(f"sweep_{kind}", [])}
                           for kind in ("uniform", "ppo")}

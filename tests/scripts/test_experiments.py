@@ -54,17 +54,22 @@ if cmd == "train":
         metrics(out, int(args["seed"]), [1, 2])
     (out / "checkpoint").mkdir(exist_ok=True)
     (out / "checkpoint" / "state.json").write_text(json.dumps({"env_steps": steps}))
+    for f in ("model.bpk", "optimizer.bpk"):
+        (out / "checkpoint" / f).write_bytes(b"weights")
 elif cmd == "robustness":
     ckpt = pathlib.Path(args["checkpoint"])
     out.mkdir(parents=True, exist_ok=True)
-    (out / "report.json").write_text(json.dumps({"checkpoint": str(ckpt), "rows": []}))
+    eps = args["eps"].split(",")[0]
+    (out / "report.json").write_text(json.dumps({"format": 2, "checkpoint": str(ckpt), "at": [],
+                                                 "natural": {"attack": "none", "mean": 0.0, "std": 0.0}}))
     if not os.environ.get("NO_JUDGES"):
         env = ckpt.name.split("_")[1]
         victim = json.loads((ckpt / "checkpoint" / "state.json").read_text())["env_steps"]
-        (out / "adversary_ppo").mkdir(exist_ok=True)
-        (out / "adversary_ppo" / "actor.bpk").write_bytes(b"")
-        (out / "adversary_ppo" / "adversary.json").write_text(json.dumps({
-            "algo": "ppo", "env": env, "seed": int(args["adv-seed"]), "eps": float(args["eps"]),
+        adv = out / f"eps{eps}" / "adversaries" / f"ppo-default-s{args['adv-seed']}"
+        adv.mkdir(parents=True, exist_ok=True)
+        (adv / "actor.bpk").write_bytes(b"")
+        (adv / "adversary.json").write_text(json.dumps({
+            "algo": "ppo", "env": env, "seed": int(args["adv-seed"]), "eps": float(eps),
             "env_steps": int(args["adv-steps"]), "victim": str(ckpt), "victim_env_steps": victim,
             "config": {"ppo": {"num_envs": 16, "rollout_steps": 64}}}))
 with open(os.environ["CALLS"], "a") as f:
@@ -171,7 +176,8 @@ class ExpansionTest(DriverTest):
         self.assertEqual(done.returncode, 0, done.stderr)
         calls = self.calls()
         judge = lambda run, rep: ["robustness", "--checkpoint", run, "--eps", "0.2", "--out", rep, "--episodes", "50",
-                                  "--adv-steps", "80000", "--seed", "12345", "--adv-seed", "0"]
+                                  "--adv-steps", "80000", "--seed", "12345", "--adv-seed", "0", "--ppo-seeds", "1",
+                                  "--ppo-settings", "default", "--corners", "0"]
         self.assertEqual(calls[0], judge("runs/core/smuzero_pendulum_seed0", "results/a/smuzero_pendulum_seed0"))
         attacker = "ppo:runs/a/attacker_pendulum_seed0_eps0.2"
         expected = [
@@ -349,6 +355,82 @@ class AttackerTest(DriverTest):
         done = self.run_driver("results/b/manifest.toml")
         self.assertEqual(done.returncode, 2)
         self.assertIn("trained at eps 0.2, not the eps 0.1", done.stderr)
+
+
+P = """
+runs = "runs/p"
+steps = 50000
+eps = { cartpole = 0.2 }
+post = ["protocols"]
+
+[judges.protocols]
+adv_steps = { cartpole = 50000 }
+eps = { cartpole = [0.1] }
+ppo_seeds = 2
+
+[[group]]
+envs = ["cartpole"]
+seeds = [3, 5]
+variants = ["smuzero", "robustzero", "smuzero-random"]
+"""
+
+
+class ProtocolsTest(DriverTest):
+    def test_judges_read_their_seeds_attacker_as_seen_and_the_next_seeds_as_transfer(self) -> None:
+        self.manifest("p", P)
+        done = self.run_driver("--jobs", "2")
+        self.assertEqual(done.returncode, 0, done.stderr)
+        by = {self.tags()[i]: a for i, a in enumerate(self.calls())}
+        smu = by["robustness smuzero_cartpole_seed3"]
+        self.assertEqual(smu[smu.index("--eps") + 1], "0.2,0.1")
+        self.assertEqual(smu[smu.index("--ppo-seeds") + 1], "2")
+        self.assertNotIn("--seen", smu, "S-MuZero's judge trains the attacker itself")
+        self.assertNotIn("--transfer", smu)
+        for seed, other in ((3, 5), (5, 3)):
+            for agent in ("robustzero", "smuzero-random"):
+                argv = by[f"robustness {agent}_cartpole_seed{seed}"]
+                self.assertEqual(argv[argv.index("--seen") + 1], f"runs/p/attacker_cartpole_seed{seed}_eps0.2")
+                self.assertEqual(argv[argv.index("--transfer") + 1], f"runs/p/attacker_cartpole_seed{other}_eps0.2")
+                self.assertTrue((self.tmp / f"runs/p/attacker_cartpole_seed{other}_eps0.2/adversary.json").is_file())
+        events = self.events()
+        for agent in ("robustzero_cartpole_seed3", "smuzero-random_cartpole_seed3"):
+            judged = events.index(f"start robustness:{agent}")
+            for src in ("smuzero_cartpole_seed3", "smuzero_cartpole_seed5"):
+                self.assertLess(events.index(f"end robustness:{src}"), judged, (agent, src))
+
+    def test_the_agent_is_exported_beside_its_report(self) -> None:
+        self.manifest("p", P)
+        done = self.run_driver("--only", "name=smuzero_cartpole_seed3")
+        self.assertEqual(done.returncode, 0, done.stderr)
+        agent = self.tmp / "results/p/smuzero_cartpole_seed3/agent"
+        self.assertTrue((agent / "config.json").is_file())
+        self.assertTrue((agent / "checkpoint" / "state.json").is_file())
+        self.assertTrue((agent / "checkpoint" / "model.bpk").is_file())
+        self.assertFalse((agent / "checkpoint" / "optimizer.bpk").exists())
+
+    def test_a_groups_judge_eps_replaces_the_familys_extra_budgets(self) -> None:
+        self.manifest("p", P.replace('variants = ["smuzero", "robustzero", "smuzero-random"]',
+                                     'variants = ["smuzero"]\njudge_eps = [0.1, 0.05]\n\n[[group]]\n'
+                                     'envs = ["cartpole"]\nseeds = [3, 5]\nvariants = ["robustzero"]'))
+        done = self.run_driver("--dry-run")
+        self.assertEqual(done.returncode, 0, done.stderr)
+        lines = [l for l in done.stdout.splitlines() if "rz_train robustness" in l]
+        smu = next(l for l in lines if "smuzero_cartpole_seed3" in l)
+        rz = next(l for l in lines if "robustzero_cartpole_seed3" in l)
+        self.assertIn("--eps 0.2,0.1,0.05 ", smu)
+        self.assertIn("--eps 0.2,0.1 ", rz)
+        self.manifest("p", A.replace('variants = ["smuzero", "robustzero/cl", "smuzero-random"]',
+                                     'variants = ["smuzero"]\njudge_eps = [0.1]'))
+        self.assertEqual(self.run_driver("--dry-run").returncode, 2, "judge_eps needs [judges.protocols]")
+
+    def test_protocol_keys_are_checked(self) -> None:
+        for bad in (P.replace("ppo_seeds = 2", "ppo_sedes = 2"), P.replace("eps = { cartpole = [0.1] }",
+                                                                            "eps = { cartpole = [0.2] }"),
+                    P.replace("ppo_seeds = 2", 'ppo_settings = ["entropy"]')):
+            self.manifest("p", bad)
+            done = self.run_driver("--dry-run")
+            self.assertEqual(done.returncode, 2, bad)
+            self.assertIn("manifest error", done.stderr)
 
 
 class FailureTest(DriverTest):

@@ -1,0 +1,200 @@
+#!/usr/bin/env python3
+"""Summarises a [judges.protocols] family: summary.json and README.md, from its report.json files.
+
+    python3 scripts/summarize_protocols.py results/<family>
+
+Each run folder <agent>_<env>_seed<k>/ holds `rz_train robustness`'s report (format 2): at every
+budget, the seen attacker (the fixed one the agent was trained against: the paper's protocol),
+the transfer attacker (another seed's), the adaptive portfolio's minimum and the worse of the
+two noises. Per env, budget and agent this writes the median over seeds of each protocol, and
+per protocol a verdict: is RobustZero above every S-MuZero variant (by median; "by seed" when its
+worst seed is above their best)?
+
+S-MuZero's judge is given no --seen: the fixed attacker *is* its PPO adversary ppo-default-s<k>
+at the family's eps (the adaptive portfolio trains exactly it), so that row is its seen figure.
+The single-PPO column is ppo-default-s<k> for every agent: the former protocol's worst case.
+
+The separating eps of an env: the largest budget at which S-MuZero's median adaptive worst case
+keeps at least a tenth of the way from the task's floor (CartPole: the constant-action return,
+cartpole_reference_returns.json beside the reports) to its natural return. Standard library only.
+"""
+
+import json
+import pathlib
+import re
+import statistics
+import sys
+
+AGENTS = ["robustzero", "smuzero", "smuzero-worst", "smuzero-random"]
+BASELINES = ["smuzero", "smuzero-worst", "smuzero-random"]
+LABEL = {"robustzero": "RobustZero", "smuzero": "S-MuZero", "smuzero-worst": "S-MuZero-worst",
+         "smuzero-random": "S-MuZero-random"}
+PROTOCOLS = ["seen", "transfer", "adaptive", "single_ppo", "random"]
+RUN = re.compile(r"^(?P<agent>[a-z0-9-]+)_(?P<env>[a-z0-9]+)_seed(?P<seed>\d+)$")
+
+
+def cells_of(report: dict, agent: str) -> dict:
+    """{eps: {protocol: mean}} of one report."""
+    out = {}
+    for at in report["at"]:
+        c = {}
+        if at["seen"]:
+            c["seen"] = at["seen"][0]["mean"]
+        if at["transfer"]:
+            c["transfer"] = min(r["mean"] for r in at["transfer"])
+        if at["adaptive_worst"]:
+            c["adaptive"] = at["adaptive_worst"]["mean"]
+            c["adaptive_by"] = at["adaptive_worst"]["attack"]
+            c["adaptive_still_improving"] = at["adaptive_worst"]["still_improving"]
+        single = [r for r in at["adaptive"] if re.fullmatch(r"ppo-default-s\d+", r["attack"])]
+        if single:
+            c["single_ppo"] = single[0]["mean"]
+        if at["random_worst"]:
+            c["random"] = at["random_worst"]["mean"]
+        out[at["eps"]] = c
+    if agent == "smuzero" and report["at"] and "single_ppo" in out[report["at"][0]["eps"]]:
+        first = out[report["at"][0]["eps"]]
+        first["seen"] = first["single_ppo"]
+    return out
+
+
+def stats(values: list) -> dict:
+    return {"median": statistics.median(values), "min": min(values), "max": max(values), "n": len(values)}
+
+
+def collect(folder: pathlib.Path) -> dict:
+    """{env: {eps: {agent: {protocol: {median, min, max, n, seeds}}, natural ...}}}."""
+    raw: dict = {}
+    for rep in sorted(folder.glob("*/report.json")):
+        m = RUN.match(rep.parent.name)
+        if not m or m["agent"] not in AGENTS:
+            continue
+        r = json.loads(rep.read_text())
+        if r.get("format") != 2:
+            continue
+        env, agent, seed = m["env"], m["agent"], int(m["seed"])
+        per = raw.setdefault(env, {}).setdefault(agent, {})
+        per[seed] = {"natural": r["natural"]["mean"], "unit": r["eps_unit"], "cells": cells_of(r, agent),
+                     "env_steps": r["agent_env_steps"]}
+    out = {}
+    for env, agents in raw.items():
+        budgets = sorted({e for a in agents.values() for s in a.values() for e in s["cells"]}, reverse=True)
+        out[env] = {"unit": next(iter(next(iter(agents.values())).values()))["unit"], "budgets": budgets,
+                    "natural": {}, "at": {}}
+        for agent, seeds in agents.items():
+            out[env]["natural"][agent] = {**stats([s["natural"] for s in seeds.values()]), "seeds": sorted(seeds)}
+        for e in budgets:
+            at = out[env]["at"].setdefault(str(e), {})
+            for agent, seeds in agents.items():
+                cell = {}
+                for p in PROTOCOLS:
+                    vals = {k: s["cells"][e][p] for k, s in seeds.items() if p in s["cells"].get(e, {})}
+                    if vals:
+                        cell[p] = {**stats(list(vals.values())), "seeds": sorted(vals)}
+                improving = [k for k, s in seeds.items() if s["cells"].get(e, {}).get("adaptive_still_improving")]
+                cell["adaptive_still_improving_seeds"] = sorted(improving)
+                cell["adaptive_by"] = {k: s["cells"][e].get("adaptive_by") for k, s in sorted(seeds.items())
+                                       if e in s["cells"]}
+                at[agent] = cell
+    return out
+
+
+def verdict(at: dict, protocol: str) -> dict | None:
+    rz = at.get("robustzero", {}).get(protocol)
+    others = {b: at[b][protocol] for b in BASELINES if protocol in at.get(b, {})}
+    if rz is None or not others:
+        return None
+    best = max(others, key=lambda b: others[b]["median"])
+    return {"yes": all(rz["median"] > o["median"] for o in others.values()),
+            "by_seed": all(rz["min"] > o["max"] for o in others.values()),
+            "best": best, "best_median": others[best]["median"], "median": rz["median"],
+            "complete": len(others) == len(BASELINES)}
+
+
+def separating(env: str, summary: dict, folder: pathlib.Path) -> dict | None:
+    ref = folder / f"{env}_reference_returns.json"
+    if env != "cartpole" or not ref.is_file():
+        return None
+    floor = json.loads(ref.read_text())["constant_action"]["mean"]
+    nat = summary["natural"].get("smuzero")
+    if nat is None:
+        return None
+    ok = [float(e) for e, at in summary["at"].items()
+          if "adaptive" in at.get("smuzero", {})
+          and at["smuzero"]["adaptive"]["median"] >= floor + 0.1 * (nat["median"] - floor)]
+    return {"floor": floor, "rule": "largest eps where S-MuZero's median adaptive worst case >= floor + "
+                                    "0.1 x (its natural median - floor)", "eps": max(ok) if ok else None}
+
+
+def fmt(c: dict | None) -> str:
+    if not c:
+        return "–"
+    return f"{c['median']:.1f}" + (f" [{c['min']:.0f}, {c['max']:.0f}]" if c["n"] > 1 else "")
+
+
+def say(v: dict | None) -> str:
+    if v is None:
+        return "n/a"
+    word = ("yes (by seed)" if v["by_seed"] else "yes") if v["yes"] else "no"
+    return f"{word}: {v['median']:.1f} vs {v['best_median']:.1f} ({LABEL[v['best']]})" + \
+        ("" if v["complete"] else ", not every baseline judged")
+
+
+def readme(folder: pathlib.Path, summary: dict) -> str:
+    lines = [f"# {folder.name}: three protocols side by side",
+             "",
+             "Generated by `python3 scripts/summarize_protocols.py "
+             f"{folder.as_posix()}` from the report.json files (the driver runs it).",
+             "Cells: median over seeds of each agent's mean return over the report's episodes, "
+             "[min, max] over seeds. seen: the fixed training attacker (the paper's protocol); "
+             "transfer: another seed's; adaptive: the minimum over the portfolio trained and searched "
+             "against that agent at that eps; single PPO: the former protocol's one PPO adversary; "
+             "random: the worse of uniform and Gaussian noise.", ""]
+    for env, s in sorted(summary.items()):
+        sep = s.get("separating")
+        lines += [f"## {env} (eps in {s['unit']} units)", ""]
+        nat = " · ".join(f"{LABEL[a]} {fmt(s['natural'][a])}" for a in AGENTS if a in s["natural"])
+        lines += [f"Natural: {nat}.", ""]
+        if sep:
+            lines += [f"Separating eps: {sep['eps']} ({sep['rule']}; floor {sep['floor']:.1f}).", ""]
+        for e in s["budgets"]:
+            at = s["at"][str(e)]
+            lines += [f"### eps {e}", "", "| agent | seeds | seen | transfer | adaptive | single PPO | random |",
+                      "|---|---|---|---|---|---|---|"]
+            for a in AGENTS:
+                if a not in at:
+                    continue
+                c = at[a]
+                n = len(s["natural"][a]["seeds"])
+                lines.append(f"| {LABEL[a]} | {n} | " + " | ".join(fmt(c.get(p)) for p in PROTOCOLS) + " |")
+            lines.append("")
+            for p in ("seen", "adaptive", "random"):
+                lines.append(f"- RobustZero above every S-MuZero variant, {p}: {say(s['verdicts'][str(e)].get(p))}")
+            improving = {a: at[a]["adaptive_still_improving_seeds"] for a in AGENTS
+                         if a in at and at[a]["adaptive_still_improving_seeds"]}
+            if improving:
+                lines.append("- Adaptive worst case set by a learned attacker still improving at its last "
+                             "tenth: " + ", ".join(f"{LABEL[a]} seeds {v}" for a, v in improving.items()))
+            by = {a: sorted(set(v for v in at[a]["adaptive_by"].values() if v)) for a in AGENTS if a in at}
+            lines.append("- Adaptive worst case found by: " + "; ".join(f"{LABEL[a]} {', '.join(v)}"
+                                                                         for a, v in by.items()))
+            lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> int:
+    folder = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/robust_protocols")
+    summary = collect(folder)
+    for env, s in summary.items():
+        s["verdicts"] = {str(e): {p: verdict(s["at"][str(e)], p) for p in ("seen", "transfer", "adaptive", "random")}
+                         for e in s["budgets"]}
+        s["separating"] = separating(env, s, folder)
+    (folder / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    (folder / "README.md").write_text(readme(folder, summary))
+    print(f"wrote {folder / 'summary.json'} and README.md ({sum(len(s['natural']) for s in summary.values())} "
+          "agent groups)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
