@@ -28,127 +28,11 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Train an agent; writes OUT/config.json, OUT/checkpoint/, OUT/metrics.jsonl, OUT/learning_curve.png.
-    Train {
-        /// cartpole | pendulum | gym:ID | gym:MODULE:ID (any registered gymnasium id, hosted
-        /// by worker processes of the project's venv, e.g. gym:Hopper-v5,
-        /// gym:rz_voltvar:rz/IEEE34-v0)
-        #[arg(long)]
-        env: Option<String>,
-        /// Keyword arguments of gym.make for a gym:ID environment, a JSON object.
-        #[arg(long)]
-        env_kwargs: Option<String>,
-        /// smuzero | smuzero-worst | smuzero-random | robustzero
-        #[arg(long, default_value = "smuzero")]
-        algo: String,
-        /// RobustZero ablation: cl | w1 | w2 | only-wc | only-rc
-        #[arg(long)]
-        ablation: Option<String>,
-        /// Worst-case attacker used while collecting (smuzero-worst, robustzero).
-        #[arg(long)]
-        adversary: Option<String>,
-        /// l_inf budget of the training attackers (default per env config: 0.2).
-        #[arg(long, allow_negative_numbers = true)]
-        eps: Option<f64>,
-        /// Unit of --eps: raw | std (standard deviations of the run's own observation
-        /// normaliser; needs a normalising run). Default: the config's (`robust.eps_unit`, raw).
-        #[arg(long)]
-        eps_unit: Option<String>,
-        /// Environment-step budget.
-        #[arg(long, allow_negative_numbers = true)]
-        env_steps: Option<i64>,
-        /// Seed of every random stream.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Run folder.
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// JSON file overlaid on the environment's defaults (unknown keys are errors).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Continue the killed run in this folder exactly where its last checkpoint left it
-        /// (its config.json is reused; a damaged checkpoint falls back to the previous one).
-        #[arg(long, conflicts_with_all = ["env", "config", "out"])]
-        resume: Option<PathBuf>,
-        /// Retrain offline from recorded MCAP bags (files, or folders of *.mcap) instead of
-        /// collecting: the replay is built from the bags and reanalysed with the current model.
-        #[arg(long, num_args = 1.., conflicts_with_all = ["env_steps", "adversary"])]
-        from_bags: Vec<PathBuf>,
-        /// Offline budget in learner updates (required with --from-bags).
-        #[arg(long, requires = "from_bags", allow_negative_numbers = true)]
-        updates: Option<i64>,
-        /// Start from this run's networks (with --from-bags); its config (sizes, search) is reused.
-        #[arg(long, requires = "from_bags")]
-        init: Option<PathBuf>,
-        /// Train on the targets recorded in the bags instead of reanalysing them.
-        #[arg(long, requires = "from_bags")]
-        no_reanalyse: bool,
-        /// The Observation topic the agent acted on, for bags without PerturbationInfo.
-        #[arg(long, requires = "from_bags")]
-        obs_topic: Option<String>,
-        /// Stop at the first checkpoint at or past this progress (env steps; updates with
-        /// --from-bags) instead of the budget; `--resume` continues the same run.
-        #[arg(long)]
-        stop_at: Option<u64>,
-    },
+    Train(TrainCli),
     /// Evaluate a checkpoint greedily over N episodes.
-    Eval {
-        /// Run folder with config.json and checkpoint/.
-        #[arg(long)]
-        checkpoint: PathBuf,
-        #[arg(long, default_value_t = 50, allow_negative_numbers = true)]
-        episodes: i64,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// none | uniform | gaussian | mad (white-box) | ppo:ADV_DIR | ddpg:ADV_DIR
-        #[arg(long, default_value = "none")]
-        attack: String,
-        /// l_inf budget of the attack (raw observation units; default 0, or the learned
-        /// adversary's training budget).
-        #[arg(long, allow_negative_numbers = true)]
-        eps: Option<f64>,
-        /// Unit of eps: raw (observation units) | std (standard deviations of the agent's
-        /// frozen observation normaliser, per dimension; the SA-PPO/ATLA convention).
-        #[arg(long, default_value = "raw")]
-        eps_unit: String,
-        /// Where to write the JSON report.
-        #[arg(long)]
-        json: Option<PathBuf>,
-        /// Simulations per search for this evaluation instead of the agent's own (the JSON
-        /// records the number used). For studying search budget; results tables use the default.
-        #[arg(long, allow_negative_numbers = true)]
-        simulations: Option<i64>,
-        /// Record every episode into this MCAP bag (clean and perturbed observations,
-        /// attacker mode and eps, search info, actions, rewards).
-        #[arg(long)]
-        record: Option<PathBuf>,
-    },
+    Eval(EvalCli),
     /// Train a black-box observation adversary (PPO or DDPG) against a frozen victim.
-    Adversary {
-        /// The victim's run folder.
-        #[arg(long)]
-        victim: PathBuf,
-        /// ppo | ddpg
-        #[arg(long, default_value = "ppo")]
-        algo: String,
-        /// l_inf budget (in --eps-unit).
-        #[arg(long, allow_negative_numbers = true)]
-        eps: f64,
-        /// Unit of eps: raw (observation units) | std (standard deviations of the agent's
-        /// frozen observation normaliser, per dimension; the SA-PPO/ATLA convention).
-        #[arg(long, default_value = "raw")]
-        eps_unit: String,
-        /// Environment-step budget of the adversary's training.
-        #[arg(long, allow_negative_numbers = true)]
-        env_steps: i64,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Adversary folder (adversary.json, actor.bpk, metrics.jsonl, learning_curve.png).
-        #[arg(long)]
-        out: PathBuf,
-        /// JSON of adversary hyperparameters ({"ppo": {...}, "ddpg": {...}}; unknown keys are errors).
-        #[arg(long)]
-        config: Option<PathBuf>,
-    },
+    Adversary(AdversaryCli),
     /// Judge one agent under every protocol (seen, transfer, adaptive portfolio, random) at
     /// one or more budgets; writes OUT/report.json, OUT/report.md, OUT/return_vs_eps.png.
     Robustness(RobustnessCli),
@@ -208,15 +92,10 @@ fn main() {
 /// The saved run whose agent `command` plays (and whose float mode it therefore takes).
 fn played_run(command: &Command) -> Option<&std::path::Path> {
     match command {
-        Command::Eval { checkpoint, .. } => Some(checkpoint.as_path()),
+        Command::Eval(e) => Some(e.checkpoint.as_path()),
         Command::Robustness(cli) => Some(cli.checkpoint.as_path()),
-        Command::Adversary { victim, .. } => Some(victim.as_path()),
-        Command::Train {
-            init: Some(init),
-            resume: None,
-            from_bags,
-            ..
-        } if !from_bags.is_empty() => Some(init.as_path()),
+        Command::Adversary(a) => Some(a.victim.as_path()),
+        Command::Train(t) if t.resume.is_none() && !t.from_bags.is_empty() => t.init.as_deref(),
         _ => None,
     }
 }
@@ -292,175 +171,9 @@ fn worst_case_setup(
 
 fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Train {
-            env,
-            env_kwargs,
-            algo,
-            ablation,
-            adversary,
-            eps,
-            eps_unit,
-            env_steps,
-            seed,
-            out,
-            config,
-            resume,
-            from_bags,
-            updates,
-            init,
-            no_reanalyse,
-            obs_topic,
-            stop_at,
-        } => {
-            if let Some(dir) = resume {
-                let cfg = rz_store::config::load_full(&dir.join("config.json"))?;
-                if cfg.offline.is_some() {
-                    train::run_offline(cfg, obs_topic.as_deref(), &dir, true, stop_at)
-                        .context("resuming offline training")?;
-                    return Ok(());
-                }
-                let (wc, refresh_from) = worst_case_setup(adversary.as_deref(), &cfg, Some(&dir))?;
-                train::run(cfg, wc, refresh_from, &dir, true, stop_at)
-                    .context("resuming training")?;
-                return Ok(());
-            }
-            if !from_bags.is_empty() {
-                let offline = OfflineArgs {
-                    env,
-                    algo,
-                    ablation,
-                    eps,
-                    seed,
-                    out,
-                    config,
-                    from_bags,
-                    updates,
-                    init,
-                    no_reanalyse,
-                    obs_topic,
-                    stop_at,
-                };
-                return offline_train(offline);
-            }
-            let env = EnvSpec::parse(
-                env.as_deref()
-                    .context("--env is required (cartpole | pendulum | gym:ID)")?,
-                env_kwargs.as_deref(),
-            )?;
-            let algo = Algo::parse(&algo)?;
-            let steps = env_steps.context("--env-steps is required")?;
-            if steps <= 0 {
-                bail!("--env-steps must be positive, got {steps}");
-            }
-            let out = out.context("--out is required")?;
-            let mut cfg = TrainConfig::for_spec(env.clone(), seed, steps as u64);
-            cfg.algo = algo;
-            if let Some(path) = config {
-                cfg = rz_store::config::load_overlay(&cfg, &path)?;
-                // The CLI's own flags win over the file for the run's identity.
-                cfg.env = env;
-                cfg.algo = algo;
-                cfg.seed = seed;
-                cfg.env_steps = steps as u64;
-            }
-            if let Some(a) = ablation {
-                if algo != Algo::Robustzero {
-                    bail!("--ablation applies to --algo robustzero only");
-                }
-                cfg.robust.ablation = Some(Ablation::parse(&a)?);
-            }
-            if let Some(e) = eps {
-                cfg.robust.eps = Epsilon::new(e)?.get();
-            }
-            if let Some(u) = eps_unit {
-                cfg.robust.eps_unit = EpsUnit::parse(&u)?;
-            }
-            cfg.validate()?;
-            let (wc, refresh_from) = worst_case_setup(adversary.as_deref(), &cfg, None)?;
-            if train::run(cfg, wc, refresh_from, &out, false, stop_at)? {
-                eprintln!("trained: {}", out.display());
-            }
-            Ok(())
-        }
-        Command::Eval {
-            checkpoint,
-            episodes,
-            seed,
-            attack,
-            eps,
-            eps_unit,
-            json,
-            simulations,
-            record,
-        } => {
-            if episodes <= 0 {
-                bail!("--episodes must be positive, got {episodes}");
-            }
-            let simulations = match simulations {
-                None => None,
-                Some(n) if (1..=i64::from(u32::MAX)).contains(&n) => Some(n as u32),
-                Some(n) => bail!("--simulations must be positive, got {n}"),
-            };
-            let eps = eps.map(Epsilon::new).transpose()?;
-            let report = eval::run(
-                &checkpoint,
-                episodes as usize,
-                seed,
-                &attack,
-                eps,
-                EpsUnit::parse(&eps_unit)?,
-                simulations,
-                record.as_deref(),
-            )?;
-            if let Some(path) = &record {
-                eprintln!("recorded {} episodes: {}", report.episodes, path.display());
-            }
-            println!(
-                "{} {} | attack {} eps {} {} | {} episodes: {:.2} ± {:.2}",
-                report.env,
-                report.algo,
-                report.attack,
-                report.eps,
-                report.eps_unit.name(),
-                report.episodes,
-                report.mean,
-                report.std
-            );
-            if let Some(path) = json {
-                eval::write(&report, &path)?;
-            }
-            Ok(())
-        }
-        Command::Adversary {
-            victim,
-            algo,
-            eps,
-            eps_unit,
-            env_steps,
-            seed,
-            out,
-            config,
-        } => {
-            let eps = Epsilon::new(eps)?;
-            let unit = EpsUnit::parse(&eps_unit)?;
-            let algo = AdvAlgo::parse(&algo)?;
-            if env_steps <= 0 {
-                bail!("--env-steps must be positive, got {env_steps}");
-            }
-            let cfg = adversary_config(config.as_deref())?;
-            let steps = env_steps as u64;
-            let t = adversary::train(&victim, algo, eps, unit, steps, seed, &out, cfg, false)?;
-            eprintln!(
-                "trained {} adversary in {:.0} s: victim return in the last tenth {}; wrote {}",
-                algo.name(),
-                t.meta.wall_s,
-                t.meta
-                    .final_victim_return
-                    .map_or("n/a".into(), |v| format!("{v:.1}")),
-                out.display()
-            );
-            Ok(())
-        }
+        Command::Train(t) => train_cmd(t),
+        Command::Eval(e) => eval_cmd(e),
+        Command::Adversary(a) => adversary_cmd(a),
         Command::Robustness(cli) => robustness_cmd(cli),
         Command::Bench {
             json,
@@ -586,6 +299,134 @@ fn offline_train(a: OfflineArgs) -> Result<()> {
     Ok(())
 }
 
+/// `rz_train train`.
+#[derive(Args)]
+struct TrainCli {
+    /// cartpole | pendulum | gym:ID | gym:MODULE:ID (any registered gymnasium id, hosted
+    /// by worker processes of the project's venv, e.g. gym:Hopper-v5,
+    /// gym:rz_voltvar:rz/IEEE34-v0)
+    #[arg(long)]
+    env: Option<String>,
+    /// Keyword arguments of gym.make for a gym:ID environment, a JSON object.
+    #[arg(long)]
+    env_kwargs: Option<String>,
+    /// smuzero | smuzero-worst | smuzero-random | robustzero
+    #[arg(long, default_value = "smuzero")]
+    algo: String,
+    /// RobustZero ablation: cl | w1 | w2 | only-wc | only-rc
+    #[arg(long)]
+    ablation: Option<String>,
+    /// Worst-case attacker used while collecting (smuzero-worst, robustzero).
+    #[arg(long)]
+    adversary: Option<String>,
+    /// l_inf budget of the training attackers (default per env config: 0.2).
+    #[arg(long, allow_negative_numbers = true)]
+    eps: Option<f64>,
+    /// Unit of --eps: raw | std (standard deviations of the run's own observation
+    /// normaliser; needs a normalising run). Default: the config's (`robust.eps_unit`, raw).
+    #[arg(long)]
+    eps_unit: Option<String>,
+    /// Environment-step budget.
+    #[arg(long, allow_negative_numbers = true)]
+    env_steps: Option<i64>,
+    /// Seed of every random stream.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Run folder.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// JSON file overlaid on the environment's defaults (unknown keys are errors).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Continue the killed run in this folder exactly where its last checkpoint left it
+    /// (its config.json is reused; a damaged checkpoint falls back to the previous one).
+    #[arg(long, conflicts_with_all = ["env", "config", "out"])]
+    resume: Option<PathBuf>,
+    /// Retrain offline from recorded MCAP bags (files, or folders of *.mcap) instead of
+    /// collecting: the replay is built from the bags and reanalysed with the current model.
+    #[arg(long, num_args = 1.., conflicts_with_all = ["env_steps", "adversary"])]
+    from_bags: Vec<PathBuf>,
+    /// Offline budget in learner updates (required with --from-bags).
+    #[arg(long, requires = "from_bags", allow_negative_numbers = true)]
+    updates: Option<i64>,
+    /// Start from this run's networks (with --from-bags); its config (sizes, search) is reused.
+    #[arg(long, requires = "from_bags")]
+    init: Option<PathBuf>,
+    /// Train on the targets recorded in the bags instead of reanalysing them.
+    #[arg(long, requires = "from_bags")]
+    no_reanalyse: bool,
+    /// The Observation topic the agent acted on, for bags without PerturbationInfo.
+    #[arg(long, requires = "from_bags")]
+    obs_topic: Option<String>,
+    /// Stop at the first checkpoint at or past this progress (env steps; updates with
+    /// --from-bags) instead of the budget; `--resume` continues the same run.
+    #[arg(long)]
+    stop_at: Option<u64>,
+}
+
+/// `rz_train eval`.
+#[derive(Args)]
+struct EvalCli {
+    /// Run folder with config.json and checkpoint/.
+    #[arg(long)]
+    checkpoint: PathBuf,
+    #[arg(long, default_value_t = 50, allow_negative_numbers = true)]
+    episodes: i64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// none | uniform | gaussian | mad (white-box) | ppo:ADV_DIR | ddpg:ADV_DIR
+    #[arg(long, default_value = "none")]
+    attack: String,
+    /// l_inf budget of the attack (raw observation units; default 0, or the learned
+    /// adversary's training budget).
+    #[arg(long, allow_negative_numbers = true)]
+    eps: Option<f64>,
+    /// Unit of eps: raw (observation units) | std (standard deviations of the agent's
+    /// frozen observation normaliser, per dimension; the SA-PPO/ATLA convention).
+    #[arg(long, default_value = "raw")]
+    eps_unit: String,
+    /// Where to write the JSON report.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Simulations per search for this evaluation instead of the agent's own (the JSON
+    /// records the number used). For studying search budget; results tables use the default.
+    #[arg(long, allow_negative_numbers = true)]
+    simulations: Option<i64>,
+    /// Record every episode into this MCAP bag (clean and perturbed observations,
+    /// attacker mode and eps, search info, actions, rewards).
+    #[arg(long)]
+    record: Option<PathBuf>,
+}
+
+/// `rz_train adversary`.
+#[derive(Args)]
+struct AdversaryCli {
+    /// The victim's run folder.
+    #[arg(long)]
+    victim: PathBuf,
+    /// ppo | ddpg
+    #[arg(long, default_value = "ppo")]
+    algo: String,
+    /// l_inf budget (in --eps-unit).
+    #[arg(long, allow_negative_numbers = true)]
+    eps: f64,
+    /// Unit of eps: raw (observation units) | std (standard deviations of the agent's
+    /// frozen observation normaliser, per dimension; the SA-PPO/ATLA convention).
+    #[arg(long, default_value = "raw")]
+    eps_unit: String,
+    /// Environment-step budget of the adversary's training.
+    #[arg(long, allow_negative_numbers = true)]
+    env_steps: i64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Adversary folder (adversary.json, actor.bpk, metrics.jsonl, learning_curve.png).
+    #[arg(long)]
+    out: PathBuf,
+    /// JSON of adversary hyperparameters ({"ppo": {...}, "ddpg": {...}}; unknown keys are errors).
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
 /// `rz_train robustness` (see `rz_train::robustness`).
 #[derive(Args)]
 struct RobustnessCli {
@@ -653,6 +494,153 @@ struct RobustnessCli {
     /// JSON of adversary hyperparameters.
     #[arg(long)]
     adv_config: Option<PathBuf>,
+}
+
+/// `rz_train train`: resume a run, retrain from bags, or start a new run.
+fn train_cmd(t: TrainCli) -> Result<()> {
+    if let Some(dir) = &t.resume {
+        let cfg = rz_store::config::load_full(&dir.join("config.json"))?;
+        if cfg.offline.is_some() {
+            train::run_offline(cfg, t.obs_topic.as_deref(), dir, true, t.stop_at)
+                .context("resuming offline training")?;
+            return Ok(());
+        }
+        let (wc, refresh_from) = worst_case_setup(t.adversary.as_deref(), &cfg, Some(dir))?;
+        train::run(cfg, wc, refresh_from, dir, true, t.stop_at).context("resuming training")?;
+        return Ok(());
+    }
+    if !t.from_bags.is_empty() {
+        return offline_train(OfflineArgs {
+            env: t.env,
+            algo: t.algo,
+            ablation: t.ablation,
+            eps: t.eps,
+            seed: t.seed,
+            out: t.out,
+            config: t.config,
+            from_bags: t.from_bags,
+            updates: t.updates,
+            init: t.init,
+            no_reanalyse: t.no_reanalyse,
+            obs_topic: t.obs_topic,
+            stop_at: t.stop_at,
+        });
+    }
+    let cfg = new_run_config(&t)?;
+    let out = t.out.context("--out is required")?;
+    let (wc, refresh_from) = worst_case_setup(t.adversary.as_deref(), &cfg, None)?;
+    if train::run(cfg, wc, refresh_from, &out, false, t.stop_at)? {
+        eprintln!("trained: {}", out.display());
+    }
+    Ok(())
+}
+
+/// A new run's config: the environment's defaults, the `--config` overlay, then the flags.
+fn new_run_config(t: &TrainCli) -> Result<TrainConfig> {
+    let env = EnvSpec::parse(
+        t.env
+            .as_deref()
+            .context("--env is required (cartpole | pendulum | gym:ID)")?,
+        t.env_kwargs.as_deref(),
+    )?;
+    let algo = Algo::parse(&t.algo)?;
+    let steps = t.env_steps.context("--env-steps is required")?;
+    if steps <= 0 {
+        bail!("--env-steps must be positive, got {steps}");
+    }
+    if t.out.is_none() {
+        bail!("--out is required");
+    }
+    let mut cfg = TrainConfig::for_spec(env.clone(), t.seed, steps as u64);
+    cfg.algo = algo;
+    if let Some(path) = &t.config {
+        cfg = rz_store::config::load_overlay(&cfg, path)?;
+        // The CLI's own flags win over the file for the run's identity.
+        cfg.env = env;
+        cfg.algo = algo;
+        cfg.seed = t.seed;
+        cfg.env_steps = steps as u64;
+    }
+    if let Some(a) = &t.ablation {
+        if algo != Algo::Robustzero {
+            bail!("--ablation applies to --algo robustzero only");
+        }
+        cfg.robust.ablation = Some(Ablation::parse(a)?);
+    }
+    if let Some(e) = t.eps {
+        cfg.robust.eps = Epsilon::new(e)?.get();
+    }
+    if let Some(u) = &t.eps_unit {
+        cfg.robust.eps_unit = EpsUnit::parse(u)?;
+    }
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+/// `rz_train eval`.
+fn eval_cmd(e: EvalCli) -> Result<()> {
+    if e.episodes <= 0 {
+        bail!("--episodes must be positive, got {}", e.episodes);
+    }
+    let simulations = match e.simulations {
+        None => None,
+        Some(n) if (1..=i64::from(u32::MAX)).contains(&n) => Some(n as u32),
+        Some(n) => bail!("--simulations must be positive, got {n}"),
+    };
+    let eps = e.eps.map(Epsilon::new).transpose()?;
+    let report = eval::run(
+        &e.checkpoint,
+        e.episodes as usize,
+        e.seed,
+        &e.attack,
+        eps,
+        EpsUnit::parse(&e.eps_unit)?,
+        simulations,
+        e.record.as_deref(),
+    )?;
+    if let Some(path) = &e.record {
+        eprintln!("recorded {} episodes: {}", report.episodes, path.display());
+    }
+    println!(
+        "{} {} | attack {} eps {} {} | {} episodes: {:.2} ± {:.2}",
+        report.env,
+        report.algo,
+        report.attack,
+        report.eps,
+        report.eps_unit.name(),
+        report.episodes,
+        report.mean,
+        report.std
+    );
+    if let Some(path) = e.json {
+        eval::write(&report, &path)?;
+    }
+    Ok(())
+}
+
+/// `rz_train adversary`.
+fn adversary_cmd(a: AdversaryCli) -> Result<()> {
+    let eps = Epsilon::new(a.eps)?;
+    let unit = EpsUnit::parse(&a.eps_unit)?;
+    let algo = AdvAlgo::parse(&a.algo)?;
+    if a.env_steps <= 0 {
+        bail!("--env-steps must be positive, got {}", a.env_steps);
+    }
+    let cfg = adversary_config(a.config.as_deref())?;
+    let steps = a.env_steps as u64;
+    let t = adversary::train(
+        &a.victim, algo, eps, unit, steps, a.seed, &a.out, cfg, false,
+    )?;
+    eprintln!(
+        "trained {} adversary in {:.0} s: victim return in the last tenth {}; wrote {}",
+        algo.name(),
+        t.meta.wall_s,
+        t.meta
+            .final_victim_return
+            .map_or("n/a".into(), |v| format!("{v:.1}")),
+        a.out.display()
+    );
+    Ok(())
 }
 
 fn robustness_cmd(c: RobustnessCli) -> Result<()> {
