@@ -85,51 +85,8 @@ pub fn train(
         seed,
     )?;
     std::fs::create_dir_all(out).map_err(io(out))?;
-    let metrics_path = out.join("metrics.jsonl");
-    let mut metrics = std::fs::File::create(&metrics_path).map_err(io(&metrics_path))?;
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::with_draw_target(Some(env_steps), ProgressDrawTarget::stderr())
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:30}] {pos}/{len} adversary env steps {msg}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
     let start = Instant::now();
-    let mut curve = Vec::new();
-    let mut all_returns: Vec<(u64, f64)> = Vec::new();
-    while trainer.env_steps() < env_steps {
-        let st = trainer.iterate(&mut victim)?;
-        let (m, _) = mean_std(&st.victim_returns);
-        let vr = (!st.victim_returns.is_empty()).then_some(m);
-        for r in &st.victim_returns {
-            all_returns.push((st.env_steps, *r));
-        }
-        let line = AdvMetrics {
-            env_steps: st.env_steps,
-            updates: st.updates,
-            wall_s: start.elapsed().as_secs_f64(),
-            victim_return: vr,
-            episodes: st.victim_returns.len(),
-            policy_loss: st.policy_loss,
-            value_loss: st.value_loss,
-            aux: st.aux,
-        };
-        let text = serde_json::to_string(&line).map_err(|e| TrainError::Json {
-            path: metrics_path.clone(),
-            message: e.to_string(),
-        })?;
-        writeln!(metrics, "{text}").map_err(io(&metrics_path))?;
-        if let Some(v) = vr {
-            curve.push((st.env_steps as f64, v));
-            bar.set_message(format!("victim return {v:.1}"));
-        }
-        bar.set_position(st.env_steps.min(env_steps));
-    }
-    bar.finish_and_clear();
+    let (curve, all_returns) = train_loop(&mut trainer, &mut victim, env_steps, out, quiet)?;
     let wall_s = start.elapsed().as_secs_f64();
     let cutoff = env_steps - env_steps / 10;
     let tail: Vec<f64> = all_returns
@@ -160,10 +117,11 @@ pub fn train(
         lines(
             &out.join("learning_curve.png"),
             &format!(
-                "{} adversary vs {} victim, eps {} (raw units)",
+                "{} adversary vs {} victim, eps {} ({} units)",
                 algo.name(),
                 env.name(),
-                eps.get()
+                eps.get(),
+                unit.name()
             ),
             "adversary environment steps",
             "victim return under attack (exploring adversary)",
@@ -174,4 +132,62 @@ pub fn train(
         )?;
     }
     Ok(TrainedAdversary { meta, attacker })
+}
+
+/// Iterates `trainer` against `victim` until `env_steps`, writing `out/metrics.jsonl` and a
+/// progress bar; returns the learning curve (env steps, mean victim return per iteration) and
+/// every finished episode's (env steps, return).
+fn train_loop(
+    trainer: &mut rz_core::adversary::AdversaryTrainer,
+    victim: &mut rz_core::net::infer::BurnModel,
+    env_steps: u64,
+    out: &Path,
+    quiet: bool,
+) -> Result<(Vec<(f64, f64)>, Vec<(u64, f64)>), TrainError> {
+    let start = Instant::now();
+    let metrics_path = out.join("metrics.jsonl");
+    let mut metrics = std::fs::File::create(&metrics_path).map_err(io(&metrics_path))?;
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::with_draw_target(Some(env_steps), ProgressDrawTarget::stderr())
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} adversary env steps {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut curve = Vec::new();
+    let mut all_returns: Vec<(u64, f64)> = Vec::new();
+    while trainer.env_steps() < env_steps {
+        let st = trainer.iterate(victim)?;
+        let (m, _) = mean_std(&st.victim_returns);
+        let vr = (!st.victim_returns.is_empty()).then_some(m);
+        for r in &st.victim_returns {
+            all_returns.push((st.env_steps, *r));
+        }
+        let line = AdvMetrics {
+            env_steps: st.env_steps,
+            updates: st.updates,
+            wall_s: start.elapsed().as_secs_f64(),
+            victim_return: vr,
+            episodes: st.victim_returns.len(),
+            policy_loss: st.policy_loss,
+            value_loss: st.value_loss,
+            aux: st.aux,
+        };
+        let text = serde_json::to_string(&line).map_err(|e| TrainError::Json {
+            path: metrics_path.clone(),
+            message: e.to_string(),
+        })?;
+        writeln!(metrics, "{text}").map_err(io(&metrics_path))?;
+        if let Some(v) = vr {
+            curve.push((st.env_steps as f64, v));
+            bar.set_message(format!("victim return {v:.1}"));
+        }
+        bar.set_position(st.env_steps.min(env_steps));
+    }
+    bar.finish_and_clear();
+    Ok((curve, all_returns))
 }

@@ -269,54 +269,7 @@ pub fn run_agent(
             r.observe(s);
         }
     };
-    // One attacker per evaluation episode, built by the attack's own rule.
-    let device = agent.config.backend.device()?;
-    let make_attacker: Box<dyn Fn(usize) -> Box<dyn Attacker> + '_> = match &attack.spec {
-        AttackSpec::Noise(mode) => {
-            noise_attacker(mode, eps)?;
-            Box::new(move |_| {
-                noise_attacker(mode, eps).unwrap_or_else(|_| Box::new(rz_core::perturb::NoAttack))
-            })
-        }
-        AttackSpec::Corner(signs) => {
-            let corner = rz_core::perturb::CornerOffset::new(eps, signs.clone())?;
-            Box::new(move |_| Box::new(corner.clone()) as Box<dyn Attacker>)
-        }
-        AttackSpec::Mad => Box::new(|_| {
-            let copy = BurnModel::new(agent.net.clone(), agent.state.spec.clone(), device.clone());
-            // In std units the search runs on z; the model is handed o = μ + σ·z.
-            let model: Box<dyn rz_core::search::Model + Send> = match &attack.scale {
-                Some(scale) => Box::new(rz_core::adversary::mad::StdModel::new(
-                    Box::new(copy),
-                    scale.clone(),
-                )),
-                None => Box::new(copy),
-            };
-            Box::new(MadAttacker::new(
-                model,
-                eps,
-                MadConfig::default(),
-                queries.clone(),
-            )) as Box<dyn Attacker>
-        }),
-        AttackSpec::Learned(..) => {
-            let Some((_, att)) = &attack.learned else {
-                return Err(rz_core::CoreError::InvalidConfig {
-                    field: "attack",
-                    value: attack.spec.name(),
-                    reason: "learned adversary not loaded",
-                }
-                .into());
-            };
-            Box::new(move |_| Box::new(att.with_eps(eps)) as Box<dyn Attacker>)
-        }
-    };
-    let make_attacker: Box<dyn Fn(usize) -> Box<dyn Attacker> + '_> = match &attack.scale {
-        Some(scale) => Box::new(move |i| {
-            Box::new(StdUnits::new(make_attacker(i), scale.clone())) as Box<dyn Attacker>
-        }),
-        None => make_attacker,
-    };
+    let make_attacker = attacker_factory(agent, attack, &queries)?;
     let cfg = &agent.config;
     let copies = rz_core::train::eval_copies(&cfg.env, episodes, cfg.num_envs);
     let mut env =
@@ -359,6 +312,67 @@ pub fn run_agent(
         simulations: agent.config.search.num_simulations,
         env_steps: outcome.steps,
         checkpoint: dir.display().to_string(),
+    })
+}
+
+/// Builds one evaluation episode's attacker (by its index).
+type AttackerMaker<'a> = Box<dyn Fn(usize) -> Box<dyn Attacker> + 'a>;
+
+/// One attacker per evaluation episode, built by the attack's own rule and, in std units,
+/// wrapped in the agent's scale; `mad` copies count their model queries into `queries`.
+fn attacker_factory<'a>(
+    agent: &'a Agent,
+    attack: &'a PreparedAttack,
+    queries: &Arc<AtomicU64>,
+) -> Result<AttackerMaker<'a>, TrainError> {
+    let eps = attack.eps;
+    let queries = queries.clone();
+    let device = agent.config.backend.device()?;
+    let make_attacker: AttackerMaker<'a> = match &attack.spec {
+        AttackSpec::Noise(mode) => {
+            noise_attacker(mode, eps)?;
+            Box::new(move |_| {
+                noise_attacker(mode, eps).unwrap_or_else(|_| Box::new(rz_core::perturb::NoAttack))
+            })
+        }
+        AttackSpec::Corner(signs) => {
+            let corner = rz_core::perturb::CornerOffset::new(eps, signs.clone())?;
+            Box::new(move |_| Box::new(corner.clone()) as Box<dyn Attacker>)
+        }
+        AttackSpec::Mad => Box::new(move |_| {
+            let copy = BurnModel::new(agent.net.clone(), agent.state.spec.clone(), device.clone());
+            // In std units the search runs on z; the model is handed o = μ + σ·z.
+            let model: Box<dyn rz_core::search::Model + Send> = match &attack.scale {
+                Some(scale) => Box::new(rz_core::adversary::mad::StdModel::new(
+                    Box::new(copy),
+                    scale.clone(),
+                )),
+                None => Box::new(copy),
+            };
+            Box::new(MadAttacker::new(
+                model,
+                eps,
+                MadConfig::default(),
+                queries.clone(),
+            )) as Box<dyn Attacker>
+        }),
+        AttackSpec::Learned(..) => {
+            let Some((_, att)) = &attack.learned else {
+                return Err(rz_core::CoreError::InvalidConfig {
+                    field: "attack",
+                    value: attack.spec.name(),
+                    reason: "learned adversary not loaded",
+                }
+                .into());
+            };
+            Box::new(move |_| Box::new(att.with_eps(eps)) as Box<dyn Attacker>)
+        }
+    };
+    Ok(match &attack.scale {
+        Some(scale) => Box::new(move |i| {
+            Box::new(StdUnits::new(make_attacker(i), scale.clone())) as Box<dyn Attacker>
+        }),
+        None => make_attacker,
     })
 }
 

@@ -292,28 +292,7 @@ fn first(rows: &[Row]) -> String {
 
 /// The report as a Markdown page: the protocols side by side per ε, then every row.
 pub fn markdown(r: &Report) -> String {
-    let unit = r.eps_unit.name();
-    let mut s = format!(
-        "# Robustness of {} on {} (ε in {unit} units)\n\n\
-         Agent `{}` ({} training env steps); {} evaluation episodes per row, seed {}. \
-         Natural return {:.1} ± {:.1}.\n\n\
-         - **seen**: the fixed attacker the agent was trained against (the paper's protocol), \
-         rescaled when its ε differs;\n\
-         - **transfer**: fixed attackers trained against other agents;\n\
-         - **adaptive**: the minimum over a portfolio searched or trained against this agent at \
-         each ε (PPO seeds × settings, DDPG, the white-box `mad`, the best corner of the ε-box);\n\
-         - **random**: the worse of uniform and Gaussian noise.\n\n\
-         | ε | seen | transfer | adaptive (worst of portfolio) | random (worse) |\n\
-         |---|---|---|---|---|\n",
-        r.algo,
-        r.env,
-        r.checkpoint,
-        r.agent_env_steps,
-        r.episodes,
-        r.seed,
-        r.natural.mean,
-        r.natural.std
-    );
+    let mut s = header(r);
     for a in &r.at {
         s.push_str(&format!(
             "| {} | {} | {} | {} | {} |\n",
@@ -325,62 +304,86 @@ pub fn markdown(r: &Report) -> String {
         ));
     }
     for a in &r.at {
+        s.push_str(&section(a));
+    }
+    s
+}
+
+fn header(r: &Report) -> String {
+    format!(
+        "# Robustness of {} on {} (ε in {} units)\n\n\
+         Agent `{}` ({} training env steps); {} evaluation episodes per row, seed {}. \
+         Natural return {:.1} ± {:.1}.\n\n\
+         - **seen**: the fixed attacker the agent was trained against (the paper's protocol), \
+         rescaled when its ε differs;\n\
+         - **transfer**: fixed attackers trained against other agents;\n\
+         - **adaptive**: the minimum over a portfolio trained or searched against this agent at \
+         each ε (PPO seeds × settings, DDPG, the white-box `mad`, the best corner of the ε-box);\n\
+         - **random**: the worse of uniform and Gaussian noise.\n\n\
+         | ε | seen | transfer | adaptive (worst of portfolio) | random (worse) |\n\
+         |---|---|---|---|---|\n",
+        r.algo,
+        r.env,
+        r.eps_unit.name(),
+        r.checkpoint,
+        r.agent_env_steps,
+        r.episodes,
+        r.seed,
+        r.natural.mean,
+        r.natural.std
+    )
+}
+
+/// One ε's rows and notes.
+fn section(a: &AtEps) -> String {
+    let mut s = format!(
+        "\n## ε = {}\n\n| protocol | attack | box | return | max ‖õ−o‖∞ | adversary curve |\n\
+         |---|---|---|---|---|---|\n",
+        a.eps
+    );
+    for row in a
+        .seen
+        .iter()
+        .chain(&a.transfer)
+        .chain(&a.adaptive)
+        .chain(&a.random)
+    {
+        let curve = match row.adversary.as_ref().and_then(|x| x.curve.as_ref()) {
+            Some(c) if c.still_improving => "still improving",
+            Some(_) => "flat",
+            None => "",
+        };
         s.push_str(&format!(
-            "\n## ε = {}\n\n| protocol | attack | box | return | max ‖õ−o‖∞ | adversary curve |\n\
-             |---|---|---|---|---|---|\n",
-            a.eps
+            "| {} | {} | {} | {:.1} ± {:.1} | {:.4} | {curve} |\n",
+            row.protocol.name(),
+            row.attack,
+            if row.white_box { "white" } else { "black" },
+            row.mean,
+            row.std,
+            row.max_linf_observed,
         ));
-        for row in a
-            .seen
-            .iter()
-            .chain(&a.transfer)
-            .chain(&a.adaptive)
-            .chain(&a.random)
-        {
-            let curve = row
-                .adversary
-                .as_ref()
-                .and_then(|x| x.curve.as_ref())
-                .map_or(String::new(), |c| {
-                    if c.still_improving {
-                        "still improving".into()
-                    } else {
-                        "flat".into()
-                    }
-                });
-            s.push_str(&format!(
-                "| {} | {} | {} | {:.1} ± {:.1} | {:.4} | {} |\n",
-                row.protocol.name(),
-                row.attack,
-                if row.white_box { "white" } else { "black" },
-                row.mean,
-                row.std,
-                row.max_linf_observed,
-                curve
-            ));
-        }
-        if let Some(c) = &a.corner_search {
-            s.push_str(&format!(
-                "\nCorner search: {} corners ({}), {} screening episodes each (seed {}).\n",
-                c.tried,
-                if c.exhaustive {
-                    "all of them"
-                } else {
-                    "a random sample"
-                },
-                c.episodes_each,
-                c.seed
-            ));
-        }
-        for why in &a.skipped {
-            s.push_str(&format!("\nLeft out: {why}.\n"));
-        }
-        if !a.still_improving.is_empty() {
-            s.push_str(&format!(
-                "\nStill improving at the end of training: {}.\n",
-                a.still_improving.join(", ")
-            ));
-        }
+    }
+    if let Some(c) = &a.corner_search {
+        s.push_str(&format!(
+            "\nCorner search: {} corners ({}), {} screening episodes each (seed {}).\n",
+            c.tried,
+            if c.exhaustive {
+                "all of them"
+            } else {
+                "a random sample"
+            },
+            c.episodes_each,
+            c.seed
+        ));
+    }
+    for why in &a.skipped {
+        s.push_str(&format!("\nLeft out: {why}.\n"));
+    }
+    if !a.still_improving.is_empty() {
+        s.push_str(&format!(
+            "\nStill improving at the end of training: {}.\n",
+            a.still_improving.join(", ")
+        ));
     }
     s
 }
