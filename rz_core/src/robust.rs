@@ -60,6 +60,10 @@ fn lambda1() -> f32 {
 fn lambda2() -> f32 {
     PAPER_LAMBDA2
 }
+fn w2_max() -> f32 {
+    2.0 * DEFAULT_WEIGHT_DECAY
+}
+
 fn w2_fixed() -> f32 {
     DEFAULT_WEIGHT_DECAY
 }
@@ -130,6 +134,14 @@ pub struct RobustConfig {
     /// value was 5e-6, ~1e-8 of θ per step here).
     #[serde(default = "w2_fixed")]
     pub w2_fixed: f32,
+    /// Upper bound on the adaptive w2 (default 2 × [`DEFAULT_WEIGHT_DECAY`]; 0: unbounded, the
+    /// paper). Not in the paper: w2 ∝ 1/‖θ‖ while the decay it drives shrinks ‖θ‖, a loop that
+    /// runs away once the decay is effective. Unbounded, CartPole RobustZero (seeds 0 and 1,
+    /// 50k steps) reached w2 ≈ 5, 1.5% of θ per update, ‖θ‖ fell from 40 to 7 and its natural
+    /// return from 500 to 64 (`results/robust_protocols/README.md`). Bounded, RobustZero
+    /// decays at most 2× as fast as the baselines and the variants still differ in w2 adapting.
+    #[serde(default = "w2_max")]
+    pub w2_max: f32,
     /// Output width of the projector P1 (default 128).
     #[serde(default = "proj")]
     pub projector_dim: usize,
@@ -162,6 +174,7 @@ impl Default for RobustConfig {
             w1_scale: two(),
             w1_ctr_window: 0,
             w2_fixed: w2_fixed(),
+            w2_max: w2_max(),
             projector_dim: proj(),
             predictor_hidden: pred(),
             ablation: None,
@@ -194,6 +207,7 @@ impl RobustConfig {
             ("robust.lambda2", self.lambda2),
             ("robust.w1_scale", self.w1_scale),
             ("robust.w2_fixed", self.w2_fixed),
+            ("robust.w2_max", self.w2_max),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(CoreError::InvalidConfig {
@@ -316,7 +330,8 @@ impl AdaptiveWeights {
         self.w1
     }
 
-    /// Advances w2 from ‖∇θ L'‖ and ‖θ‖ (Eq. 10 then Eq. 13), honouring the `w2` ablation.
+    /// Advances w2 from ‖∇θ L'‖ and ‖θ‖ (Eq. 10 then Eq. 13), bounded by `w2_max` when that is
+    /// positive, honouring the `w2` ablation.
     pub fn next_w2(
         &mut self,
         cfg: &RobustConfig,
@@ -326,10 +341,15 @@ impl AdaptiveWeights {
         self.w2 = if cfg.ablation == Some(Ablation::W2) {
             cfg.w2_fixed
         } else {
-            smooth(
+            let w2 = smooth(
                 self.w2,
                 w2_raw(grad_norm_theta, param_norm_theta, cfg.lambda2),
-            )
+            );
+            if cfg.w2_max > 0.0 {
+                w2.min(cfg.w2_max)
+            } else {
+                w2
+            }
         };
         self.w2
     }
@@ -338,6 +358,23 @@ impl AdaptiveWeights {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The bound holds however small ‖θ‖ gets, and 0 lifts it (the paper's unbounded w2).
+    #[test]
+    fn w2_is_bounded_by_w2_max() {
+        let mut cfg = RobustConfig {
+            lambda2: 2.0,
+            ..RobustConfig::default()
+        };
+        let mut w = AdaptiveWeights::default();
+        for norm in [40.0, 10.0, 1.0, 0.1] {
+            assert!(w.next_w2(&cfg, 3.0, norm) <= 0.2 + 1e-9, "‖θ‖ {norm}");
+        }
+        assert_eq!(w.w2, 0.2);
+        cfg.w2_max = 0.0;
+        let mut w = AdaptiveWeights::default();
+        assert!((w.next_w2(&cfg, 3.0, 0.1) - 0.9 * 60.0).abs() < 1e-4);
+    }
 
     #[test]
     fn w1_at_the_ends_of_the_consistency_range() {
