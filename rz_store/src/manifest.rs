@@ -223,3 +223,11 @@ pub fn locate(run: &Path) -> Result<Located, StoreError> {
         }),
     }
 }
+
+/// The CRC-32 of the file at `path`: how a report recognises the very weights it judged (an
+/// agent retrained into the same folder has other weights, so nothing trained against the
+/// former one is reused).
+pub fn file_crc32(path: &Path) -> Result<u32, StoreError> {
+    let bytes = std::fs::read(path).map_err(io(path))?;
+    Ok(crc32fast::hash(&bytes))
+}

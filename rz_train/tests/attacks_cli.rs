@@ -287,6 +287,13 @@ fn adversary_training_eval_and_robustness_smoke() {
         false
     );
     assert_eq!(r2["at"][0]["adaptive"][0]["adversary"]["seed"], 0);
+    // Trained against other weights (an agent retrained into the same folder): trained anew.
+    let crc = rep2.join("eps0.1/adversaries/ppo-default-s0/victim_crc32.txt");
+    assert!(crc.is_file());
+    std::fs::write(&crc, "00000000\n").expect("write");
+    let third = small(&rep2);
+    assert_ok(&third);
+    assert!(String::from_utf8_lossy(&third.stderr).contains("training ppo-default-s0"));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -134,6 +134,9 @@ pub struct RobustnessArgs {
 pub(crate) struct Judge<'a> {
     pub args: &'a RobustnessArgs,
     pub agent: Agent,
+    /// CRC-32 of the agent's `model.bpk`: adversaries trained against other weights (an agent
+    /// retrained into the same folder) are never reused.
+    pub victim_crc: u32,
 }
 
 impl Judge<'_> {
@@ -248,7 +251,12 @@ pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
     let agent = load_agent(&args.checkpoint, &device)?;
     check_args(args, &agent)?;
     std::fs::create_dir_all(&args.out).map_err(io(&args.out))?;
-    let judge = Judge { args, agent };
+    let victim_crc = rz_store::manifest::file_crc32(&agent.checkpoint.join("model.bpk"))?;
+    let judge = Judge {
+        args,
+        agent,
+        victim_crc,
+    };
     let natural = judge.row(
         Protocol::Natural,
         "none",

@@ -13,6 +13,9 @@ use rz_core::adversary::{AdvAlgo, AdversaryConfig};
 use rz_core::perturb::{Epsilon, corner_label, corners};
 use rz_store::adversary::AdversaryMeta;
 
+/// The file beside a trained adversary naming the victim weights it was trained against.
+const VICTIM_CRC: &str = "victim_crc32.txt";
+
 /// Reads an adversary folder's training curve (`metrics.jsonl`: `env_steps`,
 /// `victim_return`, `episodes` per iteration); `None` when the folder has none.
 fn curve_of(dir: &Path, total: u64) -> Option<CurveVerdict> {
@@ -72,8 +75,9 @@ pub(super) fn fixed_row(
     )
 }
 
-/// The adversary in `dir` when it was trained with exactly these settings against this
-/// agent; `None` when it must be trained (absent, partial or different).
+/// The adversary in `dir` when it was trained with exactly these settings against these very
+/// weights; `None` when it must be trained (absent, partial, different, or trained against
+/// another agent in the same folder).
 fn reusable(
     judge: &Judge,
     dir: &Path,
@@ -87,6 +91,10 @@ fn reusable(
         judge.args.adv_steps,
         &judge.args.checkpoint,
     );
+    let crc = std::fs::read_to_string(dir.join(VICTIM_CRC)).ok()?;
+    if crc.trim() != format!("{:08x}", judge.victim_crc) {
+        return None;
+    }
     let meta = rz_store::adversary::load_meta(dir).ok()?;
     let same_config =
         serde_json::to_value(&meta.config).ok()? == serde_json::to_value(config).ok()?;
@@ -139,6 +147,9 @@ fn learned_row(
                 config,
                 true,
             )?;
+            let crc = dir.join(VICTIM_CRC);
+            std::fs::write(&crc, format!("{:08x}\n", judge.victim_crc))
+                .map_err(crate::error::io(&crc))?;
             (t.meta, true)
         }
     };
