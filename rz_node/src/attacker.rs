@@ -1,7 +1,8 @@
 //! The attacker node: clean observations in, perturbed observations out (same header,
 //! episode and step, so the simulator's lockstep matching still works), and one
-//! PerturbationInfo per observation. The perturbation is clamped to ±ε per component in f64,
-//! so `linf <= eps` holds exactly for every published record.
+//! PerturbationInfo per observation. The perturbation is clamped to ±ε per component in f64
+//! (±ε·σ_d in std units), so `linf <= eps` holds exactly for every published record, `linf`
+//! measured in the record's `eps_unit`.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -10,7 +11,7 @@ use std::time::{Duration, Instant};
 use futures::StreamExt;
 use serde::{Deserialize, Serialize};
 
-use rz_core::perturb::{Attacker, Epsilon, noise_attacker};
+use rz_core::perturb::{Attacker, EpsUnit, Epsilon, StdScale, StdUnits, noise_attacker};
 use rz_core::rng::{CoreRng, stream as rng_stream};
 use rz_msgs::{Header, Observation, PerturbationInfo};
 
@@ -31,8 +32,13 @@ pub struct AttackerParams {
     pub info_topic: String,
     /// none | uniform | gaussian | ppo:DIR | ddpg:DIR (a trained adversary folder).
     pub mode: String,
-    /// l_inf budget, raw observation units.
+    /// l_inf budget, in `eps_unit`.
     pub eps: f64,
+    /// raw (observation units) | std (standard deviations of the agent's frozen normaliser,
+    /// per dimension; needs `victim`).
+    pub eps_unit: String,
+    /// The agent's run folder whose normaliser (`checkpoint/obs_norm.json`) measures a std ε.
+    pub victim: String,
     /// Drill schedule, CLI form (overrides mode/eps when set).
     pub schedule: String,
     /// Drill schedule, a YAML file (list of segments).
@@ -53,6 +59,8 @@ impl Default for AttackerParams {
             info_topic: "perturbation_info".into(),
             mode: "none".into(),
             eps: 0.0,
+            eps_unit: "raw".into(),
+            victim: String::new(),
             schedule: String::new(),
             schedule_file: String::new(),
             seed: 0,
@@ -78,27 +86,68 @@ impl AttackerParams {
         }
         Schedule::constant(&self.mode, self.eps)
     }
+
+    /// The scale a std ε is measured with (the victim's frozen normaliser); `None` in raw units.
+    pub fn std_scale(&self) -> Result<Option<StdScale>, NodeError> {
+        let unit = EpsUnit::parse(&self.eps_unit)?;
+        if unit == EpsUnit::Raw {
+            return Ok(None);
+        }
+        if self.victim.is_empty() {
+            return Err(NodeError::Param(
+                "eps_unit:=std needs victim:=RUN (the agent whose normaliser measures eps)".into(),
+            ));
+        }
+        let norm = rz_store::checkpoint::load_run_obs_norm(Path::new(&self.victim))
+            .map_err(|e| NodeError::Checkpoint(e.to_string()))?
+            .ok_or_else(|| {
+                NodeError::Param(format!(
+                    "eps_unit:=std: {} does not normalise its observations, so std units are undefined",
+                    self.victim
+                ))
+            })?;
+        Ok(Some(norm.std_scale()))
+    }
 }
 
-/// Builds the attacker of one mode.
-pub fn make_attacker(mode: &str, eps: f64) -> Result<Box<dyn Attacker>, NodeError> {
+/// Builds the attacker of one mode; with `scale` (std units) it works on z = (o − μ)/σ.
+pub fn make_attacker(
+    mode: &str,
+    eps: f64,
+    scale: Option<&StdScale>,
+) -> Result<Box<dyn Attacker>, NodeError> {
     let e = Epsilon::new(eps)?;
-    if let Some((algo, dir)) = mode.split_once(':') {
+    let unit = if scale.is_some() {
+        EpsUnit::Std
+    } else {
+        EpsUnit::Raw
+    };
+    let attacker = if let Some((algo, dir)) = mode.split_once(':') {
         if algo != "ppo" && algo != "ddpg" {
             return Err(NodeError::Param(format!(
                 "mode {mode:?}: expected ppo:DIR or ddpg:DIR"
             )));
         }
-        return load_learned(algo, dir, e);
-    }
-    let m = if mode == "clean" { "none" } else { mode };
-    Ok(noise_attacker(m, e)?)
+        load_learned(algo, dir, e, unit)?
+    } else {
+        let m = if mode == "clean" { "none" } else { mode };
+        noise_attacker(m, e)?
+    };
+    Ok(match scale {
+        Some(s) => Box::new(StdUnits::new(attacker, s.clone())),
+        None => attacker,
+    })
 }
 
 /// Loads a trained adversary folder (`adversary.json` + `actor.bpk`, written by
 /// `rz_train adversary`; the format is [`rz_store::adversary`]) as an attacker playing with
 /// budget `eps`.
-fn load_learned(algo: &str, dir: &str, eps: Epsilon) -> Result<Box<dyn Attacker>, NodeError> {
+fn load_learned(
+    algo: &str,
+    dir: &str,
+    eps: Epsilon,
+    unit: EpsUnit,
+) -> Result<Box<dyn Attacker>, NodeError> {
     let path = Path::new(dir);
     let meta_path = path.join("adversary.json");
     let text = std::fs::read_to_string(&meta_path).map_err(|source| NodeError::Io {
@@ -113,10 +162,11 @@ fn load_learned(algo: &str, dir: &str, eps: Epsilon) -> Result<Box<dyn Attacker>
             meta.algo.name()
         )));
     }
-    if meta.eps_unit != rz_core::perturb::EpsUnit::Raw {
+    if meta.eps_unit != unit {
         return Err(NodeError::Param(format!(
-            "{dir} was trained with eps in {} units; rz_attacker perturbs in raw units only",
-            meta.eps_unit.name()
+            "{dir} was trained with eps in {} units; this attacker perturbs in {} (eps_unit)",
+            meta.eps_unit.name(),
+            unit.name()
         )));
     }
     let (_, attacker) = rz_store::adversary::load(path, &meta.env, meta.obs_dim, eps)
@@ -124,9 +174,15 @@ fn load_learned(algo: &str, dir: &str, eps: Epsilon) -> Result<Box<dyn Attacker>
     Ok(Box::new(attacker))
 }
 
-/// Perturbs `clean` with `attacker`, clamping each component's change to ±ε (non-finite
-/// components pass through unchanged). Returns the perturbed vector and its l_inf distance.
-pub fn perturb(attacker: &mut dyn Attacker, clean: &[f64], rng: &mut CoreRng) -> (Vec<f64>, f64) {
+/// Perturbs `clean` with `attacker`, clamping each component's change to ±ε, or ±ε·σ_d with
+/// the std-unit `scale` (non-finite components pass through unchanged). Returns the perturbed
+/// vector and its l_inf distance in the same units (max_d |Δ_d|/σ_d in std units).
+pub fn perturb(
+    attacker: &mut dyn Attacker,
+    clean: &[f64],
+    scale: Option<&StdScale>,
+    rng: &mut CoreRng,
+) -> (Vec<f64>, f64) {
     let eps = attacker.eps().get();
     let c32: Vec<f32> = clean.iter().map(|&x| x as f32).collect();
     let mut o32 = vec![0.0f32; c32.len()];
@@ -135,14 +191,16 @@ pub fn perturb(attacker: &mut dyn Attacker, clean: &[f64], rng: &mut CoreRng) ->
     let out = clean
         .iter()
         .zip(c32.iter().zip(&o32))
-        .map(|(&c, (&a, &b))| {
+        .enumerate()
+        .map(|(i, (&c, (&a, &b)))| {
             let d = f64::from(b) - f64::from(a);
             if !c.is_finite() || !d.is_finite() {
                 return c;
             }
-            let d = d.clamp(-eps, eps);
+            let sigma = scale.map_or(1.0, |s| f64::from(s.std[i % s.std.len()]));
+            let d = d.clamp(-eps * sigma, eps * sigma);
             let p = c + d;
-            linf = linf.max((p - c).abs());
+            linf = linf.max((p - c).abs() / sigma);
             p
         })
         .collect();
@@ -178,9 +236,11 @@ pub struct AttackerStats {
 /// Runs until Ctrl-C/SIGTERM.
 pub async fn run(p: AttackerParams, id: &NodeIdentity) -> Result<AttackerStats, NodeError> {
     let schedule = p.schedule()?;
+    let scale = p.std_scale()?;
+    let unit = EpsUnit::parse(&p.eps_unit)?;
     let mut attackers = Vec::new();
     for s in schedule.segments() {
-        attackers.push(make_attacker(&s.mode, s.eps)?);
+        attackers.push(make_attacker(&s.mode, s.eps, scale.as_ref())?);
     }
     let reliable = parse_reliability(&p.qos)?;
     let topic = |n: &str| id.topic(n);
@@ -242,7 +302,7 @@ pub async fn run(p: AttackerParams, id: &NodeIdentity) -> Result<AttackerStats, 
         let (perturbed, linf, mode, eps) = match seg {
             Some(i) => {
                 let a = &mut attackers[i];
-                let (v, l) = perturb(a.as_mut(), &clean.data, &mut rng);
+                let (v, l) = perturb(a.as_mut(), &clean.data, scale.as_ref(), &mut rng);
                 (v, l, a.name().to_string(), a.eps().get())
             }
             None => (clean.data.clone(), 0.0, "none".to_string(), 0.0),
@@ -279,7 +339,7 @@ pub async fn run(p: AttackerParams, id: &NodeIdentity) -> Result<AttackerStats, 
             step: clean.step,
             mode,
             eps,
-            eps_unit: "raw".into(),
+            eps_unit: unit.name().into(),
             clean: clean.data,
             perturbed,
             linf,
@@ -303,9 +363,9 @@ mod tests {
         let mut rng = rng_stream(1, 2, 3);
         let clean = vec![0.3, -1e6, 12.5, f64::NAN, 0.0];
         for mode in ["uniform", "gaussian", "none"] {
-            let mut a = make_attacker(mode, 0.1).expect("mode");
+            let mut a = make_attacker(mode, 0.1, None).expect("mode");
             for _ in 0..200 {
-                let (p, linf) = perturb(a.as_mut(), &clean, &mut rng);
+                let (p, linf) = perturb(a.as_mut(), &clean, None, &mut rng);
                 assert!(linf <= 0.1, "{mode}: {linf}");
                 for (x, c) in p.iter().zip(&clean) {
                     if c.is_finite() {
@@ -318,13 +378,44 @@ mod tests {
         }
     }
 
+    /// In std units each component moves by at most ε·σ_d, the wide one further than ε, and
+    /// the reported l_inf is in σ units (≤ ε); a std ε without a victim is a parameter error.
+    #[test]
+    fn std_units_scale_the_clamp_per_dimension() {
+        let mut rng = rng_stream(4, 2, 3);
+        let std = [0.01f32, 1.0, 50.0];
+        let scale = StdScale::new(vec![0.0, 1.0, -3.0], std.to_vec()).expect("scale");
+        let clean = vec![0.3, -1.0, 12.5];
+        let mut a = make_attacker("uniform", 0.1, Some(&scale)).expect("mode");
+        let mut widest = 0.0f64;
+        for _ in 0..500 {
+            let (p, linf) = perturb(a.as_mut(), &clean, Some(&scale), &mut rng);
+            assert!(linf <= 0.1 + 1e-9, "{linf}");
+            for d in 0..3 {
+                assert!((p[d] - clean[d]).abs() <= 0.1 * f64::from(std[d]) * (1.0 + 1e-6));
+            }
+            widest = widest.max((p[2] - clean[2]).abs());
+        }
+        assert!(widest > 1.0, "{widest}");
+        let p = AttackerParams {
+            eps_unit: "std".into(),
+            ..AttackerParams::default()
+        };
+        assert!(p.std_scale().is_err());
+        let p = AttackerParams {
+            eps_unit: "furlongs".into(),
+            ..AttackerParams::default()
+        };
+        assert!(p.std_scale().is_err());
+    }
+
     #[test]
     fn modes() {
-        assert!(make_attacker("clean", 0.0).is_ok());
-        assert!(make_attacker("ppo:/nonexistent", 0.1).is_err());
-        assert!(make_attacker("sac:/x", 0.1).is_err());
-        assert!(make_attacker("laser", 0.1).is_err());
-        assert!(make_attacker("uniform", -0.1).is_err());
+        assert!(make_attacker("clean", 0.0, None).is_ok());
+        assert!(make_attacker("ppo:/nonexistent", 0.1, None).is_err());
+        assert!(make_attacker("sac:/x", 0.1, None).is_err());
+        assert!(make_attacker("laser", 0.1, None).is_err());
+        assert!(make_attacker("uniform", -0.1, None).is_err());
         let p = AttackerParams {
             schedule: "clean:0-1,uniform@0.1:1-2".into(),
             ..AttackerParams::default()

@@ -186,6 +186,16 @@ pub fn load_state(dir: &Path) -> Result<CheckpointState, StoreError> {
     read_state(&locate(dir)?.path)
 }
 
+/// The frozen observation normaliser of the run in `dir` (its checkpoint's `obs_norm.json`),
+/// without loading weights: what an ε in std units is measured with. `None` for a run that
+/// does not normalise.
+pub fn load_run_obs_norm(dir: &Path) -> Result<Option<RunningNorm>, StoreError> {
+    let config = load_run_config(dir)?;
+    let Located { path, .. } = locate(dir)?;
+    let state = read_state(&path)?;
+    load_obs_norm(&path, &config, state.spec.obs_dim)
+}
+
 /// Loads config, counters and weights of the run in `dir` onto `device`, from `checkpoint/`
 /// or, when that is missing or damaged, `checkpoint.old/` ([`Agent::fallback`] says so).
 pub fn load_agent(dir: &Path, device: &Device) -> Result<Agent, StoreError> {

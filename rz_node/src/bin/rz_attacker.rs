@@ -19,9 +19,15 @@ struct Cli {
     /// none | uniform | gaussian.
     #[arg(long)]
     mode: Option<String>,
-    /// l_inf budget in raw observation units.
+    /// l_inf budget (in --eps-unit).
     #[arg(long)]
     eps: Option<String>,
+    /// raw | std (standard deviations of --victim's frozen observation normaliser).
+    #[arg(long)]
+    eps_unit: Option<String>,
+    /// The agent's run folder whose normaliser measures a std eps.
+    #[arg(long)]
+    victim: Option<String>,
     /// Drill schedule (overrides --mode/--eps).
     #[arg(long)]
     schedule: Option<String>,
@@ -47,12 +53,15 @@ fn main() -> Result<()> {
     let params: AttackerParams = line.resolve(vec![
         ("mode", cli.mode.clone()),
         ("eps", cli.eps.clone()),
+        ("eps_unit", cli.eps_unit.clone()),
+        ("victim", cli.victim.clone()),
         ("schedule", cli.schedule.clone()),
         ("schedule_file", cli.schedule_file.clone()),
     ])?;
     let schedule = params.schedule()?;
+    let scale = params.std_scale()?;
     for s in schedule.segments() {
-        attacker::make_attacker(&s.mode, s.eps)?;
+        attacker::make_attacker(&s.mode, s.eps, scale.as_ref())?;
     }
     if line.print_params(&params)? {
         return Ok(());
