@@ -58,6 +58,21 @@ def cells_of(report: dict, agent: str) -> dict:
     return out
 
 
+def training_of(rep: pathlib.Path) -> dict | None:
+    """Mean decay per update and the final ‖θ‖ from the train_metrics.jsonl beside a report."""
+    path = rep / "train_metrics.jsonl"
+    if not path.is_file():
+        return None
+    lines = [json.loads(l) for l in path.read_text().splitlines() if l.strip()]
+    part = [l.get("robust") or l.get("loss") or {} for l in lines]
+    decay = [p["decay_per_step"] for p in part if "decay_per_step" in p]
+    norm = [p.get("param_norm_theta", p.get("param_norm")) for p in part]
+    norm = [n for n in norm if n is not None]
+    if not decay:
+        return None
+    return {"mean_decay_per_update": statistics.fmean(decay), "final_param_norm": norm[-1] if norm else None}
+
+
 def stats(values: list) -> dict:
     return {"median": statistics.median(values), "min": min(values), "max": max(values), "n": len(values)}
 
@@ -75,14 +90,21 @@ def collect(folder: pathlib.Path) -> dict:
         env, agent, seed = m["env"], m["agent"], int(m["seed"])
         per = raw.setdefault(env, {}).setdefault(agent, {})
         per[seed] = {"natural": r["natural"]["mean"], "unit": r["eps_unit"], "cells": cells_of(r, agent),
-                     "env_steps": r["agent_env_steps"]}
+                     "env_steps": r["agent_env_steps"], "training": training_of(rep.parent)}
     out = {}
     for env, agents in raw.items():
         budgets = sorted({e for a in agents.values() for s in a.values() for e in s["cells"]}, reverse=True)
         out[env] = {"unit": next(iter(next(iter(agents.values())).values()))["unit"], "budgets": budgets,
                     "natural": {}, "at": {}}
+        out[env]["training"] = {}
         for agent, seeds in agents.items():
             out[env]["natural"][agent] = {**stats([s["natural"] for s in seeds.values()]), "seeds": sorted(seeds)}
+            decay = [s["training"]["mean_decay_per_update"] for s in seeds.values() if s["training"]]
+            norms = [s["training"]["final_param_norm"] for s in seeds.values()
+                     if s["training"] and s["training"]["final_param_norm"] is not None]
+            if decay:
+                out[env]["training"][agent] = {"mean_decay_per_update": statistics.median(decay),
+                                               "final_param_norm": statistics.median(norms) if norms else None}
         for e in budgets:
             at = out[env]["at"].setdefault(str(e), {})
             for agent, seeds in agents.items():
@@ -155,8 +177,17 @@ def readme(folder: pathlib.Path, summary: dict) -> str:
         lines += [f"## {env} (eps in {s['unit']} units)", ""]
         nat = " · ".join(f"{LABEL[a]} {fmt(s['natural'][a])}" for a in AGENTS if a in s["natural"])
         lines += [f"Natural: {nat}.", ""]
+        tr = s.get("training", {})
+        if tr:
+            lines += ["Training (median over seeds): mean decay of θ per update, final ‖θ‖ — " +
+                      " · ".join(f"{LABEL[a]} {tr[a]['mean_decay_per_update']:.2e}, "
+                                 f"{tr[a]['final_param_norm']:.1f}" for a in AGENTS
+                                 if a in tr and tr[a]["final_param_norm"] is not None) + ".", ""]
+            if s.get("decay_ratio"):
+                lines += [f"Largest / smallest mean decay across agents: {s['decay_ratio']:.2f}×.", ""]
         if sep:
-            lines += [f"Separating eps: {sep['eps']} ({sep['rule']}; floor {sep['floor']:.1f}).", ""]
+            which = sep["eps"] if sep["eps"] is not None else "none of the budgets"
+            lines += [f"Separating eps: {which} ({sep['rule']}; floor {sep['floor']:.1f}).", ""]
         for e in s["budgets"]:
             at = s["at"][str(e)]
             lines += [f"### eps {e}", "", "| agent | seeds | seen | transfer | adaptive | single PPO | random |",
@@ -175,6 +206,9 @@ def readme(folder: pathlib.Path, summary: dict) -> str:
             if improving:
                 lines.append("- Adaptive worst case set by a learned attacker still improving at its last "
                              "tenth: " + ", ".join(f"{LABEL[a]} seeds {v}" for a, v in improving.items()))
+            below = all(c["adaptive"]["max"] <= c["single_ppo"]["max"] and c["adaptive"]["min"] <= c["single_ppo"]["min"]
+                        for c in (at[a] for a in AGENTS if a in at) if "adaptive" in c and "single_ppo" in c)
+            lines.append(f"- Adaptive worst case at or below the single-PPO figure: {'yes' if below else 'NO'}")
             by = {a: sorted(set(v for v in at[a]["adaptive_by"].values() if v)) for a in AGENTS if a in at}
             lines.append("- Adaptive worst case found by: " + "; ".join(f"{LABEL[a]} {', '.join(v)}"
                                                                          for a, v in by.items()))
@@ -189,6 +223,8 @@ def main() -> int:
         s["verdicts"] = {str(e): {p: verdict(s["at"][str(e)], p) for p in ("seen", "transfer", "adaptive", "random")}
                          for e in s["budgets"]}
         s["separating"] = separating(env, s, folder)
+        d = [t["mean_decay_per_update"] for t in s["training"].values()]
+        s["decay_ratio"] = max(d) / min(d) if d and min(d) > 0 else None
     (folder / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     (folder / "README.md").write_text(readme(folder, summary))
     print(f"wrote {folder / 'summary.json'} and README.md ({sum(len(s['natural']) for s in summary.values())} "

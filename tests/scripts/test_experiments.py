@@ -546,6 +546,8 @@ class CommittedManifestsTest(unittest.TestCase):
         text = (ROOT / "results" / "README.md").read_text()
         block = text.split(ex.ANSWERS_BEGIN + "\n", 1)[1].split(ex.ANSWERS_END, 1)[0]
         self.assertEqual(block.splitlines(), ex.answers(self.cat, self.fams), "rerun experiments.py index")
+        block = text.split(ex.PROTOCOLS_BEGIN + "\n", 1)[1].split(ex.PROTOCOLS_END, 1)[0]
+        self.assertEqual(block.splitlines(), ex.protocol_answers(self.cat, self.fams), "rerun experiments.py index")
         self.assertFalse([line for line in text.splitlines() if len(line) > 160])
 
 

@@ -1,6 +1,7 @@
 """Unit tests of the results scripts' arithmetic (stdlib only): the ordering verdicts that
 scripts/summarize_robust.py writes into results/*/README.md, its medians and median agent, and
-scripts/compare_runs.py's shared-prefix count. Run: python3 -m unittest discover tests/scripts
+scripts/compare_runs.py's shared-prefix count, and scripts/summarize_protocols.py's verdicts and
+separating eps. Run: python3 -m unittest discover tests/scripts
 """
 
 import json
@@ -12,6 +13,8 @@ import unittest
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "scripts"))
 
 import compare_runs  # noqa: E402
+import reports  # noqa: E402
+import summarize_protocols as sp  # noqa: E402
 import summarize_robust as sr  # noqa: E402
 
 
@@ -113,3 +116,55 @@ class CompareRunsTest(unittest.TestCase):
 
 if __name__ == "__main__":
     unittest.main()
+
+
+def protocol_report(out: pathlib.Path, agent: str, seed: int, natural: float, cells: dict) -> None:
+    """A format-2 report: cells {eps: (seen, adaptive rows {label: mean}, uniform)}."""
+    d = out / f"{agent}_cartpole_seed{seed}"
+    d.mkdir(parents=True)
+    at = []
+    for eps, (seen, adaptive, uniform) in cells.items():
+        rows = [{"attack": k, "mean": v, "std": 1.0} for k, v in adaptive.items()]
+        low = min(rows, key=lambda r: r["mean"])
+        at.append({"eps": eps, "seen": [] if seen is None else [{"attack": "seen", "mean": seen, "std": 1.0}],
+                   "transfer": [], "adaptive": rows,
+                   "adaptive_worst": {"attack": low["attack"], "mean": low["mean"], "std": 1.0, "still_improving": False},
+                   "random": [{"attack": "uniform", "mean": uniform, "std": 1.0}],
+                   "random_worst": {"attack": "uniform", "mean": uniform, "std": 1.0, "still_improving": False}})
+    (d / "report.json").write_text(json.dumps({"format": 2, "eps_unit": "raw", "agent_env_steps": 50000,
+                                               "natural": {"attack": "none", "mean": natural, "std": 1.0},
+                                               "at": at}))
+
+
+class ProtocolsSummaryTest(unittest.TestCase):
+    def test_verdicts_seen_of_smuzero_and_the_separating_eps(self):
+        with tempfile.TemporaryDirectory() as tmp:
+            out = pathlib.Path(tmp)
+            (out / "cartpole_reference_returns.json").write_text(json.dumps({"constant_action": {"mean": 10.0}}))
+            for seed in (0, 1):
+                protocol_report(out, "smuzero", seed, 310.0, {0.2: (None, {"ppo-default-s0": 12.0, "mad": 40.0}, 300.0),
+                                                               0.1: (None, {"ppo-default-s0": 60.0, "corner:++--": 50.0}, 305.0)})
+                protocol_report(out, "robustzero", seed, 400.0, {0.2: (30.0, {"ppo-default-s0": 20.0}, 350.0),
+                                                                  0.1: (90.0, {"ppo-default-s0": 45.0}, 290.0)})
+            s = sp.collect(out)["cartpole"]
+            at = s["at"]["0.2"]
+            self.assertEqual(at["smuzero"]["seen"]["median"], 12.0, "S-MuZero's seen is its ppo-default")
+            self.assertNotIn("seen", s["at"]["0.1"]["smuzero"], "only at the training attacker's eps")
+            self.assertEqual(s["at"]["0.1"]["smuzero"]["adaptive"]["median"], 50.0)
+            v = sp.verdict(at, "seen")
+            self.assertTrue(v["yes"] and not v["complete"])
+            self.assertFalse(sp.verdict(s["at"]["0.1"], "adaptive")["yes"], "45 < 50")
+            self.assertFalse(sp.verdict(s["at"]["0.1"], "random")["yes"], "290 < 305")
+            # 0.1: 50 >= 10 + 0.1 (310 - 10) = 40, so it separates; 0.2 (12) does not.
+            self.assertEqual(sp.separating("cartpole", s, out)["eps"], 0.1)
+
+    def test_legacy_rows_of_a_format_2_report(self):
+        r = {"format": 2, "natural": {"attack": "none", "mean": 9.0},
+             "at": [{"eps": 0.2, "adaptive": [{"attack": "ppo-entropy-s0", "mean": 1.0},
+                                              {"attack": "ppo-default-s0", "mean": 2.0},
+                                              {"attack": "ddpg-s0", "mean": 3.0}, {"attack": "mad", "mean": 4.0}],
+                     "random": [{"attack": "uniform", "mean": 5.0}, {"attack": "gaussian", "mean": 6.0}]}]}
+        rows = {x["scenario"]: x["mean"] for x in reports.legacy_rows(r)}
+        self.assertEqual(rows, {"natural": 9.0, "worst-case": 2.0, "random": 5.0, "unseen: gaussian": 6.0,
+                                "unseen: ddpg": 3.0, "unseen: mad": 4.0})
+        self.assertEqual(reports.headline_eps(r), 0.2)
