@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{
     AdvAlgo, AdvIterStats, LearnedAttacker, Mlp, ReturnScaler, ReturnScalerSnapshot, RunningNorm,
-    VictimEnv, VictimEnvSnapshot, VictimSpec, matrix, purpose, readback,
+    VictimEnv, VictimEnvSnapshot, VictimSpec, VictimStep, matrix, purpose, readback,
 };
 use crate::error::CoreError;
 use crate::net::grad::clip_global_norm;
@@ -397,24 +397,37 @@ impl PpoTrainer {
         &mut self,
         victim: &mut M,
     ) -> Result<AdvIterStats, CoreError> {
+        let ro = self.rollout(victim)?;
+        let (adv, rets) = gae(
+            &ro,
+            self.env.num_envs(),
+            self.cfg.rollout_steps,
+            self.cfg.gamma,
+            self.cfg.gae_lambda,
+        );
+        self.norm.update(&ro.raw);
+        let (pl, vl, kl) = self.update(&ro, &adv, &rets)?;
+        Ok(AdvIterStats {
+            env_steps: self.env.steps(),
+            victim_returns: ro.victim_returns,
+            policy_loss: pl,
+            value_loss: vl,
+            aux: kl,
+            updates: self.updates,
+        })
+    }
+
+    /// One rollout of `rollout_steps` steps in every environment with the exploring policy.
+    fn rollout<M: Model + ?Sized>(&mut self, victim: &mut M) -> Result<Rollout, CoreError> {
         let (n, d, t_max) = (
             self.env.num_envs(),
             self.env.obs_dim(),
             self.cfg.rollout_steps,
         );
-        let gamma = self.cfg.gamma;
         let valid = self.nets().valid();
         let log_std: Vec<f32> = readback(valid.log_std.val().clamp(-5.0, 2.0))?;
         let std: Vec<f32> = log_std.iter().map(|l| l.exp()).collect();
-        let total = n * t_max;
-        let mut obs_n = Vec::with_capacity(total * d);
-        let mut raw = Vec::with_capacity(total * d);
-        let mut us = Vec::with_capacity(total * d);
-        let mut logps = Vec::with_capacity(total);
-        let mut vals = Vec::with_capacity(total);
-        let mut rews = Vec::with_capacity(total);
-        let mut dones = Vec::with_capacity(total);
-        let mut victim_returns = Vec::new();
+        let mut ro = Rollout::with_capacity(n * t_max, d);
         for _ in 0..t_max {
             let clean = self.env.obs().to_vec();
             let on = self.norm.normalize(&clean);
@@ -427,11 +440,11 @@ impl PpoTrainer {
                 for j in 0..d {
                     let z: f32 = StandardNormal.sample(&mut self.explore_rng);
                     let u = mu[i * d + j] + std[j] * z;
-                    us.push(u);
+                    ro.us.push(u);
                     actions.push(u.tanh());
                     lp += -0.5 * z * z - log_std[j] - HALF_LN_2PI;
                 }
-                logps.push(lp);
+                ro.logps.push(lp);
             }
             let step = self.env.step(victim, &actions)?;
             let done: Vec<bool> = step
@@ -443,97 +456,62 @@ impl PpoTrainer {
             self.scaler.observe(&step.reward, &done);
             let scale = self.scaler.scale();
             let mut r: Vec<f32> = step.reward.iter().map(|x| x * scale).collect();
-            // Time-limit truncation: bootstrap from the value of the final observation.
-            let trunc: Vec<usize> = (0..n).filter(|&i| step.truncated[i]).collect();
-            if !trunc.is_empty() {
-                let mut fin = Vec::with_capacity(trunc.len() * d);
-                for &i in &trunc {
-                    if let Some(o) = &step.final_obs[i] {
-                        fin.extend_from_slice(o);
-                    }
-                }
-                if fin.len() == trunc.len() * d {
-                    let fv = self.values(&valid.critic, self.norm.normalize(&fin), trunc.len())?;
-                    for (k, &i) in trunc.iter().enumerate() {
-                        r[i] += gamma * fv[k];
-                    }
-                }
-            }
-            obs_n.extend(on);
-            raw.extend(clean);
-            vals.extend(v);
-            rews.extend(r);
-            dones.extend(done);
-            victim_returns.extend(self.env.take_returns());
+            self.bootstrap_truncated(&valid.critic, &step, &mut r)?;
+            ro.obs_n.extend(on);
+            ro.raw.extend(clean);
+            ro.vals.extend(v);
+            ro.rews.extend(r);
+            ro.dones.extend(done);
+            ro.victim_returns.extend(self.env.take_returns());
         }
-        let last = self.values(&valid.critic, self.norm.normalize(self.env.obs()), n)?;
-        // GAE over the [t][i] layout.
-        let mut adv = vec![0.0f32; total];
-        let mut next_adv = vec![0.0f32; n];
-        for t in (0..t_max).rev() {
-            for i in 0..n {
-                let k = t * n + i;
-                let next_v = if t + 1 < t_max { vals[k + n] } else { last[i] };
-                let nonterminal = if dones[k] { 0.0 } else { 1.0 };
-                let delta = rews[k] + gamma * next_v * nonterminal - vals[k];
-                next_adv[i] = delta + gamma * self.cfg.gae_lambda * nonterminal * next_adv[i];
-                adv[k] = next_adv[i];
-            }
-        }
-        let rets: Vec<f32> = adv.iter().zip(&vals).map(|(a, v)| a + v).collect();
-        self.norm.update(&raw);
+        ro.last = self.values(&valid.critic, self.norm.normalize(self.env.obs()), n)?;
+        Ok(ro)
+    }
 
-        // The update.
+    /// Time-limit truncation: adds γ·V(final observation) to the rewards of the truncated
+    /// environments.
+    fn bootstrap_truncated(
+        &self,
+        critic: &Mlp,
+        step: &VictimStep,
+        r: &mut [f32],
+    ) -> Result<(), CoreError> {
+        let d = self.env.obs_dim();
+        let trunc: Vec<usize> = (0..r.len()).filter(|&i| step.truncated[i]).collect();
+        if trunc.is_empty() {
+            return Ok(());
+        }
+        let mut fin = Vec::with_capacity(trunc.len() * d);
+        for &i in &trunc {
+            if let Some(o) = &step.final_obs[i] {
+                fin.extend_from_slice(o);
+            }
+        }
+        if fin.len() == trunc.len() * d {
+            let fv = self.values(critic, self.norm.normalize(&fin), trunc.len())?;
+            for (k, &i) in trunc.iter().enumerate() {
+                r[i] += self.cfg.gamma * fv[k];
+            }
+        }
+        Ok(())
+    }
+
+    /// `epochs` passes of clipped-PPO minibatch updates over the rollout; returns the mean
+    /// policy loss, value loss and approximate KL.
+    fn update(
+        &mut self,
+        ro: &Rollout,
+        adv: &[f32],
+        rets: &[f32],
+    ) -> Result<(f32, f32, f32), CoreError> {
+        let total = adv.len();
         let mb = self.cfg.minibatch.min(total);
         let mut idx: Vec<usize> = (0..total).collect();
         let (mut pl, mut vl, mut kl, mut count) = (0.0f32, 0.0f32, 0.0f32, 0usize);
         for _ in 0..self.cfg.epochs {
             idx.shuffle(&mut self.sample_rng);
             for chunk in idx.chunks(mb) {
-                let m = chunk.len();
-                let gather = |src: &[f32], w: usize| -> Vec<f32> {
-                    let mut out = Vec::with_capacity(m * w);
-                    for &k in chunk {
-                        out.extend_from_slice(&src[k * w..(k + 1) * w]);
-                    }
-                    out
-                };
-                let mut a_mb = gather(&adv, 1);
-                let mean = a_mb.iter().sum::<f32>() / m as f32;
-                let sd = (a_mb.iter().map(|a| (a - mean).powi(2)).sum::<f32>() / m as f32).sqrt();
-                for a in &mut a_mb {
-                    *a = (*a - mean) / (sd + 1e-8);
-                }
-                let dev = &self.ad_device;
-                let obs_t = matrix(gather(&obs_n, d), m, d, dev);
-                let u_t = matrix(gather(&us, d), m, d, dev);
-                let old_t = matrix(gather(&logps, 1), m, 1, dev);
-                let adv_t = matrix(a_mb, m, 1, dev);
-                let ret_t = matrix(gather(&rets, 1), m, 1, dev);
-                let nets = self.nets.take().expect("networks present between updates");
-                let logp = nets.log_prob(obs_t.clone(), u_t);
-                let ratio = (logp.clone() - old_t.clone()).exp();
-                let s1 = ratio.clone() * adv_t.clone();
-                let s2 = ratio.clamp(1.0 - self.cfg.clip, 1.0 + self.cfg.clip) * adv_t;
-                let policy_loss = s1.min_pair(s2).mean().neg();
-                let value_loss = (nets.critic.forward(obs_t) - ret_t).square().mean();
-                let entropy = nets
-                    .log_std
-                    .val()
-                    .clamp(-5.0, 2.0)
-                    .add_scalar(HALF_LN_2PI + 0.5)
-                    .sum();
-                let approx_kl = (old_t - logp).mean();
-                let loss = policy_loss.clone() + value_loss.clone().mul_scalar(self.cfg.value_coef)
-                    - entropy.mul_scalar(self.cfg.entropy_coef);
-                let parts = readback(Tensor::cat(
-                    vec![policy_loss, value_loss, approx_kl.detach()],
-                    0,
-                ))?;
-                let mut grads = GradientsParams::from_grads(loss.backward(), &nets);
-                clip_global_norm(&nets, &mut grads, self.cfg.max_grad_norm);
-                self.nets = Some(self.optim.step(self.cfg.learning_rate, nets, grads));
-                self.updates += 1;
+                let parts = self.minibatch_step(ro, adv, rets, chunk)?;
                 pl += parts[0];
                 vl += parts[1];
                 kl += parts[2];
@@ -541,13 +519,122 @@ impl PpoTrainer {
             }
         }
         let c = count.max(1) as f32;
-        Ok(AdvIterStats {
-            env_steps: self.env.steps(),
-            victim_returns,
-            policy_loss: pl / c,
-            value_loss: vl / c,
-            aux: kl / c,
-            updates: self.updates,
-        })
+        Ok((pl / c, vl / c, kl / c))
     }
+
+    /// One gradient step on the rollout rows `chunk`; returns [policy loss, value loss, KL].
+    fn minibatch_step(
+        &mut self,
+        ro: &Rollout,
+        adv: &[f32],
+        rets: &[f32],
+        chunk: &[usize],
+    ) -> Result<Vec<f32>, CoreError> {
+        let (m, d) = (chunk.len(), self.env.obs_dim());
+        let gather = |src: &[f32], w: usize| -> Vec<f32> {
+            let mut out = Vec::with_capacity(m * w);
+            for &k in chunk {
+                out.extend_from_slice(&src[k * w..(k + 1) * w]);
+            }
+            out
+        };
+        let mut a_mb = gather(adv, 1);
+        let mean = a_mb.iter().sum::<f32>() / m as f32;
+        let sd = (a_mb.iter().map(|a| (a - mean).powi(2)).sum::<f32>() / m as f32).sqrt();
+        for a in &mut a_mb {
+            *a = (*a - mean) / (sd + 1e-8);
+        }
+        let dev = &self.ad_device;
+        let obs_t = matrix(gather(&ro.obs_n, d), m, d, dev);
+        let u_t = matrix(gather(&ro.us, d), m, d, dev);
+        let old_t = matrix(gather(&ro.logps, 1), m, 1, dev);
+        let adv_t = matrix(a_mb, m, 1, dev);
+        let ret_t = matrix(gather(rets, 1), m, 1, dev);
+        let nets = self.nets.take().expect("networks present between updates");
+        let logp = nets.log_prob(obs_t.clone(), u_t);
+        let ratio = (logp.clone() - old_t.clone()).exp();
+        let s1 = ratio.clone() * adv_t.clone();
+        let s2 = ratio.clamp(1.0 - self.cfg.clip, 1.0 + self.cfg.clip) * adv_t;
+        let policy_loss = s1.min_pair(s2).mean().neg();
+        let value_loss = (nets.critic.forward(obs_t) - ret_t).square().mean();
+        let entropy = nets
+            .log_std
+            .val()
+            .clamp(-5.0, 2.0)
+            .add_scalar(HALF_LN_2PI + 0.5)
+            .sum();
+        let approx_kl = (old_t - logp).mean();
+        let loss = policy_loss.clone() + value_loss.clone().mul_scalar(self.cfg.value_coef)
+            - entropy.mul_scalar(self.cfg.entropy_coef);
+        let parts = readback(Tensor::cat(
+            vec![policy_loss, value_loss, approx_kl.detach()],
+            0,
+        ))?;
+        let mut grads = GradientsParams::from_grads(loss.backward(), &nets);
+        clip_global_norm(&nets, &mut grads, self.cfg.max_grad_norm);
+        self.nets = Some(self.optim.step(self.cfg.learning_rate, nets, grads));
+        self.updates += 1;
+        Ok(parts)
+    }
+}
+
+/// One PPO rollout, rows in `[t][env]` order.
+struct Rollout {
+    /// Normalised observations, `[n·T, d]`.
+    obs_n: Vec<f32>,
+    /// Raw observations, `[n·T, d]` (the normaliser's update).
+    raw: Vec<f32>,
+    /// Pre-squash actions, `[n·T, d]`.
+    us: Vec<f32>,
+    /// Their log-probabilities, `[n·T]`.
+    logps: Vec<f32>,
+    /// Critic values, `[n·T]`.
+    vals: Vec<f32>,
+    /// Scaled rewards (truncations bootstrapped), `[n·T]`.
+    rews: Vec<f32>,
+    /// Episode ends, `[n·T]`.
+    dones: Vec<bool>,
+    /// Victim returns of the episodes that ended.
+    victim_returns: Vec<f64>,
+    /// Values of the observations after the last step, `[n]`.
+    last: Vec<f32>,
+}
+
+impl Rollout {
+    fn with_capacity(total: usize, d: usize) -> Self {
+        Self {
+            obs_n: Vec::with_capacity(total * d),
+            raw: Vec::with_capacity(total * d),
+            us: Vec::with_capacity(total * d),
+            logps: Vec::with_capacity(total),
+            vals: Vec::with_capacity(total),
+            rews: Vec::with_capacity(total),
+            dones: Vec::with_capacity(total),
+            victim_returns: Vec::new(),
+            last: Vec::new(),
+        }
+    }
+}
+
+/// GAE(γ, λ) advantages and returns of a rollout of `t_max` steps in `n` environments.
+fn gae(ro: &Rollout, n: usize, t_max: usize, gamma: f32, lambda: f32) -> (Vec<f32>, Vec<f32>) {
+    let total = n * t_max;
+    let mut adv = vec![0.0f32; total];
+    let mut next_adv = vec![0.0f32; n];
+    for t in (0..t_max).rev() {
+        for i in 0..n {
+            let k = t * n + i;
+            let next_v = if t + 1 < t_max {
+                ro.vals[k + n]
+            } else {
+                ro.last[i]
+            };
+            let nonterminal = if ro.dones[k] { 0.0 } else { 1.0 };
+            let delta = ro.rews[k] + gamma * next_v * nonterminal - ro.vals[k];
+            next_adv[i] = delta + gamma * lambda * nonterminal * next_adv[i];
+            adv[k] = next_adv[i];
+        }
+    }
+    let rets = adv.iter().zip(&ro.vals).map(|(a, v)| a + v).collect();
+    (adv, rets)
 }
