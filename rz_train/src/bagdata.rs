@@ -222,7 +222,6 @@ fn build_episode(
     k: usize,
     ambiguous: Option<&[String]>,
 ) -> Result<Option<(Episode, String, usize)>, (u32, String)> {
-    let (dc, dd) = (space.continuous_dim(), space.discrete_dim());
     let mut ep = Episode::default();
     let mut clean = Vec::new();
     let mut any_clean = false;
@@ -233,116 +232,21 @@ fn build_episode(
         let (Some(action), Some(fb)) = (&rec.action, &rec.feedback) else {
             break;
         };
-        let (seen, clean_here) = match (&rec.perturbation, &rec.obs) {
-            (Some(p), _) => {
-                modes.insert(p.mode.clone());
-                any_clean = true;
-                (&p.perturbed, &p.clean)
-            }
-            (None, Some(o)) => {
-                if !o.header.frame_id.is_empty() && o.header.frame_id != env.gym_id() {
-                    return Err((
-                        step,
-                        format!(
-                            "recorded on {:?}, the run trains {}",
-                            o.header.frame_id,
-                            env.gym_id()
-                        ),
-                    ));
-                }
-                (&o.data, &o.data)
-            }
-            (None, None) => match ambiguous {
-                Some(found) => {
-                    return Err((
-                        step,
-                        format!(
-                            "no PerturbationInfo, and several Observation topics {found:?}: \
-                             name the agent's with --obs-topic"
-                        ),
-                    ));
-                }
-                None => break,
-            },
+        let Some((seen, clean_here)) = observed(step, rec, env, ambiguous, &mut modes)? else {
+            break;
         };
+        any_clean |= rec.perturbation.is_some();
         check_vec(step, "observation", seen, obs_dim)?;
         check_vec(step, "clean observation", clean_here, obs_dim)?;
         ep.obs.extend(seen.iter().map(|&x| x as f32));
         clean.extend(clean_here.iter().map(|&x| x as f32));
-        check_vec(step, "action.continuous", &action.continuous, dc)?;
-        if action.discrete.len() != dd {
-            return Err((
-                step,
-                format!(
-                    "action.discrete has {} entries, expected {dd}",
-                    action.discrete.len()
-                ),
-            ));
-        }
-        ep.act_c.extend(
-            action
-                .continuous
-                .iter()
-                .enumerate()
-                .map(|(d, &x)| space.from_env(d, x as f32)),
-        );
-        for (d, &a) in action.discrete.iter().enumerate() {
-            ep.act_d.push(discrete_index(step, d, a, space)?);
-        }
+        push_action(step, &mut ep, action, space)?;
         if !fb.reward.is_finite() {
             return Err((step, format!("reward is not finite ({})", fb.reward)));
         }
         ep.rewards.push(fb.reward as f32);
-        match &rec.search {
-            Some(s)
-                if s.num_sampled as usize <= k
-                    && s.visit_policy.len() == s.num_sampled as usize =>
-            {
-                let m = s.num_sampled as usize;
-                check_vec(
-                    step,
-                    "search_info.sampled_continuous",
-                    &s.sampled_continuous,
-                    m * dc,
-                )?;
-                if s.sampled_discrete.len() != m * dd {
-                    return Err((
-                        step,
-                        "search_info.sampled_discrete has the wrong length".into(),
-                    ));
-                }
-                ep.root_values.push(s.root_value);
-                for i in 0..m {
-                    for d in 0..dc {
-                        ep.child_c
-                            .push(space.from_env(d, s.sampled_continuous[i * dc + d] as f32));
-                    }
-                }
-                ep.child_c.resize(ep.child_c.len() + (k - m) * dc, 0.0);
-                for (j, &a) in s.sampled_discrete.iter().enumerate() {
-                    ep.child_d
-                        .push(discrete_index(step, j % dd.max(1), a, space)?);
-                }
-                ep.child_d.resize(ep.child_d.len() + (k - m) * dd, 0);
-                ep.child_policy.extend_from_slice(&s.visit_policy);
-                ep.child_policy.resize(ep.child_policy.len() + (k - m), 0.0);
-            }
-            _ => {
-                // No (usable) search record: the played action as the only child until
-                // Reanalyse replaces it.
-                missing += 1;
-                ep.root_values.push(0.0);
-                let start = ep.act_c.len() - dc;
-                let played_c = ep.act_c[start..].to_vec();
-                ep.child_c.extend_from_slice(&played_c);
-                ep.child_c.resize(ep.child_c.len() + (k - 1) * dc, 0.0);
-                let start = ep.act_d.len() - dd;
-                let played_d = ep.act_d[start..].to_vec();
-                ep.child_d.extend_from_slice(&played_d);
-                ep.child_d.resize(ep.child_d.len() + (k - 1) * dd, 0);
-                ep.child_policy.push(1.0);
-                ep.child_policy.resize(ep.child_policy.len() + (k - 1), 0.0);
-            }
+        if !push_search(step, &mut ep, rec.search.as_ref(), space, k)? {
+            missing += 1;
         }
         if fb.terminated || fb.truncated {
             ep.terminated = fb.terminated;
@@ -361,6 +265,135 @@ fn build_episode(
         modes.into_iter().collect::<Vec<_>>().join(",")
     };
     Ok(Some((ep, mode, missing)))
+}
+
+/// The observation the agent saw at `step` and the clean one (the same without a
+/// PerturbationInfo); `None` at the end of the usable steps. Collects attacker modes.
+fn observed<'a>(
+    step: u32,
+    rec: &'a StepRecord,
+    env: &EnvSpec,
+    ambiguous: Option<&[String]>,
+    modes: &mut BTreeSet<String>,
+) -> Result<Option<(&'a [f64], &'a [f64])>, (u32, String)> {
+    match (&rec.perturbation, &rec.obs) {
+        (Some(p), _) => {
+            modes.insert(p.mode.clone());
+            Ok(Some((&p.perturbed, &p.clean)))
+        }
+        (None, Some(o)) => {
+            if !o.header.frame_id.is_empty() && o.header.frame_id != env.gym_id() {
+                return Err((
+                    step,
+                    format!(
+                        "recorded on {:?}, the run trains {}",
+                        o.header.frame_id,
+                        env.gym_id()
+                    ),
+                ));
+            }
+            Ok(Some((&o.data, &o.data)))
+        }
+        (None, None) => match ambiguous {
+            Some(found) => Err((
+                step,
+                format!(
+                    "no PerturbationInfo, and several Observation topics {found:?}: \
+                     name the agent's with --obs-topic"
+                ),
+            )),
+            None => Ok(None),
+        },
+    }
+}
+
+/// Appends the played action (continuous part in the space's [−1, 1], discrete indices).
+fn push_action(
+    step: u32,
+    ep: &mut Episode,
+    action: &Action,
+    space: &ActionSpace,
+) -> Result<(), (u32, String)> {
+    let (dc, dd) = (space.continuous_dim(), space.discrete_dim());
+    check_vec(step, "action.continuous", &action.continuous, dc)?;
+    if action.discrete.len() != dd {
+        return Err((
+            step,
+            format!(
+                "action.discrete has {} entries, expected {dd}",
+                action.discrete.len()
+            ),
+        ));
+    }
+    ep.act_c.extend(
+        action
+            .continuous
+            .iter()
+            .enumerate()
+            .map(|(d, &x)| space.from_env(d, x as f32)),
+    );
+    for (d, &a) in action.discrete.iter().enumerate() {
+        ep.act_d.push(discrete_index(step, d, a, space)?);
+    }
+    Ok(())
+}
+
+/// Appends the step's search targets (root value, K sampled children, visit policy), padded to
+/// `k`; without a usable SearchInfo the played action as the only child until Reanalyse
+/// replaces it. Returns whether the step had a usable SearchInfo.
+fn push_search(
+    step: u32,
+    ep: &mut Episode,
+    search: Option<&SearchInfo>,
+    space: &ActionSpace,
+    k: usize,
+) -> Result<bool, (u32, String)> {
+    let (dc, dd) = (space.continuous_dim(), space.discrete_dim());
+    let Some(s) = search
+        .filter(|s| s.num_sampled as usize <= k && s.visit_policy.len() == s.num_sampled as usize)
+    else {
+        ep.root_values.push(0.0);
+        let start = ep.act_c.len() - dc;
+        let played_c = ep.act_c[start..].to_vec();
+        ep.child_c.extend_from_slice(&played_c);
+        ep.child_c.resize(ep.child_c.len() + (k - 1) * dc, 0.0);
+        let start = ep.act_d.len() - dd;
+        let played_d = ep.act_d[start..].to_vec();
+        ep.child_d.extend_from_slice(&played_d);
+        ep.child_d.resize(ep.child_d.len() + (k - 1) * dd, 0);
+        ep.child_policy.push(1.0);
+        ep.child_policy.resize(ep.child_policy.len() + (k - 1), 0.0);
+        return Ok(false);
+    };
+    let m = s.num_sampled as usize;
+    check_vec(
+        step,
+        "search_info.sampled_continuous",
+        &s.sampled_continuous,
+        m * dc,
+    )?;
+    if s.sampled_discrete.len() != m * dd {
+        return Err((
+            step,
+            "search_info.sampled_discrete has the wrong length".into(),
+        ));
+    }
+    ep.root_values.push(s.root_value);
+    for i in 0..m {
+        for d in 0..dc {
+            ep.child_c
+                .push(space.from_env(d, s.sampled_continuous[i * dc + d] as f32));
+        }
+    }
+    ep.child_c.resize(ep.child_c.len() + (k - m) * dc, 0.0);
+    for (j, &a) in s.sampled_discrete.iter().enumerate() {
+        ep.child_d
+            .push(discrete_index(step, j % dd.max(1), a, space)?);
+    }
+    ep.child_d.resize(ep.child_d.len() + (k - m) * dd, 0);
+    ep.child_policy.extend_from_slice(&s.visit_policy);
+    ep.child_policy.resize(ep.child_policy.len() + (k - m), 0.0);
+    Ok(true)
 }
 
 fn check_vec(step: u32, what: &str, v: &[f64], expected: usize) -> Result<(), (u32, String)> {
