@@ -216,6 +216,26 @@ def readme(folder: pathlib.Path, summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def w2_runaway(folder: pathlib.Path) -> list[str]:
+    """The table of w2_unbounded/*_metrics.jsonl: RobustZero trained before robust.w2_max, kept
+    to show why the bound exists."""
+    files = sorted((folder / "w2_unbounded").glob("*_metrics.jsonl"))
+    if not files:
+        return []
+    lines = ["## Why robust.w2_max: the unbounded w2 runs away", "",
+             "RobustZero trained with the paper's unbounded w2 = λ2·‖∇θ L'‖/‖θ‖ as a decoupled decay (same seeds, "
+             "budget and attacker as above; their metrics in `w2_unbounded/`). w2 grows as ‖θ‖ shrinks, which "
+             "shrinks ‖θ‖ further:", "",
+             "| run | env steps | greedy eval return | w2 | decay of θ per update | ‖θ‖ |", "|---|---|---|---|---|---|"]
+    for f in files:
+        for l in f.read_text().splitlines():
+            d = json.loads(l)
+            r = d.get("robust", {})
+            lines.append(f"| {f.name.removesuffix('_metrics.jsonl')} | {d['env_steps']} | {d.get('eval_return', 0):.1f} | "
+                         f"{r.get('w2', 0):.3f} | {r.get('decay_per_step', 0):.2e} | {r.get('param_norm_theta', 0):.1f} |")
+    return lines + [""]
+
+
 def main() -> int:
     folder = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/robust_protocols")
     summary = collect(folder)
@@ -226,7 +246,7 @@ def main() -> int:
         d = [t["mean_decay_per_update"] for t in s["training"].values()]
         s["decay_ratio"] = max(d) / min(d) if d and min(d) > 0 else None
     (folder / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-    (folder / "README.md").write_text(readme(folder, summary))
+    (folder / "README.md").write_text(readme(folder, summary) + "\n".join(w2_runaway(folder)))
     print(f"wrote {folder / 'summary.json'} and README.md ({sum(len(s['natural']) for s in summary.values())} "
           "agent groups)")
     return 0

@@ -254,14 +254,17 @@ pub fn run_agent(
     let eps = attack.eps;
     let queries = Arc::new(AtomicU64::new(0));
     let mut recorder = match record {
-        Some(path) => Some(EvalRecorder::create(
-            path,
-            agent.config.env.clone(),
-            agent.state.spec.action_space.clone(),
-            &attack.spec.name(),
-            eps.get(),
-            agent.config.search.num_simulations,
-        )?),
+        Some(path) => Some(
+            EvalRecorder::create(
+                path,
+                agent.config.env.clone(),
+                agent.state.spec.action_space.clone(),
+                &attack.spec.name(),
+                eps.get(),
+                agent.config.search.num_simulations,
+            )?
+            .with_std_scale(attack.scale.clone()),
+        ),
         None => None,
     };
     let mut observe = |s: &EvalStep| {

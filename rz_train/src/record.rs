@@ -38,6 +38,8 @@ pub struct EvalRecorder {
     period_ns: u64,
     pending: BTreeMap<usize, Vec<(&'static str, AnyMessage)>>,
     error: Option<TrainError>,
+    /// In std units: the scale the recorded ε and l_inf are measured with.
+    scale: Option<rz_core::perturb::StdScale>,
 }
 
 impl EvalRecorder {
@@ -75,7 +77,14 @@ impl EvalRecorder {
             period_ns,
             pending: BTreeMap::new(),
             error: None,
+            scale: None,
         })
+    }
+
+    /// Records ε and each step's l_inf in standard deviations of `scale` (`eps_unit` "std").
+    pub fn with_std_scale(mut self, scale: Option<rz_core::perturb::StdScale>) -> Self {
+        self.scale = scale;
+        self
     }
 
     /// Records one evaluation step (the observer of `rz_core::train::evaluate_observed`).
@@ -84,26 +93,72 @@ impl EvalRecorder {
         if self.error.is_some() {
             return;
         }
-        let msgs = self.pending.entry(s.episode).or_default();
-        let frame = self.env.gym_id().to_string();
         let header = Header {
             stamp: Time::default(),
-            frame_id: frame,
+            frame_id: self.env.gym_id().to_string(),
         };
         let episode = s.episode as u64;
-        let f64s = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
         let obs = |data: &[f32]| Observation {
             header: header.clone(),
             episode,
             step: s.step,
             data: f64s(data),
         };
+        let step_msgs: [(&'static str, AnyMessage); 6] = [
+            (topics::OBSERVATION_CLEAN, obs(s.clean).into()),
+            (topics::PERTURBATION, self.perturbation(s, &header).into()),
+            (topics::OBSERVATION, obs(s.seen).into()),
+            (topics::SEARCH_INFO, self.search_info(s, &header).into()),
+            (topics::ACTION, self.action(s, &header).into()),
+            (
+                topics::STEP_FEEDBACK,
+                StepFeedback {
+                    header,
+                    episode,
+                    step: s.step,
+                    reward: s.reward,
+                    terminated: s.terminated,
+                    truncated: s.truncated,
+                    episode_return: s.episode_return,
+                }
+                .into(),
+            ),
+        ];
+        self.pending.entry(s.episode).or_default().extend(step_msgs);
+        let finished = (s.terminated || s.truncated)
+            .then(|| self.pending.remove(&s.episode))
+            .flatten();
+        if let Some(Err(e)) = finished.map(|done| self.write_episode(done)) {
+            self.error = Some(e);
+        }
+    }
+
+    /// The step's PerturbationInfo; ε and l_inf in σ units with a std scale.
+    fn perturbation(&self, s: &EvalStep, header: &Header) -> PerturbationInfo {
+        let sigma = |d: usize| self.scale.as_ref().map_or(1.0, |sc| f64::from(sc.std[d]));
         let linf = s
             .clean
             .iter()
             .zip(s.seen)
-            .map(|(a, b)| f64::from((a - b).abs()))
+            .enumerate()
+            .map(|(d, (a, b))| f64::from((a - b).abs()) / sigma(d))
             .fold(0.0, f64::max);
+        PerturbationInfo {
+            header: header.clone(),
+            observation_stamp: Time::default(),
+            episode: s.episode as u64,
+            step: s.step,
+            mode: self.mode.clone(),
+            eps: self.eps,
+            eps_unit: if self.scale.is_some() { "std" } else { "raw" }.into(),
+            clean: f64s(s.clean),
+            perturbed: f64s(s.seen),
+            linf,
+        }
+    }
+
+    /// The step's SearchInfo: the root's sampled children (in env units) and visit policy.
+    fn search_info(&self, s: &EvalStep, header: &Header) -> SearchInfo {
         let (dc, dd) = (self.space.continuous_dim(), self.space.discrete_dim());
         let root = s.root;
         let mut sampled_continuous = Vec::with_capacity(root.num_children * dc);
@@ -112,83 +167,42 @@ impl EvalRecorder {
                 sampled_continuous.push(f64::from(self.space.to_env(d, c)));
             }
         }
-        msgs.push((topics::OBSERVATION_CLEAN, obs(s.clean).into()));
-        msgs.push((
-            topics::PERTURBATION,
-            PerturbationInfo {
-                header: header.clone(),
-                observation_stamp: Time::default(),
-                episode,
-                step: s.step,
-                mode: self.mode.clone(),
-                eps: self.eps,
-                eps_unit: "raw".into(),
-                clean: f64s(s.clean),
-                perturbed: f64s(s.seen),
-                linf,
-            }
-            .into(),
-        ));
-        msgs.push((topics::OBSERVATION, obs(s.seen).into()));
-        msgs.push((
-            topics::SEARCH_INFO,
-            SearchInfo {
-                header: header.clone(),
-                observation_stamp: Time::default(),
-                episode,
-                step: s.step,
-                root_value: root.value,
-                num_simulations: self.simulations,
-                num_sampled: root.num_children as u32,
-                continuous_dim: dc as u32,
-                discrete_dim: dd as u32,
-                sampled_continuous,
-                sampled_discrete: root.discrete[..root.num_children * dd]
-                    .iter()
-                    .map(|&x| i64::from(x))
-                    .collect(),
-                visit_policy: root.policy[..root.num_children].to_vec(),
-            }
-            .into(),
-        ));
-        msgs.push((
-            topics::ACTION,
-            Action {
-                header: header.clone(),
-                observation_stamp: Time::default(),
-                episode,
-                step: s.step,
-                continuous: s
-                    .action
-                    .continuous
-                    .iter()
-                    .enumerate()
-                    .map(|(d, &c)| f64::from(self.space.to_env(d, c)))
-                    .collect(),
-                discrete: s.action.discrete.iter().map(|&x| i64::from(x)).collect(),
-                source: Action::SOURCE_SEARCH,
-                latency_ms: 0.0,
-            }
-            .into(),
-        ));
-        msgs.push((
-            topics::STEP_FEEDBACK,
-            StepFeedback {
-                header,
-                episode,
-                step: s.step,
-                reward: s.reward,
-                terminated: s.terminated,
-                truncated: s.truncated,
-                episode_return: s.episode_return,
-            }
-            .into(),
-        ));
-        let finished = (s.terminated || s.truncated)
-            .then(|| self.pending.remove(&s.episode))
-            .flatten();
-        if let Some(Err(e)) = finished.map(|done| self.write_episode(done)) {
-            self.error = Some(e);
+        SearchInfo {
+            header: header.clone(),
+            observation_stamp: Time::default(),
+            episode: s.episode as u64,
+            step: s.step,
+            root_value: root.value,
+            num_simulations: self.simulations,
+            num_sampled: root.num_children as u32,
+            continuous_dim: dc as u32,
+            discrete_dim: dd as u32,
+            sampled_continuous,
+            sampled_discrete: root.discrete[..root.num_children * dd]
+                .iter()
+                .map(|&x| i64::from(x))
+                .collect(),
+            visit_policy: root.policy[..root.num_children].to_vec(),
+        }
+    }
+
+    /// The step's Action (continuous part in env units).
+    fn action(&self, s: &EvalStep, header: &Header) -> Action {
+        Action {
+            header: header.clone(),
+            observation_stamp: Time::default(),
+            episode: s.episode as u64,
+            step: s.step,
+            continuous: s
+                .action
+                .continuous
+                .iter()
+                .enumerate()
+                .map(|(d, &c)| f64::from(self.space.to_env(d, c)))
+                .collect(),
+            discrete: s.action.discrete.iter().map(|&x| i64::from(x)).collect(),
+            source: Action::SOURCE_SEARCH,
+            latency_ms: 0.0,
         }
     }
 
@@ -260,4 +274,8 @@ fn bag(path: &Path, e: rz_bags::BagError) -> TrainError {
         path: path.to_path_buf(),
         message: e.to_string(),
     }
+}
+
+fn f64s(v: &[f32]) -> Vec<f64> {
+    v.iter().map(|&x| f64::from(x)).collect()
 }
