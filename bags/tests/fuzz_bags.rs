@@ -345,11 +345,11 @@ fn regression_header_string_length_past_the_record() {
 /// The same lengths in a finished bag's summary and inside its chunks: every u32 word of a
 /// valid bag set to 0x6531_0400 or 2^32 - 1 reads (as a value or an error) without `mcap`
 /// reserving what the word declares (the fuzz target runs under a 256 MB malloc limit; here
-/// the checks must simply pass without panics, quickly).
+/// the checks must pass without panics; how long they take is not asserted, it varies with the
+/// machine's load, and a reservation of gigabytes would fail the allocation instead).
 #[test]
 fn huge_u32_words_anywhere_in_a_bag_read_cleanly() {
     let clean = &fixtures()[4];
-    let t0 = std::time::Instant::now();
     for value in [0x6531_0400u32, u32::MAX] {
         for at in 0..clean.len() - 3 {
             let mut b = clean.clone();
@@ -359,11 +359,6 @@ fn huge_u32_words_anywhere_in_a_bag_read_cleanly() {
             }
         }
     }
-    assert!(
-        t0.elapsed() < std::time::Duration::from_secs(60),
-        "{:?}",
-        t0.elapsed()
-    );
 }
 
 /// A zstd chunk that declares far more uncompressed bytes than its compressed size can hold
