@@ -1000,7 +1000,7 @@ def protocol_answers(cat: Catalogue, fams: list[Family]) -> list[str]:
         for env, s in sorted(summary.items()):
             for e in s["budgets"]:
                 at, v = s["at"][str(e)], s["verdicts"][str(e)]
-                if "robustzero" not in at:
+                if not any(p in at.get("robustzero", {}) for p in ("seen", "adaptive", "random")):
                     continue
                 def cell(p: str) -> str:
                     x = v.get(p)

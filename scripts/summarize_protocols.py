@@ -33,6 +33,26 @@ PROTOCOLS = ["seen", "transfer", "adaptive", "single_ppo", "random"]
 RUN = re.compile(r"^(?P<agent>[a-z0-9-]+)_(?P<env>[a-z0-9]+)_seed(?P<seed>\d+)$")
 
 
+IMPROVING_MARGIN = 0.02  # rz_train robustness's report::IMPROVING_MARGIN
+
+
+def still_improving(tenths: list) -> bool:
+    """rz_train's curve verdict, recomputed from a row's tenths: the last tenth below every earlier
+    one by more than IMPROVING_MARGIN of the curve's range (reports written before the margin
+    existed flag any last-tenth gain, a curve jittering at the floor included)."""
+    if len(tenths) < 2:
+        return True
+    margin = IMPROVING_MARGIN * (max(tenths) - min(tenths))
+    return all(tenths[-1] < e - margin for e in tenths[:-1])
+
+
+def worst_improving(at: dict) -> bool:
+    w = at["adaptive_worst"]
+    row = next((r for r in at["adaptive"] if r["attack"] == w["attack"]), {})
+    curve = (row.get("adversary") or {}).get("curve")
+    return bool(curve) and still_improving(curve["tenths"])
+
+
 def cells_of(report: dict, agent: str) -> dict:
     """{eps: {protocol: mean}} of one report."""
     out = {}
@@ -45,7 +65,7 @@ def cells_of(report: dict, agent: str) -> dict:
         if at["adaptive_worst"]:
             c["adaptive"] = at["adaptive_worst"]["mean"]
             c["adaptive_by"] = at["adaptive_worst"]["attack"]
-            c["adaptive_still_improving"] = at["adaptive_worst"]["still_improving"]
+            c["adaptive_still_improving"] = worst_improving(at)
         single = [r for r in at["adaptive"] if re.fullmatch(r"ppo-default-s\d+", r["attack"])]
         if single:
             c["single_ppo"] = single[0]["mean"]
@@ -193,7 +213,7 @@ def readme(folder: pathlib.Path, summary: dict) -> str:
             lines += [f"### eps {e}", "", "| agent | seeds | seen | transfer | adaptive | single PPO | random |",
                       "|---|---|---|---|---|---|---|"]
             for a in AGENTS:
-                if a not in at:
+                if a not in at or not any(p in at[a] for p in PROTOCOLS):
                     continue
                 c = at[a]
                 n = len(s["natural"][a]["seeds"])

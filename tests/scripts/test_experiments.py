@@ -514,12 +514,21 @@ class CommittedManifestsTest(unittest.TestCase):
                 report = json.loads((ROOT / run.rep / "report.json").read_text())
                 allowed = {run.own_dir()} | ({f"{fam.smuzero_from}/{run.run_name}"} if fam.smuzero_from else set())
                 self.assertIn(report["checkpoint"], allowed, where)
-                self.assertEqual((report["eps"], report["episodes"], report["seed"], report["agent_env_steps"]),
-                                 (run.eps, fam.judge["episodes"], fam.judge["seed"], run.steps), where)
-                ppo = report["ppo_adversary"]["meta"]
-                rollout = ppo["config"]["ppo"]["num_envs"] * ppo["config"]["ppo"]["rollout_steps"]
                 adv = fam.judge["adv_steps"][run.env]
-                self.assertTrue(adv <= ppo["env_steps"] < adv + rollout and ppo["seed"] == run.seed, where)
+                if run.protocols:  # format 2: every budget, the portfolio's default PPO of this seed
+                    self.assertEqual(([a["eps"] for a in report["at"]], report["episodes"], report["seed"],
+                                      report["agent_env_steps"]),
+                                     (run.budgets, fam.judge["episodes"], fam.judge["seed"], run.steps), where)
+                    ppo = next(r["adversary"] for r in report["at"][0]["adaptive"]
+                               if r["attack"] == f"ppo-default-s{run.seed}")
+                    self.assertTrue(adv <= ppo["env_steps"] < adv + 1024 and ppo["seed"] == run.seed, where)
+                    self.assertTrue((ROOT / run.rep / "agent" / "checkpoint" / "model.bpk").is_file(), where)
+                else:
+                    self.assertEqual((report["eps"], report["episodes"], report["seed"], report["agent_env_steps"]),
+                                     (run.eps, fam.judge["episodes"], fam.judge["seed"], run.steps), where)
+                    ppo = report["ppo_adversary"]["meta"]
+                    rollout = ppo["config"]["ppo"]["num_envs"] * ppo["config"]["ppo"]["rollout_steps"]
+                    self.assertTrue(adv <= ppo["env_steps"] < adv + rollout and ppo["seed"] == run.seed, where)
                 config = json.loads((ROOT / run.rep / "train_config.json").read_text())
                 robust = config.get("robust") or {}
                 self.assertEqual((config["algo"], config["seed"], config["env_steps"], robust.get("ablation")),
@@ -527,7 +536,7 @@ class CommittedManifestsTest(unittest.TestCase):
                 self.assertEqual(bool(robust.get("adversary_refresh_every")), run.name.endswith("-refresh"), where)
                 if run.attacked:  # its training attacker is committed and is the judge it names
                     src = self.cat.source_of(run)
-                    self.assertIsNone(ex.same_attacker(ROOT / src.rep / "adversary_ppo", src), where)
+                    self.assertIsNone(ex.same_attacker(ROOT / ex.judge_attacker_dir(src, ROOT), src), where)
 
     def test_nothing_to_do_on_the_committed_results(self) -> None:
         done = subprocess.run([sys.executable, str(DRIVER), "run", "--dry-run"], capture_output=True, text=True)

@@ -41,11 +41,16 @@ impl Protocol {
 pub struct CurveVerdict {
     /// Episode-weighted mean victim return in each tenth that finished an episode.
     pub tenths: Vec<f64>,
-    /// True when the last tenth is strictly below every earlier tenth (the attacker was still
-    /// finding better attacks when its training stopped), and also when fewer than two tenths
-    /// hold an episode (the curve cannot show a plateau).
+    /// True when the last tenth is below every earlier tenth by more than [`IMPROVING_MARGIN`]
+    /// of the curve's range (the attacker was still finding better attacks when its training
+    /// stopped; a curve jittering at the task's floor is not), and also when fewer than two
+    /// tenths hold an episode (the curve cannot show a plateau).
     pub still_improving: bool,
 }
+
+/// How far below every earlier tenth the last one must be, as a fraction of the curve's range
+/// over its tenths, for the attacker to count as still improving.
+pub const IMPROVING_MARGIN: f64 = 0.02;
 
 /// The verdict of a curve of `(env_steps at the end of an iteration, mean victim return,
 /// episodes finished)` points over `total` training steps (see [`CurveVerdict`]).
@@ -64,8 +69,14 @@ pub fn curve_verdict(points: &[(u64, f64, usize)], total: u64) -> CurveVerdict {
         .filter(|(_, n)| *n > 0)
         .map(|(s, n)| s / *n as f64)
         .collect();
+    let (lo, hi) = tenths
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &t| {
+            (lo.min(t), hi.max(t))
+        });
+    let margin = IMPROVING_MARGIN * (hi - lo);
     let still_improving = match tenths.split_last() {
-        Some((last, earlier)) if !earlier.is_empty() => earlier.iter().all(|e| last < e),
+        Some((last, earlier)) if !earlier.is_empty() => earlier.iter().all(|e| *last < e - margin),
         _ => true,
     };
     CurveVerdict {
@@ -460,6 +471,10 @@ mod tests {
         let mut flat = falling.clone();
         flat[9].1 = flat[8].1 + 1.0;
         assert!(!curve_verdict(&flat, 1000).still_improving);
+        // At the floor: a last tenth 0.1 below the ninth, in a range of 360, is jitter.
+        let mut floor = falling.clone();
+        floor[9].1 = floor[8].1 - 0.1;
+        assert!(!curve_verdict(&floor, 1000).still_improving);
         // Weighted by episodes: the last tenth is (100·1 + 90·3)/4 = 92.5, below the 9th's 140.
         let mut weighted = falling[..9].to_vec();
         weighted.push((950, 100.0, 1));
