@@ -191,7 +191,13 @@ def readme(folder: pathlib.Path, summary: dict) -> str:
              "[min, max] over seeds. seen: the fixed training attacker (the paper's protocol); "
              "transfer: another seed's; adaptive: the minimum over the portfolio trained and searched "
              "against that agent at that eps; single PPO: the former protocol's one PPO adversary; "
-             "random: the worse of uniform and Gaussian noise.", ""]
+             "random: the worse of uniform and Gaussian noise.",
+             "The seen and transfer attackers, named in the reports by their runs/ folders "
+             "(attacker_<env>_seed<k>_eps<e>), are the training attackers: S-MuZero seed k's PPO judge "
+             "ppo-default-s<k> at the family's eps, whose weights are committed in "
+             "smuzero_<env>_seed<k>/eps<e>/adversaries/ (the driver checks they match). Each agent's weights "
+             "are in its folder's agent/, so `rz_train robustness --checkpoint <folder>/agent` re-judges it; "
+             "the other adversaries' weights are not committed (a rerun trains them again).", ""]
     for env, s in sorted(summary.items()):
         sep = s.get("separating")
         lines += [f"## {env} (eps in {s['unit']} units)", ""]
