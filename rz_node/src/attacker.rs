@@ -237,7 +237,12 @@ pub struct AttackerStats {
 pub async fn run(p: AttackerParams, id: &NodeIdentity) -> Result<AttackerStats, NodeError> {
     let schedule = p.schedule()?;
     let scale = p.std_scale()?;
-    let unit = EpsUnit::parse(&p.eps_unit)?;
+    // std_scale() parsed eps_unit: a scale is exactly the std unit.
+    let unit = if scale.is_some() {
+        EpsUnit::Std
+    } else {
+        EpsUnit::Raw
+    };
     let mut attackers = Vec::new();
     for s in schedule.segments() {
         attackers.push(make_attacker(&s.mode, s.eps, scale.as_ref())?);
