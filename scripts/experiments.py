@@ -80,7 +80,7 @@ POST = ("reference_returns", "pendulum_failures", "summarize", "protocols")
 FAMILY_KEYS = {"kind", "about", "runs", "steps", "eps", "attacker", "smuzero_from", "post", "judges", "group",
                "command", "headline"}
 GROUP_KEYS = {"envs", "seeds", "variants", "config", "overrides", "suffix", "judge_eps"}
-HEADLINES = ("robust", "evals", "reports", "none")
+HEADLINES = ("robust", "evals", "reports", "table", "none")
 # [judges.protocols]: `rz_train robustness` with seen/transfer attackers and the adaptive portfolio.
 PROTOCOL_KEYS = {"eps", "ppo_seeds", "ppo_settings", "corners", "corner_episodes", "transfer"}
 
@@ -886,6 +886,9 @@ def headline(fam: Family, folder: pathlib.Path) -> dict:
                 per.setdefault(r["env"], []).append(r["mean"])
         return {"what": "median over seeds of the greedy evaluation's mean return",
                 **{env: round(statistics.median(v), 1) for env, v in sorted(per.items())}}
+    if fam.headline == "table":
+        s = read_json(folder / "summary.json") or {}
+        return {"what": s.get("what", "the rows of the family's summary.json table"), "rows": s.get("table", [])}
     if fam.headline == "reports":
         return {"what": "mean return per report (natural, PPO worst case, uniform random)",
                 **{rel(p.parent, folder): rows(p) for p in sorted(folder.rglob("report.json"))}}

@@ -6,6 +6,7 @@
 
 pub mod adversary;
 pub mod config;
+pub mod defense;
 pub mod env;
 pub mod error;
 pub mod net;

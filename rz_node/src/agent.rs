@@ -16,6 +16,8 @@ use std::time::{Duration, Instant};
 use futures::StreamExt;
 use serde::{Deserialize, Serialize};
 
+use rz_core::defense::{BallDefense, DefenseSpec};
+use rz_core::perturb::EpsUnit;
 use rz_core::search::Model;
 use rz_core::space::ActionSpace;
 use rz_msgs::{
@@ -104,6 +106,10 @@ pub struct AgentParams {
     pub anytime: bool,
     /// Time kept back from the deadline for the reply and the publish (anytime search).
     pub deadline_margin_ms: f64,
+    /// Run-time defense: none | ball,radius=R[,unit=raw|std][,agg=min|mean][,points=N] (the
+    /// ε-ball max–min over the searched children, `rz_core::defense`; std units need the
+    /// checkpoint's observation normaliser).
+    pub defense: String,
 }
 
 impl Default for AgentParams {
@@ -137,6 +143,7 @@ impl Default for AgentParams {
             obs_low: Vec::new(),
             obs_high: Vec::new(),
             resync_after: 3,
+            defense: "none".into(),
             anytime: true,
             deadline_margin_ms: 0.2,
         }
@@ -147,6 +154,14 @@ impl AgentParams {
     /// Checks values that serde cannot.
     pub fn validate(&self) -> Result<(), NodeError> {
         let bad = |m: String| Err(NodeError::Param(m));
+        if let Some(d) = DefenseSpec::parse(&self.defense)?
+            && d.radius.is_none()
+        {
+            return bad(format!(
+                "defense {:?} needs radius=R: a node knows no attack budget",
+                self.defense
+            ));
+        }
         if !(self.deadline_ms.is_finite() && self.deadline_ms > 0.0) {
             return bad(format!("deadline_ms {} must be > 0", self.deadline_ms));
         }
@@ -276,6 +291,10 @@ pub struct AgentStats {
     pub search_errors: u64,
     /// Anytime searches that stopped at their deadline before the simulation budget.
     pub truncated_searches: u64,
+    /// The run-time defense (`defense` parameter, resolved; "none" when off).
+    pub defense: String,
+    /// Searched answers where the defense acted on another child than the most visited.
+    pub defense_overrides: u64,
     /// Median simulations per searched answer.
     pub simulations_p50: f32,
     /// Fewest simulations of a searched answer.
@@ -457,6 +476,9 @@ impl Controller {
             if out.simulations < self.budget {
                 self.stats.truncated_searches += 1;
             }
+            if out.overridden {
+                self.stats.defense_overrides += 1;
+            }
         }
     }
 }
@@ -495,6 +517,26 @@ impl Topics {
     }
 }
 
+/// The `defense` parameter made ready for observations of width `obs_dim`.
+fn defense(p: &AgentParams, obs_dim: usize) -> Result<Option<BallDefense>, NodeError> {
+    let Some(spec) = DefenseSpec::parse(&p.defense)? else {
+        return Ok(None);
+    };
+    let scale = if spec.unit == Some(EpsUnit::Std) {
+        let norm = rz_store::checkpoint::load_run_obs_norm(std::path::Path::new(&p.checkpoint))
+            .map_err(|e| NodeError::Checkpoint(e.to_string()))?;
+        norm.map(|n| n.std_scale())
+    } else {
+        None
+    };
+    Ok(Some(spec.prepare(
+        obs_dim,
+        None,
+        EpsUnit::Raw,
+        scale.as_ref(),
+    )?))
+}
+
 /// Loads the network and builds the controller.
 fn controller(p: &AgentParams) -> Result<(Controller, ActionSpace, u32, String), NodeError> {
     let loaded = crate::model::load(&p.checkpoint)?;
@@ -512,19 +554,30 @@ fn controller(p: &AgentParams) -> Result<(Controller, ActionSpace, u32, String),
         None
     };
     let sims = search_cfg.num_simulations;
+    let defense = defense(p, obs_dim)?;
+    let defense_label = defense.as_ref().map_or("none".into(), BallDefense::label);
     let banner = format!(
-        "{} obs {obs_dim} sims {sims} deadline {} ms fallback {:?} publishers {:?} ({:?}) envelope {:?}",
-        p.checkpoint, p.deadline_ms, p.fallback, p.publishers, p.on_unexpected, p.out_of_envelope
+        "{} obs {obs_dim} sims {sims} deadline {} ms fallback {:?} publishers {:?} ({:?}) envelope {:?} defense {}",
+        p.checkpoint,
+        p.deadline_ms,
+        p.fallback,
+        p.publishers,
+        p.on_unexpected,
+        p.out_of_envelope,
+        defense_label
     );
     let c = Controller {
         gate,
-        worker: SearchWorker::spawn(loaded.model, search_cfg, p.seed),
+        worker: SearchWorker::spawn(loaded.model, search_cfg, p.seed, defense),
         fallback: FallbackPolicy::new(p.fallback, space.clone(), head),
         pending: None,
         deadline: Duration::from_secs_f64(p.deadline_ms / 1e3),
         deadline_ms: p.deadline_ms,
         obs_dim,
-        stats: AgentStats::default(),
+        stats: AgentStats {
+            defense: defense_label,
+            ..AgentStats::default()
+        },
         lat: Latencies::new(100_000),
         search_lat: Latencies::new(100_000),
         log: RateLimitedLog::new(Duration::from_secs(5)),
@@ -864,5 +917,28 @@ mod tests {
         let y: AgentParams =
             serde_yaml::from_str("num_simulations: 8\nfallback: zero\n").expect("yaml");
         assert_eq!((y.num_simulations, y.fallback), (8, Fallback::Zero));
+        // The defense: off by default; a node's needs its radius, in a unit it can measure.
+        assert_eq!(defense(&p, 4).expect("none"), None);
+        for bad in ["ball", "ball,agg=max", "shield"] {
+            let p = AgentParams {
+                defense: bad.into(),
+                ..AgentParams::default()
+            };
+            assert!(p.validate().is_err(), "{bad} accepted");
+        }
+        let p = AgentParams {
+            defense: "ball,radius=0.05,agg=mean".into(),
+            ..AgentParams::default()
+        };
+        assert!(p.validate().is_ok());
+        let d = defense(&p, 4).expect("prepared").expect("on");
+        assert_eq!(d.radius(), [0.05f32; 4]);
+        assert_eq!(d.label(), "ball,radius=0.05,unit=raw,agg=mean,points=64");
+        let p = AgentParams {
+            defense: "ball,radius=0.05,unit=std".into(),
+            checkpoint: "untrained:4:2".into(),
+            ..AgentParams::default()
+        };
+        assert!(defense(&p, 4).is_err(), "std units without a normaliser");
     }
 }

@@ -6,6 +6,7 @@ use std::sync::mpsc;
 use std::thread;
 use std::time::Instant;
 
+use rz_core::defense::{BallDefense, DefenseScratch};
 use rz_core::net::infer::BurnModel;
 use rz_core::rng::{CoreRng, stream};
 use rz_core::search::{
@@ -27,6 +28,8 @@ pub struct Outcome {
     pub search_ms: f32,
     /// Simulations done (fewer than configured when the search stopped at its deadline).
     pub simulations: u32,
+    /// The defense acted on another child than the most visited one.
+    pub overridden: bool,
 }
 
 /// One request.
@@ -50,6 +53,68 @@ fn usable(root: RootResult) -> Result<RootResult, String> {
     Ok(root)
 }
 
+/// What the worker thread keeps between jobs.
+struct WorkerState {
+    rng: CoreRng,
+    defense_rng: CoreRng,
+    arena: SearchArena,
+    out: Vec<RootResult>,
+    scratch: DefenseScratch,
+}
+
+impl WorkerState {
+    /// Searches one observation (until its stop instant) and picks the child to act on.
+    fn answer(
+        &mut self,
+        model: &mut BurnModel,
+        config: &SearchConfig,
+        defense: Option<&BallDefense>,
+        job: &Job,
+    ) -> Result<Outcome, String> {
+        let t = Instant::now();
+        let options = SearchOptions {
+            add_exploration_noise: false,
+        };
+        let mut stop = |_: u32| job.stop_at.is_some_and(|at| Instant::now() >= at);
+        let done = search_anytime(
+            model,
+            &job.obs,
+            1,
+            config,
+            options,
+            &mut self.rng,
+            &mut self.arena,
+            &mut self.out,
+            &mut stop,
+        )
+        .map_err(|e| e.to_string())?;
+        let root = usable(self.out.first().cloned().ok_or("no root")?)?;
+        let i = match defense {
+            Some(d) => {
+                let (rng, scratch) = (&mut self.defense_rng, &mut self.scratch);
+                d.choose(model, &job.obs, 1, &self.out, config.discount, rng, scratch)
+                    .map_err(|e| format!("defense: {e}"))?;
+                scratch.choice[0]
+            }
+            None => root.most_visited(),
+        };
+        let space = model.action_space();
+        let (dc, dd) = (space.continuous_dim(), space.discrete_dim());
+        let action = EnvAction::from_normalised(
+            space,
+            root.child_continuous(i, dc),
+            root.child_discrete(i, dd),
+        );
+        Ok(Outcome {
+            action,
+            overridden: i != root.most_visited(),
+            root,
+            search_ms: t.elapsed().as_secs_f32() * 1e3,
+            simulations: done,
+        })
+    }
+}
+
 /// Handle to the worker thread; dropping it ends the thread after its current job.
 pub struct SearchWorker {
     tx: Option<mpsc::Sender<Job>>,
@@ -58,50 +123,27 @@ pub struct SearchWorker {
 }
 
 impl SearchWorker {
-    /// Starts the thread with its own model copy.
-    pub fn spawn(mut model: BurnModel, config: SearchConfig, seed: u64) -> Self {
+    /// Starts the thread with its own model copy; `defense` picks among the searched children.
+    pub fn spawn(
+        mut model: BurnModel,
+        config: SearchConfig,
+        seed: u64,
+        defense: Option<BallDefense>,
+    ) -> Self {
         let space = model.action_space().clone();
         let (tx, rx) = mpsc::channel::<Job>();
-        let worker_space = space.clone();
         let handle = thread::Builder::new()
             .name("rz_search".into())
             .spawn(move || {
-                let mut rng: CoreRng = stream(seed, 100, 0);
-                let mut arena = SearchArena::default();
-                let mut out = Vec::new();
-                let options = SearchOptions {
-                    add_exploration_noise: false,
+                let mut state = WorkerState {
+                    rng: stream(seed, 100, 0),
+                    defense_rng: stream(seed, 101, 0),
+                    arena: SearchArena::default(),
+                    out: Vec::new(),
+                    scratch: DefenseScratch::default(),
                 };
                 while let Ok(job) = rx.recv() {
-                    let t = Instant::now();
-                    let mut done = 0;
-                    let mut stop = |_: u32| job.stop_at.is_some_and(|at| Instant::now() >= at);
-                    let r = search_anytime(
-                        &mut model, &job.obs, 1, &config, options, &mut rng, &mut arena, &mut out,
-                        &mut stop,
-                    )
-                    .map_err(|e| e.to_string())
-                    .and_then(|n| {
-                        done = n;
-                        out.first().cloned().ok_or_else(|| "no root".to_string())
-                    })
-                    .and_then(usable)
-                    .map(|root| {
-                        let i = root.most_visited();
-                        let dc = worker_space.continuous_dim();
-                        let dd = worker_space.discrete_dim();
-                        let action = EnvAction::from_normalised(
-                            &worker_space,
-                            root.child_continuous(i, dc),
-                            root.child_discrete(i, dd),
-                        );
-                        Outcome {
-                            action,
-                            root,
-                            search_ms: t.elapsed().as_secs_f32() * 1e3,
-                            simulations: done,
-                        }
-                    });
+                    let r = state.answer(&mut model, &config, defense.as_ref(), &job);
                     // The receiver may have given up (deadline): that is fine.
                     let _ = job.reply.send(r);
                 }

@@ -55,6 +55,10 @@ pub struct AdversaryMeta {
     pub normalizer: RunningNorm,
     /// Hyperparameters.
     pub config: AdversaryConfig,
+    /// The victim's run-time defense it was trained against, as resolved
+    /// (`rz_core::defense::BallDefense::label`); absent: the undefended victim.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub victim_defense: Option<String>,
 }
 
 fn adv_err(path: &Path, reason: impl Into<String>) -> StoreError {
@@ -114,6 +118,7 @@ pub fn save_refreshed(
         final_victim_return: r.last_victim_return(),
         normalizer: attacker.normalizer().clone(),
         config,
+        victim_defense: None,
     };
     save(dir, &meta, &attacker)
 }

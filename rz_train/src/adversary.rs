@@ -15,6 +15,7 @@ use crate::error::{TrainError, io};
 use crate::plot::{Series, lines};
 use crate::stats::mean_std;
 use rz_core::adversary::{AdvAlgo, AdversaryConfig, LearnedAttacker, VictimSpec};
+use rz_core::defense::{BallDefense, DefenseSpec};
 use rz_core::perturb::{EpsUnit, Epsilon};
 use rz_core::train::inference_model;
 use rz_store::adversary::{AdversaryMeta, FORMAT, save};
@@ -42,21 +43,47 @@ pub struct TrainedAdversary {
     pub attacker: LearnedAttacker,
 }
 
-/// Trains an adversary against the victim in `victim_dir` and saves it into `out`. The victim
-/// plays in the calling thread's float mode (the `rz_train` binary sets the victim run's own,
-/// see `flush_denormals`).
-#[allow(clippy::too_many_arguments)]
-pub fn train(
-    victim_dir: &Path,
-    algo: AdvAlgo,
-    eps: Epsilon,
-    unit: EpsUnit,
-    env_steps: u64,
-    seed: u64,
-    out: &Path,
-    config: AdversaryConfig,
-    quiet: bool,
-) -> Result<TrainedAdversary, TrainError> {
+/// What to train: an adversary of `algo` against the victim in `victim`, at budget `eps`.
+pub struct AdversaryJob<'a> {
+    /// The victim's run folder.
+    pub victim: &'a Path,
+    /// PPO or DDPG.
+    pub algo: AdvAlgo,
+    /// The l_inf budget, in `unit`.
+    pub eps: Epsilon,
+    /// Its unit.
+    pub unit: EpsUnit,
+    /// Environment steps of the training.
+    pub env_steps: u64,
+    /// Seed of the training.
+    pub seed: u64,
+    /// The adversary folder written.
+    pub out: &'a Path,
+    /// Hyperparameters.
+    pub config: AdversaryConfig,
+    /// The victim's run-time defense, in the loop of every step (radius: `eps` unless the
+    /// spec gives one).
+    pub defense: Option<&'a DefenseSpec>,
+    /// No progress bar.
+    pub quiet: bool,
+}
+
+/// Trains the adversary of `job` and saves it into `job.out`. The victim plays in the calling
+/// thread's float mode (the `rz_train` binary sets the victim run's own, see
+/// `flush_denormals`).
+pub fn train(job: AdversaryJob) -> Result<TrainedAdversary, TrainError> {
+    let AdversaryJob {
+        victim: victim_dir,
+        algo,
+        eps,
+        unit,
+        env_steps,
+        seed,
+        out,
+        config,
+        defense,
+        quiet,
+    } = job;
     if env_steps == 0 {
         return Err(rz_core::CoreError::InvalidConfig {
             field: "env_steps",
@@ -72,6 +99,10 @@ pub fn train(
     // In std units the adversary sees the standardised observation and moves each dimension by
     // up to ε·σ_d of the victim's normaliser; it plays wrapped in the same scale.
     let std_units = crate::eval::std_scale(unit, &agent)?;
+    let defense = defense
+        .map(|d| crate::eval::prepare_defense(d, &agent, eps, unit))
+        .transpose()?;
+    let victim_defense = defense.as_ref().map(BallDefense::label);
     let mut victim = inference_model(agent.net, agent.state.spec.clone(), agent.config.backend)?;
     let mut trainer = config.trainer(
         algo,
@@ -80,6 +111,7 @@ pub fn train(
             envs: crate::envs::factory(),
             search: agent.config.search.clone(),
             std_units,
+            defense,
         },
         eps,
         seed,
@@ -111,6 +143,7 @@ pub fn train(
         final_victim_return: (!tail.is_empty()).then(|| mean_std(&tail).0),
         normalizer: attacker.normalizer().clone(),
         config,
+        victim_defense,
     };
     save(out, &meta, &attacker)?;
     if !curve.is_empty() {

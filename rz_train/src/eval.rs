@@ -16,6 +16,7 @@ use crate::record::EvalRecorder;
 use crate::stats::mean_std;
 use rz_core::adversary::AdvAlgo;
 use rz_core::adversary::mad::{MadAttacker, MadConfig};
+use rz_core::defense::{BallDefense, DefenseSpec, DefenseStats};
 use rz_core::net::infer::BurnModel;
 use rz_core::perturb::{
     AttackFaults, Attacker, EpsUnit, Epsilon, StdScale, StdUnits, noise_attacker, reporting,
@@ -125,6 +126,30 @@ pub struct EvalReport {
     pub env_steps: u64,
     /// Checkpoint folder.
     pub checkpoint: String,
+    /// The agent's run-time defense and what it did (absent: undefended).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub defense: Option<DefenseReport>,
+}
+
+/// The defense of an evaluation, resolved, and its counts.
+#[derive(Debug, Clone, Serialize)]
+pub struct DefenseReport {
+    /// The spec with its radius and unit filled in (parses back with `--defense`).
+    pub spec: String,
+    /// Decisions, overrides of the search's choice, non-finite scores.
+    #[serde(flatten)]
+    pub stats: DefenseStats,
+}
+
+/// `spec` made ready for `agent`: its radius defaults to `eps`, its unit to `unit`.
+pub fn prepare_defense(
+    spec: &DefenseSpec,
+    agent: &Agent,
+    eps: Epsilon,
+    unit: EpsUnit,
+) -> Result<BallDefense, TrainError> {
+    let scale = agent.obs_norm.as_ref().map(|n| n.std_scale());
+    Ok(spec.prepare(agent.state.spec.obs_dim, Some(eps), unit, scale.as_ref())?)
 }
 
 /// An attack made ready for one agent: learned adversaries loaded and checked.
@@ -242,6 +267,7 @@ pub fn run_agent(
     agent: &Agent,
     dir: &Path,
     attack: &PreparedAttack,
+    defense: Option<&BallDefense>,
     episodes: usize,
     seed: u64,
     record: Option<&Path>,
@@ -285,6 +311,7 @@ pub fn run_agent(
         episodes,
         seed,
         &agent.config.search,
+        defense,
         |i| reporting(make_attacker(i), &faults),
         &mut observe,
     )?;
@@ -315,6 +342,12 @@ pub fn run_agent(
         simulations: agent.config.search.num_simulations,
         env_steps: outcome.steps,
         checkpoint: dir.display().to_string(),
+        defense: defense
+            .zip(outcome.defense)
+            .map(|(d, stats)| DefenseReport {
+                spec: d.label(),
+                stats,
+            }),
     })
 }
 
@@ -379,7 +412,9 @@ fn attacker_factory<'a>(
     })
 }
 
-/// Evaluates the run in `dir` under `attack` (see [`AttackSpec::parse`]).
+/// Evaluates the run in `dir` under `attack` (see [`AttackSpec::parse`]), defended by
+/// `defense` (see [`DefenseSpec::parse`]).
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     dir: &Path,
     episodes: usize,
@@ -388,6 +423,7 @@ pub fn run(
     eps: Option<Epsilon>,
     unit: EpsUnit,
     simulations: Option<u32>,
+    defense: Option<&DefenseSpec>,
     record: Option<&Path>,
 ) -> Result<EvalReport, TrainError> {
     if simulations == Some(0) {
@@ -414,7 +450,18 @@ pub fn run(
         agent.config.search.num_simulations = n;
     }
     let prepared = PreparedAttack::new(spec, eps, unit, &agent)?;
-    run_agent(&agent, dir, &prepared, episodes, seed, record)
+    let defense = defense
+        .map(|d| prepare_defense(d, &agent, prepared.eps, unit))
+        .transpose()?;
+    run_agent(
+        &agent,
+        dir,
+        &prepared,
+        defense.as_ref(),
+        episodes,
+        seed,
+        record,
+    )
 }
 
 /// The agent's normaliser scale for an ε in `unit` (none in raw units).

@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use rz_core::adversary::{AdvAlgo, AdversaryConfig};
 use rz_core::config::{Algo, OfflineConfig, TrainConfig};
+use rz_core::defense::DefenseSpec;
 use rz_core::env::EnvSpec;
 use rz_core::net::backend::Backend;
 use rz_core::perturb::{EpsUnit, Epsilon};
@@ -396,6 +397,10 @@ struct EvalCli {
     /// attacker mode and eps, search info, actions, rewards).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// The agent's run-time defense: none | ball[,radius=R][,unit=raw|std][,agg=min|mean]
+    /// [,points=N] (the eps-ball max-min over the searched children; radius: --eps).
+    #[arg(long)]
+    defense: Option<String>,
 }
 
 /// `rz_train adversary`.
@@ -425,11 +430,20 @@ struct AdversaryCli {
     /// JSON of adversary hyperparameters ({"ppo": {...}, "ddpg": {...}}; unknown keys are errors).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// The victim's run-time defense, in the loop of every training step:
+    /// none | ball[,radius=R][,unit=raw|std][,agg=min|mean][,points=N] (radius: --eps).
+    #[arg(long)]
+    defense: Option<String>,
 }
 
 /// `rz_train robustness` (see `rz_train::robustness`).
 #[derive(Args)]
 struct RobustnessCli {
+    /// The agent's run-time defense, on in every row at every eps (radius: that eps) and in
+    /// the loop of every adversary trained: none | ball[,radius=R][,unit=raw|std]
+    /// [,agg=min|mean][,points=N].
+    #[arg(long)]
+    defense: Option<String>,
     /// The agent's run folder.
     #[arg(long)]
     checkpoint: PathBuf,
@@ -588,6 +602,12 @@ fn eval_cmd(e: EvalCli) -> Result<()> {
         Some(n) => bail!("--simulations must be positive, got {n}"),
     };
     let eps = e.eps.map(Epsilon::new).transpose()?;
+    let defense = e
+        .defense
+        .as_deref()
+        .map(DefenseSpec::parse)
+        .transpose()?
+        .flatten();
     let report = eval::run(
         &e.checkpoint,
         e.episodes as usize,
@@ -596,6 +616,7 @@ fn eval_cmd(e: EvalCli) -> Result<()> {
         eps,
         EpsUnit::parse(&e.eps_unit)?,
         simulations,
+        defense.as_ref(),
         e.record.as_deref(),
     )?;
     if let Some(path) = &e.record {
@@ -612,6 +633,12 @@ fn eval_cmd(e: EvalCli) -> Result<()> {
         report.mean,
         report.std
     );
+    if let Some(d) = &report.defense {
+        println!(
+            "defense {}: {} of {} decisions overridden",
+            d.spec, d.stats.overrides, d.stats.decisions
+        );
+    }
     if let Some(path) = e.json {
         eval::write(&report, &path)?;
     }
@@ -628,9 +655,24 @@ fn adversary_cmd(a: AdversaryCli) -> Result<()> {
     }
     let cfg = adversary_config(a.config.as_deref())?;
     let steps = a.env_steps as u64;
-    let t = adversary::train(
-        &a.victim, algo, eps, unit, steps, a.seed, &a.out, cfg, false,
-    )?;
+    let defense = a
+        .defense
+        .as_deref()
+        .map(DefenseSpec::parse)
+        .transpose()?
+        .flatten();
+    let t = adversary::train(adversary::AdversaryJob {
+        victim: &a.victim,
+        algo,
+        eps,
+        unit,
+        env_steps: steps,
+        seed: a.seed,
+        out: &a.out,
+        config: cfg,
+        defense: defense.as_ref(),
+        quiet: false,
+    })?;
     eprintln!(
         "trained {} adversary in {:.0} s: victim return in the last tenth {}; wrote {}",
         algo.name(),
@@ -692,6 +734,12 @@ fn robustness_cmd(c: RobustnessCli) -> Result<()> {
         seed: c.seed,
         adv_seed: c.adv_seed,
         adv_config: adversary_config(c.adv_config.as_deref())?,
+        defense: c
+            .defense
+            .as_deref()
+            .map(DefenseSpec::parse)
+            .transpose()?
+            .flatten(),
     };
     let report = robustness::run(&args)?;
     println!("{}", robustness::markdown(&report));

@@ -519,3 +519,144 @@ fn bad_attack_input_gives_clear_errors() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `eval --defense` on `victim` under uniform noise of ε 0.1 (4 episodes, seed 3).
+fn defended_eval(victim: &Path, defense: Option<&str>, json_out: &Path) -> Output {
+    let mut cmd = bin();
+    cmd.args(["eval", "--checkpoint"])
+        .arg(victim)
+        .args([
+            "--episodes",
+            "4",
+            "--seed",
+            "3",
+            "--attack",
+            "uniform",
+            "--eps",
+            "0.1",
+        ])
+        .arg("--json")
+        .arg(json_out);
+    if let Some(d) = defense {
+        cmd.args(["--defense", d]);
+    }
+    cmd.output().expect("runs")
+}
+
+#[test]
+fn a_defended_agent_is_judged_and_attacked_with_its_defense_in_the_loop() {
+    let dir = tmp("defense");
+    let (victim, adv_cfg) = setup(&dir);
+    // Evaluation: the JSON names the resolved defense and counts every decision.
+    assert_ok(&defended_eval(&victim, None, &dir.join("bare.json")));
+    assert_ok(&defended_eval(
+        &victim,
+        Some("ball"),
+        &dir.join("ball.json"),
+    ));
+    let bare = json(&dir.join("bare.json"));
+    let ball = json(&dir.join("ball.json"));
+    assert!(bare.get("defense").is_none());
+    let d = &ball["defense"];
+    assert_eq!(d["spec"], "ball,radius=0.1,unit=raw,agg=min,points=64");
+    assert_eq!(d["decisions"], ball["env_steps"], "one decision per step");
+    // A box of radius 0 changes nothing: the same episodes, step for step.
+    assert_ok(&defended_eval(
+        &victim,
+        Some("ball,radius=0"),
+        &dir.join("zero.json"),
+    ));
+    let zero = json(&dir.join("zero.json"));
+    assert_eq!(zero["defense"]["overrides"], 0);
+    assert_eq!(zero["returns"], bare["returns"]);
+    // Bad specs are one-line errors; std units need a normaliser this agent does not have.
+    for (bad, needle) in [
+        ("ball,agg=max", "agg must be min or mean"),
+        ("shield", "expected none or ball"),
+        ("ball,unit=std", "normaliser"),
+    ] {
+        assert_one_line_error(
+            &defended_eval(&victim, Some(bad), &dir.join("x.json")),
+            needle,
+        );
+    }
+
+    // Adversary training records the defense it was trained against.
+    let adv = dir.join("adv_ball");
+    let out = bin()
+        .args(["adversary", "--victim"])
+        .arg(&victim)
+        .args([
+            "--eps",
+            "0.1",
+            "--env-steps",
+            "64",
+            "--defense",
+            "ball,agg=mean",
+        ])
+        .arg("--out")
+        .arg(&adv)
+        .arg("--config")
+        .arg(&adv_cfg)
+        .output()
+        .expect("runs");
+    assert_ok(&out);
+    assert_eq!(
+        json(&adv.join("adversary.json"))["victim_defense"],
+        "ball,radius=0.1,unit=raw,agg=mean,points=64"
+    );
+
+    // The judge: every row at ε defended (its own natural row too), the bare natural row not,
+    // and a portfolio member trained against the bare agent is never reused for the defended one.
+    let judge = |defense: Option<&str>| {
+        let mut cmd = bin();
+        cmd.args(["robustness", "--checkpoint"])
+            .arg(&victim)
+            .args(["--eps", "0.1", "--episodes", "2", "--ppo-seeds", "1"])
+            .args([
+                "--ppo-settings",
+                "default",
+                "--no-ddpg",
+                "--no-mad",
+                "--corners",
+                "0",
+            ])
+            .args(["--adv-steps", "64", "--adv-config"])
+            .arg(&adv_cfg)
+            .arg("--out")
+            .arg(dir.join("report"));
+        if let Some(d) = defense {
+            cmd.args(["--defense", d]);
+        }
+        cmd.output().expect("runs")
+    };
+    let first = judge(Some("ball"));
+    assert_ok(&first);
+    assert!(String::from_utf8_lossy(&first.stderr).contains("training ppo-default-s0"));
+    let r = json(&dir.join("report/report.json"));
+    assert_eq!(r["defense"], "ball,agg=min,points=64");
+    let at = &r["at"][0];
+    assert!(at["natural"]["overridden"].is_number(), "{at}");
+    assert!(
+        r["natural"].get("overridden").is_none(),
+        "the bare natural row"
+    );
+    assert!(at["adaptive"][0]["overridden"].is_number());
+    let meta = json(&dir.join("report/eps0.1/adversaries/ppo-default-s0/adversary.json"));
+    assert_eq!(
+        meta["victim_defense"],
+        "ball,radius=0.1,unit=raw,agg=min,points=64"
+    );
+    let md = std::fs::read_to_string(dir.join("report/report.md")).expect("md");
+    assert!(
+        md.contains("**Defended** by `ball,agg=min,points=64`"),
+        "{md}"
+    );
+    let again = judge(Some("ball"));
+    assert_ok(&again);
+    assert!(String::from_utf8_lossy(&again.stderr).contains("reusing ppo-default-s0"));
+    let bare = judge(None);
+    assert_ok(&bare);
+    assert!(String::from_utf8_lossy(&bare.stderr).contains("training ppo-default-s0"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

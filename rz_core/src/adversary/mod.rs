@@ -26,6 +26,7 @@ use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
+use crate::defense::{BallDefense, DefenseScratch};
 use crate::env::{BatchStep, EnvFactory, EnvSpec, EnvState, NativeEnvs, SavedEnv, VectorEnv};
 use crate::error::CoreError;
 use crate::perturb::{AttackFaults, Attacker, EpsUnit, Epsilon, StdScale, project, project_dim};
@@ -47,6 +48,8 @@ pub mod purpose {
     pub const ADV_SAMPLE: u64 = 104;
     /// Network initialisation.
     pub const ADV_INIT: u64 = 105;
+    /// The victim's defense (its random ball points) during adversary training.
+    pub const ADV_DEFENSE: u64 = 106;
 }
 
 /// The two learning algorithms.
@@ -240,6 +243,8 @@ pub struct VictimEnv {
     max_linf: f32,
     /// With ε in std units: the scale, and the adversary's view of the observations, z.
     units: Option<(StdScale, Vec<f32>)>,
+    /// The victim's defense, its random stream and buffers.
+    defense: Option<(BallDefense, CoreRng, DefenseScratch)>,
 }
 
 /// What one batched step of a [`VictimEnv`] returns (one entry per environment).
@@ -286,8 +291,15 @@ impl VictimEnv {
             u.standardise(&clean, &mut view);
             (u, view)
         });
+        if let Some(d) = &victim.defense {
+            crate::error::check_vector("defense radius", d.radius(), env.observation_dim())?;
+        }
         Ok(Self {
             units,
+            defense: victim.defense.clone().map(|d| {
+                let rng = stream(seed, purpose::ADV_DEFENSE, 0);
+                (d, rng, DefenseScratch::default())
+            }),
             obs_dim: env.observation_dim(),
             space: env.action_space().clone(),
             env,
@@ -347,7 +359,16 @@ impl VictimEnv {
     }
 
     /// The state a checkpoint needs to continue exactly (see [`VictimEnvSnapshot`]).
+    /// A defended victim is not saved (its defense's stream is not part of the format): the
+    /// adversaries trained against one (`rz_train adversary/robustness --defense`) run whole.
     pub fn export_state(&self) -> Result<VictimEnvSnapshot, CoreError> {
+        if self.defense.is_some() {
+            return Err(CoreError::Snapshot {
+                what: "adversary environment",
+                reason: "a defended victim's state is not saved; train its adversary in one go"
+                    .into(),
+            });
+        }
         let saved = self.env.export_state().ok_or_else(|| CoreError::Snapshot {
             what: "adversary environment",
             reason: format!("{} cannot save its state", self.env.name()),
@@ -463,11 +484,18 @@ impl VictimEnv {
             &mut self.arena,
             &mut self.results,
         )?;
-        let actions: Vec<Action> = self
-            .results
-            .iter()
-            .map(|res| child_action(res, res.most_visited(), &self.space))
-            .collect();
+        let actions: Vec<Action> = match &mut self.defense {
+            Some((defense, rng, scratch)) => {
+                let discount = self.search_cfg.discount;
+                defense.choose(victim, &self.seen, n, &self.results, discount, rng, scratch)?;
+                (self.results.iter().zip(&scratch.choice))
+                    .map(|(res, &i)| child_action(res, i, &self.space))
+                    .collect()
+            }
+            None => (self.results.iter())
+                .map(|res| child_action(res, res.most_visited(), &self.space))
+                .collect(),
+        };
         let step = self.env.step(&actions)?;
         let mut out = VictimStep {
             reward: Vec::with_capacity(n),
@@ -704,6 +732,8 @@ pub struct VictimSpec {
     pub search: SearchConfig,
     /// ε in std units of this scale (the victim's frozen normaliser); `None`: raw units.
     pub std_units: Option<StdScale>,
+    /// The victim's run-time defense, in the loop of every step (`None`: undefended).
+    pub defense: Option<BallDefense>,
 }
 
 impl VictimSpec {
@@ -714,6 +744,7 @@ impl VictimSpec {
             envs: std::sync::Arc::new(NativeEnvs),
             search,
             std_units: None,
+            defense: None,
         }
     }
 }

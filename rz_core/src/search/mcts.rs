@@ -88,7 +88,7 @@ pub fn search_anytime<M: Model + ?Sized>(
         simulate(model, arena, &space, &shape, config, rng, batch)?;
         done += 1;
     }
-    write_results(arena, &shape, out);
+    write_results(arena, &shape, config.discount, out);
     Ok(done)
 }
 
@@ -231,7 +231,7 @@ fn simulate<M: Model + ?Sized>(
 }
 
 /// The root results: children, visits, visit policy and backed-up value.
-fn write_results(a: &SearchArena, s: &Shape, out: &mut [RootResult]) {
+fn write_results(a: &SearchArena, s: &Shape, discount: f32, out: &mut [RootResult]) {
     let (dc, dd) = (s.dc, s.dd);
     for (b, res) in out.iter_mut().enumerate() {
         let root = a.forest.root(b);
@@ -251,6 +251,14 @@ fn write_results(a: &SearchArena, s: &Shape, out: &mut [RootResult]) {
         res.policy.clear();
         res.policy
             .extend(res.visits.iter().map(|&v| v as f32 / total.max(1) as f32));
+        res.q.clear();
+        res.q.extend((first..first + n).map(|c| {
+            if a.forest.visits[c] > 0 {
+                a.forest.reward[c] + discount * a.forest.q(c)
+            } else {
+                0.0
+            }
+        }));
         res.value = a.forest.q(root);
     }
 }

@@ -211,6 +211,8 @@ pub struct RootResult {
     pub visits: Vec<u32>,
     /// The improved policy: visit fractions over the sampled children (sums to 1).
     pub policy: Vec<f32>,
+    /// Each child's backed-up action value r + γ·Q(child) (0 for an unvisited child).
+    pub q: Vec<f32>,
     /// Mean backed-up value of the root.
     pub value: f32,
     /// The network's value prediction at the root before search.

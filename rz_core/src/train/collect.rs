@@ -4,6 +4,7 @@
 
 use rand::RngExt;
 
+use crate::defense::{BallDefense, DefenseScratch, DefenseStats};
 use crate::env::{BatchStep, EnvState, SavedEnv, VectorEnv};
 use crate::error::CoreError;
 use crate::perturb::Attacker;
@@ -34,6 +35,8 @@ pub mod purpose {
     pub const EVAL_ATTACK: u64 = 9;
     /// Reanalyse search (offline retraining).
     pub const REANALYSE: u64 = 10;
+    /// Evaluation defense (its random ball points).
+    pub const EVAL_DEFENSE: u64 = 11;
 }
 
 /// Picks a child: the most visited one at temperature 0, else ∝ visits^(1/T).
@@ -428,6 +431,8 @@ pub struct EvalOutcome {
     pub max_linf: f32,
     /// Environment steps taken.
     pub steps: u64,
+    /// What the defense did (`None`: the agent played undefended).
+    pub defense: Option<DefenseStats>,
 }
 
 /// Plays `episodes` greedy episodes (most-visited action, no exploration noise), all in one
@@ -440,7 +445,16 @@ pub fn evaluate<M: Model + ?Sized>(
     config: &SearchConfig,
     make_attacker: impl FnMut(usize) -> Box<dyn Attacker>,
 ) -> Result<EvalOutcome, CoreError> {
-    evaluate_observed(model, env, episodes, seed, config, make_attacker, |_| {})
+    evaluate_observed(
+        model,
+        env,
+        episodes,
+        seed,
+        config,
+        None,
+        make_attacker,
+        |_| {},
+    )
 }
 
 /// One step of an evaluation, as [`evaluate_observed`]'s observer sees it.
@@ -476,16 +490,24 @@ pub struct EvalStep<'a> {
 /// on it (its first observation is the copy's autoreset one). With at least `episodes` copies
 /// (what [`crate::env::NativeEnvs`] is asked for) every episode has its own copy and reset
 /// stream. Copies without an episode step with a neutral action whose outcome is discarded.
+///
+/// With `defense`, each step's child is the defense's pick among the searched ones
+/// ([`BallDefense::choose`]; its counts come back in [`EvalOutcome::defense`]) instead of the
+/// most visited.
+#[allow(clippy::too_many_arguments)]
 pub fn evaluate_observed<M: Model + ?Sized>(
     model: &mut M,
     env: &mut dyn VectorEnv,
     episodes: usize,
     seed: u64,
     config: &SearchConfig,
+    defense: Option<&BallDefense>,
     mut make_attacker: impl FnMut(usize) -> Box<dyn Attacker>,
     mut observer: impl FnMut(&EvalStep),
 ) -> Result<EvalOutcome, CoreError> {
     let mut search_rng = stream(seed, purpose::EVAL_SEARCH, 0);
+    let mut defense_rng = stream(seed, purpose::EVAL_DEFENSE, 0);
+    let mut scratch = DefenseScratch::default();
     let space = model.action_space().clone();
     let idle = Action {
         continuous: vec![0.0; space.continuous_dim()],
@@ -513,9 +535,27 @@ pub fn evaluate_observed<M: Model + ?Sized>(
             &mut arena,
             &mut results,
         )?;
+        let n = active.len();
+        match defense {
+            Some(d) => d.choose(
+                model,
+                &batch,
+                n,
+                &results,
+                config.discount,
+                &mut defense_rng,
+                &mut scratch,
+            )?,
+            None => {
+                scratch.choice.clear();
+                scratch
+                    .choice
+                    .extend(results[..n].iter().map(RootResult::most_visited));
+            }
+        }
         actions.fill(idle.clone());
         for (r, &j) in active.iter().enumerate() {
-            actions[j] = child_action(&results[r], results[r].most_visited(), &space);
+            actions[j] = child_action(&results[r], scratch.choice[r], &space);
         }
         let step = env.step(&actions)?;
         for (r, &j) in active.iter().enumerate() {
@@ -533,6 +573,7 @@ pub fn evaluate_observed<M: Model + ?Sized>(
         returns: run.returns,
         max_linf: run.max_linf,
         steps: run.steps,
+        defense: defense.map(|_| scratch.stats),
     })
 }
 

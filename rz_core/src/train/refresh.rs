@@ -87,6 +87,8 @@ impl AdversaryRefresh {
             search: cfg.search.clone(),
             // The refresh trains in raw units, as the run's collectors perturb.
             std_units: None,
+            // Training collects undefended.
+            defense: None,
         };
         let seed = splitmix64(cfg.seed ^ REFRESH_SEED_SALT);
         let ppo = PpoTrainer::new(ppo, victim, eps, seed)?.warm_start(initial)?;

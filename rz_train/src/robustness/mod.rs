@@ -25,9 +25,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::error::{TrainError, io};
-use crate::eval::{AttackSpec, EvalReport, PreparedAttack, run_agent, write};
+use crate::eval::{AttackSpec, EvalReport, PreparedAttack, prepare_defense, run_agent, write};
 use crate::plot::{Series, lines};
 use rz_core::adversary::{AdvAlgo, AdversaryConfig};
+use rz_core::defense::{BallDefense, DefenseSpec};
 use rz_core::perturb::{EpsUnit, Epsilon};
 use rz_store::checkpoint::{Agent, load_agent};
 
@@ -128,6 +129,9 @@ pub struct RobustnessArgs {
     pub adv_seed: u64,
     /// Adversary hyperparameters (the `default` PPO setting and DDPG).
     pub adv_config: AdversaryConfig,
+    /// The agent's run-time defense: every row at ε but the bare natural one is played with
+    /// it, its radius ε unless the spec gives one, and every adversary is trained against it.
+    pub defense: Option<DefenseSpec>,
 }
 
 /// One agent loaded, and how its evaluations are run and written.
@@ -140,22 +144,44 @@ pub(crate) struct Judge<'a> {
 }
 
 impl Judge<'_> {
-    /// Evaluates `spec` at `eps` with `episodes` episodes at `seed`, writes the JSON to
-    /// `file` (relative to the report folder) unless it is `None`, and returns the report.
+    /// The defense the agent plays with at budget `at` (none at 0: the bare agent).
+    pub fn defense_at(&self, at: Epsilon) -> Result<Option<BallDefense>, TrainError> {
+        match &self.args.defense {
+            Some(spec) if at.get() > 0.0 => Ok(Some(prepare_defense(
+                spec,
+                &self.agent,
+                at,
+                self.args.eps_unit,
+            )?)),
+            _ => Ok(None),
+        }
+    }
+
+    /// The resolved label of [`Self::defense_at`] (`None`: undefended), as adversaries record it.
+    pub fn defense_label(&self, at: Epsilon) -> Option<String> {
+        self.defense_at(at).ok().flatten().map(|d| d.label())
+    }
+
+    /// Evaluates `spec` at `eps` with `episodes` episodes at `seed`, the agent defended as at
+    /// budget `at`; writes the JSON to `file` (relative to the report folder) unless it is
+    /// `None`, and returns the report.
     pub fn evaluate(
         &self,
         spec: AttackSpec,
         eps: Option<Epsilon>,
+        at: Epsilon,
         episodes: usize,
         seed: u64,
         file: Option<&str>,
     ) -> Result<(EvalReport, f64), TrainError> {
         let t = Instant::now();
         let prepared = PreparedAttack::new(spec, eps, self.args.eps_unit, &self.agent)?;
+        let defense = self.defense_at(at)?;
         let r = run_agent(
             &self.agent,
             &self.args.checkpoint,
             &prepared,
+            defense.as_ref(),
             episodes,
             seed,
             None,
@@ -181,6 +207,7 @@ impl Judge<'_> {
         let (r, wall_s) = self.evaluate(
             spec,
             Some(eps),
+            eps,
             self.args.episodes,
             self.args.seed,
             Some(&file),
@@ -205,6 +232,10 @@ impl Judge<'_> {
             wall_s,
             evaluation: file,
             adversary,
+            overridden: r
+                .defense
+                .as_ref()
+                .map(|d| d.stats.overrides as f64 / d.stats.decisions.max(1) as f64),
         })
     }
 }
@@ -235,7 +266,12 @@ fn check_args(args: &RobustnessArgs, agent: &Agent) -> Result<(), TrainError> {
         }
         .into());
     }
-    // Given adversaries are checked before any slow work.
+    // So are the defense at every budget, and given adversaries, before any slow work.
+    if let Some(spec) = &args.defense {
+        for &e in &args.eps {
+            prepare_defense(spec, agent, e, args.eps_unit)?;
+        }
+    }
     let fixed = args.seen.iter().chain(&args.transfer);
     let given = args.portfolio.given.iter().map(|(_, d)| d);
     for d in fixed.chain(given) {
@@ -279,6 +315,7 @@ pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
         episodes: args.episodes,
         seed: args.seed,
         portfolio: args.portfolio.clone(),
+        defense: args.defense.as_ref().map(DefenseSpec::label),
         natural,
         at,
         wall_s: start.elapsed().as_secs_f64(),
@@ -291,6 +328,11 @@ pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
 fn at_eps(judge: &Judge, eps: Epsilon) -> Result<AtEps, TrainError> {
     let args = judge.args;
     let mut a = AtEps::new(eps.get());
+    if args.defense.is_some() {
+        // The defended agent's own clean return at this budget.
+        let none = AttackSpec::Noise("none".into());
+        a.natural = Some(judge.row(Protocol::Natural, "none", none, eps, None)?);
+    }
     if let Some(dir) = &args.seen {
         a.seen.push(portfolio::fixed_row(
             judge,

@@ -105,6 +105,7 @@ fn reusable(
         && meta.env_steps >= steps
         && same_config
         && meta.victim == victim.display().to_string()
+        && meta.victim_defense == judge.defense_label(eps)
         && dir.join("actor.bpk").is_file();
     same.then_some(meta)
 }
@@ -136,17 +137,18 @@ fn learned_row(
                 dir.display()
             );
             let _ = std::fs::remove_dir_all(&dir);
-            let t = crate::adversary::train(
-                &args.checkpoint,
+            let t = crate::adversary::train(crate::adversary::AdversaryJob {
+                victim: &args.checkpoint,
                 algo,
                 eps,
-                args.eps_unit,
-                args.adv_steps,
+                unit: args.eps_unit,
+                env_steps: args.adv_steps,
                 seed,
-                &dir,
+                out: &dir,
                 config,
-                true,
-            )?;
+                defense: args.defense.as_ref(),
+                quiet: true,
+            })?;
             let crc = dir.join(VICTIM_CRC);
             std::fs::write(&crc, format!("{:08x}\n", judge.victim_crc))
                 .map_err(crate::error::io(&crc))?;
@@ -245,6 +247,7 @@ fn corner_search(judge: &Judge, eps: Epsilon, at: &mut AtEps) -> Result<(), Trai
         let (r, _) = judge.evaluate(
             AttackSpec::Corner(signs.clone()),
             Some(eps),
+            eps,
             p.corner_episodes,
             screen_seed,
             None,

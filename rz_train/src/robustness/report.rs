@@ -141,6 +141,9 @@ pub struct Row {
     /// The learned adversary, when there is one.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub adversary: Option<AdversaryRef>,
+    /// With a defense: the fraction of decisions where it overrode the search's choice.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub overridden: Option<f64>,
 }
 
 /// The worst (lowest mean return) of a group of rows.
@@ -195,6 +198,9 @@ pub struct CornerSearch {
 pub struct AtEps {
     /// Budget.
     pub eps: f64,
+    /// With a defense: the defended agent's clean return at this budget's radius.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub natural: Option<Row>,
     /// The seen attacker's row (empty without `--seen`).
     pub seen: Vec<Row>,
     /// The transfer attackers' rows.
@@ -221,6 +227,7 @@ impl AtEps {
     pub fn new(eps: f64) -> Self {
         Self {
             eps,
+            natural: None,
             seen: Vec::new(),
             transfer: Vec::new(),
             adaptive: Vec::new(),
@@ -272,6 +279,10 @@ pub struct Report {
     pub seed: u64,
     /// The portfolio as asked for.
     pub portfolio: super::Portfolio,
+    /// The agent's run-time defense (`--defense`, as given: its radius is each ε unless it
+    /// names one); absent: undefended. The top-level natural row is the bare agent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub defense: Option<String>,
     /// No attack.
     pub natural: Row,
     /// One record per ε, the headline first.
@@ -321,10 +332,17 @@ pub fn markdown(r: &Report) -> String {
 }
 
 fn header(r: &Report) -> String {
+    let defense = r.defense.as_ref().map_or(String::new(), |d| {
+        format!(
+            "**Defended** by `{d}` at every ε (its radius ε unless the spec names one), every \
+             adversary trained against the defended agent; the natural return above is the bare \
+             agent's, each ε's section gives the defended one.\n\n"
+        )
+    });
     format!(
         "# Robustness of {} on {} (ε in {} units)\n\n\
          Agent `{}` ({} training env steps); {} evaluation episodes per row, seed {}. \
-         Natural return {:.1} ± {:.1}.\n\n\
+         Natural return {:.1} ± {:.1}.\n\n{defense}\
          - **seen**: the fixed attacker the agent was trained against (the paper's protocol), \
          rescaled when its ε differs;\n\
          - **transfer**: fixed attackers trained against other agents;\n\
@@ -353,8 +371,9 @@ fn section(a: &AtEps) -> String {
         a.eps
     );
     for row in a
-        .seen
+        .natural
         .iter()
+        .chain(&a.seen)
         .chain(&a.transfer)
         .chain(&a.adaptive)
         .chain(&a.random)
@@ -364,8 +383,11 @@ fn section(a: &AtEps) -> String {
             Some(_) => "flat",
             None => "",
         };
+        let overridden = row.overridden.map_or(String::new(), |f| {
+            format!(" (defense overrode {:.1}%)", 100.0 * f)
+        });
         s.push_str(&format!(
-            "| {} | {} | {} | {:.1} ± {:.1} | {:.4} | {curve} |\n",
+            "| {} | {}{overridden} | {} | {:.1} ± {:.1} | {:.4} | {curve} |\n",
             row.protocol.name(),
             row.attack,
             if row.white_box { "white" } else { "black" },
@@ -416,6 +438,7 @@ mod tests {
             queries: None,
             wall_s: 0.0,
             evaluation: String::new(),
+            overridden: None,
             adversary: improving.map(|still_improving| AdversaryRef {
                 dir: String::new(),
                 trained_here: true,

@@ -1,0 +1,452 @@
+//! Run-time defenses: how a searched agent picks its action when the observation it received,
+//! õ, may have been moved anywhere in an l_inf box around the true one, o (issue 29).
+//!
+//! **The ε-ball max–min (`ball`).** Since ‖õ − o‖∞ ≤ ε, the true observation lies in the box
+//! B(õ, r) with r_d = ε (raw units) or ε·σ_d (std units). The search runs at õ as usual; then
+//! every child it visited, a_k, is scored at the centre and at points of the box — its corners:
+//! all 2^d when there are at most `points`, else `points` corners drawn afresh at every step —
+//! by the model's one-step action value
+//!
+//! q(s, a) = r̂(g(h(s), a)) + γ·v̂(g(h(s), a)),
+//!
+//! and each child's searched value Q_k (its backed-up r + γ·Q at õ) is moved by how much its
+//! one-step value drops from the centre to the box: s_k = Q_k + Δ_k with
+//! Δ_k = agg_p q(p, a_k) − q(õ, a_k), agg = `min`, the worst case over the box (the action
+//! rule of CARRL, Everett et al. 2021, with sampled points in place of certified bounds, and
+//! the search's deeper value kept as the baseline), or `mean`, an average over it (smoothing).
+//! The agent keeps the search's choice (the most visited child) unless another child is less
+//! fragile (larger Δ) *and* scores higher; so a box of radius 0 changes nothing. A Δ that is
+//! not finite (a point where the model breaks) scores −∞. No retraining is needed; the cost is
+//! one initial inference per point and one recurrent inference per point and visited child,
+//! batched across every row.
+//!
+//! An attacker judged against a defended agent must be trained against it with the defense in
+//! the loop ([`crate::adversary::VictimSpec::defense`]); otherwise its number means nothing.
+
+use rand::RngExt;
+use serde::Serialize;
+
+use crate::error::CoreError;
+use crate::perturb::{EpsUnit, Epsilon, StdScale};
+use crate::rng::CoreRng;
+use crate::search::{Inference, Model, RootResult};
+
+/// Ball points besides the centre when the spec does not say (every corner up to d = 6).
+pub const DEFAULT_POINTS: usize = 64;
+
+/// How the scores of one child over the ball's points are combined.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Aggregate {
+    /// The worst case over the points (max–min).
+    Min,
+    /// Their mean (smoothing over the box).
+    Mean,
+}
+
+impl Aggregate {
+    /// Its name in a spec.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Min => "min",
+            Self::Mean => "mean",
+        }
+    }
+}
+
+/// A parsed `--defense` / `-p defense:=` value:
+/// `none` or `ball[,radius=R][,unit=raw|std][,agg=min|mean][,points=N]`.
+///
+/// Without `radius` (and `unit`), the box is the attack budget of the evaluation it runs in
+/// (`rz_train eval --eps`, every ε of `rz_train robustness`); a node has no such budget and
+/// needs `radius`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DefenseSpec {
+    /// The box's radius, in `unit`; `None`: the evaluation's ε.
+    pub radius: Option<Epsilon>,
+    /// The radius's unit; `None`: the evaluation's.
+    pub unit: Option<EpsUnit>,
+    /// How the points' scores are combined.
+    pub aggregate: Aggregate,
+    /// Points besides the centre (see [`DefenseSpec`]).
+    pub points: usize,
+}
+
+fn bad(value: &str, reason: &'static str) -> CoreError {
+    CoreError::InvalidConfig {
+        field: "defense",
+        value: value.to_string(),
+        reason,
+    }
+}
+
+impl DefenseSpec {
+    /// Parses a spec; `none` is `Ok(None)`.
+    pub fn parse(s: &str) -> Result<Option<Self>, CoreError> {
+        let mut parts = s.split(',');
+        match parts.next() {
+            Some("none") if s == "none" => return Ok(None),
+            Some("ball") => {}
+            _ => {
+                return Err(bad(
+                    s,
+                    "expected none or ball[,radius=R][,unit=raw|std][,agg=min|mean][,points=N]",
+                ));
+            }
+        }
+        let mut spec = Self {
+            radius: None,
+            unit: None,
+            aggregate: Aggregate::Min,
+            points: DEFAULT_POINTS,
+        };
+        for part in parts {
+            let Some((key, value)) = part.split_once('=') else {
+                return Err(bad(s, "options are key=value: radius, unit, agg, points"));
+            };
+            match key {
+                "radius" => {
+                    let r: f64 = value
+                        .parse()
+                        .map_err(|_| bad(s, "radius must be a number"))?;
+                    spec.radius = Some(Epsilon::new(r)?);
+                }
+                "unit" => spec.unit = Some(EpsUnit::parse(value)?),
+                "agg" => {
+                    spec.aggregate = match value {
+                        "min" => Aggregate::Min,
+                        "mean" => Aggregate::Mean,
+                        _ => return Err(bad(s, "agg must be min or mean")),
+                    }
+                }
+                "points" => {
+                    spec.points = value
+                        .parse()
+                        .ok()
+                        .filter(|&p| p >= 1)
+                        .ok_or_else(|| bad(s, "points must be an integer >= 1"))?;
+                }
+                _ => {
+                    return Err(bad(
+                        s,
+                        "unknown option (expected radius, unit, agg, points)",
+                    ));
+                }
+            }
+        }
+        Ok(Some(spec))
+    }
+
+    /// The canonical spec string (parses back to `self`).
+    pub fn label(&self) -> String {
+        let mut s = String::from("ball");
+        if let Some(r) = self.radius {
+            s += &format!(",radius={}", r.get());
+        }
+        if let Some(u) = self.unit {
+            s += &format!(",unit={}", u.name());
+        }
+        s + &format!(",agg={},points={}", self.aggregate.name(), self.points)
+    }
+
+    /// The defense for observations of width `obs_dim`: the radius is the spec's, else `eps`;
+    /// the unit the spec's, else `unit`; std units need the agent's normaliser `scale`.
+    pub fn prepare(
+        &self,
+        obs_dim: usize,
+        eps: Option<Epsilon>,
+        unit: EpsUnit,
+        scale: Option<&StdScale>,
+    ) -> Result<BallDefense, CoreError> {
+        let radius = self.radius.or(eps).ok_or_else(|| {
+            bad(
+                &self.label(),
+                "needs radius=R where no attack budget is known",
+            )
+        })?;
+        let unit = self.unit.unwrap_or(unit);
+        let per_dim = match unit {
+            EpsUnit::Raw => vec![radius.get() as f32; obs_dim],
+            EpsUnit::Std => {
+                let scale = scale.ok_or_else(|| {
+                    bad(
+                        &self.label(),
+                        "unit=std needs the agent's observation normaliser",
+                    )
+                })?;
+                crate::error::check_vector("normaliser std", &scale.std, obs_dim)?;
+                scale.std.iter().map(|s| radius.get() as f32 * s).collect()
+            }
+        };
+        BallDefense::new(per_dim, self.points, self.aggregate, radius, unit)
+    }
+}
+
+/// A prepared ε-ball max–min defense (see the module documentation).
+#[derive(Clone, Debug, PartialEq)]
+pub struct BallDefense {
+    radius: Vec<f32>,
+    points: usize,
+    aggregate: Aggregate,
+    eps: Epsilon,
+    unit: EpsUnit,
+}
+
+/// What a defense did over a number of decisions.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct DefenseStats {
+    /// Decisions taken.
+    pub decisions: u64,
+    /// Decisions where the defense picked another child than the search's most visited one.
+    pub overrides: u64,
+    /// Candidates whose fragility Δ was not finite (scored −∞).
+    pub non_finite: u64,
+}
+
+/// Buffers [`BallDefense::choose`] reuses between calls, and its answer.
+#[derive(Debug, Default)]
+pub struct DefenseScratch {
+    offsets: Vec<f32>,
+    points: Vec<f32>,
+    init: Inference,
+    latents: Vec<f32>,
+    actions: Vec<f32>,
+    rec: Inference,
+    candidates: Vec<(usize, usize)>,
+    /// The chosen child of each row after the last call.
+    pub choice: Vec<usize>,
+    /// Running totals since the scratch was made.
+    pub stats: DefenseStats,
+}
+
+impl BallDefense {
+    /// A box of per-dimension radius `radius` (finite, ≥ 0), scored at `points` ≥ 1 points
+    /// besides its centre; `eps` and `unit` are what the radius was made from (for reports).
+    pub fn new(
+        radius: Vec<f32>,
+        points: usize,
+        aggregate: Aggregate,
+        eps: Epsilon,
+        unit: EpsUnit,
+    ) -> Result<Self, CoreError> {
+        if let Some(index) = radius.iter().position(|r| !(r.is_finite() && *r >= 0.0)) {
+            return Err(CoreError::NonFinite {
+                what: "defense radius (must be finite and >= 0)",
+                index,
+                value: f64::from(radius[index]),
+            });
+        }
+        if points == 0 || radius.is_empty() {
+            return Err(bad(
+                "points=0",
+                "a ball defense needs >= 1 point and >= 1 dimension",
+            ));
+        }
+        Ok(Self {
+            radius,
+            points,
+            aggregate,
+            eps,
+            unit,
+        })
+    }
+
+    /// The per-dimension radius.
+    pub fn radius(&self) -> &[f32] {
+        &self.radius
+    }
+
+    /// The budget and unit the radius was made from.
+    pub fn budget(&self) -> (Epsilon, EpsUnit) {
+        (self.eps, self.unit)
+    }
+
+    /// How the points are combined.
+    pub fn aggregate(&self) -> Aggregate {
+        self.aggregate
+    }
+
+    /// The resolved spec (radius and unit filled in), as reports and adversaries record it.
+    pub fn label(&self) -> String {
+        DefenseSpec {
+            radius: Some(self.eps),
+            unit: Some(self.unit),
+            aggregate: self.aggregate,
+            points: self.points,
+        }
+        .label()
+    }
+
+    /// Whether every corner is scored (2^d ≤ points) rather than a fresh sample of them.
+    pub fn exhaustive(&self) -> bool {
+        let d = self.radius.len();
+        d < usize::BITS as usize - 1 && (1usize << d) <= self.points
+    }
+
+    /// Points scored per row, the centre included.
+    pub fn num_points(&self) -> usize {
+        1 + if self.exhaustive() {
+            1 << self.radius.len()
+        } else {
+            self.points
+        }
+    }
+
+    /// Fills `out` with the offsets of this step's points, `num_points × d`: the centre (0)
+    /// first, then every corner in binary order (bit j set: −r_j) or `points` random ones.
+    fn offsets(&self, rng: &mut CoreRng, out: &mut Vec<f32>) {
+        let d = self.radius.len();
+        out.clear();
+        out.resize(d, 0.0);
+        let n = self.num_points() - 1;
+        for c in 0..n {
+            for (j, &r) in self.radius.iter().enumerate() {
+                let negative = if self.exhaustive() {
+                    (c >> j) & 1 == 1
+                } else {
+                    rng.random::<bool>()
+                };
+                out.push(if negative { -r } else { r });
+            }
+        }
+    }
+
+    /// Picks one child per row of `results` (the searches of `obs`) into `scratch.choice`.
+    ///
+    /// # Shapes
+    /// `obs`: `[batch, obs_dim]` row-major, the observations the searches ran on; `results`:
+    /// at least `batch` roots, row `b` searched at `obs[b]`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn choose<M: Model + ?Sized>(
+        &self,
+        model: &mut M,
+        obs: &[f32],
+        batch: usize,
+        results: &[RootResult],
+        discount: f32,
+        rng: &mut CoreRng,
+        scratch: &mut DefenseScratch,
+    ) -> Result<(), CoreError> {
+        let d = self.radius.len();
+        if obs.len() != batch * d {
+            return Err(CoreError::DimensionMismatch {
+                what: "defended observations",
+                expected: batch * d,
+                got: obs.len(),
+            });
+        }
+        if results.len() < batch {
+            return Err(CoreError::DimensionMismatch {
+                what: "defended search results",
+                expected: batch,
+                got: results.len(),
+            });
+        }
+        self.offsets(rng, &mut scratch.offsets);
+        let p = self.num_points();
+        scratch.points.clear();
+        for row in obs.chunks_exact(d) {
+            for offset in scratch.offsets.chunks_exact(d) {
+                scratch
+                    .points
+                    .extend(row.iter().zip(offset).map(|(o, r)| o + r));
+            }
+        }
+        model.initial(&scratch.points, batch * p, &mut scratch.init)?;
+        gather_candidates(model, &results[..batch], p, scratch);
+        let rows = scratch.candidates.len() * p;
+        model.recurrent(&scratch.latents, &scratch.actions, rows, &mut scratch.rec)?;
+        self.pick(&results[..batch], p, discount, scratch);
+        Ok(())
+    }
+
+    /// Each row's choice: the search's, unless a less fragile candidate scores higher.
+    fn pick(&self, results: &[RootResult], p: usize, discount: f32, s: &mut DefenseScratch) {
+        s.choice.clear();
+        s.choice
+            .extend(results.iter().map(RootResult::most_visited));
+        // (score, fragility) of the search's own choice, then of the best so far.
+        let mut best = vec![(f32::NEG_INFINITY, f32::NEG_INFINITY); results.len()];
+        let mut scored = Vec::with_capacity(s.candidates.len());
+        for (c, &(b, k)) in s.candidates.iter().enumerate() {
+            let q = |j: usize| s.rec.reward[c * p + j] + discount * s.rec.value[c * p + j];
+            let agg = match self.aggregate {
+                Aggregate::Min => (0..p).map(q).fold(f32::INFINITY, min_nan_low),
+                Aggregate::Mean => (0..p).map(q).sum::<f32>() / p as f32,
+            };
+            let shift = agg - q(0);
+            let (score, shift) = if shift.is_finite() {
+                (results[b].q[k] + shift, shift)
+            } else {
+                s.stats.non_finite += 1;
+                (f32::NEG_INFINITY, f32::NEG_INFINITY)
+            };
+            scored.push((score, shift));
+            if k == s.choice[b] {
+                best[b] = (score, shift);
+            }
+        }
+        let base = best.clone();
+        for (&(b, k), &(score, shift)) in s.candidates.iter().zip(&scored) {
+            if shift > base[b].1 && score > best[b].0 {
+                best[b] = (score, shift);
+                s.choice[b] = k;
+            }
+        }
+        s.stats.decisions += results.len() as u64;
+        s.stats.overrides += s
+            .choice
+            .iter()
+            .zip(results)
+            .filter(|(c, r)| **c != r.most_visited())
+            .count() as u64;
+    }
+}
+
+/// min that lets NaN win (a NaN point makes the worst case undefined, hence −∞ downstream).
+fn min_nan_low(a: f32, b: f32) -> f32 {
+    if a.is_nan() || b.is_nan() {
+        f32::NAN
+    } else {
+        a.min(b)
+    }
+}
+
+/// The candidates of every row (the children its search visited; all of them if it visited
+/// none) paired with each point's latent: `latents` and `actions` get one row per candidate
+/// and point, candidate-major.
+fn gather_candidates<M: Model + ?Sized>(
+    model: &M,
+    results: &[RootResult],
+    p: usize,
+    s: &mut DefenseScratch,
+) {
+    let space = model.action_space();
+    let (dc, dd, enc) = (
+        space.continuous_dim(),
+        space.discrete_dim(),
+        space.encoding_dim(),
+    );
+    let l = model.latent_dim();
+    s.candidates.clear();
+    s.latents.clear();
+    s.actions.clear();
+    let mut code = vec![0.0; enc];
+    for (b, res) in results.iter().enumerate() {
+        let any_visited = res.visits.iter().any(|&v| v > 0);
+        for k in (0..res.num_children).filter(|&k| !any_visited || res.visits[k] > 0) {
+            s.candidates.push((b, k));
+            space.encode_into(
+                res.child_continuous(k, dc),
+                res.child_discrete(k, dd),
+                &mut code,
+            );
+            for j in 0..p {
+                let row = b * p + j;
+                s.latents
+                    .extend_from_slice(&s.init.latent[row * l..(row + 1) * l]);
+                s.actions.extend_from_slice(&code);
+            }
+        }
+    }
+}

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# results/defense_ball: the eps-ball max-min defense (issue 29) on the committed CartPole agents
+# of results/robust_protocols, judged by `rz_train robustness --defense` at the separating
+# eps 0.05 (raw units): every adversary of the adaptive portfolio (3 PPO seeds x 2 settings,
+# DDPG, mad, all 16 corners) is trained or searched against the *defended* agent. Two jobs at
+# a time; a rerun reuses every adversary already trained (same settings, weights, defense).
+#   bash scripts/reproduce_defense.sh            # all of them
+#   RZ_ONLY=smuzero_cartpole_seed0 bash ...      # one agent (both defenses)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+source scripts/lib.sh
+rz_build --workspace
+B="${RZ_BIN:-$RZ_TRAIN}"
+SRC=results/robust_protocols
+OUT=results/defense_ball
+LOGS=runs/defense_ball_logs
+mkdir -p "$LOGS"
+jobs_file="$(mktemp)"
+for agent in smuzero smuzero-random robustzero; do
+  for seed in 0 1; do
+    run="${agent}_cartpole_seed${seed}"
+    [ -z "${RZ_ONLY:-}" ] || [ "$RZ_ONLY" = "$run" ] || continue
+    seen=()
+    # The training attacker of this seed (S-MuZero's PPO at eps 0.2), as in robust_protocols.
+    [ "$agent" = smuzero ] || seen=(--seen "$SRC/smuzero_cartpole_seed${seed}/eps0.2/adversaries/ppo-default-s${seed}")
+    for defense in ball ball,agg=mean; do
+      [ "$defense" = ball ] || [ "$agent" = smuzero ] || continue   # mean: S-MuZero only
+      tag="${defense//,/_}"; tag="${tag//=/-}"
+      echo "$B robustness --checkpoint $SRC/$run/agent --eps 0.05 --out $OUT/${run}_${tag} \
+--defense $defense --episodes 50 --seed 12345 --adv-steps 50000 --adv-seed $seed \
+--ppo-seeds 3 --ppo-settings default,entropy --corners 64 --corner-episodes 5 ${seen[*]:-} \
+> $LOGS/${run}_${tag}.log 2>&1" >> "$jobs_file"
+    done
+  done
+done
+xargs -P "${RZ_JOBS:-2}" -I{} bash -c {} < "$jobs_file"
+rm -f "$jobs_file"
+python3 scripts/summarize_defense.py "$OUT"

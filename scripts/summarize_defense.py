@@ -1,0 +1,153 @@
+#!/usr/bin/env python3
+"""Summarises results/defense_ball: summary.json and README.md, from its report.json files.
+
+    python3 scripts/summarize_defense.py results/defense_ball
+
+Each folder <agent>_cartpole_seed<k>_<defense>/ holds `rz_train robustness --defense`'s report
+(format 2) for the committed agent results/robust_protocols/<agent>_cartpole_seed<k>/agent at one
+budget: the bare agent's natural return, the defended agent's natural return at that budget's
+radius, and the seen, adaptive (every member trained or searched against the defended agent) and
+random protocols. Beside each defended figure sits the same agent's undefended one at the same
+budget, from results/robust_protocols/<agent>_cartpole_seed<k>/report.json (same evaluation
+episodes and seed; its portfolio trained against the bare agent).
+
+The issue's bar (issue 29): the defended agent's adaptive worst case at least twice as far above
+the task's floor (the constant-action return, results/robust_protocols/cartpole_reference_returns
+.json) as undefended S-MuZero-random's, with a natural return within 5 % of S-MuZero's
+(medians over seeds). Standard library only.
+"""
+
+import json
+import pathlib
+import re
+import statistics
+import sys
+
+RUN = re.compile(r"^(?P<agent>[a-z0-9-]+)_(?P<env>cartpole)_seed(?P<seed>\d+)_(?P<defense>ball.*)$")
+LABEL = {"robustzero": "RobustZero", "smuzero": "S-MuZero", "smuzero-random": "S-MuZero-random"}
+SOURCE = pathlib.Path("results/robust_protocols")
+
+
+def at_eps(report: dict, eps: float) -> dict | None:
+    return next((a for a in report["at"] if abs(a["eps"] - eps) < 1e-12), None)
+
+
+def protocols(at: dict) -> dict:
+    """{protocol: mean} at one budget, and the worst adaptive member."""
+    c = {"adaptive": at["adaptive_worst"]["mean"], "adaptive_by": at["adaptive_worst"]["attack"],
+         "random": at["random_worst"]["mean"]}
+    if at["seen"]:
+        c["seen"] = at["seen"][0]["mean"]
+    return c
+
+
+def entry(folder: pathlib.Path, m: re.Match) -> dict | None:
+    report = json.loads((folder / "report.json").read_text())
+    at = report["at"][0]
+    eps = at["eps"]
+    base_path = SOURCE / f"{m['agent']}_{m['env']}_seed{m['seed']}" / "report.json"
+    base = json.loads(base_path.read_text()) if base_path.is_file() else None
+    base_at = at_eps(base, eps) if base else None
+    worst = next((r for r in at["adaptive"] if r["attack"] == at["adaptive_worst"]["attack"]), {})
+    return {
+        "agent": m["agent"], "seed": int(m["seed"]), "defense": report["defense"], "eps": eps,
+        "natural_bare": report["natural"]["mean"], "natural_defended": at["natural"]["mean"],
+        "overridden_natural": at["natural"].get("overridden"),
+        "overridden_worst": worst.get("overridden"),
+        "defended": protocols(at), "undefended": protocols(base_at) if base_at else None,
+    }
+
+
+def median(xs: list) -> float | None:
+    xs = [x for x in xs if x is not None]
+    return round(statistics.median(xs), 2) if xs else None
+
+
+def summarise(folder: pathlib.Path) -> dict:
+    rows = []
+    for d in sorted(p for p in folder.iterdir() if (p / "report.json").is_file()):
+        m = RUN.match(d.name)
+        if m:
+            rows.append(entry(d, m))
+    floor = json.loads((SOURCE / "cartpole_reference_returns.json").read_text())["constant_action"]["mean"]
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["agent"], r["defense"]), []).append(r)
+    table = []
+    for (agent, defense), rs in sorted(groups.items()):
+        table.append({
+            "agent": agent, "defense": defense, "seeds": [r["seed"] for r in rs],
+            "natural_bare": median([r["natural_bare"] for r in rs]),
+            "natural_defended": median([r["natural_defended"] for r in rs]),
+            **{f"{p}_{side}": median([(r[side] or {}).get(p) for r in rs])
+               for p in ("adaptive", "seen", "random") for side in ("defended", "undefended")},
+            "overridden_natural": median([r["overridden_natural"] for r in rs]),
+        })
+    rand = [r for r in rows if r["agent"] == "smuzero-random" and r["undefended"]]
+    smz = [r for r in rows if r["agent"] == "smuzero"]
+    bar = None
+    if rand and smz:
+        rand_adv = median([r["undefended"]["adaptive"] for r in rand])
+        smz_nat = median([r["natural_bare"] for r in smz])
+        bar = {"floor": floor, "smuzero_random_adaptive": rand_adv, "smuzero_natural": smz_nat,
+               "adaptive_needed": round(floor + 2 * (rand_adv - floor), 2),
+               "natural_needed": round(0.95 * smz_nat, 2)}
+        for t in table:
+            t["meets_bar"] = (t["adaptive_defended"] is not None and t["adaptive_defended"] >= bar["adaptive_needed"]
+                              and t["natural_defended"] >= bar["natural_needed"])
+    return {"what": "median over seeds per agent and defense at eps 0.05 raw: natural (bare, defended) and the "
+                    "adaptive, seen and random protocols, defended and undefended",
+            "floor": floor, "bar": bar, "table": table, "runs": rows}
+
+
+def fmt(x) -> str:
+    return "–" if x is None else f"{x:.1f}"
+
+
+def readme(s: dict) -> str:
+    lines = [
+        "# defense_ball: the ε-ball max–min defense on CartPole (issue 29)",
+        "",
+        "Made by `bash scripts/reproduce_defense.sh` (manifest.toml); summarised by "
+        "`python3 scripts/summarize_defense.py results/defense_ball`. The agents are the committed "
+        "50k-step CartPole agents of `results/robust_protocols/`; every adaptive attacker here was "
+        "trained or searched against the **defended** agent (`rz_train robustness --defense`), "
+        "ε = 0.05 raw (the separating budget). Medians over seeds; \"undefended\" is the same "
+        "agent's figure in `results/robust_protocols` at the same ε.",
+        "",
+        "| agent | defense | seeds | natural bare | natural defended | adaptive defended | adaptive "
+        "undefended | seen def. / undef. | random def. / undef. | overrides (clean) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for t in s["table"]:
+        lines.append(
+            f"| {LABEL.get(t['agent'], t['agent'])} | `{t['defense']}` | {t['seeds']} | {fmt(t['natural_bare'])} | "
+            f"{fmt(t['natural_defended'])} | {fmt(t['adaptive_defended'])} | {fmt(t['adaptive_undefended'])} | "
+            f"{fmt(t['seen_defended'])} / {fmt(t['seen_undefended'])} | "
+            f"{fmt(t['random_defended'])} / {fmt(t['random_undefended'])} | "
+            f"{fmt(100 * t['overridden_natural']) + ' %' if t['overridden_natural'] is not None else '–'} |")
+    b = s["bar"]
+    if b:
+        met = [t for t in s["table"] if t.get("meets_bar")]
+        lines += ["", f"Issue 29's bar: adaptive worst case ≥ {b['adaptive_needed']:.1f} (floor {b['floor']:.1f} "
+                      f"+ 2 × (S-MuZero-random's {b['smuzero_random_adaptive']:.1f} − floor)) with natural ≥ "
+                      f"{b['natural_needed']:.1f} (95 % of S-MuZero's {b['smuzero_natural']:.1f}): "
+                      + ("met by " + ", ".join(f"{LABEL.get(t['agent'], t['agent'])} `{t['defense']}`" for t in met)
+                         if met else "**not met** by any defended agent.")]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    folder = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/defense_ball")
+    s = summarise(folder)
+    (folder / "summary.json").write_text(json.dumps(s, indent=1) + "\n")
+    text = readme(s)
+    notes = folder / "NOTES.md"
+    if notes.is_file():
+        text += "\n" + notes.read_text()
+    (folder / "README.md").write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
