@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
-# results/defense_ball: the eps-ball max-min defense (issue 29) on the committed CartPole agents
-# of results/robust_protocols, judged by `rz_train robustness --defense` at the separating
-# eps 0.05 (raw units): every adversary of the adaptive portfolio (3 PPO seeds x 2 settings,
-# DDPG, mad, all 16 corners) is trained or searched against the *defended* agent. Two jobs at
-# a time; a rerun reuses every adversary already trained (same settings, weights, defense).
+# results/defense_ball: the run-time defenses of issue 29 (the eps-ball max-min, --defense, and
+# the bias-estimating filter, --filter) on the committed CartPole agents of
+# results/robust_protocols, judged by `rz_train robustness` at the separating eps 0.05 (raw
+# units): every adversary of the adaptive portfolio (3 PPO seeds x 2 settings, DDPG, mad, all
+# 16 corners) is trained or searched against the *defended* agent. Two jobs at a time; a rerun
+# skips finished reports and reuses every adversary already trained (same settings, weights,
+# defense).
 #   bash scripts/reproduce_defense.sh            # all of them
 #   RZ_ONLY=smuzero_cartpole_seed0 bash ...      # one agent (both defenses)
 set -euo pipefail
@@ -16,21 +18,29 @@ OUT=results/defense_ball
 LOGS=runs/defense_ball_logs
 mkdir -p "$LOGS"
 jobs_file="$(mktemp)"
-for agent in smuzero smuzero-random robustzero; do
+# agent:flag spec (--defense: the eps-ball max-min; --filter: the bias filter; both: filter first).
+PLAN=(
+  "smuzero:--defense ball" "smuzero:--defense ball,agg=mean"
+  "smuzero:--filter bias" "smuzero:--filter bias --defense ball"
+  "smuzero-random:--filter bias" "robustzero:--filter bias"
+)
+for entry in "${PLAN[@]}"; do
+  agent="${entry%%:*}"; flags="${entry#*:}"
   for seed in 0 1; do
     run="${agent}_cartpole_seed${seed}"
     [ -z "${RZ_ONLY:-}" ] || [ "$RZ_ONLY" = "$run" ] || continue
     seen=()
     # The training attacker of this seed (S-MuZero's PPO at eps 0.2), as in robust_protocols.
     [ "$agent" = smuzero ] || seen=(--seen "$SRC/smuzero_cartpole_seed${seed}/eps0.2/adversaries/ppo-default-s${seed}")
-    for defense in ball ball,agg=mean; do
-      [ "$defense" = ball ] || [ "$agent" = smuzero ] || continue   # mean: S-MuZero only
-      tag="${defense//,/_}"; tag="${tag//=/-}"
-      echo "$B robustness --checkpoint $SRC/$run/agent --eps 0.05 --out $OUT/${run}_${tag} \
---defense $defense --episodes 50 --seed 12345 --adv-steps 50000 --adv-seed $seed \
+    # Folder tag: the flags' values, "filter" for the filter (ball, ball_agg-mean, filter, filter_ball).
+    tag="$(echo "$flags" | sed -e 's/--filter bias/filter/' -e 's/--defense //' -e 's/ /_/g' -e 's/,/_/g' -e 's/=/-/g')"
+    out="$OUT/${run}_${tag}"
+    # A finished report is kept (RZ_FORCE=1 judges it again, reusing its adversaries).
+    [ -n "${RZ_FORCE:-}" ] || [ ! -f "$out/report.json" ] || continue
+    echo "$B robustness --checkpoint $SRC/$run/agent --eps 0.05 --out $out $flags \
+--episodes 50 --seed 12345 --adv-steps 50000 --adv-seed $seed \
 --ppo-seeds 3 --ppo-settings default,entropy --corners 64 --corner-episodes 5 ${seen[*]:-} \
 > $LOGS/${run}_${tag}.log 2>&1" >> "$jobs_file"
-    done
   done
 done
 xargs -P "${RZ_JOBS:-2}" -I{} bash -c {} < "$jobs_file"

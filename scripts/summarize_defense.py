@@ -23,7 +23,7 @@ import re
 import statistics
 import sys
 
-RUN = re.compile(r"^(?P<agent>[a-z0-9-]+)_(?P<env>cartpole)_seed(?P<seed>\d+)_(?P<defense>ball.*)$")
+RUN = re.compile(r"^(?P<agent>[a-z0-9-]+)_(?P<env>cartpole)_seed(?P<seed>\d+)_(?P<defense>(ball|filter).*)$")
 LABEL = {"robustzero": "RobustZero", "smuzero": "S-MuZero", "smuzero-random": "S-MuZero-random"}
 SOURCE = pathlib.Path("results/robust_protocols")
 

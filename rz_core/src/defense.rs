@@ -27,6 +27,7 @@ use rand::RngExt;
 use serde::Serialize;
 
 use crate::error::CoreError;
+use crate::filter::BiasFilter;
 use crate::perturb::{EpsUnit, Epsilon, StdScale};
 use crate::rng::CoreRng;
 use crate::search::{Inference, Model, RootResult};
@@ -179,6 +180,37 @@ impl DefenseSpec {
             }
         };
         BallDefense::new(per_dim, self.points, self.aggregate, radius, unit)
+    }
+}
+
+/// The run-time defenses an agent plays with: a filter on what it receives, then a ball
+/// defense on what it chooses (either, both or neither).
+#[derive(Clone, Debug, Default)]
+pub struct Defense {
+    /// The history-aware observation filter ([`crate::filter`]).
+    pub filter: Option<BiasFilter>,
+    /// The ε-ball max–min over the searched children.
+    pub ball: Option<BallDefense>,
+}
+
+impl Defense {
+    /// No defense.
+    pub const NONE: Self = Self {
+        filter: None,
+        ball: None,
+    };
+
+    /// Whether any defense is on.
+    pub fn is_on(&self) -> bool {
+        self.filter.is_some() || self.ball.is_some()
+    }
+
+    /// `filter+ball` labels of what is on (`None` when nothing is), as reports record them.
+    pub fn label(&self) -> Option<String> {
+        let parts: Vec<String> = (self.filter.iter().map(|f| f.label().to_string()))
+            .chain(self.ball.iter().map(BallDefense::label))
+            .collect();
+        (!parts.is_empty()).then(|| parts.join("+"))
     }
 }
 

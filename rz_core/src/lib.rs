@@ -9,6 +9,7 @@ pub mod config;
 pub mod defense;
 pub mod env;
 pub mod error;
+pub mod filter;
 pub mod net;
 pub mod norm;
 pub mod perturb;

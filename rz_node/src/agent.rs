@@ -16,13 +16,15 @@ use std::time::{Duration, Instant};
 use futures::StreamExt;
 use serde::{Deserialize, Serialize};
 
-use rz_core::defense::{BallDefense, DefenseSpec};
+use rz_core::defense::{Defense, DefenseSpec};
+use rz_core::filter::{BiasFilter, FilterSpec, LinearDynamics};
 use rz_core::perturb::EpsUnit;
 use rz_core::search::Model;
 use rz_core::space::ActionSpace;
 use rz_msgs::{
     Action, AgentDiagnostics, Header, Observation, PerturbationInfo, SearchInfo, StepFeedback,
 };
+use std::path::{Path, PathBuf};
 
 use crate::error::NodeError;
 use crate::fallback::{EnvAction, Fallback, FallbackPolicy};
@@ -110,6 +112,12 @@ pub struct AgentParams {
     /// ε-ball max–min over the searched children, `rz_core::defense`; std units need the
     /// checkpoint's observation normaliser).
     pub defense: String,
+    /// History-aware observation filter, before the search: none |
+    /// bias,radius=R[,unit=raw|std][,drift=D][,rho=P][,noise=N] (`rz_core::filter`).
+    pub filter: String,
+    /// The filter's fitted dynamics (`rz_train dynamics --checkpoint RUN --out FILE`; "":
+    /// `<checkpoint>/dynamics.json`).
+    pub filter_dynamics: String,
 }
 
 impl Default for AgentParams {
@@ -144,6 +152,8 @@ impl Default for AgentParams {
             obs_high: Vec::new(),
             resync_after: 3,
             defense: "none".into(),
+            filter: "none".into(),
+            filter_dynamics: String::new(),
             anytime: true,
             deadline_margin_ms: 0.2,
         }
@@ -160,6 +170,14 @@ impl AgentParams {
             return bad(format!(
                 "defense {:?} needs radius=R: a node knows no attack budget",
                 self.defense
+            ));
+        }
+        if let Some(f) = FilterSpec::parse(&self.filter)?
+            && f.radius.is_none()
+        {
+            return bad(format!(
+                "filter {:?} needs radius=R: a node knows no attack budget",
+                self.filter
             ));
         }
         if !(self.deadline_ms.is_finite() && self.deadline_ms > 0.0) {
@@ -379,7 +397,7 @@ impl Controller {
                 let (a, s) = self.fallback.action(None);
                 Ok((a, s, None))
             }
-            Ok(v) => self.search(v, t0).await,
+            Ok(v) => self.search(v, obs.episode, t0).await,
         }
     }
 
@@ -421,7 +439,12 @@ impl Controller {
 
     /// Searches `v` on the worker under the deadline (counted from `t0`, its arrival), or
     /// answers with the fallback.
-    async fn search(&mut self, v: Vec<f32>, t0: Instant) -> Result<Answer, NodeError> {
+    async fn search(
+        &mut self,
+        v: Vec<f32>,
+        episode: u64,
+        t0: Instant,
+    ) -> Result<Answer, NodeError> {
         if let Some(rx) = self.pending.as_mut() {
             match rx.try_recv() {
                 Err(tokio::sync::oneshot::error::TryRecvError::Empty) => {}
@@ -437,7 +460,7 @@ impl Controller {
             return Ok((a, s, None));
         }
         let stop_at = self.stop_after.map(|d| t0 + d);
-        let Some(mut rx) = self.worker.submit(v.clone(), stop_at) else {
+        let Some(mut rx) = self.worker.submit(v.clone(), episode, stop_at) else {
             return Err(NodeError::Ros("search worker thread is gone".into()));
         };
         let left = self.deadline.saturating_sub(t0.elapsed());
@@ -517,24 +540,61 @@ impl Topics {
     }
 }
 
-/// The `defense` parameter made ready for observations of width `obs_dim`.
-fn defense(p: &AgentParams, obs_dim: usize) -> Result<Option<BallDefense>, NodeError> {
-    let Some(spec) = DefenseSpec::parse(&p.defense)? else {
-        return Ok(None);
-    };
-    let scale = if spec.unit == Some(EpsUnit::Std) {
-        let norm = rz_store::checkpoint::load_run_obs_norm(std::path::Path::new(&p.checkpoint))
+/// The `filter` and `defense` parameters made ready for observations of width `obs_dim`.
+fn defense(p: &AgentParams, obs_dim: usize) -> Result<Defense, NodeError> {
+    let ball = DefenseSpec::parse(&p.defense)?;
+    let filter = FilterSpec::parse(&p.filter)?;
+    let wants_std = |u: Option<EpsUnit>| u == Some(EpsUnit::Std);
+    let scale = if wants_std(ball.as_ref().and_then(|b| b.unit))
+        || wants_std(filter.as_ref().and_then(|f| f.unit))
+    {
+        let norm = rz_store::checkpoint::load_run_obs_norm(Path::new(&p.checkpoint))
             .map_err(|e| NodeError::Checkpoint(e.to_string()))?;
         norm.map(|n| n.std_scale())
     } else {
         None
     };
-    Ok(Some(spec.prepare(
-        obs_dim,
-        None,
-        EpsUnit::Raw,
-        scale.as_ref(),
-    )?))
+    let ball = (ball.as_ref())
+        .map(|b| b.prepare(obs_dim, None, EpsUnit::Raw, scale.as_ref()))
+        .transpose()?;
+    let filter = match filter {
+        None => None,
+        Some(spec) => {
+            let path = match p.filter_dynamics.as_str() {
+                "" => Path::new(&p.checkpoint).join("dynamics.json"),
+                f => PathBuf::from(f),
+            };
+            let dynamics = load_dynamics(&path, obs_dim)?;
+            let (radius, r, u) = spec.radius_for(obs_dim, None, EpsUnit::Raw, scale.as_ref())?;
+            Some(BiasFilter::new(&spec, dynamics, radius, r, u)?)
+        }
+    };
+    Ok(Defense { filter, ball })
+}
+
+/// Reads a fitted dynamics model and checks its width.
+fn load_dynamics(path: &Path, obs_dim: usize) -> Result<LinearDynamics, NodeError> {
+    let bad =
+        |why: String| NodeError::Checkpoint(format!("filter dynamics {}: {why}", path.display()));
+    let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
+    let d: LinearDynamics = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let m = d.obs_dim + d.action_dim + 1;
+    if d.obs_dim != obs_dim || d.weights.len() != d.obs_dim * m || d.residual_var.len() != d.obs_dim
+    {
+        return Err(bad(format!(
+            "made for {} observation dimensions with {} weights, not {obs_dim}",
+            d.obs_dim,
+            d.weights.len()
+        )));
+    }
+    if d.weights
+        .iter()
+        .chain(&d.residual_var)
+        .any(|w| !w.is_finite())
+    {
+        return Err(bad("non-finite weights".into()));
+    }
+    Ok(d)
 }
 
 /// Loads the network and builds the controller.
@@ -555,7 +615,7 @@ fn controller(p: &AgentParams) -> Result<(Controller, ActionSpace, u32, String),
     };
     let sims = search_cfg.num_simulations;
     let defense = defense(p, obs_dim)?;
-    let defense_label = defense.as_ref().map_or("none".into(), BallDefense::label);
+    let defense_label = defense.label().unwrap_or_else(|| "none".into());
     let banner = format!(
         "{} obs {obs_dim} sims {sims} deadline {} ms fallback {:?} publishers {:?} ({:?}) envelope {:?} defense {}",
         p.checkpoint,
@@ -918,7 +978,7 @@ mod tests {
             serde_yaml::from_str("num_simulations: 8\nfallback: zero\n").expect("yaml");
         assert_eq!((y.num_simulations, y.fallback), (8, Fallback::Zero));
         // The defense: off by default; a node's needs its radius, in a unit it can measure.
-        assert_eq!(defense(&p, 4).expect("none"), None);
+        assert!(!defense(&p, 4).expect("none").is_on());
         for bad in ["ball", "ball,agg=max", "shield"] {
             let p = AgentParams {
                 defense: bad.into(),
@@ -931,7 +991,7 @@ mod tests {
             ..AgentParams::default()
         };
         assert!(p.validate().is_ok());
-        let d = defense(&p, 4).expect("prepared").expect("on");
+        let d = defense(&p, 4).expect("prepared").ball.expect("on");
         assert_eq!(d.radius(), [0.05f32; 4]);
         assert_eq!(d.label(), "ball,radius=0.05,unit=raw,agg=mean,points=64");
         let p = AgentParams {
@@ -940,5 +1000,48 @@ mod tests {
             ..AgentParams::default()
         };
         assert!(defense(&p, 4).is_err(), "std units without a normaliser");
+    }
+
+    #[test]
+    fn the_filter_needs_a_radius_and_dynamics_of_the_right_width() {
+        let p = AgentParams {
+            filter: "bias".into(),
+            ..AgentParams::default()
+        };
+        assert!(p.validate().is_err(), "no radius");
+        let dir = std::env::temp_dir().join(format!("rz_agent_filter_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let write = |name: &str, obs_dim: usize| {
+            let m = obs_dim + 2 + 1;
+            let d = LinearDynamics {
+                obs_dim,
+                action_dim: 2,
+                weights: vec![0.0; obs_dim * m],
+                residual_var: vec![1e-6; obs_dim],
+                transitions: 100,
+            };
+            let path = dir.join(name);
+            std::fs::write(&path, serde_json::to_string(&d).expect("json")).expect("write");
+            path.display().to_string()
+        };
+        let with = |dynamics: String| AgentParams {
+            filter: "bias,radius=0.05".into(),
+            defense: "ball,radius=0.05".into(),
+            filter_dynamics: dynamics,
+            ..AgentParams::default()
+        };
+        let p = with(write("ok.json", 4));
+        assert!(p.validate().is_ok());
+        let d = defense(&p, 4).expect("prepared");
+        assert!(d.filter.is_some() && d.ball.is_some());
+        assert_eq!(
+            d.label().expect("on"),
+            "bias,radius=0.05,unit=raw,drift=0.1,rho=0.99,noise=0.05+ball,radius=0.05,unit=raw,agg=min,points=64"
+        );
+        let e = defense(&with(write("wide.json", 11)), 4).expect_err("width");
+        assert!(e.to_string().contains("made for 11"), "{e}");
+        let e = defense(&with(dir.join("absent.json").display().to_string()), 4);
+        assert!(e.is_err(), "a missing file");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

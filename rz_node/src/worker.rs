@@ -6,7 +6,8 @@ use std::sync::mpsc;
 use std::thread;
 use std::time::Instant;
 
-use rz_core::defense::{BallDefense, DefenseScratch};
+use rz_core::defense::{BallDefense, Defense, DefenseScratch};
+use rz_core::filter::FilterBank;
 use rz_core::net::infer::BurnModel;
 use rz_core::rng::{CoreRng, stream};
 use rz_core::search::{
@@ -35,6 +36,8 @@ pub struct Outcome {
 /// One request.
 struct Job {
     obs: Vec<f32>,
+    /// The observation's episode (a filter restarts when it changes).
+    episode: u64,
     reply: oneshot::Sender<Result<Outcome, String>>,
     /// Anytime search: stop simulating at this instant (at least one simulation is done).
     stop_at: Option<Instant>,
@@ -60,6 +63,8 @@ struct WorkerState {
     arena: SearchArena,
     out: Vec<RootResult>,
     scratch: DefenseScratch,
+    bank: Option<FilterBank>,
+    code: Vec<f32>,
 }
 
 impl WorkerState {
@@ -76,9 +81,13 @@ impl WorkerState {
             add_exploration_noise: false,
         };
         let mut stop = |_: u32| job.stop_at.is_some_and(|at| Instant::now() >= at);
+        let obs = match self.bank.as_mut() {
+            Some(bank) => bank.filtered(0, job.episode, &job.obs).to_vec(),
+            None => job.obs.clone(),
+        };
         let done = search_anytime(
             model,
-            &job.obs,
+            &obs,
             1,
             config,
             options,
@@ -92,7 +101,7 @@ impl WorkerState {
         let i = match defense {
             Some(d) => {
                 let (rng, scratch) = (&mut self.defense_rng, &mut self.scratch);
-                d.choose(model, &job.obs, 1, &self.out, config.discount, rng, scratch)
+                d.choose(model, &obs, 1, &self.out, config.discount, rng, scratch)
                     .map_err(|e| format!("defense: {e}"))?;
                 scratch.choice[0]
             }
@@ -100,11 +109,14 @@ impl WorkerState {
         };
         let space = model.action_space();
         let (dc, dd) = (space.continuous_dim(), space.discrete_dim());
-        let action = EnvAction::from_normalised(
-            space,
-            root.child_continuous(i, dc),
-            root.child_discrete(i, dd),
-        );
+        let (cont, disc) = (root.child_continuous(i, dc), root.child_discrete(i, dd));
+        if let Some(bank) = self.bank.as_mut() {
+            // What the filter predicts from: the searched action (a fallback published
+            // instead, after a missed deadline, is not seen here).
+            space.encode_into(cont, disc, &mut self.code);
+            bank.played(0, &self.code);
+        }
+        let action = EnvAction::from_normalised(space, cont, disc);
         Ok(Outcome {
             action,
             overridden: i != root.most_visited(),
@@ -123,15 +135,12 @@ pub struct SearchWorker {
 }
 
 impl SearchWorker {
-    /// Starts the thread with its own model copy; `defense` picks among the searched children.
-    pub fn spawn(
-        mut model: BurnModel,
-        config: SearchConfig,
-        seed: u64,
-        defense: Option<BallDefense>,
-    ) -> Self {
+    /// Starts the thread with its own model copy; `defense` filters what is searched and picks
+    /// among the searched children.
+    pub fn spawn(mut model: BurnModel, config: SearchConfig, seed: u64, defense: Defense) -> Self {
         let space = model.action_space().clone();
         let (tx, rx) = mpsc::channel::<Job>();
+        let space_dim = space.encoding_dim();
         let handle = thread::Builder::new()
             .name("rz_search".into())
             .spawn(move || {
@@ -141,9 +150,11 @@ impl SearchWorker {
                     arena: SearchArena::default(),
                     out: Vec::new(),
                     scratch: DefenseScratch::default(),
+                    bank: defense.filter.clone().map(|f| FilterBank::new(f, 1)),
+                    code: vec![0.0; space_dim],
                 };
                 while let Ok(job) = rx.recv() {
-                    let r = state.answer(&mut model, &config, defense.as_ref(), &job);
+                    let r = state.answer(&mut model, &config, defense.ball.as_ref(), &job);
                     // The receiver may have given up (deadline): that is fine.
                     let _ = job.reply.send(r);
                 }
@@ -156,11 +167,12 @@ impl SearchWorker {
         }
     }
 
-    /// Submits an observation, to be searched until `stop_at` at the latest (`None`: the full
+    /// Submits an observation of `episode`, to be searched until `stop_at` at the latest (`None`: the full
     /// simulation budget); `None` when the thread is gone.
     pub fn submit(
         &self,
         obs: Vec<f32>,
+        episode: u64,
         stop_at: Option<Instant>,
     ) -> Option<oneshot::Receiver<Result<Outcome, String>>> {
         let (reply, rx) = oneshot::channel();
@@ -169,6 +181,7 @@ impl SearchWorker {
             .as_ref()?
             .send(Job {
                 obs,
+                episode,
                 reply,
                 stop_at,
             })

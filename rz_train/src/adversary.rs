@@ -11,11 +11,11 @@ use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
+use crate::defense::DefensePlan;
 use crate::error::{TrainError, io};
 use crate::plot::{Series, lines};
 use crate::stats::mean_std;
 use rz_core::adversary::{AdvAlgo, AdversaryConfig, LearnedAttacker, VictimSpec};
-use rz_core::defense::{BallDefense, DefenseSpec};
 use rz_core::perturb::{EpsUnit, Epsilon};
 use rz_core::train::inference_model;
 use rz_store::adversary::{AdversaryMeta, FORMAT, save};
@@ -61,9 +61,9 @@ pub struct AdversaryJob<'a> {
     pub out: &'a Path,
     /// Hyperparameters.
     pub config: AdversaryConfig,
-    /// The victim's run-time defense, in the loop of every step (radius: `eps` unless the
-    /// spec gives one).
-    pub defense: Option<&'a DefenseSpec>,
+    /// The victim's run-time defenses, in the loop of every step (radii: `eps` unless a spec
+    /// gives one); a filter is fitted here unless the plan already was.
+    pub defense: &'a DefensePlan,
     /// No progress bar.
     pub quiet: bool,
 }
@@ -99,10 +99,10 @@ pub fn train(job: AdversaryJob) -> Result<TrainedAdversary, TrainError> {
     // In std units the adversary sees the standardised observation and moves each dimension by
     // up to ε·σ_d of the victim's normaliser; it plays wrapped in the same scale.
     let std_units = crate::eval::std_scale(unit, &agent)?;
-    let defense = defense
-        .map(|d| crate::eval::prepare_defense(d, &agent, eps, unit))
-        .transpose()?;
-    let victim_defense = defense.as_ref().map(BallDefense::label);
+    let mut plan = defense.clone();
+    plan.fit(&agent)?;
+    let defense = plan.at(&agent, eps, unit)?;
+    let victim_defense = defense.label();
     let mut victim = inference_model(agent.net, agent.state.spec.clone(), agent.config.backend)?;
     let mut trainer = config.trainer(
         algo,

@@ -11,12 +11,13 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use crate::defense::DefensePlan;
 use crate::error::{TrainError, io};
 use crate::record::EvalRecorder;
 use crate::stats::mean_std;
 use rz_core::adversary::AdvAlgo;
 use rz_core::adversary::mad::{MadAttacker, MadConfig};
-use rz_core::defense::{BallDefense, DefenseSpec, DefenseStats};
+use rz_core::defense::{Defense, DefenseStats};
 use rz_core::net::infer::BurnModel;
 use rz_core::perturb::{
     AttackFaults, Attacker, EpsUnit, Epsilon, StdScale, StdUnits, noise_attacker, reporting,
@@ -131,25 +132,16 @@ pub struct EvalReport {
     pub defense: Option<DefenseReport>,
 }
 
-/// The defense of an evaluation, resolved, and its counts.
+/// The defenses of an evaluation, resolved, and the ball defense's counts.
 #[derive(Debug, Clone, Serialize)]
 pub struct DefenseReport {
-    /// The spec with its radius and unit filled in (parses back with `--defense`).
+    /// `filter+ball`, each with its radius and unit filled in (they parse back with `--filter`
+    /// and `--defense`).
     pub spec: String,
-    /// Decisions, overrides of the search's choice, non-finite scores.
-    #[serde(flatten)]
-    pub stats: DefenseStats,
-}
-
-/// `spec` made ready for `agent`: its radius defaults to `eps`, its unit to `unit`.
-pub fn prepare_defense(
-    spec: &DefenseSpec,
-    agent: &Agent,
-    eps: Epsilon,
-    unit: EpsUnit,
-) -> Result<BallDefense, TrainError> {
-    let scale = agent.obs_norm.as_ref().map(|n| n.std_scale());
-    Ok(spec.prepare(agent.state.spec.obs_dim, Some(eps), unit, scale.as_ref())?)
+    /// Decisions, overrides of the search's choice, non-finite scores (the ball defense's;
+    /// absent without one).
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub stats: Option<DefenseStats>,
 }
 
 /// An attack made ready for one agent: learned adversaries loaded and checked.
@@ -267,7 +259,7 @@ pub fn run_agent(
     agent: &Agent,
     dir: &Path,
     attack: &PreparedAttack,
-    defense: Option<&BallDefense>,
+    defense: &Defense,
     episodes: usize,
     seed: u64,
     record: Option<&Path>,
@@ -342,12 +334,10 @@ pub fn run_agent(
         simulations: agent.config.search.num_simulations,
         env_steps: outcome.steps,
         checkpoint: dir.display().to_string(),
-        defense: defense
-            .zip(outcome.defense)
-            .map(|(d, stats)| DefenseReport {
-                spec: d.label(),
-                stats,
-            }),
+        defense: defense.label().map(|spec| DefenseReport {
+            spec,
+            stats: outcome.defense,
+        }),
     })
 }
 
@@ -412,8 +402,8 @@ fn attacker_factory<'a>(
     })
 }
 
-/// Evaluates the run in `dir` under `attack` (see [`AttackSpec::parse`]), defended by
-/// `defense` (see [`DefenseSpec::parse`]).
+/// Evaluates the run in `dir` under `attack` (see [`AttackSpec::parse`]), defended as
+/// `defense` asks (its filter fitted on the agent here; radii default to the attack's ε).
 #[allow(clippy::too_many_arguments)]
 pub fn run(
     dir: &Path,
@@ -423,7 +413,7 @@ pub fn run(
     eps: Option<Epsilon>,
     unit: EpsUnit,
     simulations: Option<u32>,
-    defense: Option<&DefenseSpec>,
+    defense: &mut DefensePlan,
     record: Option<&Path>,
 ) -> Result<EvalReport, TrainError> {
     if simulations == Some(0) {
@@ -450,18 +440,9 @@ pub fn run(
         agent.config.search.num_simulations = n;
     }
     let prepared = PreparedAttack::new(spec, eps, unit, &agent)?;
-    let defense = defense
-        .map(|d| prepare_defense(d, &agent, prepared.eps, unit))
-        .transpose()?;
-    run_agent(
-        &agent,
-        dir,
-        &prepared,
-        defense.as_ref(),
-        episodes,
-        seed,
-        record,
-    )
+    defense.fit(&agent)?;
+    let defense = defense.at(&agent, prepared.eps, unit)?;
+    run_agent(&agent, dir, &prepared, &defense, episodes, seed, record)
 }
 
 /// The agent's normaliser scale for an ε in `unit` (none in raw units).

@@ -8,11 +8,11 @@ use std::time::Duration;
 
 use rz_core::adversary::{AdvAlgo, AdversaryConfig};
 use rz_core::config::{Algo, OfflineConfig, TrainConfig};
-use rz_core::defense::DefenseSpec;
 use rz_core::env::EnvSpec;
 use rz_core::net::backend::Backend;
 use rz_core::perturb::{EpsUnit, Epsilon};
 use rz_core::robust::Ablation;
+use rz_train::defense::DefensePlan;
 use rz_train::{adversary, bench, eval, plot, robustness, train};
 
 #[derive(Parser)]
@@ -37,6 +37,22 @@ enum Command {
     /// Judge one agent under every protocol (seen, transfer, adaptive portfolio, random) at
     /// one or more budgets; writes OUT/report.json, OUT/report.md, OUT/return_vs_eps.png.
     Robustness(RobustnessCli),
+    /// Fit the bias filter's linear dynamics (o' − o on [o; action; 1]) on an agent's clean
+    /// episodes and write them as JSON (what `rz_agent -p filter_dynamics:=` reads).
+    Dynamics {
+        /// The agent's run folder.
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// The JSON written.
+        #[arg(long)]
+        out: PathBuf,
+        /// Clean episodes fitted on.
+        #[arg(long, default_value_t = rz_train::defense::FIT_EPISODES)]
+        episodes: usize,
+        /// Their seed (the default is the one `--filter` fits with).
+        #[arg(long, default_value_t = rz_train::defense::FIT_SEED)]
+        seed: u64,
+    },
     /// Measure search, self-play, learner and forward throughput (Pendulum setting).
     Bench {
         #[arg(long)]
@@ -96,6 +112,7 @@ fn played_run(command: &Command) -> Option<&std::path::Path> {
         Command::Eval(e) => Some(e.checkpoint.as_path()),
         Command::Robustness(cli) => Some(cli.checkpoint.as_path()),
         Command::Adversary(a) => Some(a.victim.as_path()),
+        Command::Dynamics { checkpoint, .. } => Some(checkpoint.as_path()),
         Command::Train(t) if t.resume.is_none() && !t.from_bags.is_empty() => t.init.as_deref(),
         _ => None,
     }
@@ -176,6 +193,12 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Eval(e) => eval_cmd(e),
         Command::Adversary(a) => adversary_cmd(a),
         Command::Robustness(cli) => robustness_cmd(cli),
+        Command::Dynamics {
+            checkpoint,
+            out,
+            episodes,
+            seed,
+        } => dynamics_cmd(&checkpoint, &out, episodes, seed),
         Command::Bench {
             json,
             latent,
@@ -401,6 +424,12 @@ struct EvalCli {
     /// [,points=N] (the eps-ball max-min over the searched children; radius: --eps).
     #[arg(long)]
     defense: Option<String>,
+    /// History-aware observation filter, before the search and any --defense:
+    /// none | bias[,radius=R][,unit=raw|std][,drift=D][,rho=P][,noise=N] (a Kalman filter that
+    /// estimates the attacker's offset against linear dynamics fitted on the agent's own clean
+    /// episodes; radius: --eps).
+    #[arg(long)]
+    filter: Option<String>,
 }
 
 /// `rz_train adversary`.
@@ -434,6 +463,12 @@ struct AdversaryCli {
     /// none | ball[,radius=R][,unit=raw|std][,agg=min|mean][,points=N] (radius: --eps).
     #[arg(long)]
     defense: Option<String>,
+    /// History-aware observation filter, before the search and any --defense:
+    /// none | bias[,radius=R][,unit=raw|std][,drift=D][,rho=P][,noise=N] (a Kalman filter that
+    /// estimates the attacker's offset against linear dynamics fitted on the agent's own clean
+    /// episodes; radius: --eps).
+    #[arg(long)]
+    filter: Option<String>,
 }
 
 /// `rz_train robustness` (see `rz_train::robustness`).
@@ -444,6 +479,12 @@ struct RobustnessCli {
     /// [,agg=min|mean][,points=N].
     #[arg(long)]
     defense: Option<String>,
+    /// History-aware observation filter, before the search and any --defense:
+    /// none | bias[,radius=R][,unit=raw|std][,drift=D][,rho=P][,noise=N] (a Kalman filter that
+    /// estimates the attacker's offset against linear dynamics fitted on the agent's own clean
+    /// episodes; radius: --eps).
+    #[arg(long)]
+    filter: Option<String>,
     /// The agent's run folder.
     #[arg(long)]
     checkpoint: PathBuf,
@@ -602,12 +643,7 @@ fn eval_cmd(e: EvalCli) -> Result<()> {
         Some(n) => bail!("--simulations must be positive, got {n}"),
     };
     let eps = e.eps.map(Epsilon::new).transpose()?;
-    let defense = e
-        .defense
-        .as_deref()
-        .map(DefenseSpec::parse)
-        .transpose()?
-        .flatten();
+    let mut defense = DefensePlan::parse(e.defense.as_deref(), e.filter.as_deref())?;
     let report = eval::run(
         &e.checkpoint,
         e.episodes as usize,
@@ -616,7 +652,7 @@ fn eval_cmd(e: EvalCli) -> Result<()> {
         eps,
         EpsUnit::parse(&e.eps_unit)?,
         simulations,
-        defense.as_ref(),
+        &mut defense,
         e.record.as_deref(),
     )?;
     if let Some(path) = &e.record {
@@ -634,10 +670,13 @@ fn eval_cmd(e: EvalCli) -> Result<()> {
         report.std
     );
     if let Some(d) = &report.defense {
-        println!(
-            "defense {}: {} of {} decisions overridden",
-            d.spec, d.stats.overrides, d.stats.decisions
-        );
+        match d.stats {
+            Some(s) => println!(
+                "defense {}: {} of {} decisions overridden",
+                d.spec, s.overrides, s.decisions
+            ),
+            None => println!("defense {}", d.spec),
+        }
     }
     if let Some(path) = e.json {
         eval::write(&report, &path)?;
@@ -655,12 +694,7 @@ fn adversary_cmd(a: AdversaryCli) -> Result<()> {
     }
     let cfg = adversary_config(a.config.as_deref())?;
     let steps = a.env_steps as u64;
-    let defense = a
-        .defense
-        .as_deref()
-        .map(DefenseSpec::parse)
-        .transpose()?
-        .flatten();
+    let defense = DefensePlan::parse(a.defense.as_deref(), a.filter.as_deref())?;
     let t = adversary::train(adversary::AdversaryJob {
         victim: &a.victim,
         algo,
@@ -670,7 +704,7 @@ fn adversary_cmd(a: AdversaryCli) -> Result<()> {
         seed: a.seed,
         out: &a.out,
         config: cfg,
-        defense: defense.as_ref(),
+        defense: &defense,
         quiet: false,
     })?;
     eprintln!(
@@ -681,6 +715,30 @@ fn adversary_cmd(a: AdversaryCli) -> Result<()> {
             .final_victim_return
             .map_or("n/a".into(), |v| format!("{v:.1}")),
         a.out.display()
+    );
+    Ok(())
+}
+
+/// `rz_train dynamics`.
+fn dynamics_cmd(
+    dir: &std::path::Path,
+    out: &std::path::Path,
+    episodes: usize,
+    seed: u64,
+) -> Result<()> {
+    if episodes == 0 {
+        bail!("--episodes must be positive");
+    }
+    let device = Backend::Flex.device()?;
+    let agent = rz_store::checkpoint::load_agent(dir, &device)?;
+    let d = rz_train::defense::fit_dynamics(&agent, episodes, seed)?;
+    let text = serde_json::to_string_pretty(&d)?;
+    std::fs::write(out, text + "\n").with_context(|| format!("writing {}", out.display()))?;
+    let worst = d.residual_var.iter().fold(0.0f64, |m, v| m.max(*v)).sqrt();
+    eprintln!(
+        "fitted on {} transitions (largest residual std {worst:.2e}); wrote {}",
+        d.transitions,
+        out.display()
     );
     Ok(())
 }
@@ -734,12 +792,7 @@ fn robustness_cmd(c: RobustnessCli) -> Result<()> {
         seed: c.seed,
         adv_seed: c.adv_seed,
         adv_config: adversary_config(c.adv_config.as_deref())?,
-        defense: c
-            .defense
-            .as_deref()
-            .map(DefenseSpec::parse)
-            .transpose()?
-            .flatten(),
+        defense: DefensePlan::parse(c.defense.as_deref(), c.filter.as_deref())?,
     };
     let report = robustness::run(&args)?;
     println!("{}", robustness::markdown(&report));

@@ -581,6 +581,28 @@ fn a_defended_agent_is_judged_and_attacked_with_its_defense_in_the_loop() {
         );
     }
 
+    // The bias filter: fitted on the agent's clean episodes, named in the JSON with its box,
+    // before the ball defense when both are on; its box must not be empty.
+    let mut both = bin();
+    both.args(["eval", "--checkpoint"])
+        .arg(&victim)
+        .args(["--episodes", "2", "--attack", "corner:+-+-", "--eps", "0.1"])
+        .args(["--filter", "bias", "--defense", "ball", "--json"])
+        .arg(dir.join("both.json"));
+    assert_ok(&both.output().expect("runs"));
+    let spec = json(&dir.join("both.json"))["defense"]["spec"].clone();
+    assert_eq!(
+        spec,
+        "bias,radius=0.1,unit=raw,drift=0.1,rho=0.99,noise=0.05+ball,radius=0.1,unit=raw,agg=min,points=64"
+    );
+    let out = bin()
+        .args(["eval", "--checkpoint"])
+        .arg(&victim)
+        .args(["--episodes", "1", "--filter", "bias"])
+        .output()
+        .expect("runs");
+    assert_one_line_error(&out, "box radius must be > 0");
+
     // Adversary training records the defense it was trained against.
     let adv = dir.join("adv_ball");
     let out = bin()

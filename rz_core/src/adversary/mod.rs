@@ -26,9 +26,10 @@ use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::defense::{BallDefense, DefenseScratch};
+use crate::defense::{BallDefense, Defense, DefenseScratch};
 use crate::env::{BatchStep, EnvFactory, EnvSpec, EnvState, NativeEnvs, SavedEnv, VectorEnv};
 use crate::error::CoreError;
+use crate::filter::FilterBank;
 use crate::perturb::{AttackFaults, Attacker, EpsUnit, Epsilon, StdScale, project, project_dim};
 use crate::rng::{CoreRng, RngState, rng_from_state, rng_state, stream};
 use crate::search::{
@@ -243,8 +244,12 @@ pub struct VictimEnv {
     max_linf: f32,
     /// With ε in std units: the scale, and the adversary's view of the observations, z.
     units: Option<(StdScale, Vec<f32>)>,
-    /// The victim's defense, its random stream and buffers.
+    /// The victim's ball defense, its random stream and buffers.
     defense: Option<(BallDefense, CoreRng, DefenseScratch)>,
+    /// The victim's observation filter, and each environment's episode count.
+    filter: Option<(FilterBank, Vec<u64>)>,
+    /// What the victim searched from (the filtered observations; `seen` without a filter).
+    acted_on: Vec<f32>,
 }
 
 /// What one batched step of a [`VictimEnv`] returns (one entry per environment).
@@ -291,12 +296,24 @@ impl VictimEnv {
             u.standardise(&clean, &mut view);
             (u, view)
         });
-        if let Some(d) = &victim.defense {
+        if let Some(d) = &victim.defense.ball {
             crate::error::check_vector("defense radius", d.radius(), env.observation_dim())?;
+        }
+        if let Some(f) = &victim.defense.filter
+            && f.model().obs_dim != env.observation_dim()
+        {
+            return Err(CoreError::DimensionMismatch {
+                what: "filter dynamics model",
+                expected: env.observation_dim(),
+                got: f.model().obs_dim,
+            });
         }
         Ok(Self {
             units,
-            defense: victim.defense.clone().map(|d| {
+            filter: (victim.defense.filter.clone())
+                .map(|f| (FilterBank::new(f, num_envs), vec![0; num_envs])),
+            acted_on: Vec::with_capacity(clean.len()),
+            defense: victim.defense.ball.clone().map(|d| {
                 let rng = stream(seed, purpose::ADV_DEFENSE, 0);
                 (d, rng, DefenseScratch::default())
             }),
@@ -362,7 +379,7 @@ impl VictimEnv {
     /// A defended victim is not saved (its defense's stream is not part of the format): the
     /// adversaries trained against one (`rz_train adversary/robustness --defense`) run whole.
     pub fn export_state(&self) -> Result<VictimEnvSnapshot, CoreError> {
-        if self.defense.is_some() {
+        if self.defense.is_some() || self.filter.is_some() {
             return Err(CoreError::Snapshot {
                 what: "adversary environment",
                 reason: "a defended victim's state is not saved; train its adversary in one go"
@@ -472,9 +489,19 @@ impl VictimEnv {
             });
         }
         self.apply(actions);
+        self.acted_on.clear();
+        match &mut self.filter {
+            Some((bank, episodes)) => {
+                for (i, seen) in self.seen.chunks_exact(d).enumerate() {
+                    self.acted_on
+                        .extend_from_slice(bank.filtered(i, episodes[i], seen));
+                }
+            }
+            None => self.acted_on.extend_from_slice(&self.seen),
+        }
         search(
             victim,
-            &self.seen,
+            &self.acted_on,
             n,
             &self.search_cfg,
             SearchOptions {
@@ -487,7 +514,8 @@ impl VictimEnv {
         let actions: Vec<Action> = match &mut self.defense {
             Some((defense, rng, scratch)) => {
                 let discount = self.search_cfg.discount;
-                defense.choose(victim, &self.seen, n, &self.results, discount, rng, scratch)?;
+                let obs = &self.acted_on;
+                defense.choose(victim, obs, n, &self.results, discount, rng, scratch)?;
                 (self.results.iter().zip(&scratch.choice))
                     .map(|(res, &i)| child_action(res, i, &self.space))
                     .collect()
@@ -496,6 +524,14 @@ impl VictimEnv {
                 .map(|res| child_action(res, res.most_visited(), &self.space))
                 .collect(),
         };
+        if let Some((bank, _)) = &mut self.filter {
+            let mut code = vec![0.0; self.space.encoding_dim()];
+            for (i, a) in actions.iter().enumerate() {
+                self.space
+                    .encode_into(&a.continuous, &a.discrete, &mut code);
+                bank.played(i, &code);
+            }
+        }
         let step = self.env.step(&actions)?;
         let mut out = VictimStep {
             reward: Vec::with_capacity(n),
@@ -510,6 +546,9 @@ impl VictimEnv {
             out.terminated.push(step.terminated[i]);
             out.truncated.push(step.truncated[i]);
             if step.done(i) {
+                if let Some((_, episodes)) = &mut self.filter {
+                    episodes[i] += 1;
+                }
                 self.finished.push(self.victim_returns[i]);
                 self.victim_returns[i] = 0.0;
                 let mut last = BatchStep::row(&step.final_obs, i, d).to_vec();
@@ -732,8 +771,8 @@ pub struct VictimSpec {
     pub search: SearchConfig,
     /// ε in std units of this scale (the victim's frozen normaliser); `None`: raw units.
     pub std_units: Option<StdScale>,
-    /// The victim's run-time defense, in the loop of every step (`None`: undefended).
-    pub defense: Option<BallDefense>,
+    /// The victim's run-time defenses, in the loop of every step.
+    pub defense: Defense,
 }
 
 impl VictimSpec {
@@ -744,7 +783,7 @@ impl VictimSpec {
             envs: std::sync::Arc::new(NativeEnvs),
             search,
             std_units: None,
-            defense: None,
+            defense: Defense::NONE,
         }
     }
 }

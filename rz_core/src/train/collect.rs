@@ -4,9 +4,10 @@
 
 use rand::RngExt;
 
-use crate::defense::{BallDefense, DefenseScratch, DefenseStats};
+use crate::defense::{Defense, DefenseScratch, DefenseStats};
 use crate::env::{BatchStep, EnvState, SavedEnv, VectorEnv};
 use crate::error::CoreError;
+use crate::filter::FilterBank;
 use crate::perturb::Attacker;
 use crate::replay::Episode;
 use crate::rng::{CoreRng, RngState, rng_from_state, rng_state, stream};
@@ -451,7 +452,7 @@ pub fn evaluate<M: Model + ?Sized>(
         episodes,
         seed,
         config,
-        None,
+        &Defense::NONE,
         make_attacker,
         |_| {},
     )
@@ -469,7 +470,7 @@ pub struct EvalStep<'a> {
     pub seen: &'a [f32],
     /// The search result at this observation.
     pub root: &'a RootResult,
-    /// The child played (most visited).
+    /// The child played (the most visited, unless a defense chose another).
     pub chosen: usize,
     /// The action played (continuous part normalised to [-1, 1]).
     pub action: &'a Action,
@@ -491,9 +492,10 @@ pub struct EvalStep<'a> {
 /// (what [`crate::env::NativeEnvs`] is asked for) every episode has its own copy and reset
 /// stream. Copies without an episode step with a neutral action whose outcome is discarded.
 ///
-/// With `defense`, each step's child is the defense's pick among the searched ones
-/// ([`BallDefense::choose`]; its counts come back in [`EvalOutcome::defense`]) instead of the
-/// most visited.
+/// With `defense`, the search runs on the filter's estimate of each observation
+/// ([`crate::filter`]) and each step's child is the ball defense's pick among the searched
+/// ones ([`crate::defense::BallDefense::choose`]; its counts come back in
+/// [`EvalOutcome::defense`]) instead of the most visited.
 #[allow(clippy::too_many_arguments)]
 pub fn evaluate_observed<M: Model + ?Sized>(
     model: &mut M,
@@ -501,13 +503,15 @@ pub fn evaluate_observed<M: Model + ?Sized>(
     episodes: usize,
     seed: u64,
     config: &SearchConfig,
-    defense: Option<&BallDefense>,
+    defense: &Defense,
     mut make_attacker: impl FnMut(usize) -> Box<dyn Attacker>,
     mut observer: impl FnMut(&EvalStep),
 ) -> Result<EvalOutcome, CoreError> {
     let mut search_rng = stream(seed, purpose::EVAL_SEARCH, 0);
     let mut defense_rng = stream(seed, purpose::EVAL_DEFENSE, 0);
     let mut scratch = DefenseScratch::default();
+    let mut bank = (defense.filter.clone()).map(|f| FilterBank::new(f, env.num_envs()));
+    let mut code = vec![0.0; model.action_space().encoding_dim()];
     let space = model.action_space().clone();
     let idle = Action {
         continuous: vec![0.0; space.continuous_dim()],
@@ -522,8 +526,13 @@ pub fn evaluate_observed<M: Model + ?Sized>(
     while run.slots.iter().any(Option::is_some) {
         let active = run.active();
         batch.clear();
-        for (_, s) in run.slots.iter().flatten() {
-            batch.extend_from_slice(&s.seen);
+        for &j in &active {
+            if let Some((e, s)) = &run.slots[j] {
+                match bank.as_mut() {
+                    Some(b) => batch.extend_from_slice(b.filtered(j, *e as u64, &s.seen)),
+                    None => batch.extend_from_slice(&s.seen),
+                }
+            }
         }
         search(
             model,
@@ -536,7 +545,7 @@ pub fn evaluate_observed<M: Model + ?Sized>(
             &mut results,
         )?;
         let n = active.len();
-        match defense {
+        match &defense.ball {
             Some(d) => d.choose(
                 model,
                 &batch,
@@ -556,13 +565,17 @@ pub fn evaluate_observed<M: Model + ?Sized>(
         actions.fill(idle.clone());
         for (r, &j) in active.iter().enumerate() {
             actions[j] = child_action(&results[r], scratch.choice[r], &space);
+            if let Some(b) = bank.as_mut() {
+                space.encode_into(&actions[j].continuous, &actions[j].discrete, &mut code);
+                b.played(j, &code);
+            }
         }
         let step = env.step(&actions)?;
         for (r, &j) in active.iter().enumerate() {
             run.advance(
                 j,
                 step,
-                &results[r],
+                (&results[r], scratch.choice[r]),
                 &actions[j],
                 &mut make_attacker,
                 &mut observer,
@@ -573,7 +586,7 @@ pub fn evaluate_observed<M: Model + ?Sized>(
         returns: run.returns,
         max_linf: run.max_linf,
         steps: run.steps,
-        defense: defense.map(|_| scratch.stats),
+        defense: defense.ball.as_ref().map(|_| scratch.stats),
     })
 }
 
@@ -638,7 +651,7 @@ impl EvalRun {
         &mut self,
         j: usize,
         step: &BatchStep,
-        res: &RootResult,
+        (res, chosen): (&RootResult, usize),
         action: &Action,
         make_attacker: &mut impl FnMut(usize) -> Box<dyn Attacker>,
         observer: &mut impl FnMut(&EvalStep),
@@ -655,7 +668,7 @@ impl EvalRun {
             clean: &slot.clean,
             seen: &slot.seen,
             root: res,
-            chosen: res.most_visited(),
+            chosen,
             action,
             reward: step.reward[j],
             terminated: step.terminated[j],

@@ -88,7 +88,7 @@ impl AdversaryRefresh {
             // The refresh trains in raw units, as the run's collectors perturb.
             std_units: None,
             // Training collects undefended.
-            defense: None,
+            defense: crate::defense::Defense::NONE,
         };
         let seed = splitmix64(cfg.seed ^ REFRESH_SEED_SALT);
         let ppo = PpoTrainer::new(ppo, victim, eps, seed)?.warm_start(initial)?;

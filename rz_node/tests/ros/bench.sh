@@ -11,6 +11,8 @@
 #    same background load, seed and observation sequence; every sample is kept and pooled.
 #    Writes ${RZ_BENCH_REC_JSON:-results/bench/ros_recording.json} (bench_recording.py).
 #   bash rz_node/tests/ros/bench.sh [ROUND_TRIPS] [EPISODES] [REC_PAIRS]
+#  - defense (not a default part): the latency part's round trip for the CartPole checkpoint
+#    bare and with each run-time defense of issue 29 on;
 #   RZ_BENCH_PARTS="latency lockstep recording" (the default) picks parts; RZ_BIN=<dir with the
 #   binaries> skips the set-up and the build.
 set -euo pipefail
@@ -37,6 +39,19 @@ if has_part latency; then
     out="$(timeout 300 "$RZ_BIN/rz_bench_node" --obs-dim "$2" --count "$N" --ns "/bench$i")"
     rz_stop "agent$i" 5
     echo "{\"checkpoint\": \"$1\", \"bench\": $out, \"agent\": $(rz_json "agent$i" rz_agent)}"
+  done
+fi
+if has_part defense; then
+  # The run-time defenses' cost (issue 29): the committed CartPole checkpoint at 50 simulations,
+  # bare, with the eps-ball max-min, with the bias filter (its committed dynamics.json), and
+  # with both, radius 0.05 raw. Not in the default parts: RZ_BENCH_PARTS=defense.
+  for d in "none none" "ball,radius=0.05 none" "none bias,radius=0.05" "ball,radius=0.05 bias,radius=0.05"; do
+    set -- $d; i=$((i + 1))
+    rz_start "agent$i" timeout 300 "$RZ_BIN/rz_agent" --checkpoint "$CKPT" --num-simulations 50 --deadline-ms 1000 \
+      --ros-args -r "__ns:=/bench$i" -p max_obs_age_ms:=0 -p search_info_topic:= -p "defense:=$1" -p "filter:=$2"
+    out="$(timeout 300 "$RZ_BIN/rz_bench_node" --obs-dim 4 --count "$N" --ns "/bench$i")"
+    rz_stop "agent$i" 5
+    echo "{\"defense\": \"$1\", \"filter\": \"$2\", \"bench\": $out, \"agent\": $(rz_json "agent$i" rz_agent)}"
   done
 fi
 if has_part lockstep; then

@@ -24,11 +24,12 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use crate::defense::DefensePlan;
 use crate::error::{TrainError, io};
-use crate::eval::{AttackSpec, EvalReport, PreparedAttack, prepare_defense, run_agent, write};
+use crate::eval::{AttackSpec, EvalReport, PreparedAttack, run_agent, write};
 use crate::plot::{Series, lines};
 use rz_core::adversary::{AdvAlgo, AdversaryConfig};
-use rz_core::defense::{BallDefense, DefenseSpec};
+use rz_core::defense::Defense;
 use rz_core::perturb::{EpsUnit, Epsilon};
 use rz_store::checkpoint::{Agent, load_agent};
 
@@ -129,9 +130,10 @@ pub struct RobustnessArgs {
     pub adv_seed: u64,
     /// Adversary hyperparameters (the `default` PPO setting and DDPG).
     pub adv_config: AdversaryConfig,
-    /// The agent's run-time defense: every row at ε but the bare natural one is played with
-    /// it, its radius ε unless the spec gives one, and every adversary is trained against it.
-    pub defense: Option<DefenseSpec>,
+    /// The agent's run-time defenses: every row at ε but the bare natural one is played with
+    /// them, their radius ε unless a spec gives one, and every adversary is trained against
+    /// them.
+    pub defense: DefensePlan,
 }
 
 /// One agent loaded, and how its evaluations are run and written.
@@ -141,25 +143,23 @@ pub(crate) struct Judge<'a> {
     /// CRC-32 of the agent's `model.bpk`: adversaries trained against other weights (an agent
     /// retrained into the same folder) are never reused.
     pub victim_crc: u32,
+    /// The defenses, their filter fitted on this agent.
+    pub plan: DefensePlan,
 }
 
 impl Judge<'_> {
-    /// The defense the agent plays with at budget `at` (none at 0: the bare agent).
-    pub fn defense_at(&self, at: Epsilon) -> Result<Option<BallDefense>, TrainError> {
-        match &self.args.defense {
-            Some(spec) if at.get() > 0.0 => Ok(Some(prepare_defense(
-                spec,
-                &self.agent,
-                at,
-                self.args.eps_unit,
-            )?)),
-            _ => Ok(None),
+    /// The defenses the agent plays with at budget `at` (none at 0: the bare agent).
+    pub fn defense_at(&self, at: Epsilon) -> Result<Defense, TrainError> {
+        if at.get() > 0.0 {
+            self.plan.at(&self.agent, at, self.args.eps_unit)
+        } else {
+            Ok(Defense::NONE)
         }
     }
 
     /// The resolved label of [`Self::defense_at`] (`None`: undefended), as adversaries record it.
     pub fn defense_label(&self, at: Epsilon) -> Option<String> {
-        self.defense_at(at).ok().flatten().map(|d| d.label())
+        self.defense_at(at).ok().and_then(|d| d.label())
     }
 
     /// Evaluates `spec` at `eps` with `episodes` episodes at `seed`, the agent defended as at
@@ -181,7 +181,7 @@ impl Judge<'_> {
             &self.agent,
             &self.args.checkpoint,
             &prepared,
-            defense.as_ref(),
+            &defense,
             episodes,
             seed,
             None,
@@ -232,10 +232,8 @@ impl Judge<'_> {
             wall_s,
             evaluation: file,
             adversary,
-            overridden: r
-                .defense
-                .as_ref()
-                .map(|d| d.stats.overrides as f64 / d.stats.decisions.max(1) as f64),
+            overridden: (r.defense.as_ref().and_then(|d| d.stats))
+                .map(|s| s.overrides as f64 / s.decisions.max(1) as f64),
         })
     }
 }
@@ -266,10 +264,16 @@ fn check_args(args: &RobustnessArgs, agent: &Agent) -> Result<(), TrainError> {
         }
         .into());
     }
-    // So are the defense at every budget, and given adversaries, before any slow work.
-    if let Some(spec) = &args.defense {
+    // So are the ball defense at every budget, and given adversaries, before any slow work.
+    if let Some(spec) = &args.defense.ball {
+        let scale = agent.obs_norm.as_ref().map(|n| n.std_scale());
         for &e in &args.eps {
-            prepare_defense(spec, agent, e, args.eps_unit)?;
+            spec.prepare(
+                agent.state.spec.obs_dim,
+                Some(e),
+                args.eps_unit,
+                scale.as_ref(),
+            )?;
         }
     }
     let fixed = args.seen.iter().chain(&args.transfer);
@@ -288,11 +292,20 @@ pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
     check_args(args, &agent)?;
     std::fs::create_dir_all(&args.out).map_err(io(&args.out))?;
     let victim_crc = rz_store::manifest::file_crc32(&agent.checkpoint.join("model.bpk"))?;
+    let mut plan = args.defense.clone();
+    plan.fit(&agent)?;
+    if let Some(d) = &plan.dynamics {
+        write_json(&args.out.join("dynamics.json"), d)?;
+    }
     let judge = Judge {
         args,
         agent,
         victim_crc,
+        plan,
     };
+    for &e in &args.eps {
+        judge.defense_at(e)?;
+    }
     let natural = judge.row(
         Protocol::Natural,
         "none",
@@ -315,7 +328,7 @@ pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
         episodes: args.episodes,
         seed: args.seed,
         portfolio: args.portfolio.clone(),
-        defense: args.defense.as_ref().map(DefenseSpec::label),
+        defense: args.defense.label(),
         natural,
         at,
         wall_s: start.elapsed().as_secs_f64(),
@@ -328,7 +341,7 @@ pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
 fn at_eps(judge: &Judge, eps: Epsilon) -> Result<AtEps, TrainError> {
     let args = judge.args;
     let mut a = AtEps::new(eps.get());
-    if args.defense.is_some() {
+    if args.defense.is_on() {
         // The defended agent's own clean return at this budget.
         let none = AttackSpec::Noise("none".into());
         a.natural = Some(judge.row(Protocol::Natural, "none", none, eps, None)?);
@@ -364,6 +377,14 @@ fn at_eps(judge: &Judge, eps: Epsilon) -> Result<AtEps, TrainError> {
     }
     a.conclude();
     Ok(a)
+}
+
+fn write_json(path: &Path, value: &impl Serialize) -> Result<(), TrainError> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| TrainError::Json {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    std::fs::write(path, text + "\n").map_err(io(path))
 }
 
 fn write_outputs(report: &Report, out: &Path) -> Result<(), TrainError> {

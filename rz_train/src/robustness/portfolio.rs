@@ -146,7 +146,7 @@ fn learned_row(
                 seed,
                 out: &dir,
                 config,
-                defense: args.defense.as_ref(),
+                defense: &judge.plan,
                 quiet: true,
             })?;
             let crc = dir.join(VICTIM_CRC);

@@ -1,0 +1,162 @@
+//! The bias-estimating filter on linear systems whose answers are known: the fit recovers the
+//! system exactly, and the filter removes a constant offset that the dynamics reveal.
+
+use rz_core::filter::{BiasFilter, FilterSpec, LinearDynamics, Transition};
+use rz_core::perturb::{EpsUnit, Epsilon};
+use rz_core::rng::stream;
+
+use rand::RngExt;
+
+/// x' = A·x + B·code(u) + c with two discrete actions (code: one-hot).
+struct System {
+    a: Vec<f64>,
+    b: Vec<f64>,
+    c: Vec<f64>,
+    d: usize,
+}
+
+impl System {
+    fn next(&self, x: &[f32], u: usize) -> Vec<f32> {
+        (0..self.d)
+            .map(|k| {
+                let ax: f64 = (0..self.d)
+                    .map(|j| self.a[k * self.d + j] * f64::from(x[j]))
+                    .sum();
+                (ax + self.b[k * 2 + u] + self.c[k]) as f32
+            })
+            .collect()
+    }
+}
+
+fn code(u: usize) -> Vec<f32> {
+    if u == 0 {
+        vec![1.0, 0.0]
+    } else {
+        vec![0.0, 1.0]
+    }
+}
+
+/// A damped oscillator kicked left or right: A has no eigenvalue 1, so an offset shows.
+fn oscillator() -> System {
+    System {
+        a: vec![0.95, 0.1, -0.1, 0.9],
+        b: vec![0.05, -0.05, 0.1, -0.1],
+        c: vec![0.01, 0.0],
+        d: 2,
+    }
+}
+
+fn data(sys: &System, n: usize) -> Vec<Transition> {
+    let mut rng = stream(3, 0, 0);
+    let mut out = Vec::new();
+    let mut x = vec![0.5f32, -0.2];
+    for _ in 0..n {
+        let u = usize::from(rng.random::<bool>());
+        let next = sys.next(&x, u);
+        out.push(Transition {
+            obs: x.clone(),
+            action: code(u),
+            next: next.clone(),
+        });
+        x = next;
+    }
+    out
+}
+
+#[test]
+fn the_fit_recovers_a_linear_system() {
+    let sys = oscillator();
+    let m = LinearDynamics::fit(&data(&sys, 400), 1e-9).expect("fits");
+    let mut pred = vec![0.0; 2];
+    for (x, u) in [([0.3f32, 0.7f32], 0usize), ([-1.0, 0.2], 1)] {
+        m.predict(&x, &code(u), &mut pred);
+        let truth = sys.next(&x, u);
+        for k in 0..2 {
+            assert!(
+                (pred[k] - f64::from(truth[k])).abs() < 1e-4,
+                "{pred:?} vs {truth:?}"
+            );
+        }
+    }
+    assert!(
+        m.residual_var.iter().all(|v| *v < 1e-8),
+        "{:?}",
+        m.residual_var
+    );
+    assert!(
+        LinearDynamics::fit(&data(&sys, 3), 1e-9).is_err(),
+        "fewer rows than features"
+    );
+}
+
+/// Mean |x̂ − x| and |õ − x| over the last half of 400 steps under a constant offset.
+fn track(offset: f32) -> (f64, f64) {
+    let sys = oscillator();
+    let model = LinearDynamics::fit(&data(&sys, 400), 1e-9).expect("fits");
+    let spec = FilterSpec::parse("bias").expect("parses").expect("on");
+    let r = 0.1;
+    let f = BiasFilter::new(
+        &spec,
+        model,
+        vec![r; 2],
+        Epsilon::new(r).expect("eps"),
+        EpsUnit::Raw,
+    )
+    .expect("filter");
+    let mut rng = stream(9, 0, 0);
+    let mut x = vec![0.4f32, 0.0];
+    let seen = |x: &[f32]| x.iter().map(|v| v + offset).collect::<Vec<f32>>();
+    let mut state = f.start(&seen(&x));
+    let mut out = vec![0.0f32; 2];
+    let (mut err, mut raw, mut n) = (0.0, 0.0, 0);
+    for t in 0..400 {
+        let u = usize::from(rng.random::<bool>());
+        x = sys.next(&x, u);
+        let o = seen(&x);
+        f.step(&mut state, &code(u), &o, &mut out);
+        for k in 0..2 {
+            assert!((out[k] - o[k]).abs() <= r as f32 + 1e-6, "x̂ left the box");
+        }
+        if t >= 200 {
+            err += (0..2)
+                .map(|k| f64::from((out[k] - x[k]).abs()))
+                .sum::<f64>();
+            raw += (0..2).map(|k| f64::from((o[k] - x[k]).abs())).sum::<f64>();
+            n += 2;
+        }
+    }
+    (err / f64::from(n), raw / f64::from(n))
+}
+
+#[test]
+fn a_constant_offset_the_dynamics_reveal_is_removed() {
+    let (err, raw) = track(0.08);
+    assert!((raw - 0.08).abs() < 1e-6);
+    assert!(err < 0.2 * raw, "filtered error {err} vs offset {raw}");
+}
+
+#[test]
+fn without_an_offset_the_filter_tracks_the_truth() {
+    let (err, _) = track(0.0);
+    assert!(err < 0.01, "filtered error {err} with no attack");
+}
+
+#[test]
+fn specs_parse() {
+    assert_eq!(FilterSpec::parse("none").expect("none"), None);
+    let s = FilterSpec::parse("bias,radius=0.05,unit=std,drift=0.2,rho=0.9,noise=0.1")
+        .expect("parses")
+        .expect("on");
+    assert_eq!(FilterSpec::parse(&s.label()).expect("parses"), Some(s));
+    for bad in [
+        "bias,rho=1",
+        "bias,rho=0",
+        "bias,drift=0",
+        "bias,x=1",
+        "bias,radius=-1",
+        "kalman",
+        "bias,noise",
+    ] {
+        assert!(FilterSpec::parse(bad).is_err(), "{bad} parsed");
+    }
+}
