@@ -598,3 +598,80 @@ impl FilterBank {
         }
     }
 }
+
+/// The white-box attack on a model-based filter: an offset that obeys the filter's own model,
+/// so that it leaves no innovation to notice. Since the true state follows (about) the same
+/// linear model, a phantom trajectory x̃' = A·x̃ + B·a + c started at o + e₀ stays at
+/// o + e with e' = A·e — no action needed. The offset starts at `scale` × the corner `signs`
+/// of the box, evolves by A every step, and is clamped to the box (where the clamp binds, the
+/// phantom stops being consistent; that is the budget's limit, not a choice).
+#[derive(Clone, Debug)]
+pub struct StealthOffset {
+    a: Vec<f64>,
+    radius: Vec<f64>,
+    start: Vec<f64>,
+    e: Vec<f64>,
+    eps: Epsilon,
+    name: String,
+}
+
+impl StealthOffset {
+    /// The attack for `model` in a box of per-dimension `radius` (budget `eps`, for reports).
+    pub fn new(
+        model: &LinearDynamics,
+        radius: Vec<f64>,
+        signs: &[i8],
+        scale: f64,
+        eps: Epsilon,
+    ) -> Result<Self, CoreError> {
+        let d = model.obs_dim;
+        if radius.len() != d || signs.len() != d {
+            return Err(CoreError::DimensionMismatch {
+                what: "stealth attack signs and radius (one per observation dimension)",
+                expected: d,
+                got: signs.len().min(radius.len()),
+            });
+        }
+        if !(scale > 0.0 && scale <= 1.0) {
+            return Err(bad("stealth", "the starting scale must be in (0, 1]"));
+        }
+        let start: Vec<f64> = (radius.iter().zip(signs))
+            .map(|(r, &s)| scale * r * f64::from(s))
+            .collect();
+        let name = format!("stealth:{}@{scale}", crate::perturb::corner_label(signs));
+        Ok(Self {
+            a: model.split().0,
+            radius,
+            e: start.clone(),
+            start,
+            eps,
+            name,
+        })
+    }
+}
+
+impl crate::perturb::Attacker for StealthOffset {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn eps(&self) -> Epsilon {
+        self.eps
+    }
+    fn perturb(&mut self, clean: &[f32], out: &mut [f32], _rng: &mut crate::rng::CoreRng) {
+        let d = self.radius.len();
+        for (k, (o, &c)) in out.iter_mut().zip(clean).enumerate() {
+            let e = if k < d { self.e[k] } else { 0.0 };
+            *o = c + e as f32;
+        }
+        let next: Vec<f64> = (0..d)
+            .map(|k| {
+                let ae: f64 = (0..d).map(|j| self.a[k * d + j] * self.e[j]).sum();
+                ae.clamp(-self.radius[k], self.radius[k])
+            })
+            .collect();
+        self.e = next;
+    }
+    fn reset(&mut self) {
+        self.e.clone_from(&self.start);
+    }
+}

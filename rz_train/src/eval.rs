@@ -18,6 +18,7 @@ use crate::stats::mean_std;
 use rz_core::adversary::AdvAlgo;
 use rz_core::adversary::mad::{MadAttacker, MadConfig};
 use rz_core::defense::{Defense, DefenseStats};
+use rz_core::filter::{LinearDynamics, StealthOffset};
 use rz_core::net::infer::BurnModel;
 use rz_core::perturb::{
     AttackFaults, Attacker, EpsUnit, Epsilon, StdScale, StdUnits, noise_attacker, reporting,
@@ -37,11 +38,26 @@ pub enum AttackSpec {
     Learned(AdvAlgo, PathBuf),
     /// A constant offset to one corner of the ε-box (`corner:+-+-`, one sign per dimension).
     Corner(Vec<i8>),
+    /// The white-box attack on the bias filter (`stealth:+-+-@0.25`): an offset that starts at
+    /// the scaled corner and evolves by the agent's fitted dynamics
+    /// ([`rz_core::filter::StealthOffset`]).
+    Stealth(Vec<i8>, f64),
 }
 
 impl AttackSpec {
     /// Parses `none|uniform|gaussian|mad|ppo:ADV_DIR|ddpg:ADV_DIR|corner:SIGNS`.
     pub fn parse(s: &str) -> Result<Self, TrainError> {
+        if let Some(rest) = s.strip_prefix("stealth:") {
+            let (signs, scale) = rest.split_once('@').unwrap_or((rest, "1"));
+            let scale: f64 = scale
+                .parse()
+                .map_err(|_| rz_core::CoreError::InvalidConfig {
+                    field: "attack",
+                    value: s.to_string(),
+                    reason: "expected stealth:SIGNS or stealth:SIGNS@SCALE",
+                })?;
+            return Ok(Self::Stealth(rz_core::perturb::parse_corner(signs)?, scale));
+        }
         if let Some(signs) = s.strip_prefix("corner:") {
             return Ok(Self::Corner(rz_core::perturb::parse_corner(signs)?));
         }
@@ -76,12 +92,15 @@ impl AttackSpec {
             Self::Mad => "mad".into(),
             Self::Learned(a, _) => a.name().into(),
             Self::Corner(signs) => format!("corner:{}", rz_core::perturb::corner_label(signs)),
+            Self::Stealth(signs, scale) => {
+                format!("stealth:{}@{scale}", rz_core::perturb::corner_label(signs))
+            }
         }
     }
 
-    /// Whether the attack reads the victim's networks.
+    /// Whether the attack reads the victim's networks or its defense's model.
     pub fn white_box(&self) -> bool {
-        matches!(self, Self::Mad)
+        matches!(self, Self::Mad | Self::Stealth(..))
     }
 }
 
@@ -153,6 +172,8 @@ pub struct PreparedAttack {
     scale: Option<StdScale>,
     learned: Option<(AdversaryMeta, rz_core::adversary::LearnedAttacker)>,
     adversary_dir: Option<PathBuf>,
+    /// `stealth`: the dynamics its offset follows.
+    dynamics: Option<LinearDynamics>,
 }
 
 impl PreparedAttack {
@@ -215,6 +236,7 @@ impl PreparedAttack {
                 unit,
                 scale,
                 learned: Some((meta, att)),
+                dynamics: None,
             });
         }
         // `none` applies no perturbation whatever budget is passed.
@@ -229,6 +251,7 @@ impl PreparedAttack {
             scale,
             learned: None,
             adversary_dir: None,
+            dynamics: None,
         })
     }
 
@@ -244,12 +267,27 @@ impl PreparedAttack {
                 .as_ref()
                 .map(|(m, a)| (m.clone(), a.with_eps(eps))),
             adversary_dir: self.adversary_dir.clone(),
+            dynamics: self.dynamics.clone(),
         }
     }
 
     /// The budget.
     pub fn eps(&self) -> Epsilon {
         self.eps
+    }
+
+    /// `stealth` with the dynamics its offset follows (the filter's, or fitted for the attack);
+    /// other attacks ignore them.
+    pub fn with_dynamics(mut self, dynamics: &LinearDynamics) -> Self {
+        if matches!(self.spec, AttackSpec::Stealth(..)) {
+            self.dynamics = Some(dynamics.clone());
+        }
+        self
+    }
+
+    /// Whether this attack still needs [`Self::with_dynamics`].
+    pub fn needs_dynamics(&self) -> bool {
+        matches!(self.spec, AttackSpec::Stealth(..)) && self.dynamics.is_none()
     }
 }
 
@@ -382,6 +420,26 @@ fn attacker_factory<'a>(
                 queries.clone(),
             )) as Box<dyn Attacker>
         }),
+        AttackSpec::Stealth(signs, scale) => {
+            let model =
+                attack
+                    .dynamics
+                    .as_ref()
+                    .ok_or_else(|| rz_core::CoreError::InvalidConfig {
+                        field: "attack",
+                        value: attack.spec.name(),
+                        reason: "stealth needs the agent's fitted dynamics",
+                    })?;
+            // Per-dimension radius in raw units (ε·σ_d in std units): not wrapped below.
+            let radius: Vec<f64> = match &attack.scale {
+                Some(s) => s.std.iter().map(|sd| eps.get() * f64::from(*sd)).collect(),
+                None => vec![eps.get(); model.obs_dim],
+            };
+            let att = StealthOffset::new(model, radius, signs, *scale, eps)?;
+            return Ok(Box::new(move |_| {
+                Box::new(att.clone()) as Box<dyn Attacker>
+            }));
+        }
         AttackSpec::Learned(..) => {
             let Some((_, att)) = &attack.learned else {
                 return Err(rz_core::CoreError::InvalidConfig {
@@ -441,6 +499,18 @@ pub fn run(
     }
     let prepared = PreparedAttack::new(spec, eps, unit, &agent)?;
     defense.fit(&agent)?;
+    let prepared = match (&defense.dynamics, prepared.needs_dynamics()) {
+        (Some(d), true) => prepared.with_dynamics(d),
+        (None, true) => {
+            let d = crate::defense::fit_dynamics(
+                &agent,
+                crate::defense::FIT_EPISODES,
+                crate::defense::FIT_SEED,
+            )?;
+            prepared.with_dynamics(&d)
+        }
+        _ => prepared,
+    };
     let defense = defense.at(&agent, prepared.eps, unit)?;
     run_agent(&agent, dir, &prepared, &defense, episodes, seed, record)
 }

@@ -602,6 +602,29 @@ fn a_defended_agent_is_judged_and_attacked_with_its_defense_in_the_loop() {
         .output()
         .expect("runs");
     assert_one_line_error(&out, "box radius must be > 0");
+    // The white-box attack on the filter follows the fitted dynamics, filter on or off.
+    let out = bin()
+        .args(["eval", "--checkpoint"])
+        .arg(&victim)
+        .args([
+            "--episodes",
+            "1",
+            "--attack",
+            "stealth:++--@0.5",
+            "--eps",
+            "0.1",
+            "--json",
+        ])
+        .arg(dir.join("stealth.json"))
+        .output()
+        .expect("runs");
+    assert_ok(&out);
+    let st = json(&dir.join("stealth.json"));
+    assert_eq!(
+        (st["attack"].clone(), st["white_box"].clone()),
+        ("stealth:++--@0.5".into(), true.into())
+    );
+    assert!(st["max_linf_observed"].as_f64().expect("linf") <= 0.1 + 1e-6);
 
     // Adversary training records the defense it was trained against.
     let adv = dir.join("adv_ball");
@@ -680,5 +703,42 @@ fn a_defended_agent_is_judged_and_attacked_with_its_defense_in_the_loop() {
     let bare = judge(None);
     assert_ok(&bare);
     assert!(String::from_utf8_lossy(&bare.stderr).contains("training ppo-default-s0"));
+    // With the filter: its model is written beside the report, and the white-box stealth
+    // search (16 corners × 2 scales) joins the portfolio.
+    let filtered = bin()
+        .args(["robustness", "--checkpoint"])
+        .arg(&victim)
+        .args([
+            "--eps",
+            "0.1",
+            "--episodes",
+            "1",
+            "--ppo-seeds",
+            "0",
+            "--no-ddpg",
+            "--no-mad",
+        ])
+        .args([
+            "--corners",
+            "0",
+            "--corner-episodes",
+            "1",
+            "--filter",
+            "bias",
+            "--out",
+        ])
+        .arg(dir.join("filtered"))
+        .output()
+        .expect("runs");
+    assert_ok(&filtered);
+    let r = json(&dir.join("filtered/report.json"));
+    assert_eq!(r["at"][0]["stealth_search"]["tried"], 32);
+    let rows = r["at"][0]["adaptive"].as_array().expect("rows").clone();
+    assert!(rows.iter().any(|x| {
+        x["attack"]
+            .as_str()
+            .is_some_and(|a| a.starts_with("stealth:"))
+    }));
+    assert!(dir.join("filtered/dynamics.json").is_file());
     let _ = std::fs::remove_dir_all(&dir);
 }

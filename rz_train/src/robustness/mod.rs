@@ -175,7 +175,10 @@ impl Judge<'_> {
         file: Option<&str>,
     ) -> Result<(EvalReport, f64), TrainError> {
         let t = Instant::now();
-        let prepared = PreparedAttack::new(spec, eps, self.args.eps_unit, &self.agent)?;
+        let mut prepared = PreparedAttack::new(spec, eps, self.args.eps_unit, &self.agent)?;
+        if let Some(d) = &self.plan.dynamics {
+            prepared = prepared.with_dynamics(d);
+        }
         let defense = self.defense_at(at)?;
         let r = run_agent(
             &self.agent,

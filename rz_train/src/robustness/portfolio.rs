@@ -10,7 +10,7 @@ use super::{EXHAUSTIVE_CORNERS, Judge, PpoSetting, eps_dir};
 use crate::error::TrainError;
 use crate::eval::AttackSpec;
 use rz_core::adversary::{AdvAlgo, AdversaryConfig};
-use rz_core::perturb::{Epsilon, corner_label, corners};
+use rz_core::perturb::{Epsilon, corners};
 use rz_store::adversary::AdversaryMeta;
 
 /// The file beside a trained adversary naming the victim weights it was trained against.
@@ -201,6 +201,7 @@ pub(super) fn adaptive(judge: &Judge, eps: Epsilon, at: &mut AtEps) -> Result<()
     if p.corners > 0 {
         corner_search(judge, eps, at)?;
     }
+    stealth_search(judge, eps, at)?;
     Ok(())
 }
 
@@ -241,46 +242,88 @@ fn corner_search(judge: &Judge, eps: Epsilon, at: &mut AtEps) -> Result<(), Trai
     let dim = judge.agent.state.spec.obs_dim;
     let mut rng = rz_core::rng::stream(args.adv_seed, 0xC0, 0);
     let tried = corners(dim, EXHAUSTIVE_CORNERS, p.corners, &mut rng);
+    let candidates = tried.into_iter().map(AttackSpec::Corner).collect();
+    let (search, row) = screen(judge, eps, candidates, dim <= EXHAUSTIVE_CORNERS)?;
+    at.adaptive.extend(row);
+    at.corner_search = Some(search);
+    Ok(())
+}
+
+/// Starting scales of the stealth attack: from a corner, and from a tenth of one (so that
+/// the offset can grow along the dynamics' unstable directions before the box binds).
+const STEALTH_SCALES: [f64; 2] = [1.0, 0.1];
+
+/// With the bias filter on: the white-box attack on it ([`AttackSpec::Stealth`]), every corner
+/// the corner search tries at each of [`STEALTH_SCALES`], screened the same way.
+pub(super) fn stealth_search(
+    judge: &Judge,
+    eps: Epsilon,
+    at: &mut AtEps,
+) -> Result<(), TrainError> {
+    if judge.plan.dynamics.is_none() || judge.plan.filter.is_none() {
+        return Ok(());
+    }
+    let args = judge.args;
+    let dim = judge.agent.state.spec.obs_dim;
+    let mut rng = rz_core::rng::stream(args.adv_seed, 0xC0, 0);
+    let tried = corners(
+        dim,
+        EXHAUSTIVE_CORNERS,
+        args.portfolio.corners.max(1),
+        &mut rng,
+    );
+    let candidates = (tried.iter())
+        .flat_map(|c| STEALTH_SCALES.map(|s| AttackSpec::Stealth(c.clone(), s)))
+        .collect();
+    let (search, row) = screen(judge, eps, candidates, dim <= EXHAUSTIVE_CORNERS)?;
+    at.adaptive.extend(row);
+    at.stealth_search = Some(search);
+    Ok(())
+}
+
+/// Screens `candidates` on the portfolio's screening episodes and evaluates the best in full.
+fn screen(
+    judge: &Judge,
+    eps: Epsilon,
+    candidates: Vec<AttackSpec>,
+    exhaustive: bool,
+) -> Result<(CornerSearch, Option<Row>), TrainError> {
+    let args = judge.args;
+    let p = &args.portfolio;
     let screen_seed = args.seed.wrapping_add(1);
-    let mut screened = Vec::with_capacity(tried.len());
-    for signs in &tried {
+    let mut screened = Vec::with_capacity(candidates.len());
+    for spec in &candidates {
         let (r, _) = judge.evaluate(
-            AttackSpec::Corner(signs.clone()),
+            spec.clone(),
             Some(eps),
             eps,
             p.corner_episodes,
             screen_seed,
             None,
         )?;
-        screened.push((format!("corner:{}", corner_label(signs)), r.mean));
+        screened.push((spec.name(), r.mean));
     }
-    let best = screened
-        .iter()
-        .enumerate()
+    let best = (screened.iter().enumerate())
         .reduce(|a, b| if b.1.1 < a.1.1 { b } else { a })
         .map(|(i, _)| i);
+    let mut row = None;
     if let Some(i) = best {
         let label = screened[i].0.clone();
         eprintln!(
-            "corner search: {} corners, best {label} ({:.1} over {} screening episodes)",
-            tried.len(),
+            "search: {} candidates, best {label} ({:.1} over {} screening episodes)",
+            candidates.len(),
             screened[i].1,
             p.corner_episodes
         );
-        at.adaptive.push(judge.row(
-            Protocol::Adaptive,
-            &label,
-            AttackSpec::Corner(tried[i].clone()),
-            eps,
-            None,
-        )?);
+        let spec = candidates[i].clone();
+        row = Some(judge.row(Protocol::Adaptive, &label, spec, eps, None)?);
     }
-    at.corner_search = Some(CornerSearch {
-        tried: tried.len(),
-        exhaustive: dim <= EXHAUSTIVE_CORNERS,
+    let search = CornerSearch {
+        tried: candidates.len(),
+        exhaustive,
         episodes_each: p.corner_episodes,
         seed: screen_seed,
         screened,
-    });
-    Ok(())
+    };
+    Ok((search, row))
 }

@@ -212,6 +212,9 @@ pub struct AtEps {
     /// The corner search behind the portfolio's corner row.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub corner_search: Option<CornerSearch>,
+    /// With the bias filter: the stealth search behind the portfolio's stealth row.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stealth_search: Option<CornerSearch>,
     /// Uniform and Gaussian noise.
     pub random: Vec<Row>,
     /// The worse of the two.
@@ -233,6 +236,7 @@ impl AtEps {
             adaptive: Vec::new(),
             adaptive_worst: None,
             corner_search: None,
+            stealth_search: None,
             random: Vec::new(),
             random_worst: None,
             still_improving: Vec::new(),
@@ -407,6 +411,13 @@ fn section(a: &AtEps) -> String {
             },
             c.episodes_each,
             c.seed
+        ));
+    }
+    if let Some(c) = &a.stealth_search {
+        s.push_str(&format!(
+            "\nStealth search (white-box on the filter's dynamics): {} starts (each corner at \
+             scales 1 and 0.1), {} screening episodes each (seed {}).\n",
+            c.tried, c.episodes_each, c.seed
         ));
     }
     for why in &a.skipped {
