@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# results/defense_ball: the run-time defenses of issue 29 (the eps-ball max-min, --defense, and
+# results/defenses: the run-time defenses of issue 29 (the eps-ball max-min, --defense, and
 # the bias-estimating filter, --filter) on the committed CartPole agents of
 # results/robust_protocols, judged by `rz_train robustness` at the separating eps 0.05 (raw
 # units): every adversary of the adaptive portfolio (3 PPO seeds x 2 settings, DDPG, mad, all
@@ -14,15 +14,14 @@ source scripts/lib.sh
 rz_build --workspace
 B="${RZ_BIN:-$RZ_TRAIN}"
 SRC=results/robust_protocols
-OUT=results/defense_ball
-LOGS=runs/defense_ball_logs
+OUT=results/defenses
+LOGS=runs/defenses_logs
 mkdir -p "$LOGS"
 jobs_file="$(mktemp)"
 # agent:flag spec (--defense: the eps-ball max-min; --filter: the bias filter; both: filter first).
 PLAN=(
-  "smuzero:--defense ball" "smuzero:--defense ball,agg=mean"
-  "smuzero:--filter bias" "smuzero:--filter bias --defense ball"
-  "smuzero-random:--filter bias" "robustzero:--filter bias"
+  "smuzero:--filter bias" "robustzero:--filter bias" "smuzero-random:--filter bias"
+  "smuzero:--filter bias --defense ball" "smuzero:--defense ball" "smuzero:--defense ball,agg=mean"
 )
 for entry in "${PLAN[@]}"; do
   agent="${entry%%:*}"; flags="${entry#*:}"

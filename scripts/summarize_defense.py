@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
-"""Summarises results/defense_ball: summary.json and README.md, from its report.json files.
+"""Summarises results/defenses: summary.json and README.md, from its report.json files.
 
-    python3 scripts/summarize_defense.py results/defense_ball
+    python3 scripts/summarize_defense.py results/defenses [results/robust_protocols]
 
-Each folder <agent>_cartpole_seed<k>_<defense>/ holds `rz_train robustness --defense`'s report
+Each folder <agent>_cartpole_seed<k>_<defense>/ (defense: filter, ball, ball_agg-mean, filter_ball)
+holds `rz_train robustness --filter/--defense`'s report
 (format 2) for the committed agent results/robust_protocols/<agent>_cartpole_seed<k>/agent at one
 budget: the bare agent's natural return, the defended agent's natural return at that budget's
 radius, and the seen, adaptive (every member trained or searched against the defended agent) and
@@ -41,11 +42,11 @@ def protocols(at: dict) -> dict:
     return c
 
 
-def entry(folder: pathlib.Path, m: re.Match) -> dict | None:
+def entry(folder: pathlib.Path, m: re.Match, source: pathlib.Path) -> dict:
     report = json.loads((folder / "report.json").read_text())
     at = report["at"][0]
     eps = at["eps"]
-    base_path = SOURCE / f"{m['agent']}_{m['env']}_seed{m['seed']}" / "report.json"
+    base_path = source / f"{m['agent']}_{m['env']}_seed{m['seed']}" / "report.json"
     base = json.loads(base_path.read_text()) if base_path.is_file() else None
     base_at = at_eps(base, eps) if base else None
     worst = next((r for r in at["adaptive"] if r["attack"] == at["adaptive_worst"]["attack"]), {})
@@ -63,13 +64,13 @@ def median(xs: list) -> float | None:
     return round(statistics.median(xs), 2) if xs else None
 
 
-def summarise(folder: pathlib.Path) -> dict:
+def summarise(folder: pathlib.Path, source: pathlib.Path = SOURCE) -> dict:
     rows = []
     for d in sorted(p for p in folder.iterdir() if (p / "report.json").is_file()):
         m = RUN.match(d.name)
         if m:
-            rows.append(entry(d, m))
-    floor = json.loads((SOURCE / "cartpole_reference_returns.json").read_text())["constant_action"]["mean"]
+            rows.append(entry(d, m, source))
+    floor = json.loads((source / "cartpole_reference_returns.json").read_text())["constant_action"]["mean"]
     groups = {}
     for r in rows:
         groups.setdefault((r["agent"], r["defense"]), []).append(r)
@@ -83,18 +84,27 @@ def summarise(folder: pathlib.Path) -> dict:
                for p in ("adaptive", "seen", "random") for side in ("defended", "undefended")},
             "overridden_natural": median([r["overridden_natural"] for r in rs]),
         })
-    rand = [r for r in rows if r["agent"] == "smuzero-random" and r["undefended"]]
-    smz = [r for r in rows if r["agent"] == "smuzero"]
     bar = None
-    if rand and smz:
-        rand_adv = median([r["undefended"]["adaptive"] for r in rand])
-        smz_nat = median([r["natural_bare"] for r in smz])
-        bar = {"floor": floor, "smuzero_random_adaptive": rand_adv, "smuzero_natural": smz_nat,
-               "adaptive_needed": round(floor + 2 * (rand_adv - floor), 2),
-               "natural_needed": round(0.95 * smz_nat, 2)}
-        for t in table:
-            t["meets_bar"] = (t["adaptive_defended"] is not None and t["adaptive_defended"] >= bar["adaptive_needed"]
-                              and t["natural_defended"] >= bar["natural_needed"])
+    eps = sorted({r["eps"] for r in rows})
+    if len(eps) == 1:
+        rand, smz = [], []
+        for p in sorted(source.glob("*_cartpole_seed*/report.json")):
+            m = re.match(r"^(?P<agent>[a-z0-9-]+)_cartpole_seed\d+$", p.parent.name)
+            rep = json.loads(p.read_text())
+            at = at_eps(rep, eps[0])
+            if m and m["agent"] == "smuzero-random" and at:
+                rand.append(at["adaptive_worst"]["mean"])
+            if m and m["agent"] == "smuzero":
+                smz.append(rep["natural"]["mean"])
+        if rand and smz:
+            rand_adv, smz_nat = median(rand), median(smz)
+            bar = {"eps": eps[0], "floor": floor, "smuzero_random_adaptive": rand_adv, "smuzero_natural": smz_nat,
+                   "adaptive_needed": round(floor + 2 * (rand_adv - floor), 2),
+                   "natural_needed": round(0.95 * smz_nat, 2)}
+            for t in table:
+                t["meets_bar"] = (t["adaptive_defended"] is not None
+                                  and t["adaptive_defended"] >= bar["adaptive_needed"]
+                                  and t["natural_defended"] >= bar["natural_needed"])
     return {"what": "median over seeds per agent and defense at eps 0.05 raw: natural (bare, defended) and the "
                     "adaptive, seen and random protocols, defended and undefended",
             "floor": floor, "bar": bar, "table": table, "runs": rows}
@@ -106,14 +116,18 @@ def fmt(x) -> str:
 
 def readme(s: dict) -> str:
     lines = [
-        "# defense_ball: the ε-ball max–min defense on CartPole (issue 29)",
+        "# defenses: run-time defenses on CartPole (issue 29)",
         "",
         "Made by `bash scripts/reproduce_defense.sh` (manifest.toml); summarised by "
-        "`python3 scripts/summarize_defense.py results/defense_ball`. The agents are the committed "
-        "50k-step CartPole agents of `results/robust_protocols/`; every adaptive attacker here was "
-        "trained or searched against the **defended** agent (`rz_train robustness --defense`), "
+        "`python3 scripts/summarize_defense.py results/defenses`. The agents are the committed "
+        "50k-step CartPole agents of `results/robust_protocols/`, unchanged (no retraining); the "
+        "defenses are the bias-estimating filter (`--filter bias`, `rz_core::filter`) and the "
+        "ε-ball max–min (`--defense ball`, `rz_core::defense`). Every adaptive attacker here was "
+        "trained or searched against the **defended** agent (`rz_train robustness --filter/--defense`; "
+        "with the filter the portfolio also holds the white-box stealth search on its dynamics), "
         "ε = 0.05 raw (the separating budget). Medians over seeds; \"undefended\" is the same "
-        "agent's figure in `results/robust_protocols` at the same ε.",
+        "agent's figure in `results/robust_protocols` at the same ε, its portfolio trained against "
+        "the bare agent.",
         "",
         "| agent | defense | seeds | natural bare | natural defended | adaptive defended | adaptive "
         "undefended | seen def. / undef. | random def. / undef. | overrides (clean) |",
@@ -138,8 +152,8 @@ def readme(s: dict) -> str:
 
 
 def main() -> None:
-    folder = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/defense_ball")
-    s = summarise(folder)
+    folder = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/defenses")
+    s = summarise(folder, pathlib.Path(sys.argv[2]) if len(sys.argv) > 2 else SOURCE)
     (folder / "summary.json").write_text(json.dumps(s, indent=1) + "\n")
     text = readme(s)
     notes = folder / "NOTES.md"

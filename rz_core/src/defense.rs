@@ -27,10 +27,11 @@ use rand::RngExt;
 use serde::Serialize;
 
 use crate::error::CoreError;
-use crate::filter::BiasFilter;
+use crate::filter::{BiasFilter, FilterBank};
 use crate::perturb::{EpsUnit, Epsilon, StdScale};
 use crate::rng::CoreRng;
 use crate::search::{Inference, Model, RootResult};
+use crate::space::{Action, ActionSpace};
 
 /// Ball points besides the centre when the spec does not say (every corner up to d = 6).
 pub const DEFAULT_POINTS: usize = 64;
@@ -480,5 +481,76 @@ fn gather_candidates<M: Model + ?Sized>(
                 s.actions.extend_from_slice(&code);
             }
         }
+    }
+}
+
+/// A [`Defense`] at work on `streams` observation streams (environment copies, or a node's
+/// one): each stream's filter state, the ball defense's random points and buffers. The caller
+/// hands it what each stream received ([`Self::observe`]), searches what it returns, lets it
+/// pick the children ([`Self::choose`]) and books the actions played ([`Self::played`]).
+#[derive(Debug)]
+pub struct Defender {
+    ball: Option<BallDefense>,
+    bank: Option<FilterBank>,
+    rng: CoreRng,
+    scratch: DefenseScratch,
+    code: Vec<f32>,
+}
+
+impl Defender {
+    /// `defense` on `streams` streams of a model whose actions encode to `encoding_dim`
+    /// values; `rng` draws the ball's random corners.
+    pub fn new(defense: &Defense, streams: usize, encoding_dim: usize, rng: CoreRng) -> Self {
+        Self {
+            ball: defense.ball.clone(),
+            bank: (defense.filter.clone()).map(|f| FilterBank::new(f, streams)),
+            rng,
+            scratch: DefenseScratch::default(),
+            code: vec![0.0; encoding_dim],
+        }
+    }
+
+    /// Appends to `batch` what stream `j` acts on in `episode`, having received `seen`: the
+    /// filter's estimate, or `seen` itself without a filter.
+    pub fn observe(&mut self, j: usize, episode: u64, seen: &[f32], batch: &mut Vec<f32>) {
+        match self.bank.as_mut() {
+            Some(b) => batch.extend_from_slice(b.filtered(j, episode, seen)),
+            None => batch.extend_from_slice(seen),
+        }
+    }
+
+    /// The child each of the first `n` roots acts on (the ball defense's pick, else the most
+    /// visited), `results[b]` searched at row `b` of `batch`.
+    pub fn choose<M: Model + ?Sized>(
+        &mut self,
+        model: &mut M,
+        batch: &[f32],
+        n: usize,
+        results: &[RootResult],
+        discount: f32,
+    ) -> Result<&[usize], CoreError> {
+        let s = &mut self.scratch;
+        match &self.ball {
+            Some(d) => d.choose(model, batch, n, results, discount, &mut self.rng, s)?,
+            None => {
+                s.choice.clear();
+                s.choice
+                    .extend(results[..n].iter().map(RootResult::most_visited));
+            }
+        }
+        Ok(&self.scratch.choice)
+    }
+
+    /// Books the action stream `j` played (the filter predicts from it).
+    pub fn played(&mut self, j: usize, action: &Action, space: &ActionSpace) {
+        if let Some(b) = self.bank.as_mut() {
+            space.encode_into(&action.continuous, &action.discrete, &mut self.code);
+            b.played(j, &self.code);
+        }
+    }
+
+    /// The ball defense's counts (`None` without one).
+    pub fn stats(&self) -> Option<DefenseStats> {
+        self.ball.as_ref().map(|_| self.scratch.stats)
     }
 }

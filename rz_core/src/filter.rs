@@ -216,8 +216,8 @@ impl LinearDynamics {
         let mut pred = vec![0.0; d];
         for t in data {
             model.predict(&t.obs, &t.action, &mut pred);
-            for k in 0..d {
-                model.residual_var[k] += (f64::from(t.next[k]) - pred[k]).powi(2);
+            for ((v, &next), p) in model.residual_var.iter_mut().zip(&t.next).zip(&pred) {
+                *v += (f64::from(next) - p).powi(2);
             }
         }
         model

@@ -6,8 +6,7 @@ use std::sync::mpsc;
 use std::thread;
 use std::time::Instant;
 
-use rz_core::defense::{BallDefense, Defense, DefenseScratch};
-use rz_core::filter::FilterBank;
+use rz_core::defense::{Defender, Defense};
 use rz_core::net::infer::BurnModel;
 use rz_core::rng::{CoreRng, stream};
 use rz_core::search::{
@@ -59,12 +58,11 @@ fn usable(root: RootResult) -> Result<RootResult, String> {
 /// What the worker thread keeps between jobs.
 struct WorkerState {
     rng: CoreRng,
-    defense_rng: CoreRng,
     arena: SearchArena,
     out: Vec<RootResult>,
-    scratch: DefenseScratch,
-    bank: Option<FilterBank>,
-    code: Vec<f32>,
+    defender: Defender,
+    /// What the search ran on (the filter's estimate, or the observation).
+    obs: Vec<f32>,
 }
 
 impl WorkerState {
@@ -73,7 +71,6 @@ impl WorkerState {
         &mut self,
         model: &mut BurnModel,
         config: &SearchConfig,
-        defense: Option<&BallDefense>,
         job: &Job,
     ) -> Result<Outcome, String> {
         let t = Instant::now();
@@ -81,13 +78,11 @@ impl WorkerState {
             add_exploration_noise: false,
         };
         let mut stop = |_: u32| job.stop_at.is_some_and(|at| Instant::now() >= at);
-        let obs = match self.bank.as_mut() {
-            Some(bank) => bank.filtered(0, job.episode, &job.obs).to_vec(),
-            None => job.obs.clone(),
-        };
+        self.obs.clear();
+        (self.defender).observe(0, job.episode, &job.obs, &mut self.obs);
         let done = search_anytime(
             model,
-            &obs,
+            &self.obs,
             1,
             config,
             options,
@@ -98,24 +93,15 @@ impl WorkerState {
         )
         .map_err(|e| e.to_string())?;
         let root = usable(self.out.first().cloned().ok_or("no root")?)?;
-        let i = match defense {
-            Some(d) => {
-                let (rng, scratch) = (&mut self.defense_rng, &mut self.scratch);
-                d.choose(model, &obs, 1, &self.out, config.discount, rng, scratch)
-                    .map_err(|e| format!("defense: {e}"))?;
-                scratch.choice[0]
-            }
-            None => root.most_visited(),
-        };
+        let i = (self.defender)
+            .choose(model, &self.obs, 1, &self.out, config.discount)
+            .map_err(|e| format!("defense: {e}"))?[0];
         let space = model.action_space();
-        let (dc, dd) = (space.continuous_dim(), space.discrete_dim());
-        let (cont, disc) = (root.child_continuous(i, dc), root.child_discrete(i, dd));
-        if let Some(bank) = self.bank.as_mut() {
-            // What the filter predicts from: the searched action (a fallback published
-            // instead, after a missed deadline, is not seen here).
-            space.encode_into(cont, disc, &mut self.code);
-            bank.played(0, &self.code);
-        }
+        let chosen = rz_core::search::child_action(&root, i, space);
+        // What the filter predicts from: the searched action (a fallback published instead,
+        // after a missed deadline, is not seen here).
+        self.defender.played(0, &chosen, space);
+        let (cont, disc) = (&chosen.continuous[..], &chosen.discrete[..]);
         let action = EnvAction::from_normalised(space, cont, disc);
         Ok(Outcome {
             action,
@@ -146,15 +132,13 @@ impl SearchWorker {
             .spawn(move || {
                 let mut state = WorkerState {
                     rng: stream(seed, 100, 0),
-                    defense_rng: stream(seed, 101, 0),
                     arena: SearchArena::default(),
                     out: Vec::new(),
-                    scratch: DefenseScratch::default(),
-                    bank: defense.filter.clone().map(|f| FilterBank::new(f, 1)),
-                    code: vec![0.0; space_dim],
+                    defender: Defender::new(&defense, 1, space_dim, stream(seed, 101, 0)),
+                    obs: Vec::new(),
                 };
                 while let Ok(job) = rx.recv() {
-                    let r = state.answer(&mut model, &config, defense.ball.as_ref(), &job);
+                    let r = state.answer(&mut model, &config, &job);
                     // The receiver may have given up (deadline): that is fine.
                     let _ = job.reply.send(r);
                 }

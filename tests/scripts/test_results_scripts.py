@@ -14,6 +14,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "scripts"))
 
 import compare_runs  # noqa: E402
 import reports  # noqa: E402
+import summarize_defense as sd  # noqa: E402
 import summarize_protocols as sp  # noqa: E402
 import summarize_robust as sr  # noqa: E402
 
@@ -134,6 +135,36 @@ def protocol_report(out: pathlib.Path, agent: str, seed: int, natural: float, ce
     (d / "report.json").write_text(json.dumps({"format": 2, "eps_unit": "raw", "agent_env_steps": 50000,
                                                "natural": {"attack": "none", "mean": natural, "std": 1.0},
                                                "at": at}))
+
+
+class DefenseSummaryTest(unittest.TestCase):
+    def test_defended_beside_undefended_and_the_bar(self):
+        with tempfile.TemporaryDirectory() as tmp:
+            src, out = pathlib.Path(tmp) / "src", pathlib.Path(tmp) / "out"
+            src.mkdir()
+            (src / "cartpole_reference_returns.json").write_text(json.dumps({"constant_action": {"mean": 10.0}}))
+            for seed in (0, 1):
+                protocol_report(src, "smuzero", seed, 300.0 + seed, {0.05: (None, {"ppo-default-s0": 100.0}, 290.0)})
+                protocol_report(src, "smuzero-random", seed, 350.0, {0.05: (50.0, {"corner:+---": 110.0}, 300.0)})
+                # The defended S-MuZero: its own report format, with the defended natural row.
+                protocol_report(out, "smuzero", seed, 300.0 + seed, {0.05: (None, {"stealth:+---@1": 215.0 + seed,
+                                                                                    "ppo-default-s0": 230.0}, 295.0)})
+                d = out / f"smuzero_cartpole_seed{seed}"
+                r = json.loads((d / "report.json").read_text())
+                r["defense"] = "bias,drift=0.1,rho=0.99,noise=0.05"
+                r["at"][0]["natural"] = {"attack": "none", "mean": 298.0, "overridden": None}
+                d.rename(out / f"smuzero_cartpole_seed{seed}_filter")
+                (out / f"smuzero_cartpole_seed{seed}_filter" / "report.json").write_text(json.dumps(r))
+            s = sd.summarise(out, src)
+            (t,) = s["table"]
+            self.assertEqual((t["agent"], t["seeds"]), ("smuzero", [0, 1]))
+            self.assertEqual(t["adaptive_defended"], 215.5, "the stealth rows are the worst case")
+            self.assertEqual(t["adaptive_undefended"], 100.0)
+            self.assertEqual((t["natural_bare"], t["natural_defended"]), (300.5, 298.0))
+            # The bar: floor 10 + 2 x (S-MuZero-random's 110 - 10) = 210, natural >= 0.95 x 300.5.
+            self.assertEqual(s["bar"]["adaptive_needed"], 210.0)
+            self.assertTrue(t["meets_bar"])
+            self.assertIn("met by S-MuZero", sd.readme(s))
 
 
 class ProtocolsSummaryTest(unittest.TestCase):

@@ -26,10 +26,9 @@ use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::defense::{BallDefense, Defense, DefenseScratch};
+use crate::defense::{Defender, Defense};
 use crate::env::{BatchStep, EnvFactory, EnvSpec, EnvState, NativeEnvs, SavedEnv, VectorEnv};
 use crate::error::CoreError;
-use crate::filter::FilterBank;
 use crate::perturb::{AttackFaults, Attacker, EpsUnit, Epsilon, StdScale, project, project_dim};
 use crate::rng::{CoreRng, RngState, rng_from_state, rng_state, stream};
 use crate::search::{
@@ -244,10 +243,9 @@ pub struct VictimEnv {
     max_linf: f32,
     /// With ε in std units: the scale, and the adversary's view of the observations, z.
     units: Option<(StdScale, Vec<f32>)>,
-    /// The victim's ball defense, its random stream and buffers.
-    defense: Option<(BallDefense, CoreRng, DefenseScratch)>,
-    /// The victim's observation filter, and each environment's episode count.
-    filter: Option<(FilterBank, Vec<u64>)>,
+    /// The victim's defenses at work (`None`: undefended), and each environment's episode
+    /// count (a filter restarts with every episode).
+    defender: Option<(Defender, Vec<u64>)>,
     /// What the victim searched from (the filtered observations; `seen` without a filter).
     acted_on: Vec<f32>,
 }
@@ -310,13 +308,15 @@ impl VictimEnv {
         }
         Ok(Self {
             units,
-            filter: (victim.defense.filter.clone())
-                .map(|f| (FilterBank::new(f, num_envs), vec![0; num_envs])),
-            acted_on: Vec::with_capacity(clean.len()),
-            defense: victim.defense.ball.clone().map(|d| {
+            defender: victim.defense.is_on().then(|| {
                 let rng = stream(seed, purpose::ADV_DEFENSE, 0);
-                (d, rng, DefenseScratch::default())
+                let enc = env.action_space().encoding_dim();
+                (
+                    Defender::new(&victim.defense, num_envs, enc, rng),
+                    vec![0; num_envs],
+                )
             }),
+            acted_on: Vec::with_capacity(clean.len()),
             obs_dim: env.observation_dim(),
             space: env.action_space().clone(),
             env,
@@ -379,7 +379,7 @@ impl VictimEnv {
     /// A defended victim is not saved (its defense's stream is not part of the format): the
     /// adversaries trained against one (`rz_train adversary/robustness --defense`) run whole.
     pub fn export_state(&self) -> Result<VictimEnvSnapshot, CoreError> {
-        if self.defense.is_some() || self.filter.is_some() {
+        if self.defender.is_some() {
             return Err(CoreError::Snapshot {
                 what: "adversary environment",
                 reason: "a defended victim's state is not saved; train its adversary in one go"
@@ -473,6 +473,53 @@ impl VictimEnv {
         }
     }
 
+    /// The victim's greedy actions on `seen`: searched from the filter's estimates when it has
+    /// one, the child its ball defense picks (else the most visited).
+    fn victim_actions<M: Model + ?Sized>(
+        &mut self,
+        victim: &mut M,
+    ) -> Result<Vec<Action>, CoreError> {
+        let (n, d) = (self.num_envs(), self.obs_dim);
+        self.acted_on.clear();
+        match &mut self.defender {
+            Some((def, episodes)) => {
+                for (i, seen) in self.seen.chunks_exact(d).enumerate() {
+                    def.observe(i, episodes[i], seen, &mut self.acted_on);
+                }
+            }
+            None => self.acted_on.extend_from_slice(&self.seen),
+        }
+        let options = SearchOptions {
+            add_exploration_noise: false,
+        };
+        let (rng, arena) = (&mut self.search_rng, &mut self.arena);
+        let obs = &self.acted_on;
+        search(
+            victim,
+            obs,
+            n,
+            &self.search_cfg,
+            options,
+            rng,
+            arena,
+            &mut self.results,
+        )?;
+        let Some((def, _)) = &mut self.defender else {
+            return Ok((self.results.iter())
+                .map(|res| child_action(res, res.most_visited(), &self.space))
+                .collect());
+        };
+        let discount = self.search_cfg.discount;
+        let choice = def.choose(victim, obs, n, &self.results, discount)?;
+        let actions: Vec<Action> = (self.results.iter().zip(choice))
+            .map(|(res, &i)| child_action(res, i, &self.space))
+            .collect();
+        for (i, a) in actions.iter().enumerate() {
+            def.played(i, a, &self.space);
+        }
+        Ok(actions)
+    }
+
     /// One batched step. `actions` is `num_envs × obs_dim`, each component in [-1, 1]
     /// (clamped; non-finite components count as 0).
     pub fn step<M: Model + ?Sized>(
@@ -489,49 +536,7 @@ impl VictimEnv {
             });
         }
         self.apply(actions);
-        self.acted_on.clear();
-        match &mut self.filter {
-            Some((bank, episodes)) => {
-                for (i, seen) in self.seen.chunks_exact(d).enumerate() {
-                    self.acted_on
-                        .extend_from_slice(bank.filtered(i, episodes[i], seen));
-                }
-            }
-            None => self.acted_on.extend_from_slice(&self.seen),
-        }
-        search(
-            victim,
-            &self.acted_on,
-            n,
-            &self.search_cfg,
-            SearchOptions {
-                add_exploration_noise: false,
-            },
-            &mut self.search_rng,
-            &mut self.arena,
-            &mut self.results,
-        )?;
-        let actions: Vec<Action> = match &mut self.defense {
-            Some((defense, rng, scratch)) => {
-                let discount = self.search_cfg.discount;
-                let obs = &self.acted_on;
-                defense.choose(victim, obs, n, &self.results, discount, rng, scratch)?;
-                (self.results.iter().zip(&scratch.choice))
-                    .map(|(res, &i)| child_action(res, i, &self.space))
-                    .collect()
-            }
-            None => (self.results.iter())
-                .map(|res| child_action(res, res.most_visited(), &self.space))
-                .collect(),
-        };
-        if let Some((bank, _)) = &mut self.filter {
-            let mut code = vec![0.0; self.space.encoding_dim()];
-            for (i, a) in actions.iter().enumerate() {
-                self.space
-                    .encode_into(&a.continuous, &a.discrete, &mut code);
-                bank.played(i, &code);
-            }
-        }
+        let actions = self.victim_actions(victim)?;
         let step = self.env.step(&actions)?;
         let mut out = VictimStep {
             reward: Vec::with_capacity(n),
@@ -546,7 +551,7 @@ impl VictimEnv {
             out.terminated.push(step.terminated[i]);
             out.truncated.push(step.truncated[i]);
             if step.done(i) {
-                if let Some((_, episodes)) = &mut self.filter {
+                if let Some((_, episodes)) = &mut self.defender {
                     episodes[i] += 1;
                 }
                 self.finished.push(self.victim_returns[i]);

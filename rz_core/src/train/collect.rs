@@ -4,10 +4,9 @@
 
 use rand::RngExt;
 
-use crate::defense::{Defense, DefenseScratch, DefenseStats};
+use crate::defense::{Defender, Defense, DefenseStats};
 use crate::env::{BatchStep, EnvState, SavedEnv, VectorEnv};
 use crate::error::CoreError;
-use crate::filter::FilterBank;
 use crate::perturb::Attacker;
 use crate::replay::Episode;
 use crate::rng::{CoreRng, RngState, rng_from_state, rng_state, stream};
@@ -508,11 +507,9 @@ pub fn evaluate_observed<M: Model + ?Sized>(
     mut observer: impl FnMut(&EvalStep),
 ) -> Result<EvalOutcome, CoreError> {
     let mut search_rng = stream(seed, purpose::EVAL_SEARCH, 0);
-    let mut defense_rng = stream(seed, purpose::EVAL_DEFENSE, 0);
-    let mut scratch = DefenseScratch::default();
-    let mut bank = (defense.filter.clone()).map(|f| FilterBank::new(f, env.num_envs()));
-    let mut code = vec![0.0; model.action_space().encoding_dim()];
     let space = model.action_space().clone();
+    let rng = stream(seed, purpose::EVAL_DEFENSE, 0);
+    let mut defender = Defender::new(defense, env.num_envs(), space.encoding_dim(), rng);
     let idle = Action {
         continuous: vec![0.0; space.continuous_dim()],
         discrete: vec![0; space.discrete_dim()],
@@ -525,68 +522,34 @@ pub fn evaluate_observed<M: Model + ?Sized>(
     };
     while run.slots.iter().any(Option::is_some) {
         let active = run.active();
+        let n = active.len();
         batch.clear();
         for &j in &active {
             if let Some((e, s)) = &run.slots[j] {
-                match bank.as_mut() {
-                    Some(b) => batch.extend_from_slice(b.filtered(j, *e as u64, &s.seen)),
-                    None => batch.extend_from_slice(&s.seen),
-                }
+                defender.observe(j, *e as u64, &s.seen, &mut batch);
             }
         }
-        search(
-            model,
-            &batch,
-            active.len(),
-            config,
-            options,
-            &mut search_rng,
-            &mut arena,
-            &mut results,
-        )?;
-        let n = active.len();
-        match &defense.ball {
-            Some(d) => d.choose(
-                model,
-                &batch,
-                n,
-                &results,
-                config.discount,
-                &mut defense_rng,
-                &mut scratch,
-            )?,
-            None => {
-                scratch.choice.clear();
-                scratch
-                    .choice
-                    .extend(results[..n].iter().map(RootResult::most_visited));
-            }
-        }
+        let (rng, arena) = (&mut search_rng, &mut arena);
+        search(model, &batch, n, config, options, rng, arena, &mut results)?;
+        let choice = defender
+            .choose(model, &batch, n, &results, config.discount)?
+            .to_vec();
         actions.fill(idle.clone());
         for (r, &j) in active.iter().enumerate() {
-            actions[j] = child_action(&results[r], scratch.choice[r], &space);
-            if let Some(b) = bank.as_mut() {
-                space.encode_into(&actions[j].continuous, &actions[j].discrete, &mut code);
-                b.played(j, &code);
-            }
+            actions[j] = child_action(&results[r], choice[r], &space);
+            defender.played(j, &actions[j], &space);
         }
         let step = env.step(&actions)?;
         for (r, &j) in active.iter().enumerate() {
-            run.advance(
-                j,
-                step,
-                (&results[r], scratch.choice[r]),
-                &actions[j],
-                &mut make_attacker,
-                &mut observer,
-            );
+            let res = (&results[r], choice[r]);
+            run.advance(j, step, res, &actions[j], &mut make_attacker, &mut observer);
         }
     }
     Ok(EvalOutcome {
         returns: run.returns,
         max_linf: run.max_linf,
         steps: run.steps,
-        defense: defense.ball.as_ref().map(|_| scratch.stats),
+        defense: defender.stats(),
     })
 }
 
