@@ -42,6 +42,21 @@ for entry in "${PLAN[@]}"; do
 > $LOGS/${run}_${tag}.log 2>&1" >> "$jobs_file"
   done
 done
+# Longer attackers: several 50k-step PPO members were still improving against the filtered
+# agent, so PPO is trained 4x longer (200k steps, seed 100) against S-MuZero with the filter and
+# without it, each evaluated on the report's episodes.
+LONG="$OUT/long_ppo"
+for seed in 0 1; do
+  run="smuzero_cartpole_seed${seed}"
+  [ -z "${RZ_ONLY:-}" ] || [ "$RZ_ONLY" = "$run" ] || continue
+  for flags in "--filter bias" ""; do
+    tag="${run}_$([ -n "$flags" ] && echo filter || echo bare)"
+    [ -n "${RZ_FORCE:-}" ] || [ ! -f "$LONG/$tag.json" ] || continue
+    echo "$B adversary --victim $SRC/$run/agent --eps 0.05 --env-steps 200000 --seed 100 $flags \
+--out $LONG/$tag > $LOGS/long_$tag.log 2>&1 && $B eval --checkpoint $SRC/$run/agent --attack ppo:$LONG/$tag \
+--eps 0.05 $flags --episodes 50 --seed 12345 --json $LONG/$tag.json >> $LOGS/long_$tag.log 2>&1" >> "$jobs_file"
+  done
+done
 xargs -P "${RZ_JOBS:-2}" -I{} bash -c {} < "$jobs_file"
 rm -f "$jobs_file"
 python3 scripts/summarize_defense.py "$OUT"

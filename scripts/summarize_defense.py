@@ -50,12 +50,19 @@ def entry(folder: pathlib.Path, m: re.Match, source: pathlib.Path) -> dict:
     base = json.loads(base_path.read_text()) if base_path.is_file() else None
     base_at = at_eps(base, eps) if base else None
     worst = next((r for r in at["adaptive"] if r["attack"] == at["adaptive_worst"]["attack"]), {})
+    long = {}
+    for side, tag in (("defended", "filter"), ("undefended", "bare")):
+        p = folder.parent / "long_ppo" / f"{m['agent']}_{m['env']}_seed{m['seed']}_{tag}.json"
+        if m["defense"] == "filter" and p.is_file():
+            long[side] = json.loads(p.read_text())["mean"]
     return {
         "agent": m["agent"], "seed": int(m["seed"]), "defense": report["defense"], "eps": eps,
         "natural_bare": report["natural"]["mean"], "natural_defended": at["natural"]["mean"],
         "overridden_natural": at["natural"].get("overridden"),
         "overridden_worst": worst.get("overridden"),
         "defended": protocols(at), "undefended": protocols(base_at) if base_at else None,
+        "long_ppo": long or None,
+        "adaptive_all": min([protocols(at)["adaptive"]] + ([long["defended"]] if "defended" in long else [])),
     }
 
 
@@ -83,6 +90,9 @@ def summarise(folder: pathlib.Path, source: pathlib.Path = SOURCE) -> dict:
             **{f"{p}_{side}": median([(r[side] or {}).get(p) for r in rs])
                for p in ("adaptive", "seen", "random") for side in ("defended", "undefended")},
             "overridden_natural": median([r["overridden_natural"] for r in rs]),
+            "adaptive_defended_all": median([r["adaptive_all"] for r in rs]),
+            **{f"long_ppo_{side}": median([(r["long_ppo"] or {}).get(side) for r in rs])
+               for side in ("defended", "undefended")},
         })
     bar = None
     eps = sorted({r["eps"] for r in rows})
@@ -102,8 +112,8 @@ def summarise(folder: pathlib.Path, source: pathlib.Path = SOURCE) -> dict:
                    "adaptive_needed": round(floor + 2 * (rand_adv - floor), 2),
                    "natural_needed": round(0.95 * smz_nat, 2)}
             for t in table:
-                t["meets_bar"] = (t["adaptive_defended"] is not None
-                                  and t["adaptive_defended"] >= bar["adaptive_needed"]
+                t["meets_bar"] = (t["adaptive_defended_all"] is not None
+                                  and t["adaptive_defended_all"] >= bar["adaptive_needed"]
                                   and t["natural_defended"] >= bar["natural_needed"])
     return {"what": "median over seeds per agent and defense at eps 0.05 raw: natural (bare, defended) and the "
                     "adaptive, seen and random protocols, defended and undefended",
@@ -140,10 +150,17 @@ def readme(s: dict) -> str:
             f"{fmt(t['seen_defended'])} / {fmt(t['seen_undefended'])} | "
             f"{fmt(t['random_defended'])} / {fmt(t['random_undefended'])} | "
             f"{fmt(100 * t['overridden_natural']) + ' %' if t['overridden_natural'] is not None else '–'} |")
+    longs = [t for t in s["table"] if t.get("long_ppo_defended") is not None]
+    if longs:
+        lines += ["", "Longer attackers (PPO, 200k steps instead of 50k, seed 100; `long_ppo/`), medians over seeds:", "",
+                  "| agent | defense | long PPO defended | long PPO undefended |", "|---|---|---|---|"]
+        for t in longs:
+            lines.append(f"| {LABEL.get(t['agent'], t['agent'])} | `{t['defense']}` | {fmt(t['long_ppo_defended'])} | "
+                         f"{fmt(t['long_ppo_undefended'])} |")
     b = s["bar"]
     if b:
         met = [t for t in s["table"] if t.get("meets_bar")]
-        lines += ["", f"Issue 29's bar: adaptive worst case ≥ {b['adaptive_needed']:.1f} (floor {b['floor']:.1f} "
+        lines += ["", f"Issue 29's bar (on the adaptive worst case including the longer attackers): adaptive worst case ≥ {b['adaptive_needed']:.1f} (floor {b['floor']:.1f} "
                       f"+ 2 × (S-MuZero-random's {b['smuzero_random_adaptive']:.1f} − floor)) with natural ≥ "
                       f"{b['natural_needed']:.1f} (95 % of S-MuZero's {b['smuzero_natural']:.1f}): "
                       + ("met by " + ", ".join(f"{LABEL.get(t['agent'], t['agent'])} `{t['defense']}`" for t in met)
