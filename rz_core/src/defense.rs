@@ -1,6 +1,13 @@
 //! Run-time defenses: how a searched agent picks its action when the observation it received,
 //! õ, may have been moved anywhere in an l_inf box around the true one, o (issue 29).
 //!
+//! A [`Defense`] is up to two stages: the history-aware filter of [`crate::filter`] on what the
+//! agent receives (the search runs on its estimate), then the ε-ball max–min below on what it
+//! chooses. A [`Defender`] runs one on several observation streams; evaluation
+//! ([`crate::train::evaluate_observed`]), adversary training ([`crate::adversary::VictimEnv`])
+//! and the ROS agent all act through it, so an attacker is always trained against the very
+//! pipeline it is judged on.
+//!
 //! **The ε-ball max–min (`ball`).** Since ‖õ − o‖∞ ≤ ε, the true observation lies in the box
 //! B(õ, r) with r_d = ε (raw units) or ε·σ_d (std units). The search runs at õ as usual; then
 //! every child it visited, a_k, is scored at the centre and at points of the box — its corners:
