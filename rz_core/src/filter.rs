@@ -571,7 +571,9 @@ impl FilterBank {
     }
 
     /// What stream `j` acts on now in episode `episode`, having received `seen`: x̂ after its
-    /// last action, or `seen` itself at the first step of an episode.
+    /// last action, or `seen` itself at the first step of an episode — and after a step whose
+    /// action was not booked with [`Self::played`] (a failed search): the filter restarts
+    /// there rather than predict from an action it does not know.
     pub fn filtered(&mut self, j: usize, episode: u64, seen: &[f32]) -> &[f32] {
         if j >= self.streams.len() {
             self.streams.resize(j + 1, Stream::default());
