@@ -23,6 +23,7 @@ import pathlib
 import re
 import statistics
 import sys
+import textwrap
 
 RUN = re.compile(r"^(?P<agent>[a-z0-9-]+)_(?P<env>cartpole)_seed(?P<seed>\d+)_(?P<defense>(ball|filter).*)$")
 LABEL = {"robustzero": "RobustZero", "smuzero": "S-MuZero", "smuzero-random": "S-MuZero-random"}
@@ -128,7 +129,7 @@ def readme(s: dict) -> str:
     lines = [
         "# defenses: run-time defenses on CartPole (issue 29)",
         "",
-        "Made by `bash scripts/reproduce_defense.sh` (manifest.toml); summarised by "
+        textwrap.fill("Made by `bash scripts/reproduce_defense.sh` (manifest.toml); summarised by "
         "`python3 scripts/summarize_defense.py results/defenses`. The agents are the committed "
         "50k-step CartPole agents of `results/robust_protocols/`, unchanged (no retraining); the "
         "defenses are the bias-estimating filter (`--filter bias`, `rz_core::filter`) and the "
@@ -137,7 +138,7 @@ def readme(s: dict) -> str:
         "with the filter the portfolio also holds the white-box stealth search on its dynamics), "
         "ε = 0.05 raw (the separating budget). Medians over seeds; \"undefended\" is the same "
         "agent's figure in `results/robust_protocols` at the same ε, its portfolio trained against "
-        "the bare agent.",
+        "the bare agent.", 100, break_on_hyphens=False),
         "",
         "| agent | defense | seeds | natural bare | natural defended | adaptive defended | adaptive "
         "undefended | seen def. / undef. | random def. / undef. | overrides (clean) |",
@@ -160,11 +161,11 @@ def readme(s: dict) -> str:
     b = s["bar"]
     if b:
         met = [t for t in s["table"] if t.get("meets_bar")]
-        lines += ["", f"Issue 29's bar (on the adaptive worst case including the longer attackers): adaptive worst case ≥ {b['adaptive_needed']:.1f} (floor {b['floor']:.1f} "
+        lines += ["", textwrap.fill(f"Issue 29's bar (on the adaptive worst case including the longer attackers): adaptive worst case ≥ {b['adaptive_needed']:.1f} (floor {b['floor']:.1f} "
                       f"+ 2 × (S-MuZero-random's {b['smuzero_random_adaptive']:.1f} − floor)) with natural ≥ "
                       f"{b['natural_needed']:.1f} (95 % of S-MuZero's {b['smuzero_natural']:.1f}): "
                       + ("met by " + ", ".join(f"{LABEL.get(t['agent'], t['agent'])} `{t['defense']}`" for t in met)
-                         if met else "**not met** by any defended agent.")]
+                         if met else "**not met** by any defended agent."), 100, break_on_hyphens=False)]
     return "\n".join(lines) + "\n"
 
 
