@@ -43,6 +43,29 @@ pub struct TrainedAdversary {
     pub attacker: LearnedAttacker,
 }
 
+/// `learning_curve.png`: the victim's return per training iteration (nothing without one).
+fn plot_curve(out: &Path, meta: &AdversaryMeta, curve: Vec<(f64, f64)>) -> Result<(), TrainError> {
+    if curve.is_empty() {
+        return Ok(());
+    }
+    lines(
+        &out.join("learning_curve.png"),
+        &format!(
+            "{} adversary vs {} victim, eps {} ({} units)",
+            meta.algo.name(),
+            meta.env.name(),
+            meta.eps.get(),
+            meta.eps_unit.name()
+        ),
+        "adversary environment steps",
+        "victim return under attack (exploring adversary)",
+        &[Series {
+            label: "victim return per iteration".into(),
+            points: curve,
+        }],
+    )
+}
+
 /// What to train: an adversary of `algo` against the victim in `victim`, at budget `eps`.
 pub struct AdversaryJob<'a> {
     /// The victim's run folder.
@@ -146,24 +169,7 @@ pub fn train(job: AdversaryJob) -> Result<TrainedAdversary, TrainError> {
         victim_defense,
     };
     save(out, &meta, &attacker)?;
-    if !curve.is_empty() {
-        lines(
-            &out.join("learning_curve.png"),
-            &format!(
-                "{} adversary vs {} victim, eps {} ({} units)",
-                algo.name(),
-                env.name(),
-                eps.get(),
-                unit.name()
-            ),
-            "adversary environment steps",
-            "victim return under attack (exploring adversary)",
-            &[Series {
-                label: "victim return per iteration".into(),
-                points: curve,
-            }],
-        )?;
-    }
+    plot_curve(out, &meta, curve)?;
     Ok(TrainedAdversary { meta, attacker })
 }
 

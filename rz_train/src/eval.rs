@@ -307,22 +307,10 @@ pub fn run_agent(
         agent.state.spec.clone(),
         agent.config.backend,
     )?;
-    let eps = attack.eps;
     let queries = Arc::new(AtomicU64::new(0));
-    let mut recorder = match record {
-        Some(path) => Some(
-            EvalRecorder::create(
-                path,
-                agent.config.env.clone(),
-                agent.state.spec.action_space.clone(),
-                &attack.spec.name(),
-                eps.get(),
-                agent.config.search.num_simulations,
-            )?
-            .with_std_scale(attack.scale.clone()),
-        ),
-        None => None,
-    };
+    let mut recorder = record
+        .map(|path| recorder_for(agent, attack, path))
+        .transpose()?;
     let mut observe = |s: &EvalStep| {
         if let Some(r) = recorder.as_mut() {
             r.observe(s);
@@ -349,9 +337,48 @@ pub fn run_agent(
     if let Some(r) = recorder {
         r.finish()?;
     }
+    let queries = matches!(attack.spec, AttackSpec::Mad).then(|| queries.load(Ordering::Relaxed));
+    Ok(report_of(
+        agent,
+        dir,
+        attack,
+        defense,
+        outcome,
+        (episodes, seed),
+        queries,
+    ))
+}
+
+/// An MCAP recorder of the evaluation of `agent` under `attack` into `path`.
+fn recorder_for(
+    agent: &Agent,
+    attack: &PreparedAttack,
+    path: &Path,
+) -> Result<EvalRecorder, TrainError> {
+    Ok(EvalRecorder::create(
+        path,
+        agent.config.env.clone(),
+        agent.state.spec.action_space.clone(),
+        &attack.spec.name(),
+        attack.eps.get(),
+        agent.config.search.num_simulations,
+    )?
+    .with_std_scale(attack.scale.clone()))
+}
+
+/// The JSON of an evaluation's `outcome` (`episodes` episodes at `seed`).
+fn report_of(
+    agent: &Agent,
+    dir: &Path,
+    attack: &PreparedAttack,
+    defense: &Defense,
+    outcome: EvalOutcome,
+    (episodes, seed): (usize, u64),
+    queries: Option<u64>,
+) -> EvalReport {
     let (mean, std) = mean_std(&outcome.returns);
-    Ok(EvalReport {
-        env: agent.config.env.name().into(),
+    EvalReport {
+        env: agent.config.env.name().to_string(),
         algo: agent.config.algo.name().into(),
         episodes,
         mean,
@@ -359,14 +386,11 @@ pub fn run_agent(
         returns: outcome.returns,
         attack: attack.spec.name(),
         white_box: attack.spec.white_box(),
-        eps: eps.get(),
+        eps: attack.eps.get(),
         eps_unit: attack.unit,
         max_linf_observed: outcome.max_linf,
-        queries: matches!(attack.spec, AttackSpec::Mad).then(|| queries.load(Ordering::Relaxed)),
-        adversary: attack
-            .adversary_dir
-            .as_ref()
-            .map(|d| d.display().to_string()),
+        queries,
+        adversary: (attack.adversary_dir.as_ref()).map(|d| d.display().to_string()),
         adversary_trained_eps: attack.learned.as_ref().map(|(m, _)| m.eps.get()),
         seed,
         simulations: agent.config.search.num_simulations,
@@ -376,7 +400,7 @@ pub fn run_agent(
             spec,
             stats: outcome.defense,
         }),
-    })
+    }
 }
 
 /// Builds one evaluation episode's attacker (by its index).
