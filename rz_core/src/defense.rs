@@ -89,30 +89,95 @@ fn bad(value: &str, reason: &'static str) -> CoreError {
     }
 }
 
+/// The `key=value` options of a `NAME[,key=value]...` spec (`None` for `none`); `field` and
+/// `usage` make the error of a spec that is neither. Shared by [`DefenseSpec`] and
+/// [`crate::filter::FilterSpec`].
+pub(crate) fn spec_options<'a>(
+    s: &'a str,
+    name: &str,
+    field: &'static str,
+    usage: &'static str,
+) -> Result<Option<Vec<(&'a str, &'a str)>>, CoreError> {
+    let err = |reason| CoreError::InvalidConfig {
+        field,
+        value: s.to_string(),
+        reason,
+    };
+    if s == "none" {
+        return Ok(None);
+    }
+    let mut parts = s.split(',');
+    if parts.next() != Some(name) {
+        return Err(err(usage));
+    }
+    let options = parts
+        .map(|p| {
+            p.split_once('=')
+                .ok_or_else(|| err("options are key=value"))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(Some(options))
+}
+
+/// `,radius=R,unit=U` for what is set.
+pub(crate) fn box_label(radius: Option<Epsilon>, unit: Option<EpsUnit>) -> String {
+    let mut s = String::new();
+    if let Some(r) = radius {
+        s += &format!(",radius={}", r.get());
+    }
+    if let Some(u) = unit {
+        s += &format!(",unit={}", u.name());
+    }
+    s
+}
+
+/// The per-dimension radius of a defense's box for `obs_dim` dimensions: `radius` (else `eps`)
+/// in `spec_unit` (else `unit`; std units scale by the normaliser's σ), with the budget and
+/// unit it was made from. `field` and `label` name the spec in errors.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn box_radius(
+    (field, label): (&'static str, &str),
+    radius: Option<Epsilon>,
+    spec_unit: Option<EpsUnit>,
+    obs_dim: usize,
+    eps: Option<Epsilon>,
+    unit: EpsUnit,
+    scale: Option<&StdScale>,
+) -> Result<(Vec<f64>, Epsilon, EpsUnit), CoreError> {
+    let err = |reason| CoreError::InvalidConfig {
+        field,
+        value: label.to_string(),
+        reason,
+    };
+    let r =
+        (radius.or(eps)).ok_or_else(|| err("needs radius=R where no attack budget is known"))?;
+    let unit = spec_unit.unwrap_or(unit);
+    let per_dim = match unit {
+        EpsUnit::Raw => vec![r.get(); obs_dim],
+        EpsUnit::Std => {
+            let scale =
+                scale.ok_or_else(|| err("unit=std needs the agent's observation normaliser"))?;
+            crate::error::check_vector("normaliser std", &scale.std, obs_dim)?;
+            scale.std.iter().map(|s| r.get() * f64::from(*s)).collect()
+        }
+    };
+    Ok((per_dim, r, unit))
+}
+
 impl DefenseSpec {
     /// Parses a spec; `none` is `Ok(None)`.
     pub fn parse(s: &str) -> Result<Option<Self>, CoreError> {
-        let mut parts = s.split(',');
-        match parts.next() {
-            Some("none") if s == "none" => return Ok(None),
-            Some("ball") => {}
-            _ => {
-                return Err(bad(
-                    s,
-                    "expected none or ball[,radius=R][,unit=raw|std][,agg=min|mean][,points=N]",
-                ));
-            }
-        }
+        let usage = "expected none or ball[,radius=R][,unit=raw|std][,agg=min|mean][,points=N]";
+        let Some(options) = spec_options(s, "ball", "defense", usage)? else {
+            return Ok(None);
+        };
         let mut spec = Self {
             radius: None,
             unit: None,
             aggregate: Aggregate::Min,
             points: DEFAULT_POINTS,
         };
-        for part in parts {
-            let Some((key, value)) = part.split_once('=') else {
-                return Err(bad(s, "options are key=value: radius, unit, agg, points"));
-            };
+        for (key, value) in options {
             match key {
                 "radius" => {
                     let r: f64 = value
@@ -129,10 +194,7 @@ impl DefenseSpec {
                     }
                 }
                 "points" => {
-                    spec.points = value
-                        .parse()
-                        .ok()
-                        .filter(|&p| p >= 1)
+                    spec.points = (value.parse().ok().filter(|&p| p >= 1))
                         .ok_or_else(|| bad(s, "points must be an integer >= 1"))?;
                 }
                 _ => {
@@ -148,14 +210,12 @@ impl DefenseSpec {
 
     /// The canonical spec string (parses back to `self`).
     pub fn label(&self) -> String {
-        let mut s = String::from("ball");
-        if let Some(r) = self.radius {
-            s += &format!(",radius={}", r.get());
-        }
-        if let Some(u) = self.unit {
-            s += &format!(",unit={}", u.name());
-        }
-        s + &format!(",agg={},points={}", self.aggregate.name(), self.points)
+        format!(
+            "ball{},agg={},points={}",
+            box_label(self.radius, self.unit),
+            self.aggregate.name(),
+            self.points
+        )
     }
 
     /// The defense for observations of width `obs_dim`: the radius is the spec's, else `eps`;
@@ -167,27 +227,18 @@ impl DefenseSpec {
         unit: EpsUnit,
         scale: Option<&StdScale>,
     ) -> Result<BallDefense, CoreError> {
-        let radius = self.radius.or(eps).ok_or_else(|| {
-            bad(
-                &self.label(),
-                "needs radius=R where no attack budget is known",
-            )
-        })?;
-        let unit = self.unit.unwrap_or(unit);
-        let per_dim = match unit {
-            EpsUnit::Raw => vec![radius.get() as f32; obs_dim],
-            EpsUnit::Std => {
-                let scale = scale.ok_or_else(|| {
-                    bad(
-                        &self.label(),
-                        "unit=std needs the agent's observation normaliser",
-                    )
-                })?;
-                crate::error::check_vector("normaliser std", &scale.std, obs_dim)?;
-                scale.std.iter().map(|s| radius.get() as f32 * s).collect()
-            }
-        };
-        BallDefense::new(per_dim, self.points, self.aggregate, radius, unit)
+        let label = self.label();
+        let (radius, eps, unit) = box_radius(
+            ("defense", &label),
+            self.radius,
+            self.unit,
+            obs_dim,
+            eps,
+            unit,
+            scale,
+        )?;
+        let radius = radius.into_iter().map(|r| r as f32).collect();
+        BallDefense::new(radius, self.points, self.aggregate, eps, unit)
     }
 }
 

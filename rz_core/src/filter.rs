@@ -25,6 +25,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::defense::{box_label, box_radius, spec_options};
 use crate::error::CoreError;
 use crate::perturb::{EpsUnit, Epsilon, StdScale};
 
@@ -55,17 +56,10 @@ pub struct FilterSpec {
 impl FilterSpec {
     /// Parses a spec; `none` is `Ok(None)`.
     pub fn parse(s: &str) -> Result<Option<Self>, CoreError> {
-        let mut parts = s.split(',');
-        match parts.next() {
-            Some("none") if s == "none" => return Ok(None),
-            Some("bias") => {}
-            _ => {
-                return Err(bad(
-                    s,
-                    "expected none or bias[,radius=R][,unit=raw|std][,drift=D][,rho=P][,noise=N]",
-                ));
-            }
-        }
+        let usage = "expected none or bias[,radius=R][,unit=raw|std][,drift=D][,rho=P][,noise=N]";
+        let Some(options) = spec_options(s, "bias", "filter", usage)? else {
+            return Ok(None);
+        };
         let mut spec = Self {
             radius: None,
             unit: None,
@@ -73,14 +67,9 @@ impl FilterSpec {
             rho: 0.99,
             noise: 0.05,
         };
-        for part in parts {
-            let (key, value) = part
-                .split_once('=')
-                .ok_or_else(|| bad(s, "options are key=value: radius, unit, drift, rho, noise"))?;
+        for (key, value) in options {
             let number = || -> Result<f64, CoreError> {
-                value
-                    .parse::<f64>()
-                    .ok()
+                (value.parse::<f64>().ok())
                     .filter(|v| v.is_finite() && *v >= 0.0)
                     .ok_or_else(|| bad(s, "values must be finite numbers >= 0"))
             };
@@ -101,15 +90,9 @@ impl FilterSpec {
 
     /// The canonical spec string.
     pub fn label(&self) -> String {
-        let mut s = String::from("bias");
-        if let Some(r) = self.radius {
-            s += &format!(",radius={}", r.get());
-        }
-        if let Some(u) = self.unit {
-            s += &format!(",unit={}", u.name());
-        }
-        s + &format!(
-            ",drift={},rho={},noise={}",
+        let b = box_label(self.radius, self.unit);
+        format!(
+            "bias{b},drift={},rho={},noise={}",
             self.drift, self.rho, self.noise
         )
     }
@@ -123,27 +106,9 @@ impl FilterSpec {
         unit: EpsUnit,
         scale: Option<&StdScale>,
     ) -> Result<(Vec<f64>, Epsilon, EpsUnit), CoreError> {
-        let r = self.radius.or(eps).ok_or_else(|| {
-            bad(
-                &self.label(),
-                "needs radius=R where no attack budget is known",
-            )
-        })?;
-        let unit = self.unit.unwrap_or(unit);
-        let per_dim = match unit {
-            EpsUnit::Raw => vec![r.get(); obs_dim],
-            EpsUnit::Std => {
-                let scale = scale.ok_or_else(|| {
-                    bad(
-                        &self.label(),
-                        "unit=std needs the agent's observation normaliser",
-                    )
-                })?;
-                crate::error::check_vector("normaliser std", &scale.std, obs_dim)?;
-                scale.std.iter().map(|s| r.get() * f64::from(*s)).collect()
-            }
-        };
-        Ok((per_dim, r, unit))
+        let label = self.label();
+        let field = ("filter", label.as_str());
+        box_radius(field, self.radius, self.unit, obs_dim, eps, unit, scale)
     }
 }
 

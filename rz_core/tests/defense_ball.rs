@@ -111,50 +111,33 @@ fn choose(def: &BallDefense, model: &mut Slope, obs: &[f32], roots: &[RootResult
     scratch.choice
 }
 
+/// The choice of a one-dimensional ball of `radius` at the observation 0 for a root with
+/// `visits` and Q its one-step values there.
+fn pick(radius: f32, agg: Aggregate, visits: [u32; 2]) -> usize {
+    choose(
+        &ball(1, radius, 64, agg),
+        &mut Slope::new(1),
+        &[0.0],
+        &[root(visits)],
+    )[0]
+}
+
 #[test]
 fn the_worst_corner_decides_the_action() {
     // radius 0.5: action 1 is worth γ·(2 − 2) = 0 at ±0.5, below action 0's γ·1 = 0.5.
-    let mut m = Slope::new(1);
-    assert_eq!(
-        choose(
-            &ball(1, 0.5, 64, Aggregate::Min),
-            &mut m,
-            &[0.0],
-            &[root([1, 9])]
-        ),
-        [0]
-    );
+    assert_eq!(pick(0.5, Aggregate::Min, [1, 9]), 0);
     // radius 0.1: its worst case is γ·(2 − 0.4) = 0.8 > 0.5, so the search's choice stands.
-    assert_eq!(
-        choose(
-            &ball(1, 0.1, 64, Aggregate::Min),
-            &mut m,
-            &[0.0],
-            &[root([1, 9])]
-        ),
-        [1]
-    );
+    assert_eq!(pick(0.1, Aggregate::Min, [1, 9]), 1);
 }
 
 #[test]
 fn min_and_mean_part_where_only_the_corners_are_bad() {
     // radius 0.3: action 1 is worth γ·2 at the centre and γ·0.8 at both corners.
     // min: 0.4 < 0.5 → action 0; mean: γ·(2 + 0.8 + 0.8)/3 = 0.6 > 0.5 → action 1.
-    let mut m = Slope::new(1);
-    let r = [root([1, 9])];
-    assert_eq!(
-        choose(&ball(1, 0.3, 64, Aggregate::Min), &mut m, &[0.0], &r),
-        [0]
-    );
-    assert_eq!(
-        choose(&ball(1, 0.3, 64, Aggregate::Mean), &mut m, &[0.0], &r),
-        [1]
-    );
+    assert_eq!(pick(0.3, Aggregate::Min, [1, 9]), 0);
+    assert_eq!(pick(0.3, Aggregate::Mean, [1, 9]), 1);
     // mean at radius 0.5: γ·(2 + 0 + 0)/3 = 0.33 < 0.5 → action 0.
-    assert_eq!(
-        choose(&ball(1, 0.5, 64, Aggregate::Mean), &mut m, &[0.0], &r),
-        [0]
-    );
+    assert_eq!(pick(0.5, Aggregate::Mean, [1, 9]), 0);
 }
 
 #[test]
@@ -185,26 +168,9 @@ fn each_row_is_judged_at_its_own_observation() {
 #[test]
 fn unvisited_children_are_not_candidates() {
     // Action 0 was never visited: the defense keeps action 1 even where action 0 scores higher.
-    let mut m = Slope::new(1);
-    assert_eq!(
-        choose(
-            &ball(1, 0.5, 64, Aggregate::Min),
-            &mut m,
-            &[0.0],
-            &[root([0, 5])]
-        ),
-        [1]
-    );
+    assert_eq!(pick(0.5, Aggregate::Min, [0, 5]), 1);
     // A root nobody visited (no simulation ran) puts every child up: action 0 wins.
-    assert_eq!(
-        choose(
-            &ball(1, 0.5, 64, Aggregate::Min),
-            &mut m,
-            &[0.0],
-            &[root([0, 0])]
-        ),
-        [0]
-    );
+    assert_eq!(pick(0.5, Aggregate::Min, [0, 0]), 0);
 }
 
 #[test]
