@@ -267,18 +267,8 @@ fn check_args(args: &RobustnessArgs, agent: &Agent) -> Result<(), TrainError> {
         }
         .into());
     }
-    // So are the ball defense at every budget, and given adversaries, before any slow work.
-    if let Some(spec) = &args.defense.ball {
-        let scale = agent.obs_norm.as_ref().map(|n| n.std_scale());
-        for &e in &args.eps {
-            spec.prepare(
-                agent.state.spec.obs_dim,
-                Some(e),
-                args.eps_unit,
-                scale.as_ref(),
-            )?;
-        }
-    }
+    // Given adversaries are checked before any slow work (the defenses once the filter's
+    // dynamics are fitted, in `run`).
     let fixed = args.seen.iter().chain(&args.transfer);
     let given = args.portfolio.given.iter().map(|(_, d)| d);
     for d in fixed.chain(given) {
@@ -306,6 +296,7 @@ pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
         victim_crc,
         plan,
     };
+    // Every budget's defenses can be made (a radius > 0, a normaliser for std units).
     for &e in &args.eps {
         judge.defense_at(e)?;
     }
