@@ -57,6 +57,24 @@ for seed in 0 1; do
 --eps 0.05 $flags --episodes 50 --seed 12345 --json $LONG/$tag.json >> $LOGS/long_$tag.log 2>&1" >> "$jobs_file"
   done
 done
+# A temporal attack family the portfolio lacks: a corner whose sign flips every P steps
+# (`switch:SIGNS@P`), against S-MuZero bare and filtered, on the report's episodes.
+SWITCH="$OUT/switch"
+mkdir -p "$SWITCH"
+for seed in 0 1; do
+  run="smuzero_cartpole_seed${seed}"
+  [ -z "${RZ_ONLY:-}" ] || [ "$RZ_ONLY" = "$run" ] || continue
+  for signs in +--- -+++ ++-+ --+-; do
+    for period in 5 20 50 100; do
+      for flags in "--filter bias" ""; do
+        tag="${run}_switch${signs}@${period}_$([ -n "$flags" ] && echo filter || echo bare)"
+        [ -n "${RZ_FORCE:-}" ] || [ ! -f "$SWITCH/$tag.json" ] || continue
+        echo "$B eval --checkpoint $SRC/$run/agent --attack switch:$signs@$period --eps 0.05 $flags \
+--episodes 50 --seed 12345 --json $SWITCH/$tag.json > /dev/null 2>> $LOGS/switch.log" >> "$jobs_file"
+      done
+    done
+  done
+done
 xargs -P "${RZ_JOBS:-2}" -I{} bash -c {} < "$jobs_file"
 rm -f "$jobs_file"
 python3 scripts/summarize_defense.py "$OUT"

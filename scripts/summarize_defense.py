@@ -116,7 +116,16 @@ def summarise(folder: pathlib.Path, source: pathlib.Path = SOURCE) -> dict:
                 t["meets_bar"] = (t["adaptive_defended_all"] is not None
                                   and t["adaptive_defended_all"] >= bar["adaptive_needed"]
                                   and t["natural_defended"] >= bar["natural_needed"])
-    return {"what": "median over seeds per agent and defense at eps 0.05 raw: natural (bare, defended) and the "
+    switch = {}
+    for p in sorted((folder / "switch").glob("*.json")) if (folder / "switch").is_dir() else []:
+        m = re.match(r"^(?P<run>[a-z0-9-]+_cartpole_seed\d+)_switch(?P<attack>.+)_(?P<side>bare|filter)$", p.stem)
+        if m:
+            r = json.loads(p.read_text())
+            cell = switch.setdefault(m["run"], {}).setdefault(m["side"], {"worst": None, "by": None, "n": 0})
+            cell["n"] += 1
+            if cell["worst"] is None or r["mean"] < cell["worst"]:
+                cell["worst"], cell["by"] = r["mean"], r["attack"]
+    return {"switch": switch, "what": "median over seeds per agent and defense at eps 0.05 raw: natural (bare, defended) and the "
                     "adaptive, seen and random protocols, defended and undefended",
             "floor": floor, "bar": bar, "table": table, "runs": rows}
 
@@ -158,6 +167,13 @@ def readme(s: dict) -> str:
         for t in longs:
             lines.append(f"| {LABEL.get(t['agent'], t['agent'])} | `{t['defense']}` | {fmt(t['long_ppo_defended'])} | "
                          f"{fmt(t['long_ppo_undefended'])} |")
+    if s.get("switch"):
+        lines += ["", "A temporal attack family outside the portfolio: a corner whose sign flips every P steps "
+                      "(`switch:SIGNS@P`, 4 corners × P in 5, 20, 50, 100; `switch/`), the worst of each:", "",
+                  "| run | bare | filtered (`bias`) |", "|---|---|---|"]
+        for run, c in sorted(s["switch"].items()):
+            cells = [f"{c[k]['worst']:.1f} ({c[k]['by']}, of {c[k]['n']})" if k in c else "–" for k in ("bare", "filter")]
+            lines.append(f"| {run} | {cells[0]} | {cells[1]} |")
     b = s["bar"]
     if b:
         met = [t for t in s["table"] if t.get("meets_bar")]

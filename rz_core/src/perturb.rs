@@ -415,6 +415,59 @@ impl Attacker for CornerOffset {
     }
 }
 
+/// A corner of the ε-box whose sign flips every `period` steps of an episode (`switch:+-+-@20`):
+/// a temporal attack on history-aware defenses, which a constant offset is not (a filter that
+/// estimates a slowly changing offset lags one that jumps).
+#[derive(Clone, Debug)]
+pub struct SwitchingCorner {
+    corner: CornerOffset,
+    period: u32,
+    step: u32,
+    name: String,
+}
+
+impl SwitchingCorner {
+    /// The corner `signs` of the box of half-width `eps`, flipped every `period` ≥ 1 steps.
+    pub fn new(eps: Epsilon, signs: Vec<i8>, period: u32) -> Result<Self, CoreError> {
+        if period == 0 {
+            return Err(CoreError::InvalidConfig {
+                field: "switch",
+                value: "0".into(),
+                reason: "the period must be >= 1 step",
+            });
+        }
+        let name = format!("switch:{}@{period}", corner_label(&signs));
+        Ok(Self {
+            corner: CornerOffset::new(eps, signs)?,
+            period,
+            step: 0,
+            name,
+        })
+    }
+}
+
+impl Attacker for SwitchingCorner {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn eps(&self) -> Epsilon {
+        self.corner.eps
+    }
+    fn perturb(&mut self, clean: &[f32], out: &mut [f32], rng: &mut CoreRng) {
+        self.corner.perturb(clean, out, rng);
+        if (self.step / self.period) % 2 == 1 {
+            // The opposite corner: o − (õ − o).
+            for (o, &c) in out.iter_mut().zip(clean) {
+                *o = 2.0 * c - *o;
+            }
+        }
+        self.step += 1;
+    }
+    fn reset(&mut self) {
+        self.step = 0;
+    }
+}
+
 /// `+-+-` for the signs (+1, −1, +1, −1): how corners are named in reports and on the CLI.
 pub fn corner_label(signs: &[i8]) -> String {
     signs
@@ -513,6 +566,29 @@ mod tests {
         assert!(CornerOffset::new(eps, vec![1, 0]).is_err());
         assert_eq!(parse_corner("+-+").expect("parse"), vec![1, -1, 1]);
         assert!(parse_corner("+x").is_err());
+    }
+
+    /// A switching corner holds its corner `period` steps, then the opposite one, and starts
+    /// over at every episode.
+    #[test]
+    fn switching_corner_flips_every_period() {
+        let eps = Epsilon::new(0.5).expect("eps");
+        let mut att = SwitchingCorner::new(eps, vec![1, -1], 2).expect("switch");
+        assert_eq!(att.name(), "switch:+-@2");
+        let mut rng = crate::rng::stream(1, 0, 0);
+        let clean = [1.0f32, 1.0];
+        let mut out = [0.0f32; 2];
+        let mut seen = Vec::new();
+        for _ in 0..5 {
+            att.perturb(&clean, &mut out, &mut rng);
+            seen.push(out);
+        }
+        let (a, b) = ([1.5, 0.5], [0.5, 1.5]);
+        assert_eq!(seen, [a, a, b, b, a]);
+        att.reset();
+        att.perturb(&clean, &mut out, &mut rng);
+        assert_eq!(out, a);
+        assert!(SwitchingCorner::new(eps, vec![1, -1], 0).is_err());
     }
 
     /// Exhaustive up to the limit (all 2^d, distinct, in binary order); random and distinct

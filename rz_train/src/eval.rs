@@ -38,6 +38,9 @@ pub enum AttackSpec {
     Learned(AdvAlgo, PathBuf),
     /// A constant offset to one corner of the ε-box (`corner:+-+-`, one sign per dimension).
     Corner(Vec<i8>),
+    /// A corner whose sign flips every N steps (`switch:+-+-@20`,
+    /// [`rz_core::perturb::SwitchingCorner`]).
+    Switch(Vec<i8>, u32),
     /// The white-box attack on the bias filter (`stealth:+-+-@0.25`): an offset that starts at
     /// the scaled corner and evolves by the agent's fitted dynamics
     /// ([`rz_core::filter::StealthOffset`]).
@@ -57,6 +60,16 @@ impl AttackSpec {
                     reason: "expected stealth:SIGNS or stealth:SIGNS@SCALE",
                 })?;
             return Ok(Self::Stealth(rz_core::perturb::parse_corner(signs)?, scale));
+        }
+        if let Some(rest) = s.strip_prefix("switch:") {
+            let bad = || rz_core::CoreError::InvalidConfig {
+                field: "attack",
+                value: s.to_string(),
+                reason: "expected switch:SIGNS@PERIOD (steps, >= 1)",
+            };
+            let (signs, period) = rest.split_once('@').ok_or_else(bad)?;
+            let period: u32 = period.parse().ok().filter(|&p| p >= 1).ok_or_else(bad)?;
+            return Ok(Self::Switch(rz_core::perturb::parse_corner(signs)?, period));
         }
         if let Some(signs) = s.strip_prefix("corner:") {
             return Ok(Self::Corner(rz_core::perturb::parse_corner(signs)?));
@@ -92,6 +105,9 @@ impl AttackSpec {
             Self::Mad => "mad".into(),
             Self::Learned(a, _) => a.name().into(),
             Self::Corner(signs) => format!("corner:{}", rz_core::perturb::corner_label(signs)),
+            Self::Switch(signs, period) => {
+                format!("switch:{}@{period}", rz_core::perturb::corner_label(signs))
+            }
             Self::Stealth(signs, scale) => {
                 format!("stealth:{}@{scale}", rz_core::perturb::corner_label(signs))
             }
@@ -190,7 +206,9 @@ impl PreparedAttack {
         agent: &Agent,
     ) -> Result<Self, TrainError> {
         let scale = std_scale(unit, agent)?;
-        if let AttackSpec::Corner(signs) = &spec
+        if let AttackSpec::Corner(signs)
+        | AttackSpec::Switch(signs, _)
+        | AttackSpec::Stealth(signs, _) = &spec
             && signs.len() != agent.state.spec.obs_dim
         {
             return Err(rz_core::CoreError::DimensionMismatch {
@@ -444,6 +462,10 @@ fn attacker_factory<'a>(
                 queries.clone(),
             )) as Box<dyn Attacker>
         }),
+        AttackSpec::Switch(signs, period) => {
+            let att = rz_core::perturb::SwitchingCorner::new(eps, signs.clone(), *period)?;
+            Box::new(move |_| Box::new(att.clone()) as Box<dyn Attacker>)
+        }
         AttackSpec::Stealth(signs, scale) => {
             let model =
                 attack
