@@ -2,9 +2,12 @@
 //! observation attack, printed as mean ± std and written as JSON.
 //!
 //! Attacks: `none`, `uniform`, `gaussian` (black-box noise), `ppo:ADV_DIR` / `ddpg:ADV_DIR`
-//! (black-box learned adversaries, see [`rz_store::adversary`]) and `mad` (white-box: it reads
-//! the victim's own networks; the JSON then carries the number of model queries it made).
-//! ε is in raw observation units.
+//! (black-box learned adversaries, see [`rz_store::adversary`]), `corner:SIGNS` and
+//! `switch:SIGNS@P` (a constant corner of the box, and one flipped every P steps), `mad`
+//! (white-box: it reads the victim's own networks; the JSON then carries the number of model
+//! queries it made) and `stealth:SIGNS@S` (white-box on the bias filter's dynamics). ε is in
+//! `--eps-unit` units. `--filter` / `--defense` put the run-time defenses of
+//! [`crate::defense`] in the agent's loop.
 
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -92,7 +95,7 @@ impl AttackSpec {
             other => Err(rz_core::CoreError::InvalidConfig {
                 field: "attack",
                 value: other.to_string(),
-                reason: "expected none, uniform, gaussian, mad, ppo:ADV_DIR, ddpg:ADV_DIR or corner:SIGNS",
+                reason: "expected none, uniform, gaussian, mad, ppo:ADV_DIR, ddpg:ADV_DIR, corner:SIGNS, switch:SIGNS@P or stealth:SIGNS@S",
             }
             .into()),
         }

@@ -398,7 +398,10 @@ struct EvalCli {
     episodes: i64,
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// none | uniform | gaussian | mad (white-box) | ppo:ADV_DIR | ddpg:ADV_DIR
+    /// none | uniform | gaussian | mad (white-box) | ppo:ADV_DIR | ddpg:ADV_DIR | corner:SIGNS
+    /// (a constant corner of the box, e.g. +-+-) | switch:SIGNS@P (the corner flipped every P
+    /// steps) | stealth:SIGNS[@S] (white-box on the bias filter: an offset that follows the
+    /// agent's fitted dynamics)
     #[arg(long, default_value = "none")]
     attack: String,
     /// l_inf budget of the attack (raw observation units; default 0, or the learned
