@@ -266,10 +266,19 @@ impl Defense {
 
     /// `filter+ball` labels of what is on (`None` when nothing is), as reports record them.
     pub fn label(&self) -> Option<String> {
-        let parts: Vec<String> = (self.filter.iter().map(|f| f.label().to_string()))
-            .chain(self.ball.iter().map(BallDefense::label))
-            .collect();
-        (!parts.is_empty()).then(|| parts.join("+"))
+        join_labels(
+            self.filter.as_ref().map(|f| f.label().to_string()),
+            self.ball.as_ref().map(BallDefense::label),
+        )
+    }
+}
+
+/// `filter+ball`, of the parts that are on; `None` when neither is (how reports name a
+/// pair of defenses, resolved or as given).
+pub fn join_labels(filter: Option<String>, ball: Option<String>) -> Option<String> {
+    match (filter, ball) {
+        (Some(f), Some(b)) => Some(format!("{f}+{b}")),
+        (f, b) => f.or(b),
     }
 }
 
@@ -597,6 +606,11 @@ impl Defender {
             }
         }
         Ok(&self.scratch.choice)
+    }
+
+    /// The children of the last [`Self::choose`].
+    pub fn choice(&self) -> &[usize] {
+        &self.scratch.choice
     }
 
     /// Books the action stream `j` played (the filter predicts from it).

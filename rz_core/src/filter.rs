@@ -376,7 +376,7 @@ impl BiasFilter {
         FilterState {
             x: obs.iter().map(|&o| f64::from(o)).collect(),
             b: vec![0.0; obs.len()],
-            started: true,
+            ..FilterState::default()
         }
     }
 
@@ -385,26 +385,28 @@ impl BiasFilter {
     pub fn step(&self, s: &mut FilterState, action: &[f32], obs: &[f32], out: &mut [f32]) {
         let d = self.model.obs_dim;
         let e = self.model.action_dim;
-        let mut z = vec![0.0; 2 * d];
+        let FilterState { x, b, z, nu } = s;
+        z.resize(2 * d, 0.0);
+        nu.resize(d, 0.0);
         for k in 0..d {
-            let ax: f64 = (0..d).map(|j| self.a[k * d + j] * s.x[j]).sum();
+            let ax: f64 = (0..d).map(|j| self.a[k * d + j] * x[j]).sum();
             let bu: f64 = (0..e)
                 .map(|j| self.b[k * e + j] * f64::from(action[j]))
                 .sum();
             z[k] = ax + bu + self.c[k];
-            z[d + k] = self.rho * s.b[k];
+            z[d + k] = self.rho * b[k];
         }
-        let nu: Vec<f64> = (0..d)
-            .map(|k| f64::from(obs[k]) - z[k] - z[d + k])
-            .collect();
+        for k in 0..d {
+            nu[k] = f64::from(obs[k]) - z[k] - z[d + k];
+        }
         for (i, zi) in z.iter_mut().enumerate() {
             *zi += (0..d).map(|k| self.gain[i * d + k] * nu[k]).sum::<f64>();
         }
         for k in 0..d {
             let (o, r) = (f64::from(obs[k]), self.radius[k]);
-            s.b[k] = z[d + k].clamp(-r, r);
-            s.x[k] = z[k].clamp(o - r, o + r);
-            out[k] = s.x[k] as f32;
+            b[k] = z[d + k].clamp(-r, r);
+            x[k] = z[k].clamp(o - r, o + r);
+            out[k] = x[k] as f32;
         }
     }
 }
@@ -416,8 +418,9 @@ pub struct FilterState {
     pub x: Vec<f64>,
     /// b̂.
     pub b: Vec<f64>,
-    /// Whether the episode has started (a default state has not).
-    pub started: bool,
+    /// Buffers of [`BiasFilter::step`]: the predicted [x; b] and the innovation.
+    z: Vec<f64>,
+    nu: Vec<f64>,
 }
 
 /// The steady-state Kalman gain of z = [x; b], z' = diag(A, ρI)·z, õ = x + b.

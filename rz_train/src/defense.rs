@@ -2,7 +2,7 @@
 //! agent: the filter's dynamics fitted on the agent's own clean episodes, then both prepared
 //! at a budget (see [`rz_core::defense`] and [`rz_core::filter`]).
 
-use rz_core::defense::{Defense, DefenseSpec};
+use rz_core::defense::{Defense, DefenseSpec, join_labels};
 use rz_core::filter::{BiasFilter, FilterSpec, LinearDynamics, Transition};
 use rz_core::perturb::{EpsUnit, Epsilon, NoAttack};
 use rz_core::train::{EvalStep, evaluate_observed, inference_model};
@@ -45,18 +45,27 @@ impl DefensePlan {
 
     /// The specs as given (`filter+ball`), `None` when off.
     pub fn label(&self) -> Option<String> {
-        let parts: Vec<String> = (self.filter.iter().map(FilterSpec::label))
-            .chain(self.ball.iter().map(DefenseSpec::label))
-            .collect();
-        (!parts.is_empty()).then(|| parts.join("+"))
+        join_labels(
+            self.filter.as_ref().map(FilterSpec::label),
+            self.ball.as_ref().map(DefenseSpec::label),
+        )
     }
 
     /// Fits the filter's dynamics on `agent` (once; nothing to do without a filter).
     pub fn fit(&mut self, agent: &Agent) -> Result<(), TrainError> {
-        if self.filter.is_some() && self.dynamics.is_none() {
-            self.dynamics = Some(fit_dynamics(agent, FIT_EPISODES, FIT_SEED)?);
+        if self.filter.is_some() {
+            self.dynamics_for(agent)?;
         }
         Ok(())
+    }
+
+    /// The dynamics fitted on `agent`, fitted now unless they were (the filter's; the
+    /// `stealth` attack follows the same ones, filter or not).
+    pub fn dynamics_for(&mut self, agent: &Agent) -> Result<&LinearDynamics, TrainError> {
+        if self.dynamics.is_none() {
+            self.dynamics = Some(fit_dynamics(agent, FIT_EPISODES, FIT_SEED)?);
+        }
+        Ok(self.dynamics.as_ref().expect("fitted above"))
     }
 
     /// The defenses for `agent` at budget `eps` in `unit` (radii default to it); the filter

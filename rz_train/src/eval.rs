@@ -548,18 +548,10 @@ pub fn run(
     }
     let prepared = PreparedAttack::new(spec, eps, unit, &agent)?;
     defense.fit(&agent)?;
-    let prepared = match (&defense.dynamics, prepared.needs_dynamics()) {
-        (Some(d), true) => prepared.with_dynamics(d),
-        (None, true) => {
-            let d = crate::defense::fit_dynamics(
-                &agent,
-                crate::defense::FIT_EPISODES,
-                crate::defense::FIT_SEED,
-            )?;
-            prepared.with_dynamics(&d)
-        }
-        _ => prepared,
-    };
+    let mut prepared = prepared;
+    if prepared.needs_dynamics() {
+        prepared = prepared.with_dynamics(defense.dynamics_for(&agent)?);
+    }
     let defense = defense.at(&agent, prepared.eps, unit)?;
     run_agent(&agent, dir, &prepared, &defense, episodes, seed, record)
 }
@@ -587,12 +579,12 @@ fn unit_err(value: &str, reason: &'static str) -> TrainError {
     .into()
 }
 
-/// Writes the report as pretty JSON.
-pub fn write(report: &EvalReport, path: &Path) -> Result<(), TrainError> {
+/// Writes `value` (a report) as pretty JSON with a final newline, making its folder.
+pub fn write(value: &impl Serialize, path: &Path) -> Result<(), TrainError> {
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(io(parent))?;
     }
-    let text = serde_json::to_string_pretty(report).map_err(|e| TrainError::Json {
+    let text = serde_json::to_string_pretty(value).map_err(|e| TrainError::Json {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;

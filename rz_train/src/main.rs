@@ -735,8 +735,7 @@ fn dynamics_cmd(
     let device = Backend::Flex.device()?;
     let agent = rz_store::checkpoint::load_agent(dir, &device)?;
     let d = rz_train::defense::fit_dynamics(&agent, episodes, seed)?;
-    let text = serde_json::to_string_pretty(&d)?;
-    std::fs::write(out, text + "\n").with_context(|| format!("writing {}", out.display()))?;
+    eval::write(&d, out)?;
     let worst = d.residual_var.iter().fold(0.0f64, |m, v| m.max(*v)).sqrt();
     eprintln!(
         "fitted on {} transitions (largest residual std {worst:.2e}); wrote {}",

@@ -531,17 +531,17 @@ pub fn evaluate_observed<M: Model + ?Sized>(
         }
         let (rng, arena) = (&mut search_rng, &mut arena);
         search(model, &batch, n, config, options, rng, arena, &mut results)?;
-        let choice = defender
-            .choose(model, &batch, n, &results, config.discount)?
-            .to_vec();
+        let choice = defender.choose(model, &batch, n, &results, config.discount)?;
         actions.fill(idle.clone());
         for (r, &j) in active.iter().enumerate() {
             actions[j] = child_action(&results[r], choice[r], &space);
+        }
+        for &j in &active {
             defender.played(j, &actions[j], &space);
         }
         let step = env.step(&actions)?;
         for (r, &j) in active.iter().enumerate() {
-            let res = (&results[r], choice[r]);
+            let res = (&results[r], defender.choice()[r]);
             run.advance(j, step, res, &actions[j], &mut make_attacker, &mut observer);
         }
     }

@@ -288,7 +288,7 @@ pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
     let mut plan = args.defense.clone();
     plan.fit(&agent)?;
     if let Some(d) = &plan.dynamics {
-        write_json(&args.out.join("dynamics.json"), d)?;
+        write(d, &args.out.join("dynamics.json"))?;
     }
     let judge = Judge {
         args,
@@ -315,7 +315,7 @@ pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
     let report = Report {
         format: 2,
         checkpoint: args.checkpoint.display().to_string(),
-        env: agent.config.env.name().into(),
+        env: agent.config.env.name(),
         algo: agent.config.algo.name().into(),
         agent_env_steps: agent.state.env_steps,
         eps_unit: args.eps_unit,
@@ -373,21 +373,8 @@ fn at_eps(judge: &Judge, eps: Epsilon) -> Result<AtEps, TrainError> {
     Ok(a)
 }
 
-fn write_json(path: &Path, value: &impl Serialize) -> Result<(), TrainError> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| TrainError::Json {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    std::fs::write(path, text + "\n").map_err(io(path))
-}
-
 fn write_outputs(report: &Report, out: &Path) -> Result<(), TrainError> {
-    let path = out.join("report.json");
-    let text = serde_json::to_string_pretty(report).map_err(|e| TrainError::Json {
-        path: path.clone(),
-        message: e.to_string(),
-    })?;
-    std::fs::write(&path, text + "\n").map_err(io(&path))?;
+    write(report, &out.join("report.json"))?;
     let md = out.join("report.md");
     std::fs::write(&md, markdown(report)).map_err(io(&md))?;
     let curve = |pick: &dyn Fn(&AtEps) -> Option<f64>| -> Vec<(f64, f64)> {
