@@ -463,8 +463,7 @@ impl BallDefense {
     /// Each row's choice: the search's, unless a less fragile candidate scores higher.
     fn pick(&self, results: &[RootResult], p: usize, discount: f32, s: &mut DefenseScratch) {
         s.choice.clear();
-        s.choice
-            .extend(results.iter().map(RootResult::most_visited));
+        s.choice.extend(results.iter().map(RootResult::recommended));
         // (score, fragility) of the search's own choice, then of the best so far.
         let mut best = vec![(f32::NEG_INFINITY, f32::NEG_INFINITY); results.len()];
         let mut scored = Vec::with_capacity(s.candidates.len());
@@ -498,7 +497,7 @@ impl BallDefense {
             .choice
             .iter()
             .zip(results)
-            .filter(|(c, r)| **c != r.most_visited())
+            .filter(|(c, r)| **c != r.recommended())
             .count() as u64;
     }
 }
@@ -602,7 +601,7 @@ impl Defender {
             None => {
                 s.choice.clear();
                 s.choice
-                    .extend(results[..n].iter().map(RootResult::most_visited));
+                    .extend(results[..n].iter().map(RootResult::recommended));
             }
         }
         Ok(&self.scratch.choice)

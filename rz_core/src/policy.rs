@@ -48,6 +48,9 @@ pub struct SampledChildren {
     pub discrete: Vec<u32>,
     /// pUCT priors, summing to 1.
     pub prior: Vec<f32>,
+    /// Pure discrete spaces only (else empty): the Gumbel noise g of each child, whose
+    /// logit + g put it in the Gumbel-top-k sample (the Gumbel root reuses it).
+    pub gumbel: Vec<f32>,
 }
 
 /// Samples the children of a node from its policy parameters `params`.
@@ -76,18 +79,21 @@ pub fn sample_children(
     out.continuous.clear();
     out.discrete.clear();
     out.prior.clear();
+    out.gumbel.clear();
     let pure_discrete = dc == 0 && dd == 1;
     if pure_discrete {
         let logits = &params[..space.discrete[0]];
         let n = logits.len();
         let count = k.min(n);
         // Gumbel top-k: the k largest logit + Gumbel noise are a sample without replacement.
-        let mut keyed: Vec<(f32, u32)> = logits
+        // (key, action, its Gumbel noise g): key = logit + g.
+        let mut keyed: Vec<(f32, u32, f32)> = logits
             .iter()
             .enumerate()
             .map(|(i, &l)| {
                 let u: f32 = rng.random::<f32>().max(f32::MIN_POSITIVE);
-                (l - (-u.ln()).ln(), i as u32)
+                let g = -(-u.ln()).ln();
+                (l + g, i as u32, g)
             })
             .collect();
         keyed.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
@@ -99,10 +105,11 @@ pub fn sample_children(
             rest.iter_mut().for_each(|e| e.0 = rng.random::<f32>());
             rest.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         }
-        out.discrete
-            .extend(keyed.iter().take(count).map(|&(_, i)| i));
         // The sample is a set: keep it in index order so the tree's layout is canonical.
-        out.discrete.sort_unstable();
+        let chosen = &mut keyed[..count];
+        chosen.sort_unstable_by_key(|e| e.1);
+        out.discrete.extend(chosen.iter().map(|e| e.1));
+        out.gumbel.extend(chosen.iter().map(|e| e.2));
         out.count = count;
     } else {
         let from_policy = k - uniform.min(k);

@@ -90,6 +90,7 @@ fn root_at(visits: [u32; 2], centre: f32) -> RootResult {
         policy: visits.iter().map(|&v| v as f32 / total).collect(),
         value: 0.0,
         predicted_value: 0.0,
+        chosen: None,
     }
 }
 

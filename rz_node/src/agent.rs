@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use rz_core::defense::{Defense, DefenseSpec};
 use rz_core::filter::{BiasFilter, FilterSpec, LinearDynamics};
 use rz_core::perturb::EpsUnit;
-use rz_core::search::Model;
+use rz_core::search::{Model, RootRule};
 use rz_core::space::ActionSpace;
 use rz_msgs::{
     Action, AgentDiagnostics, Header, Observation, PerturbationInfo, SearchInfo, StepFeedback,
@@ -46,6 +46,9 @@ pub struct AgentParams {
     pub checkpoint: String,
     /// Simulations per search (0: the checkpoint's own setting).
     pub num_simulations: u32,
+    /// The search's root rule: puct | gumbel (Gumbel MuZero's sequential halving, which acts
+    /// well on few simulations; absent: the checkpoint's own setting).
+    pub search_root: Option<RootRule>,
     /// Answer with the fallback when search takes longer than this.
     pub deadline_ms: f64,
     /// hold-last | zero | policy-head-only.
@@ -125,6 +128,7 @@ impl Default for AgentParams {
         Self {
             checkpoint: "assets/cartpole_smuzero".into(),
             num_simulations: 50,
+            search_root: None,
             deadline_ms: 50.0,
             fallback: Fallback::HoldLast,
             observation_topic: "observation".into(),
@@ -311,7 +315,9 @@ pub struct AgentStats {
     pub truncated_searches: u64,
     /// The run-time defense (`defense` parameter, resolved; "none" when off).
     pub defense: String,
-    /// Searched answers where the defense acted on another child than the most visited.
+    /// The search's root rule (puct | gumbel).
+    pub search_root: RootRule,
+    /// Searched answers where the defense acted on another child than the search recommended.
     pub defense_overrides: u64,
     /// Median simulations per searched answer.
     pub simulations_p50: f32,
@@ -604,6 +610,9 @@ fn controller(p: &AgentParams) -> Result<(Controller, ActionSpace, u32, String),
     if p.num_simulations > 0 {
         search_cfg.num_simulations = p.num_simulations;
     }
+    if let Some(root) = p.search_root {
+        search_cfg.root = root;
+    }
     search_cfg.validate()?;
     let space = loaded.model.action_space().clone();
     let obs_dim = loaded.model.spec().obs_dim;
@@ -613,12 +622,13 @@ fn controller(p: &AgentParams) -> Result<(Controller, ActionSpace, u32, String),
     } else {
         None
     };
-    let sims = search_cfg.num_simulations;
+    let (sims, root) = (search_cfg.num_simulations, search_cfg.root);
     let defense = defense(p, obs_dim)?;
     let defense_label = defense.label().unwrap_or_else(|| "none".into());
     let banner = format!(
-        "{} obs {obs_dim} sims {sims} deadline {} ms fallback {:?} publishers {:?} ({:?}) envelope {:?} defense {}",
+        "{} obs {obs_dim} sims {sims} root {:?} deadline {} ms fallback {:?} publishers {:?} ({:?}) envelope {:?} defense {}",
         p.checkpoint,
+        root,
         p.deadline_ms,
         p.fallback,
         p.publishers,
@@ -636,6 +646,7 @@ fn controller(p: &AgentParams) -> Result<(Controller, ActionSpace, u32, String),
         obs_dim,
         stats: AgentStats {
             defense: defense_label,
+            search_root: root,
             ..AgentStats::default()
         },
         lat: Latencies::new(100_000),
@@ -977,6 +988,10 @@ mod tests {
         let y: AgentParams =
             serde_yaml::from_str("num_simulations: 8\nfallback: zero\n").expect("yaml");
         assert_eq!((y.num_simulations, y.fallback), (8, Fallback::Zero));
+        assert_eq!(y.search_root, None, "absent: the checkpoint's root rule");
+        let y: AgentParams = serde_yaml::from_str("search_root: gumbel\n").expect("yaml");
+        assert_eq!(y.search_root, Some(RootRule::Gumbel));
+        assert!(serde_yaml::from_str::<AgentParams>("search_root: gumbell\n").is_err());
         // The defense: off by default; a node's needs its radius, in a unit it can measure.
         assert!(!defense(&p, 4).expect("none").is_on());
         for bad in ["ball", "ball,agg=max", "shield"] {

@@ -105,7 +105,7 @@ impl WorkerState {
         let action = EnvAction::from_normalised(space, cont, disc);
         Ok(Outcome {
             action,
-            overridden: i != root.most_visited(),
+            overridden: i != root.recommended(),
             root,
             search_ms: t.elapsed().as_secs_f32() * 1e3,
             simulations: done,

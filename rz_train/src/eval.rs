@@ -26,6 +26,7 @@ use rz_core::net::infer::BurnModel;
 use rz_core::perturb::{
     AttackFaults, Attacker, EpsUnit, Epsilon, StdScale, StdUnits, noise_attacker, reporting,
 };
+use rz_core::search::RootRule;
 use rz_core::train::{EvalOutcome, EvalStep, evaluate_observed, inference_model};
 use rz_store::adversary::{self, AdversaryMeta};
 use rz_store::checkpoint::{Agent, load_agent};
@@ -161,6 +162,8 @@ pub struct EvalReport {
     pub seed: u64,
     /// Simulations per search used here (the agent's own unless `--simulations` overrode it).
     pub simulations: u32,
+    /// The search's root rule used here (the agent's own unless `--search-root` overrode it).
+    pub search_root: RootRule,
     /// Environment steps played.
     pub env_steps: u64,
     /// Checkpoint folder.
@@ -415,6 +418,7 @@ fn report_of(
         adversary_trained_eps: attack.learned.as_ref().map(|(m, _)| m.eps.get()),
         seed,
         simulations: agent.config.search.num_simulations,
+        search_root: agent.config.search.root,
         env_steps: outcome.steps,
         checkpoint: dir.display().to_string(),
         defense: defense.label().map(|spec| DefenseReport {
@@ -509,6 +513,16 @@ fn attacker_factory<'a>(
     })
 }
 
+/// Search settings an evaluation uses instead of the agent's own (for studying the search;
+/// results tables use the agent's). The report records what was used.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SearchOverride {
+    /// Simulations per search.
+    pub simulations: Option<u32>,
+    /// The root rule (`puct` | `gumbel`).
+    pub root: Option<RootRule>,
+}
+
 /// Evaluates the run in `dir` under `attack` (see [`AttackSpec::parse`]), defended as
 /// `defense` asks (its filter fitted on the agent here; radii default to the attack's ε).
 #[allow(clippy::too_many_arguments)]
@@ -519,11 +533,11 @@ pub fn run(
     attack: &str,
     eps: Option<Epsilon>,
     unit: EpsUnit,
-    simulations: Option<u32>,
+    search: SearchOverride,
     defense: &mut DefensePlan,
     record: Option<&Path>,
 ) -> Result<EvalReport, TrainError> {
-    if simulations == Some(0) {
+    if search.simulations == Some(0) {
         return Err(rz_core::CoreError::InvalidConfig {
             field: "simulations",
             value: "0".into(),
@@ -543,8 +557,11 @@ pub fn run(
     let spec = AttackSpec::parse(attack)?;
     let device = rz_core::net::backend::Backend::Flex.device()?;
     let mut agent = load_agent(dir, &device)?;
-    if let Some(n) = simulations {
+    if let Some(n) = search.simulations {
         agent.config.search.num_simulations = n;
+    }
+    if let Some(root) = search.root {
+        agent.config.search.root = root;
     }
     let prepared = PreparedAttack::new(spec, eps, unit, &agent)?;
     defense.fit(&agent)?;

@@ -12,6 +12,7 @@ use rz_core::env::EnvSpec;
 use rz_core::net::backend::Backend;
 use rz_core::perturb::{EpsUnit, Epsilon};
 use rz_core::robust::Ablation;
+use rz_core::search::RootRule;
 use rz_train::defense::DefensePlan;
 use rz_train::{adversary, bench, eval, plot, robustness, train};
 
@@ -419,6 +420,10 @@ struct EvalCli {
     /// records the number used). For studying search budget; results tables use the default.
     #[arg(long, allow_negative_numbers = true)]
     simulations: Option<i64>,
+    /// The search's root rule for this evaluation instead of the agent's own: puct | gumbel
+    /// (Gumbel MuZero's sequential halving; the JSON records the rule used).
+    #[arg(long)]
+    search_root: Option<String>,
     /// Record every episode into this MCAP bag (clean and perturbed observations,
     /// attacker mode and eps, search info, actions, rewards).
     #[arg(long)]
@@ -635,6 +640,15 @@ fn new_run_config(t: &TrainCli) -> Result<TrainConfig> {
     Ok(cfg)
 }
 
+/// A `--search-root` value.
+fn parse_root(name: &str) -> Result<RootRule> {
+    match name {
+        "puct" => Ok(RootRule::Puct),
+        "gumbel" => Ok(RootRule::Gumbel),
+        other => bail!("--search-root must be puct or gumbel, got {other:?}"),
+    }
+}
+
 /// `rz_train eval`.
 fn eval_cmd(e: EvalCli) -> Result<()> {
     if e.episodes <= 0 {
@@ -654,7 +668,10 @@ fn eval_cmd(e: EvalCli) -> Result<()> {
         &e.attack,
         eps,
         EpsUnit::parse(&e.eps_unit)?,
-        simulations,
+        eval::SearchOverride {
+            simulations,
+            root: e.search_root.as_deref().map(parse_root).transpose()?,
+        },
         &mut defense,
         e.record.as_deref(),
     )?;

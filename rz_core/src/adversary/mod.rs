@@ -506,7 +506,7 @@ impl VictimEnv {
         )?;
         let Some((def, _)) = &mut self.defender else {
             return Ok((self.results.iter())
-                .map(|res| child_action(res, res.most_visited(), &self.space))
+                .map(|res| child_action(res, res.recommended(), &self.space))
                 .collect());
         };
         let discount = self.search_cfg.discount;

@@ -1,8 +1,9 @@
 //! The batched sampled-MCTS loop: expand roots, then per simulation select one leaf per tree,
 //! evaluate all leaves in one recurrent call, expand them and back the values up.
 
+use super::gumbel::{self, GumbelScratch};
 use super::tree::{Forest, UNEXPANDED};
-use super::{Inference, Model, RootResult, SearchConfig, SearchOptions, UnvisitedValue};
+use super::{Inference, Model, RootResult, RootRule, SearchConfig, SearchOptions, UnvisitedValue};
 use crate::error::CoreError;
 use crate::policy::{SampledChildren, dirichlet, sample_children};
 use crate::rng::CoreRng;
@@ -21,6 +22,7 @@ pub struct SearchArena {
     inference: Inference,
     children: SampledChildren,
     noise: Vec<f32>,
+    gumbel: GumbelScratch,
 }
 
 /// Runs one sampled MCTS per row of `obs` (`[batch, obs_dim]`) and writes one [`RootResult`]
@@ -88,7 +90,7 @@ pub fn search_anytime<M: Model + ?Sized>(
         simulate(model, arena, &space, &shape, config, rng, batch)?;
         done += 1;
     }
-    write_results(arena, &shape, config.discount, out);
+    write_results(arena, &shape, config, out);
     Ok(done)
 }
 
@@ -167,10 +169,20 @@ fn expand_roots(
             root,
             params,
         );
-        if options.add_exploration_noise && config.root_exploration_fraction > 0.0 {
+        a.forest.raw_value[root] = a.inference.value[b];
+        let explore = options.add_exploration_noise;
+        if config.root == RootRule::Gumbel {
+            gumbel::set_root_noise(&mut a.forest, root, explore, &a.children.gumbel, rng);
+        } else if explore && config.root_exploration_fraction > 0.0 {
             add_root_noise(&mut a.forest, config, rng, &mut a.noise, root);
         }
         res.predicted_value = a.inference.value[b];
+    }
+    if config.root == RootRule::Gumbel {
+        // Every root has the same number of children (K, or min(K, n) for a discrete space).
+        let m = (config.gumbel.considered as usize)
+            .min(a.forest.num_children[a.forest.root(0)] as usize);
+        gumbel::considered_visits(m, s.sims, &mut a.gumbel.sequence);
     }
 }
 
@@ -188,7 +200,7 @@ fn simulate<M: Model + ?Sized>(
     let (dc, dd, enc, lat) = (s.dc, s.dd, s.enc, s.latent);
     for b in 0..batch {
         let path = &mut a.paths[b * s.max_path..(b + 1) * s.max_path];
-        let len = select_path(&a.forest, config, b, path);
+        let len = select_path(&a.forest, config, b, path, &mut a.gumbel);
         a.path_len[b] = len;
         let leaf = path[len - 1] as usize;
         let parent = path[len - 2] as usize;
@@ -207,6 +219,7 @@ fn simulate<M: Model + ?Sized>(
         a.forest
             .store_latent(b, leaf, &a.inference.latent[b * lat..(b + 1) * lat]);
         a.forest.reward[leaf] = a.inference.reward[b];
+        a.forest.raw_value[leaf] = a.inference.value[b];
         let params = &a.inference.policy[b * s.pdim..(b + 1) * s.pdim];
         expand(
             &mut a.forest,
@@ -231,8 +244,8 @@ fn simulate<M: Model + ?Sized>(
 }
 
 /// The root results: children, visits, visit policy and backed-up value.
-fn write_results(a: &SearchArena, s: &Shape, discount: f32, out: &mut [RootResult]) {
-    let (dc, dd) = (s.dc, s.dd);
+fn write_results(a: &mut SearchArena, s: &Shape, config: &SearchConfig, out: &mut [RootResult]) {
+    let (dc, dd, discount) = (s.dc, s.dd, config.discount);
     for (b, res) in out.iter_mut().enumerate() {
         let root = a.forest.root(b);
         let first = a.forest.first_child[root] as usize;
@@ -247,10 +260,17 @@ fn write_results(a: &SearchArena, s: &Shape, discount: f32, out: &mut [RootResul
         res.visits.clear();
         res.visits
             .extend_from_slice(&a.forest.visits[first..first + n]);
-        let total: u32 = res.visits.iter().sum();
-        res.policy.clear();
-        res.policy
-            .extend(res.visits.iter().map(|&v| v as f32 / total.max(1) as f32));
+        if config.root == RootRule::Gumbel {
+            let chosen =
+                gumbel::root_outcome(&a.forest, config, root, &mut a.gumbel, &mut res.policy);
+            res.chosen = Some(chosen);
+        } else {
+            let total: u32 = res.visits.iter().sum();
+            res.policy.clear();
+            res.policy
+                .extend(res.visits.iter().map(|&v| v as f32 / total.max(1) as f32));
+            res.chosen = None;
+        }
         res.q.clear();
         res.q.extend((first..first + n).map(|c| {
             if a.forest.visits[c] > 0 {
@@ -321,6 +341,9 @@ fn expand(
         forest.act_d[id * dd..(id + 1) * dd]
             .copy_from_slice(&children.discrete[c * dd..(c + 1) * dd]);
     }
+    if config.root == RootRule::Gumbel {
+        gumbel::write_logits(forest, space, params, first, children.count);
+    }
 }
 
 fn add_root_noise(
@@ -341,10 +364,17 @@ fn add_root_noise(
     }
 }
 
-/// Walks from tree `b`'s root by pUCT to the first unexpanded node; writes the path and
+/// Walks from tree `b`'s root by the root rule (pUCT, or Gumbel's) to the first unexpanded node; writes the path and
 /// returns its length (≥ 2: the root is always expanded).
-fn select_path(forest: &Forest, config: &SearchConfig, b: usize, path: &mut [u32]) -> usize {
-    let mut node = forest.root(b);
+fn select_path(
+    forest: &Forest,
+    config: &SearchConfig,
+    b: usize,
+    path: &mut [u32],
+    g: &mut GumbelScratch,
+) -> usize {
+    let root = forest.root(b);
+    let mut node = root;
     let mut len = 0;
     loop {
         path[len] = node as u32;
@@ -352,7 +382,11 @@ fn select_path(forest: &Forest, config: &SearchConfig, b: usize, path: &mut [u32
         if forest.first_child[node] == UNEXPANDED {
             return len;
         }
-        node = select_child(forest, config, b, node);
+        node = match config.root {
+            RootRule::Puct => select_child(forest, config, b, node),
+            RootRule::Gumbel if node == root => gumbel::root_child(forest, config, node, g),
+            RootRule::Gumbel => gumbel::interior_child(forest, config, node, g),
+        };
     }
 }
 

@@ -6,6 +6,7 @@
 //! the burn networks. One call runs B trees: every simulation selects one leaf per tree and
 //! evaluates all B leaves with one batched recurrent inference.
 
+mod gumbel;
 mod mcts;
 mod tree;
 
@@ -91,6 +92,63 @@ pub enum UnvisitedValue {
     ParentMean,
 }
 
+/// How the search picks actions at the root (and, with it, inside the tree).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum RootRule {
+    /// MuZero's pUCT everywhere; the improved policy is the root's visit fractions and the
+    /// caller picks the action from the visits (most visited, or ∝ visits^(1/T) collecting).
+    /// The default, and what configs that predate the option ran.
+    #[default]
+    Puct,
+    /// Gumbel MuZero (Danihelka et al., ICLR 2022), as in mctx's `gumbel_muzero_policy`: the
+    /// root runs sequential halving over the top-m children by g + logit (Gumbel-top-k,
+    /// m = [`GumbelConfig::considered`]), interior nodes pick deterministically by the improved
+    /// policy, the search picks the action itself ([`RootResult::chosen`]) and the improved
+    /// policy is softmax(logit + σ(completed Q)). The Gumbel noise g is the exploration: drawn
+    /// only when [`SearchOptions::add_exploration_noise`] is set (no Dirichlet noise then, and
+    /// no visit temperature); evaluation and deployment use g = 0, a deterministic search.
+    /// Logits: log π(a) for a pure discrete space, ln(prior) of the sampled children
+    /// otherwise (ln 1/K under [`PriorMode::Uniform`], Sampled MuZero's β̂ for a sample drawn
+    /// from π).
+    Gumbel,
+}
+
+fn default_considered() -> u32 {
+    16
+}
+fn default_c_visit() -> f32 {
+    50.0
+}
+fn default_c_scale() -> f32 {
+    0.1
+}
+
+/// Gumbel root settings (mctx's defaults), used when [`SearchConfig::root`] is `gumbel`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GumbelConfig {
+    /// m, the root children sequential halving starts from (default 16; at most K).
+    #[serde(default = "default_considered")]
+    pub considered: u32,
+    /// c_visit of σ(q̂) = (c_visit + max_b N(b)) · c_scale · q̂ (default 50).
+    #[serde(default = "default_c_visit")]
+    pub c_visit: f32,
+    /// c_scale of σ (default 0.1).
+    #[serde(default = "default_c_scale")]
+    pub c_scale: f32,
+}
+
+impl Default for GumbelConfig {
+    fn default() -> Self {
+        Self {
+            considered: default_considered(),
+            c_visit: default_c_visit(),
+            c_scale: default_c_scale(),
+        }
+    }
+}
+
 /// Search settings. Defaults are the released RobustZero configuration's (Pendulum's K = 20).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -133,6 +191,12 @@ pub struct SearchConfig {
     /// exactly as the root noise does; evaluation and deployment searches never use it.
     #[serde(default)]
     pub root_uniform_samples: u32,
+    /// The root rule: `puct` (default, and when absent) or `gumbel` (see [`RootRule`]).
+    #[serde(default)]
+    pub root: RootRule,
+    /// Settings of the Gumbel root (mctx's defaults when absent).
+    #[serde(default)]
+    pub gumbel: GumbelConfig,
 }
 
 impl Default for SearchConfig {
@@ -148,6 +212,8 @@ impl Default for SearchConfig {
             prior: PriorMode::Uniform,
             unvisited_value: UnvisitedValue::ParentMean,
             root_uniform_samples: 0,
+            root: RootRule::Puct,
+            gumbel: GumbelConfig::default(),
         }
     }
 }
@@ -185,6 +251,23 @@ impl SearchConfig {
                 "must be in [0, 1]",
             );
         }
+        if self.gumbel.considered == 0 {
+            return bad("gumbel.considered", "0".into(), "must be >= 1");
+        }
+        if !(self.gumbel.c_visit >= 0.0 && self.gumbel.c_visit.is_finite()) {
+            return bad(
+                "gumbel.c_visit",
+                self.gumbel.c_visit.to_string(),
+                "must be >= 0",
+            );
+        }
+        if !(self.gumbel.c_scale > 0.0 && self.gumbel.c_scale.is_finite()) {
+            return bad(
+                "gumbel.c_scale",
+                self.gumbel.c_scale.to_string(),
+                "must be > 0",
+            );
+        }
         Ok(())
     }
 }
@@ -209,7 +292,8 @@ pub struct RootResult {
     pub discrete: Vec<u32>,
     /// Visit count of each child.
     pub visits: Vec<u32>,
-    /// The improved policy: visit fractions over the sampled children (sums to 1).
+    /// The improved policy over the sampled children (sums to 1): the visit fractions (pUCT),
+    /// or softmax(logit + σ(completed Q)) (Gumbel).
     pub policy: Vec<f32>,
     /// Each child's backed-up action value r + γ·Q(child) (0 for an unvisited child).
     pub q: Vec<f32>,
@@ -217,6 +301,9 @@ pub struct RootResult {
     pub value: f32,
     /// The network's value prediction at the root before search.
     pub predicted_value: f32,
+    /// The child the search picked itself (Gumbel: the sequential-halving winner, its Gumbel
+    /// noise already the exploration), or `None` (pUCT: the caller picks from the visits).
+    pub chosen: Option<usize>,
 }
 
 impl RootResult {
@@ -229,6 +316,12 @@ impl RootResult {
                 b
             }
         })
+    }
+
+    /// The child to play when not exploring by visit counts: the search's own pick
+    /// ([`RootResult::chosen`]) if it made one, else the most visited.
+    pub fn recommended(&self) -> usize {
+        self.chosen.unwrap_or_else(|| self.most_visited())
     }
 
     /// The continuous part of child `i`.

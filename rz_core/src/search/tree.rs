@@ -19,6 +19,12 @@ pub(super) struct Forest {
     pub value_sum: Vec<f32>,
     pub reward: Vec<f32>,
     pub prior: Vec<f32>,
+    /// Gumbel root only: each node's prior logit (see `gumbel.rs`), written at expansion.
+    pub logit: Vec<f32>,
+    /// Gumbel root only: the Gumbel noise of each root child (0 when not exploring).
+    pub gumbel: Vec<f32>,
+    /// The network's value prediction at each expanded node (Gumbel's mixed value).
+    pub raw_value: Vec<f32>,
     /// Index (global) of the first child, or [`UNEXPANDED`].
     pub first_child: Vec<u32>,
     pub num_children: Vec<u32>,
@@ -59,6 +65,10 @@ impl Forest {
         resize_fill(&mut self.value_sum, n, 0.0);
         resize_fill(&mut self.reward, n, 0.0);
         resize_fill(&mut self.prior, n, 0.0);
+        // Written at expansion before they are read: no fill needed.
+        self.logit.resize(n, 0.0);
+        self.gumbel.resize(n, 0.0);
+        self.raw_value.resize(n, 0.0);
         resize_fill(&mut self.first_child, n, UNEXPANDED);
         resize_fill(&mut self.num_children, n, 0);
         resize_fill(&mut self.slot, n, UNEXPANDED);

@@ -39,8 +39,13 @@ pub mod purpose {
     pub const EVAL_DEFENSE: u64 = 11;
 }
 
-/// Picks a child: the most visited one at temperature 0, else ∝ visits^(1/T).
+/// Picks a child: the search's own pick if it made one (Gumbel root, whose Gumbel noise is
+/// the exploration: no temperature), else the most visited one at temperature 0, else
+/// ∝ visits^(1/T).
 pub fn select_child(res: &RootResult, temperature: f32, rng: &mut CoreRng) -> usize {
+    if let Some(chosen) = res.chosen {
+        return chosen;
+    }
     if temperature <= 0.0 {
         return res.most_visited();
     }

@@ -1,0 +1,61 @@
+#!/usr/bin/env bash
+# results/efficiency: sample efficiency of the learner (issue 32). CartPole-v1, seeds 0-2,
+# 12,000 env steps, greedy evaluation (10 episodes) every 1,000 env steps; each variant is a
+# JSON overlay in results/efficiency/configs/ on CartPole's defaults. Groups:
+#   replay   default (0.25 updates per env step) | rr1 (1.0) | rr1_reanalyse (1.0 + online
+#            Reanalyse of 256 steps per iteration) | rr1_min500 (1.0, batch 128, learning from
+#            500 steps in replay on)
+#   gumbel   puct8 | gumbel8 (8 simulations, pUCT or Gumbel root) | gumbel50 (50 simulations;
+#            pUCT at 50 is `default`)
+#   search   no training: the committed S-MuZero CartPole agents of results/robust_protocols
+#            (seeds 0, 1; trained with pUCT at 50) evaluated with each root rule at 2-50
+#            simulations, 20 episodes each, into results/efficiency/search_eval/
+#   bash scripts/reproduce_efficiency.sh [GROUP...]     # default: every group
+# A run whose metrics are in results/efficiency/<run>/ is skipped. RZ_JOBS jobs at a time
+# (default 1). scripts/summarize_efficiency.py makes summary.json and README.md.
+set -euo pipefail
+cd "${RZ_ROOT:-$(dirname "$0")/..}"  # RZ_ROOT: the repo, for a copy of this script run elsewhere
+source scripts/lib.sh
+rz_build -p rz_train
+B="${RZ_BIN:-$RZ_TRAIN}"
+OUT=results/efficiency
+RUNS=runs/efficiency
+mkdir -p "$RUNS/logs"
+declare -A GROUP=(
+  [replay]="default rr1 rr1_reanalyse rr1_min500"
+  [gumbel]="puct8 gumbel8 gumbel50"
+)
+groups=("$@")
+[ ${#groups[@]} -gt 0 ] || groups=(replay gumbel search)
+jobs_file="$(mktemp)"
+for g in "${groups[@]}"; do
+  if [ "$g" = search ]; then
+    mkdir -p "$OUT/search_eval"
+    for seed in 0 1; do
+      for root in puct gumbel; do
+        for sims in 2 4 8 16 50; do
+          tag="smuzero_cartpole_seed${seed}_${root}${sims}"
+          [ ! -f "$OUT/search_eval/$tag.json" ] || continue
+          echo "$B eval --checkpoint results/robust_protocols/smuzero_cartpole_seed${seed}/agent \
+--search-root $root --simulations $sims --episodes 20 --seed 12345 \
+--json $OUT/search_eval/$tag.json > /dev/null 2>> $RUNS/logs/search_eval.log" >> "$jobs_file"
+        done
+      done
+    done
+    continue
+  fi
+  [ -n "${GROUP[$g]:-}" ] || { echo "unknown group $g (replay | gumbel | search)" >&2; exit 2; }
+  for seed in 0 1 2; do
+    for variant in ${GROUP[$g]}; do
+      run="${variant}_cartpole_seed${seed}"
+      [ ! -f "$OUT/$run/metrics.jsonl" ] || continue
+      echo "rm -rf $RUNS/$run && $B train --env cartpole --env-steps 12000 --seed $seed \
+--config $OUT/configs/$variant.json --out $RUNS/$run > $RUNS/logs/$run.log 2>&1 \
+&& mkdir -p $OUT/$run && cp $RUNS/$run/config.json $OUT/$run/config.json \
+&& cp $RUNS/$run/metrics.jsonl $OUT/$run/metrics.jsonl" >> "$jobs_file"
+    done
+  done
+done
+xargs -P "${RZ_JOBS:-1}" -I{} bash -c {} < "$jobs_file"
+rm -f "$jobs_file"
+python3 scripts/summarize_efficiency.py "$OUT"

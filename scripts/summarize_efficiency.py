@@ -1,0 +1,210 @@
+#!/usr/bin/env python3
+"""Summarises results/efficiency (issue 32): summary.json and README.md.
+
+    python3 scripts/summarize_efficiency.py results/efficiency
+
+Training runs: each folder <variant>_cartpole_seed<k>/ holds the config.json and metrics.jsonl
+of `rz_train train --config configs/<variant>.json` (scripts/reproduce_efficiency.sh). Per run:
+the greedy evaluation (10 episodes) at every metrics line, the first env step and wall-clock
+second at which it reached 200 and 475, and the last evaluation. Per variant: medians over
+seeds (a seed that never reached a bar counts as not reached; the median is reported only when
+most seeds reached it).
+
+Search study: search_eval/smuzero_cartpole_seed<k>_<root><sims>.json, `rz_train eval
+--search-root ROOT --simulations SIMS` of a committed agent; the mean return per root rule and
+budget, per seed and the median.
+
+NOTES.md in the folder, if there, is appended to the generated README. Standard library only.
+"""
+
+import json
+import pathlib
+import re
+import statistics
+import sys
+
+RUN = re.compile(r"^(?P<variant>[a-z0-9_]+)_(?P<env>cartpole)_seed(?P<seed>\d+)$")
+EVAL = re.compile(r"^smuzero_cartpole_seed(?P<seed>\d+)_(?P<root>puct|gumbel)(?P<sims>\d+)\.json$")
+BARS = (200, 475)
+ORDER = ["default", "rr1", "rr1_min500", "rr1_reanalyse", "puct8", "gumbel8", "gumbel50"]
+
+
+def first_reach(lines: list[dict], bar: float) -> dict | None:
+    for line in lines:
+        if line.get("eval_return", float("-inf")) >= bar:
+            return {"env_steps": line["env_steps"], "wall_s": round(line["wall_s"], 1)}
+    return None
+
+
+def run_summary(folder: pathlib.Path) -> dict:
+    lines = [json.loads(l) for l in (folder / "metrics.jsonl").read_text().splitlines() if l]
+    cfg = json.loads((folder / "config.json").read_text())
+    return {
+        "curve": [[l["env_steps"], l.get("eval_return")] for l in lines],
+        "reach": {str(b): first_reach(lines, b) for b in BARS},
+        "final_eval": lines[-1].get("eval_return"),
+        "best_eval": max(l.get("eval_return", float("-inf")) for l in lines),
+        "wall_s": round(lines[-1]["wall_s"], 1),
+        "updates": lines[-1]["updates"],
+        "env_steps": lines[-1]["env_steps"],
+        "knobs": {
+            "updates_per_env_step": cfg["updates_per_env_step"],
+            "batch_size": cfg["batch_size"],
+            "min_replay_steps": cfg["min_replay_steps"],
+            "reanalyse_steps_per_iteration": cfg.get("reanalyse_steps_per_iteration", 0),
+            "num_simulations": cfg["search"]["num_simulations"],
+            "root": cfg["search"].get("root", "puct"),
+        },
+    }
+
+
+def median_reach(runs: list[dict], bar: int, key: str):
+    got = [r["reach"][str(bar)][key] for r in runs if r["reach"][str(bar)]]
+    return statistics.median(got) if len(got) * 2 > len(runs) else None
+
+
+def variants(root: pathlib.Path) -> dict:
+    by: dict[str, dict[int, dict]] = {}
+    for folder in sorted(root.iterdir()):
+        m = RUN.match(folder.name)
+        if m and (folder / "metrics.jsonl").is_file():
+            by.setdefault(m["variant"], {})[int(m["seed"])] = run_summary(folder)
+    out = {}
+    for name in sorted(by, key=lambda v: (ORDER.index(v) if v in ORDER else len(ORDER), v)):
+        runs = [by[name][s] for s in sorted(by[name])]
+        out[name] = {
+            "seeds": sorted(by[name]),
+            "knobs": runs[0]["knobs"],
+            "median_final_eval": statistics.median(r["final_eval"] for r in runs),
+            "median_best_eval": statistics.median(r["best_eval"] for r in runs),
+            "median_wall_s": statistics.median(r["wall_s"] for r in runs),
+            "median_reach": {
+                str(b): {k: median_reach(runs, b, k) for k in ("env_steps", "wall_s")} for b in BARS
+            },
+            "reached": {str(b): sum(1 for r in runs if r["reach"][str(b)]) for b in BARS},
+            "median_curve": median_curve(runs),
+            "runs": {str(s): by[name][s] for s in sorted(by[name])},
+        }
+    return out
+
+
+def median_curve(runs: list[dict]) -> list:
+    steps = min(len(r["curve"]) for r in runs)
+    return [
+        [runs[0]["curve"][i][0], statistics.median(r["curve"][i][1] for r in runs)]
+        for i in range(steps)
+    ]
+
+
+def search_study(root: pathlib.Path) -> dict:
+    table: dict[str, dict[int, dict[int, float]]] = {}
+    folder = root / "search_eval"
+    for f in sorted(folder.glob("*.json")) if folder.is_dir() else []:
+        m = EVAL.match(f.name)
+        if m:
+            rep = json.loads(f.read_text())
+            table.setdefault(m["root"], {}).setdefault(int(m["sims"]), {})[int(m["seed"])] = rep["mean"]
+    return {
+        root_rule: {
+            str(sims): {"per_seed": {str(s): v for s, v in sorted(seeds.items())},
+                        "median": statistics.median(seeds.values())}
+            for sims, seeds in sorted(by_sims.items())
+        }
+        for root_rule, by_sims in sorted(table.items(), key=lambda kv: kv[0] != "puct")
+    }
+
+
+def deadline_study(root: pathlib.Path) -> list:
+    folder = root / "deadline"
+    rows = [json.loads(f.read_text()) for f in sorted(folder.glob("*ms.json"))] if folder.is_dir() else []
+    for r in rows:
+        r["mean_return"] = statistics.mean(r["returns"]) if r["returns"] else None
+        a = r["agent"]
+        r["searched_share"] = a["search_actions"] / a["actions"] if a.get("actions") else None
+    return sorted(rows, key=lambda r: (r["root"] != "puct", r["deadline_ms"]))
+
+
+def fmt(x, nd=0):
+    return "–" if x is None else f"{x:,.{nd}f}"
+
+
+def readme(summary: dict, root: pathlib.Path) -> str:
+    out = [
+        "# Sample efficiency and the Gumbel root (issue 32)",
+        "",
+        "Generated by `python3 scripts/summarize_efficiency.py results/efficiency` from the runs of",
+        "`bash scripts/reproduce_efficiency.sh` (CartPole-v1, 12,000 env steps, seeds 0–2, greedy",
+        "evaluation of 10 episodes every 1,000 env steps; variants are the JSON overlays in",
+        "`configs/`). Medians over seeds; \"–\": most seeds never reached the bar. Wall-clock on the",
+        "2-core machine, up to three runs at a time. JSON: `summary.json`.",
+        "",
+        "## Training",
+        "",
+        "| variant | updates/step | batch | reanalyse | sims | root | steps to 200 | s to 200 "
+        "| steps to 475 | best eval | final eval | wall s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, v in summary["variants"].items():
+        k, r200, r475 = v["knobs"], v["median_reach"]["200"], v["median_reach"]["475"]
+        out.append(
+            f"| {name} | {k['updates_per_env_step']} | {k['batch_size']} | "
+            f"{k['reanalyse_steps_per_iteration']} | {k['num_simulations']} | {k['root']} | "
+            f"{fmt(r200['env_steps'])} ({v['reached']['200']}/{len(v['seeds'])}) | "
+            f"{fmt(r200['wall_s'])} | {fmt(r475['env_steps'])} ({v['reached']['475']}/{len(v['seeds'])}) | "
+            f"{fmt(v['median_best_eval'], 1)} | {fmt(v['median_final_eval'], 1)} | {fmt(v['median_wall_s'])} |"
+        )
+    out += ["", "Median evaluation return by env steps (thousands):", "",
+            "| variant | " + " | ".join(str(i) for i in range(1, 13)) + " |",
+            "|---|" + "---|" * 12]
+    for name, v in summary["variants"].items():
+        vals = [fmt(y) for _, y in v["median_curve"]]
+        out.append(f"| {name} | " + " | ".join(vals) + " |")
+    study = summary["search"]
+    if study:
+        sims = sorted({int(s) for r in study.values() for s in r})
+        out += ["", "## Root rule at evaluation", "",
+                "The committed S-MuZero CartPole agents of `results/robust_protocols` (trained with pUCT,",
+                "50 simulations), 20 episodes, seed 12345, evaluated with each root rule and budget",
+                "(`rz_train eval --search-root R --simulations S`). Mean return per seed, then the median.",
+                "",
+                "| root | " + " | ".join(f"{s} sims" for s in sims) + " |",
+                "|---|" + "---|" * len(sims)]
+        for rule, by in study.items():
+            cells = []
+            for s in sims:
+                c = by.get(str(s))
+                cells.append("–" if c is None else
+                             " / ".join(fmt(v, 1) for v in c["per_seed"].values()) + f" (med {fmt(c['median'], 1)})")
+            out.append(f"| {rule} | " + " | ".join(cells) + " |")
+    if summary["deadline"]:
+        out += ["", "## The node's deadline", "",
+                "`bash scripts/deadline_curve.sh`: the CartPole drill (committed checkpoint, lockstep, no",
+                "attack, 5 episodes), rz_agent at 50 simulations with anytime search, per root rule and",
+                "deadline (`--deadline-ms`; 0.2 ms of it kept back for the publish).", "",
+                "| root | deadline ms | mean return | searched answers | fallbacks | simulations p50 "
+                "| stopped at deadline | p99 ms |",
+                "|---|---|---|---|---|---|---|---|"]
+        for r in summary["deadline"]:
+            a = r["agent"]
+            out.append(
+                f"| {r['root']} | {r['deadline_ms']} | {fmt(r['mean_return'], 1)} | "
+                f"{a['search_actions']:,} / {a['actions']:,} ({100 * (r['searched_share'] or 0):.1f} %) | "
+                f"{a['fallback_actions']:,} | {fmt(a['simulations_p50'])} | {a['truncated_searches']:,} | "
+                f"{fmt(a['latency_p99_ms'], 2)} |")
+    notes = root / "NOTES.md"
+    if notes.is_file():
+        out += ["", notes.read_text().rstrip()]
+    return "\n".join(out) + "\n"
+
+
+def main() -> None:
+    root = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/efficiency")
+    summary = {"variants": variants(root), "search": search_study(root),
+               "deadline": deadline_study(root)}
+    (root / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    (root / "README.md").write_text(readme(summary, root))
+    print(f"wrote {root / 'summary.json'} and {root / 'README.md'}")
+
+
+if __name__ == "__main__":
+    main()
