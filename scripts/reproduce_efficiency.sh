@@ -5,8 +5,12 @@
 #   replay   default (0.25 updates per env step) | rr1 (1.0) | rr1_reanalyse (1.0 + online
 #            Reanalyse of 256 steps per iteration) | rr1_min500 (1.0, batch 128, learning from
 #            500 steps in replay on)
+#   combined rr2_min500 (2.0, batch 128, from 500 steps) | rr1_min500_reanalyse (rr1_min500 +
+#            Reanalyse 256) | gumbel16_rr1_min500 (rr1_min500 with the Gumbel root at 16 sims)
 #   gumbel   puct8 | gumbel8 (8 simulations, pUCT or Gumbel root) | gumbel50 (50 simulations;
 #            pUCT at 50 is `default`)
+#   pendulum Pendulum-v1 (its defaults: K = 20, Reanalyse, 5 uniform root children), 30,000 env
+#            steps, evaluation every 2,000: puct8 | gumbel8 | puct50 | gumbel50 (configs/pendulum/)
 #   search   no training: the committed S-MuZero CartPole agents of results/robust_protocols
 #            (seeds 0, 1; trained with pUCT at 50) evaluated with each root rule at 2-50
 #            simulations, 20 episodes each, into results/efficiency/search_eval/
@@ -23,10 +27,12 @@ RUNS=runs/efficiency
 mkdir -p "$RUNS/logs"
 declare -A GROUP=(
   [replay]="default rr1 rr1_reanalyse rr1_min500"
+  [combined]="rr2_min500 rr1_min500_reanalyse gumbel16_rr1_min500"
   [gumbel]="puct8 gumbel8 gumbel50"
+  [pendulum]="puct8 gumbel8 puct50 gumbel50"
 )
 groups=("$@")
-[ ${#groups[@]} -gt 0 ] || groups=(replay gumbel search)
+[ ${#groups[@]} -gt 0 ] || groups=(replay combined gumbel pendulum search)
 jobs_file="$(mktemp)"
 for g in "${groups[@]}"; do
   if [ "$g" = search ]; then
@@ -44,13 +50,15 @@ for g in "${groups[@]}"; do
     done
     continue
   fi
-  [ -n "${GROUP[$g]:-}" ] || { echo "unknown group $g (replay | gumbel | search)" >&2; exit 2; }
+  [ -n "${GROUP[$g]:-}" ] || { echo "unknown group $g (replay | combined | gumbel | pendulum | search)" >&2; exit 2; }
+  env=cartpole; steps=12000; configs="$OUT/configs"
+  [ "$g" != pendulum ] || { env=pendulum; steps=30000; configs="$OUT/configs/pendulum"; }
   for seed in 0 1 2; do
     for variant in ${GROUP[$g]}; do
-      run="${variant}_cartpole_seed${seed}"
+      run="${variant}_${env}_seed${seed}"
       [ ! -f "$OUT/$run/metrics.jsonl" ] || continue
-      echo "rm -rf $RUNS/$run && $B train --env cartpole --env-steps 12000 --seed $seed \
---config $OUT/configs/$variant.json --out $RUNS/$run > $RUNS/logs/$run.log 2>&1 \
+      echo "rm -rf $RUNS/$run && $B train --env $env --env-steps $steps --seed $seed \
+--config $configs/$variant.json --out $RUNS/$run > $RUNS/logs/$run.log 2>&1 \
 && mkdir -p $OUT/$run && cp $RUNS/$run/config.json $OUT/$run/config.json \
 && cp $RUNS/$run/metrics.jsonl $OUT/$run/metrics.jsonl" >> "$jobs_file"
     done

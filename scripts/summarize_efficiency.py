@@ -23,10 +23,12 @@ import re
 import statistics
 import sys
 
-RUN = re.compile(r"^(?P<variant>[a-z0-9_]+)_(?P<env>cartpole)_seed(?P<seed>\d+)$")
+RUN = re.compile(r"^(?P<variant>[a-z0-9_]+)_(?P<env>cartpole|pendulum)_seed(?P<seed>\d+)$")
 EVAL = re.compile(r"^smuzero_cartpole_seed(?P<seed>\d+)_(?P<root>puct|gumbel)(?P<sims>\d+)\.json$")
-BARS = (200, 475)
-ORDER = ["default", "rr1", "rr1_min500", "rr1_reanalyse", "puct8", "gumbel8", "gumbel50"]
+# The bars each task's first-reach columns report (issue 32: 475 CartPole, -200 Pendulum).
+BARS = {"cartpole": (200, 475), "pendulum": (-400, -200)}
+ORDER = ["default", "rr1", "rr1_min500", "rr1_reanalyse", "rr2_min500", "rr1_min500_reanalyse",
+         "gumbel16_rr1_min500", "puct8", "gumbel8", "puct50", "gumbel50"]
 
 
 def first_reach(lines: list[dict], bar: float) -> dict | None:
@@ -36,12 +38,12 @@ def first_reach(lines: list[dict], bar: float) -> dict | None:
     return None
 
 
-def run_summary(folder: pathlib.Path) -> dict:
+def run_summary(folder: pathlib.Path, bars: tuple) -> dict:
     lines = [json.loads(l) for l in (folder / "metrics.jsonl").read_text().splitlines() if l]
     cfg = json.loads((folder / "config.json").read_text())
     return {
         "curve": [[l["env_steps"], l.get("eval_return")] for l in lines],
-        "reach": {str(b): first_reach(lines, b) for b in BARS},
+        "reach": {str(b): first_reach(lines, b) for b in bars},
         "final_eval": lines[-1].get("eval_return"),
         "best_eval": max(l.get("eval_return", float("-inf")) for l in lines),
         "wall_s": round(lines[-1]["wall_s"], 1),
@@ -64,28 +66,33 @@ def median_reach(runs: list[dict], bar: int, key: str):
 
 
 def variants(root: pathlib.Path) -> dict:
-    by: dict[str, dict[int, dict]] = {}
+    """{env: {variant: medians over seeds, and each run}}."""
+    by: dict[str, dict[str, dict[int, dict]]] = {}
     for folder in sorted(root.iterdir()):
         m = RUN.match(folder.name)
         if m and (folder / "metrics.jsonl").is_file():
-            by.setdefault(m["variant"], {})[int(m["seed"])] = run_summary(folder)
-    out = {}
-    for name in sorted(by, key=lambda v: (ORDER.index(v) if v in ORDER else len(ORDER), v)):
-        runs = [by[name][s] for s in sorted(by[name])]
-        out[name] = {
-            "seeds": sorted(by[name]),
-            "knobs": runs[0]["knobs"],
-            "median_final_eval": statistics.median(r["final_eval"] for r in runs),
-            "median_best_eval": statistics.median(r["best_eval"] for r in runs),
-            "median_wall_s": statistics.median(r["wall_s"] for r in runs),
-            "median_reach": {
-                str(b): {k: median_reach(runs, b, k) for k in ("env_steps", "wall_s")} for b in BARS
-            },
-            "reached": {str(b): sum(1 for r in runs if r["reach"][str(b)]) for b in BARS},
-            "median_curve": median_curve(runs),
-            "runs": {str(s): by[name][s] for s in sorted(by[name])},
-        }
-    return out
+            run = run_summary(folder, BARS[m["env"]])
+            by.setdefault(m["env"], {}).setdefault(m["variant"], {})[int(m["seed"])] = run
+    return {env: {name: variant(vs[name], BARS[env])
+                  for name in sorted(vs, key=lambda v: (ORDER.index(v) if v in ORDER else len(ORDER), v))}
+            for env, vs in sorted(by.items())}
+
+
+def variant(seeds: dict[int, dict], bars: tuple) -> dict:
+    runs = [seeds[s] for s in sorted(seeds)]
+    return {
+        "seeds": sorted(seeds),
+        "knobs": runs[0]["knobs"],
+        "median_final_eval": statistics.median(r["final_eval"] for r in runs),
+        "median_best_eval": statistics.median(r["best_eval"] for r in runs),
+        "median_wall_s": statistics.median(r["wall_s"] for r in runs),
+        "median_reach": {
+            str(b): {k: median_reach(runs, b, k) for k in ("env_steps", "wall_s")} for b in bars
+        },
+        "reached": {str(b): sum(1 for r in runs if r["reach"][str(b)]) for b in bars},
+        "median_curve": median_curve(runs),
+        "runs": {str(s): seeds[s] for s in sorted(seeds)},
+    }
 
 
 def median_curve(runs: list[dict]) -> list:
@@ -128,6 +135,32 @@ def fmt(x, nd=0):
     return "–" if x is None else f"{x:,.{nd}f}"
 
 
+def training_table(env: str, vs: dict) -> list[str]:
+    lo, hi = BARS[env]
+    out = ["", f"## Training: {env}", "",
+           f"| variant | updates/step | batch | reanalyse | sims | root | steps to {lo} | s to {lo} "
+           f"| steps to {hi} | best eval | final eval | wall s |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, v in vs.items():
+        k, r_lo, r_hi = v["knobs"], v["median_reach"][str(lo)], v["median_reach"][str(hi)]
+        n = len(v["seeds"])
+        out.append(
+            f"| {name} | {k['updates_per_env_step']} | {k['batch_size']} | "
+            f"{k['reanalyse_steps_per_iteration']} | {k['num_simulations']} | {k['root']} | "
+            f"{fmt(r_lo['env_steps'])} ({v['reached'][str(lo)]}/{n}) | {fmt(r_lo['wall_s'])} | "
+            f"{fmt(r_hi['env_steps'])} ({v['reached'][str(hi)]}/{n}) | "
+            f"{fmt(v['median_best_eval'], 1)} | {fmt(v['median_final_eval'], 1)} | {fmt(v['median_wall_s'])} |"
+        )
+    steps = [x for x, _ in max((v["median_curve"] for v in vs.values()), key=len)]
+    out += ["", "Median evaluation return by env steps (thousands):", "",
+            "| variant | " + " | ".join(f"{x / 1000:.0f}" for x in steps) + " |",
+            "|---|" + "---|" * len(steps)]
+    for name, v in vs.items():
+        vals = [fmt(y) for _, y in v["median_curve"]]
+        out.append(f"| {name} | " + " | ".join(vals) + " |")
+    return out
+
+
 def readme(summary: dict, root: pathlib.Path) -> str:
     out = [
         "# Sample efficiency and the Gumbel root (issue 32)",
@@ -138,27 +171,9 @@ def readme(summary: dict, root: pathlib.Path) -> str:
         "`configs/`). Medians over seeds; \"–\": most seeds never reached the bar. Wall-clock on the",
         "2-core machine, up to three runs at a time. JSON: `summary.json`.",
         "",
-        "## Training",
-        "",
-        "| variant | updates/step | batch | reanalyse | sims | root | steps to 200 | s to 200 "
-        "| steps to 475 | best eval | final eval | wall s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for name, v in summary["variants"].items():
-        k, r200, r475 = v["knobs"], v["median_reach"]["200"], v["median_reach"]["475"]
-        out.append(
-            f"| {name} | {k['updates_per_env_step']} | {k['batch_size']} | "
-            f"{k['reanalyse_steps_per_iteration']} | {k['num_simulations']} | {k['root']} | "
-            f"{fmt(r200['env_steps'])} ({v['reached']['200']}/{len(v['seeds'])}) | "
-            f"{fmt(r200['wall_s'])} | {fmt(r475['env_steps'])} ({v['reached']['475']}/{len(v['seeds'])}) | "
-            f"{fmt(v['median_best_eval'], 1)} | {fmt(v['median_final_eval'], 1)} | {fmt(v['median_wall_s'])} |"
-        )
-    out += ["", "Median evaluation return by env steps (thousands):", "",
-            "| variant | " + " | ".join(str(i) for i in range(1, 13)) + " |",
-            "|---|" + "---|" * 12]
-    for name, v in summary["variants"].items():
-        vals = [fmt(y) for _, y in v["median_curve"]]
-        out.append(f"| {name} | " + " | ".join(vals) + " |")
+    for env, vs in summary["variants"].items():
+        out += training_table(env, vs)
     study = summary["search"]
     if study:
         sims = sorted({int(s) for r in study.values() for s in r})

@@ -585,8 +585,17 @@ impl Defender {
         }
     }
 
-    /// The child each of the first `n` roots acts on (the ball defense's pick, else the most
-    /// visited), `results[b]` searched at row `b` of `batch`.
+    /// Restarts stream `j`'s filter at its next observation, whatever its episode: a
+    /// simulator that restarted numbers its episodes from 0 again, so a first step (step 0)
+    /// must not be predicted from the previous run's last one.
+    pub fn restart(&mut self, j: usize) {
+        if let Some(b) = self.bank.as_mut() {
+            b.restart(j);
+        }
+    }
+
+    /// The child each of the first `n` roots acts on (the ball defense's pick, else the
+    /// search's recommendation), `results[b]` searched at row `b` of `batch`.
     pub fn choose<M: Model + ?Sized>(
         &mut self,
         model: &mut M,

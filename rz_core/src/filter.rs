@@ -560,6 +560,13 @@ impl FilterBank {
         &s.out
     }
 
+    /// Makes stream `j`'s next [`Self::filtered`] start afresh, as at a new episode.
+    pub fn restart(&mut self, j: usize) {
+        if let Some(s) = self.streams.get_mut(j) {
+            s.episode = None;
+        }
+    }
+
     /// Books the action stream `j` played after its last [`Self::filtered`] (encoded, see
     /// [`crate::space::ActionSpace::encode_into`]).
     pub fn played(&mut self, j: usize, code: &[f32]) {

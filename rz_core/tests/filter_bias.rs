@@ -160,3 +160,37 @@ fn specs_parse() {
         assert!(FilterSpec::parse(bad).is_err(), "{bad} parsed");
     }
 }
+
+/// A bank stream continues within an episode, starts afresh at a new episode, and after a
+/// restart (a simulator that came back numbering its episodes from 0 again) even when the
+/// episode number repeats: the first estimate is then the observation itself.
+#[test]
+fn a_restarted_stream_starts_from_the_observation() {
+    let sys = oscillator();
+    let model = LinearDynamics::fit(&data(&sys, 400), 1e-9).expect("fits");
+    let spec = FilterSpec::parse("bias").expect("parses").expect("on");
+    let eps = Epsilon::new(0.1).expect("eps");
+    let f = BiasFilter::new(&spec, model, vec![0.1; 2], eps, EpsUnit::Raw).expect("filter");
+    let mut bank = rz_core::filter::FilterBank::new(f, 1);
+    let seen = [0.4f32, 0.0];
+    assert_eq!(
+        bank.filtered(0, 0, &seen),
+        &seen[..],
+        "first step: the observation"
+    );
+    bank.played(0, &code(1));
+    let far = [0.9f32, 0.5];
+    let within = bank.filtered(0, 0, &far).to_vec();
+    assert_ne!(
+        within,
+        far.to_vec(),
+        "the same episode continues: a prediction"
+    );
+    bank.played(0, &code(1));
+    bank.restart(0);
+    assert_eq!(
+        bank.filtered(0, 0, &far),
+        &far[..],
+        "after a restart: the observation"
+    );
+}

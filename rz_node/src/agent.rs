@@ -403,7 +403,7 @@ impl Controller {
                 let (a, s) = self.fallback.action(None);
                 Ok((a, s, None))
             }
-            Ok(v) => self.search(v, obs.episode, t0).await,
+            Ok(v) => self.search(v, (obs.episode, obs.step == 0), t0).await,
         }
     }
 
@@ -448,7 +448,7 @@ impl Controller {
     async fn search(
         &mut self,
         v: Vec<f32>,
-        episode: u64,
+        episode: (u64, bool),
         t0: Instant,
     ) -> Result<Answer, NodeError> {
         if let Some(rx) = self.pending.as_mut() {

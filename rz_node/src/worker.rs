@@ -28,7 +28,7 @@ pub struct Outcome {
     pub search_ms: f32,
     /// Simulations done (fewer than configured when the search stopped at its deadline).
     pub simulations: u32,
-    /// The defense acted on another child than the most visited one.
+    /// The defense acted on another child than the search recommended.
     pub overridden: bool,
 }
 
@@ -37,6 +37,8 @@ struct Job {
     obs: Vec<f32>,
     /// The observation's episode (a filter restarts when it changes).
     episode: u64,
+    /// The observation is an episode's first (step 0): a filter restarts there too.
+    first: bool,
     reply: oneshot::Sender<Result<Outcome, String>>,
     /// Anytime search: stop simulating at this instant (at least one simulation is done).
     stop_at: Option<Instant>,
@@ -79,6 +81,9 @@ impl WorkerState {
         };
         let mut stop = |_: u32| job.stop_at.is_some_and(|at| Instant::now() >= at);
         self.obs.clear();
+        if job.first {
+            self.defender.restart(0);
+        }
         (self.defender).observe(0, job.episode, &job.obs, &mut self.obs);
         let done = search_anytime(
             model,
@@ -151,12 +156,13 @@ impl SearchWorker {
         }
     }
 
-    /// Submits an observation of `episode`, to be searched until `stop_at` at the latest (`None`: the full
-    /// simulation budget); `None` when the thread is gone.
+    /// Submits an observation of `episode` (`first`: its step 0), to be searched until
+    /// `stop_at` at the latest (`None`: the full simulation budget); `None` when the thread is
+    /// gone.
     pub fn submit(
         &self,
         obs: Vec<f32>,
-        episode: u64,
+        (episode, first): (u64, bool),
         stop_at: Option<Instant>,
     ) -> Option<oneshot::Receiver<Result<Outcome, String>>> {
         let (reply, rx) = oneshot::channel();
@@ -166,6 +172,7 @@ impl SearchWorker {
             .send(Job {
                 obs,
                 episode,
+                first,
                 reply,
                 stop_at,
             })

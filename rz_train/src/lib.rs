@@ -13,6 +13,7 @@
 pub mod adversary;
 pub mod bagdata;
 pub mod bench;
+pub mod bench_sweep;
 pub mod defense;
 pub mod envs;
 pub mod error;

@@ -72,6 +72,11 @@ enum Command {
         /// stepping rate; needs the venv.
         #[arg(long, num_args = 1..)]
         gym: Vec<String>,
+        /// Scaling curves instead (search against batch 1-64, simulations 8-400 for each root
+        /// rule and latent 32-256; learner against batch 32-512 and latent), one slice per
+        /// point (--latent and --gym do not apply).
+        #[arg(long)]
+        sweep: bool,
     },
     /// Plot the evaluation curves of several run folders into one PNG.
     Curves {
@@ -206,6 +211,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             backend,
             slice_s,
             gym,
+            sweep,
         } => {
             if latent == 0 {
                 bail!("--latent must be positive");
@@ -215,11 +221,15 @@ fn dispatch(cli: Cli) -> Result<()> {
             }
             let backend = Backend::parse(&backend)?;
             let slice = Duration::from_secs_f64(slice_s);
-            let mut report = bench::run(backend, latent, slice)?;
-            for id in &gym {
-                report.gym.push(bench::run_gym(id, backend, latent, slice)?);
-            }
-            let text = serde_json::to_string_pretty(&report)?;
+            let text = if sweep {
+                serde_json::to_string_pretty(&rz_train::bench_sweep::run(backend, slice)?)?
+            } else {
+                let mut report = bench::run(backend, latent, slice)?;
+                for id in &gym {
+                    report.gym.push(bench::run_gym(id, backend, latent, slice)?);
+                }
+                serde_json::to_string_pretty(&report)?
+            };
             println!("{text}");
             if let Some(path) = json {
                 std::fs::write(&path, text + "\n")

@@ -15,6 +15,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "scripts"))
 import compare_runs  # noqa: E402
 import reports  # noqa: E402
 import summarize_defense as sd  # noqa: E402
+import summarize_efficiency as se  # noqa: E402
 import summarize_protocols as sp  # noqa: E402
 import summarize_robust as sr  # noqa: E402
 
@@ -165,6 +166,44 @@ class DefenseSummaryTest(unittest.TestCase):
             self.assertEqual(s["bar"]["adaptive_needed"], 210.0)
             self.assertTrue(t["meets_bar"])
             self.assertIn("met by S-MuZero", sd.readme(s))
+
+
+def train_run(out: pathlib.Path, name: str, evals: list, wall_per_line: float = 10.0) -> None:
+    d = out / name
+    d.mkdir(parents=True)
+    cfg = {"updates_per_env_step": 1.0, "batch_size": 128, "min_replay_steps": 500,
+           "reanalyse_steps_per_iteration": 0, "search": {"num_simulations": 8, "root": "gumbel"}}
+    (d / "config.json").write_text(json.dumps(cfg))
+    lines = [{"env_steps": 1000 * (i + 1), "updates": 100 * (i + 1), "wall_s": wall_per_line * (i + 1),
+              "eval_return": e} for i, e in enumerate(evals)]
+    (d / "metrics.jsonl").write_text("".join(json.dumps(l) + "\n" for l in lines))
+
+
+class EfficiencySummaryTest(unittest.TestCase):
+    def test_first_reach_and_medians_over_seeds(self):
+        with tempfile.TemporaryDirectory() as tmp:
+            out = pathlib.Path(tmp)
+            train_run(out, "gumbel8_cartpole_seed0", [50, 210, 480, 300])
+            train_run(out, "gumbel8_cartpole_seed1", [50, 100, 250, 490])
+            train_run(out, "gumbel8_cartpole_seed2", [20, 30, 40, 60])
+            train_run(out, "puct8_pendulum_seed0", [-900, -300, -190], wall_per_line=5.0)
+            s = se.variants(out)
+            v = s["cartpole"]["gumbel8"]
+            # 200: seeds 0 and 1 at 2k and 3k steps (seed 2 never): the median of the two.
+            self.assertEqual(v["median_reach"]["200"], {"env_steps": 2500, "wall_s": 25.0})
+            self.assertEqual(v["reached"], {"200": 2, "475": 2})
+            self.assertEqual(v["median_best_eval"], 480)
+            self.assertEqual(v["median_curve"][2], [3000, 250])
+            self.assertEqual(v["knobs"]["root"], "gumbel")
+            p = s["pendulum"]["puct8"]
+            self.assertEqual(p["median_reach"]["-200"]["env_steps"], 3000)
+            # One seed of three reaching a bar is not a median.
+            train_run(out, "rr1_cartpole_seed0", [500, 9, 9])
+            train_run(out, "rr1_cartpole_seed1", [9, 9, 9])
+            train_run(out, "rr1_cartpole_seed2", [9, 9, 9])
+            r = se.variants(out)["cartpole"]["rr1"]
+            self.assertIsNone(r["median_reach"]["475"]["env_steps"])
+            self.assertIn("| rr1 |", se.readme({"variants": se.variants(out), "search": {}, "deadline": []}, out))
 
 
 class ProtocolsSummaryTest(unittest.TestCase):

@@ -13,6 +13,8 @@
 #   bash rz_node/tests/ros/bench.sh [ROUND_TRIPS] [EPISODES] [REC_PAIRS]
 #  - defense (not a default part): the latency part's round trip for the CartPole checkpoint
 #    bare and with each run-time defense of issue 29 on;
+#  - scaling (not a default part): the same round trip for the CartPole checkpoint at 8, 16, 50,
+#    100 and 200 simulations, each root rule (issue 32);
 #   RZ_BENCH_PARTS="latency lockstep recording" (the default) picks parts; RZ_BIN=<dir with the
 #   binaries> skips the set-up and the build.
 set -euo pipefail
@@ -52,6 +54,20 @@ if has_part defense; then
     out="$(timeout 300 "$RZ_BIN/rz_bench_node" --obs-dim 4 --count "$N" --ns "/bench$i")"
     rz_stop "agent$i" 5
     echo "{\"defense\": \"$1\", \"filter\": \"$2\", \"bench\": $out, \"agent\": $(rz_json "agent$i" rz_agent)}"
+  done
+fi
+if has_part scaling; then
+  # Node latency against the search budget and root rule (issue 32): RZ_BENCH_PARTS=scaling.
+  for root in puct gumbel; do
+    for sims in 8 16 50 100 200; do
+      i=$((i + 1))
+      rz_start "agent$i" timeout 300 "$RZ_BIN/rz_agent" --checkpoint "$CKPT" --num-simulations "$sims" \
+        --deadline-ms 1000 --ros-args -r "__ns:=/bench$i" -p max_obs_age_ms:=0 -p search_info_topic:= \
+        -p "search_root:=$root"
+      out="$(timeout 300 "$RZ_BIN/rz_bench_node" --obs-dim 4 --count "$N" --ns "/bench$i")"
+      rz_stop "agent$i" 5
+      echo "{\"root\": \"$root\", \"simulations\": $sims, \"bench\": $out, \"agent\": $(rz_json "agent$i" rz_agent)}"
+    done
   done
 fi
 if has_part lockstep; then
