@@ -16,7 +16,7 @@ use rz_core::net::infer::BurnModel;
 use rz_core::perturb::NoAttack;
 use rz_core::replay::ReplayBuffer;
 use rz_core::rng::stream;
-use rz_core::search::{Inference, Model, SearchArena, SearchOptions, search};
+use rz_core::search::{Inference, Model};
 use rz_core::space::Action;
 use rz_core::train::{Collector, Learner, net_spec, purpose};
 
@@ -134,89 +134,22 @@ fn timed<F: FnMut() -> Result<u64, TrainError>>(
 
 /// Runs the benchmark with the given backend, latent width and time slice per figure.
 pub fn run(backend: Backend, latent: usize, slice: Duration) -> Result<BenchReport, TrainError> {
-    let mut cfg = TrainConfig::for_env(EnvKind::Pendulum, 0, 1_000_000);
     // The benchmark's fixed setting (K = 20, 50 simulations, no uniform root children), so its
     // figures stay comparable across commits; Pendulum training defaults to 200 simulations.
-    cfg.search.num_simulations = 50;
-    cfg.search.root_uniform_samples = 0;
-    cfg.backend = backend;
-    cfg.net.latent_dim = latent;
-    cfg.net.hidden = latent;
-    cfg.net.head_hidden = latent;
+    let cfg = crate::bench_sweep::config(backend, latent);
     let spec = net_spec(&cfg)?;
     let device = backend.device()?;
     let train_device = device.clone().autodiff();
     let net = MuZeroNet::new(&spec, &train_device);
     let mut model = BurnModel::new(net.valid(), spec.clone(), device);
     let search_cfg = cfg.search.clone();
-    let sims = u64::from(search_cfg.num_simulations);
-    let mut rng = stream(1, 0, 0);
-    let mut arena = SearchArena::default();
-    let mut out = Vec::new();
-    let mut mcts = |batch: usize| -> Result<f64, TrainError> {
-        let obs: Vec<f32> = (0..batch * spec.obs_dim)
-            .map(|i| ((i % 7) as f32 - 3.0) * 0.3)
-            .collect();
-        timed(slice, || {
-            search(
-                &mut model,
-                &obs,
-                batch,
-                &search_cfg,
-                SearchOptions {
-                    add_exploration_noise: true,
-                },
-                &mut rng,
-                &mut arena,
-                &mut out,
-            )?;
-            Ok(sims * batch as u64)
-        })
-    };
-    let b1 = mcts(1)?;
-    let b16 = mcts(16)?;
-
-    let mut forward = |batch: usize| -> Result<f64, TrainError> {
-        let l = vec![0.1f32; batch * latent];
-        let a = vec![0.2f32; batch * spec.action_space.encoding_dim()];
-        let mut inf = Inference::default();
-        let mut samples = Vec::new();
-        let start = Instant::now();
-        while start.elapsed() < slice / 2 {
-            let t = Instant::now();
-            model.recurrent(&l, &a, batch, &mut inf)?;
-            samples.push(t.elapsed().as_secs_f64() * 1e6);
-        }
-        samples.sort_by(f64::total_cmp);
-        Ok(samples[samples.len() / 2])
-    };
-    let fwd1 = forward(1)?;
-    let fwd16 = forward(16)?;
-
-    let mut collector = Collector::new(
-        Box::new(NativeVecEnv::new(
-            EnvKind::Pendulum,
-            8,
-            0,
-            purpose::COLLECT_ENV,
-        )?),
-        0,
-        search_cfg.num_sampled_actions as usize,
-        |_| Box::new(NoAttack),
-    );
-    let mut buffer = ReplayBuffer::new(100_000);
-    let selfplay = timed(slice, || {
-        for ep in collector.collect(&mut model, &search_cfg, 64, 1.0)? {
-            buffer.push(ep);
-        }
-        Ok(64)
-    })?;
-    // Make sure the learner has data even if the slice was too short for a whole episode.
-    while buffer.steps() == 0 {
-        for ep in collector.collect(&mut model, &search_cfg, 256, 1.0)? {
-            buffer.push(ep);
-        }
-    }
+    let obs_dim = spec.obs_dim;
+    let sims_rate = crate::bench_sweep::sims_rate;
+    let b1 = sims_rate(&mut model, obs_dim, &search_cfg, 1, slice)?;
+    let b16 = sims_rate(&mut model, obs_dim, &search_cfg, 16, slice)?;
+    let fwd1 = forward_us(&mut model, 1, slice / 2)?;
+    let fwd16 = forward_us(&mut model, 16, slice / 2)?;
+    let (selfplay, buffer) = selfplay(&mut model, &search_cfg, slice)?;
     let mut learner = Learner::new(net, spec.clone(), train_device, &cfg, stream(2, 0, 0));
     let updates = timed(slice * 2, || {
         learner.update(&buffer, &cfg)?;
@@ -241,4 +174,47 @@ pub fn run(backend: Backend, latent: usize, slice: Duration) -> Result<BenchRepo
         },
         gym: Vec::new(),
     })
+}
+
+/// Median µs of one recurrent inference at `batch`, over `slice`.
+fn forward_us(model: &mut BurnModel, batch: usize, slice: Duration) -> Result<f64, TrainError> {
+    let latent = model.latent_dim();
+    let l = vec![0.1f32; batch * latent];
+    let a = vec![0.2f32; batch * model.action_space().encoding_dim()];
+    let mut inf = Inference::default();
+    let mut samples = Vec::new();
+    let start = Instant::now();
+    while start.elapsed() < slice {
+        let t = Instant::now();
+        model.recurrent(&l, &a, batch, &mut inf)?;
+        samples.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    samples.sort_by(f64::total_cmp);
+    Ok(samples[samples.len() / 2])
+}
+
+/// Env steps per second of the 8-environment Pendulum collector over `slice`, and the replay
+/// it filled (at least one episode, for the learner).
+fn selfplay(
+    model: &mut BurnModel,
+    search_cfg: &rz_core::search::SearchConfig,
+    slice: Duration,
+) -> Result<(f64, ReplayBuffer), TrainError> {
+    let env = NativeVecEnv::new(EnvKind::Pendulum, 8, 0, purpose::COLLECT_ENV)?;
+    let k = search_cfg.num_sampled_actions as usize;
+    let mut collector = Collector::new(Box::new(env), 0, k, |_| Box::new(NoAttack));
+    let mut buffer = ReplayBuffer::new(100_000);
+    let rate = timed(slice, || {
+        for ep in collector.collect(model, search_cfg, 64, 1.0)? {
+            buffer.push(ep);
+        }
+        Ok(64)
+    })?;
+    // Make sure the learner has data even if the slice was too short for a whole episode.
+    while buffer.steps() == 0 {
+        for ep in collector.collect(model, search_cfg, 256, 1.0)? {
+            buffer.push(ep);
+        }
+    }
+    Ok((rate, buffer))
 }

@@ -60,8 +60,9 @@ pub struct SweepReport {
     pub slice_s: f64,
 }
 
-/// The benchmark's Pendulum configuration with `latent`-wide networks.
-fn config(backend: Backend, latent: usize) -> TrainConfig {
+/// The benchmark's Pendulum configuration with `latent`-wide networks: K = 20, 50
+/// simulations, no uniform root children (also `rz_train bench`'s).
+pub fn config(backend: Backend, latent: usize) -> TrainConfig {
     let mut cfg = TrainConfig::for_env(EnvKind::Pendulum, 0, 1_000_000);
     cfg.search.num_simulations = 50;
     cfg.search.root_uniform_samples = 0;
@@ -71,7 +72,7 @@ fn config(backend: Backend, latent: usize) -> TrainConfig {
 }
 
 /// Simulations per second of `batch` trees searched together with `search_cfg`.
-fn sims_rate(
+pub fn sims_rate(
     model: &mut BurnModel,
     obs_dim: usize,
     search_cfg: &SearchConfig,

@@ -128,6 +128,33 @@ fn train_eval_resume_smoke() {
             .expect("runs"),
     );
     assert_eq!(json(&more)["simulations"], 3);
+    assert_eq!(
+        json(&more)["search_root"],
+        "puct",
+        "the agent's own root rule"
+    );
+    // The root rule override: recorded, and an unknown rule is refused by name.
+    let gumbel = dir.join("gumbel.json");
+    assert_ok(
+        &bin()
+            .args(["eval", "--checkpoint"])
+            .arg(&run)
+            .args(["--episodes", "1", "--search-root", "gumbel", "--json"])
+            .arg(&gumbel)
+            .output()
+            .expect("runs"),
+    );
+    assert_eq!(json(&gumbel)["search_root"], "gumbel");
+    let bad_root = bin()
+        .args(["eval", "--checkpoint"])
+        .arg(&run)
+        .args(["--search-root", "uct"])
+        .output()
+        .expect("runs");
+    assert!(!bad_root.status.success());
+    assert!(
+        String::from_utf8_lossy(&bad_root.stderr).contains("--search-root must be puct or gumbel")
+    );
     let zero = bin()
         .args(["eval", "--checkpoint"])
         .arg(&run)
@@ -496,4 +523,34 @@ fn robustzero_smoke_logs_adaptive_weights() {
         "ablation",
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `bench --sweep`: every curve has its points, each rate positive and finite.
+#[test]
+fn bench_sweep_writes_every_curve() {
+    let dir = tmp("sweep");
+    std::fs::create_dir_all(&dir).expect("mkdir");
+    let out_json = dir.join("sweep.json");
+    let out = bin()
+        .args(["bench", "--sweep", "--slice-s", "0.01", "--json"])
+        .arg(&out_json)
+        .output()
+        .expect("runs");
+    assert_ok(&out);
+    let report = json(&out_json);
+    for (curve, points) in [
+        ("sims_per_s_by_batch", 7),
+        ("sims_per_s_by_simulations_puct", 6),
+        ("sims_per_s_by_simulations_gumbel", 6),
+        ("sims_per_s_by_latent", 4),
+        ("learner_updates_per_s_by_batch", 5),
+        ("learner_updates_per_s_by_latent", 4),
+    ] {
+        let p = report[curve].as_array().expect(curve);
+        assert_eq!(p.len(), points, "{curve}");
+        for point in p {
+            let rate = point["rate"].as_f64().expect("rate");
+            assert!(rate.is_finite() && rate > 0.0, "{curve}: {point}");
+        }
+    }
 }
