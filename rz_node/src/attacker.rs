@@ -11,11 +11,13 @@ use std::time::{Duration, Instant};
 use futures::StreamExt;
 use serde::{Deserialize, Serialize};
 
+use ros2_client::Publisher;
 use rz_core::perturb::{Attacker, EpsUnit, Epsilon, StdScale, StdUnits, noise_attacker};
 use rz_core::rng::{CoreRng, stream as rng_stream};
 use rz_msgs::{Header, Observation, PerturbationInfo};
 
 use crate::error::NodeError;
+use crate::names::TopicName;
 use crate::ros::{NodeIdentity, parse_reliability, qos, shutdown_signal, within};
 use crate::schedule::Schedule;
 use crate::stats::RateLimitedLog;
@@ -233,53 +235,211 @@ pub struct AttackerStats {
     pub publish_errors: u64,
 }
 
+/// The schedule's attackers and what they carry from one observation to the next.
+struct Perturber {
+    schedule: Schedule,
+    /// One per schedule segment, in segment order.
+    attackers: Vec<Box<dyn Attacker>>,
+    /// The std-unit scale; `None` in raw units.
+    scale: Option<StdScale>,
+    unit: EpsUnit,
+    rng: CoreRng,
+    /// When the first observation arrived (the schedule's time zero).
+    t0: Option<Instant>,
+    /// The episode of the last observation.
+    episode: Option<u64>,
+}
+
+/// One observation's perturbation.
+struct Perturbed {
+    data: Vec<f64>,
+    /// l_inf distance to the clean observation, in the perturber's unit.
+    linf: f64,
+    /// The attacker's name (`none` outside every segment).
+    mode: String,
+    eps: f64,
+}
+
+impl Perturber {
+    /// The schedule, the scale and one attacker per segment, from the parameters.
+    fn new(p: &AttackerParams) -> Result<Self, NodeError> {
+        let schedule = p.schedule()?;
+        let scale = p.std_scale()?;
+        // std_scale() parsed eps_unit: a scale is exactly the std unit.
+        let unit = if scale.is_some() {
+            EpsUnit::Std
+        } else {
+            EpsUnit::Raw
+        };
+        let mut attackers = Vec::new();
+        for s in schedule.segments() {
+            attackers.push(make_attacker(&s.mode, s.eps, scale.as_ref())?);
+        }
+        Ok(Self {
+            schedule,
+            attackers,
+            scale,
+            unit,
+            rng: rng_stream(p.seed, 200, 0),
+            t0: None,
+            episode: None,
+        })
+    }
+
+    /// Perturbs `clean` with the attacker of the segment active now (attackers reset at each
+    /// new episode); outside every segment it passes through unchanged.
+    fn apply(&mut self, clean: &Observation) -> Perturbed {
+        let start = *self.t0.get_or_insert_with(Instant::now);
+        let t = start.elapsed().as_secs_f64();
+        let seg = self.schedule.active(t);
+        if self.episode != Some(clean.episode) {
+            self.episode = Some(clean.episode);
+            for a in &mut self.attackers {
+                a.reset();
+            }
+        }
+        match seg {
+            Some(i) => {
+                let a = &mut self.attackers[i];
+                let (data, linf) =
+                    perturb(a.as_mut(), &clean.data, self.scale.as_ref(), &mut self.rng);
+                Perturbed {
+                    data,
+                    linf,
+                    mode: a.name().to_string(),
+                    eps: a.eps().get(),
+                }
+            }
+            None => Perturbed {
+                data: clean.data.clone(),
+                linf: 0.0,
+                mode: "none".to_string(),
+                eps: 0.0,
+            },
+        }
+    }
+}
+
+impl AttackerStats {
+    /// Counts one forwarded observation of `episode`, perturbed as `p`.
+    fn count(&mut self, episode: u64, p: &Perturbed) {
+        self.observations += 1;
+        self.max_linf = self.max_linf.max(p.linf);
+        if p.linf > p.eps {
+            self.eps_violations += 1;
+        }
+        let rec = self.episodes.entry(episode).or_default();
+        rec.steps += 1;
+        if p.mode != "none" && p.eps > 0.0 {
+            rec.attacked_steps += 1;
+            let tag = format!("{}@{}", p.mode, p.eps);
+            if !rec.modes.contains(&tag) {
+                rec.modes.push(tag);
+            }
+        }
+    }
+}
+
+/// The PerturbationInfo record of `clean` perturbed as `p`, measured in `unit`.
+fn perturbation_info(clean: Observation, p: Perturbed, unit: EpsUnit) -> PerturbationInfo {
+    PerturbationInfo {
+        header: Header {
+            stamp: crate::now_stamp(),
+            frame_id: clean.header.frame_id.clone(),
+        },
+        observation_stamp: clean.header.stamp,
+        episode: clean.episode,
+        step: clean.step,
+        mode: p.mode,
+        eps: p.eps,
+        eps_unit: unit.name().into(),
+        clean: clean.data,
+        perturbed: p.data,
+        linf: p.linf,
+    }
+}
+
+/// Topic names resolved from the parameters.
+struct Topics {
+    input: TopicName,
+    output: TopicName,
+    info: TopicName,
+}
+
+impl Topics {
+    /// The three topics of `p` as `id` names them (remappings applied).
+    fn resolve(p: &AttackerParams, id: &NodeIdentity) -> Result<Self, NodeError> {
+        Ok(Self {
+            input: id.topic(&p.input_topic)?,
+            output: id.topic(&p.output_topic)?,
+            info: id.topic(&p.info_topic)?,
+        })
+    }
+}
+
+/// The receive loop's state: the perturber, the publishers and the counters.
+struct Forwarder {
+    perturber: Perturber,
+    out_pub: Publisher<Observation>,
+    info_pub: Publisher<PerturbationInfo>,
+    stats: AttackerStats,
+    log: RateLimitedLog,
+}
+
+impl Forwarder {
+    /// Perturbs one clean observation, publishes it and its PerturbationInfo, and counts it.
+    fn forward(&mut self, clean: Observation) {
+        let p = self.perturber.apply(&clean);
+        let out = Observation {
+            data: p.data.clone(),
+            ..clean.clone()
+        };
+        if self.out_pub.publish(out).is_err() {
+            self.stats.publish_errors += 1;
+            self.log
+                .warn("publish_error", "perturbed observation not published");
+        }
+        self.stats.count(clean.episode, &p);
+        let info = perturbation_info(clean, p, self.perturber.unit);
+        if self.info_pub.publish(info).is_err() {
+            self.stats.publish_errors += 1;
+        }
+    }
+}
+
 /// Runs until Ctrl-C/SIGTERM.
 pub async fn run(p: AttackerParams, id: &NodeIdentity) -> Result<AttackerStats, NodeError> {
-    let schedule = p.schedule()?;
-    let scale = p.std_scale()?;
-    // std_scale() parsed eps_unit: a scale is exactly the std unit.
-    let unit = if scale.is_some() {
-        EpsUnit::Std
-    } else {
-        EpsUnit::Raw
-    };
-    let mut attackers = Vec::new();
-    for s in schedule.segments() {
-        attackers.push(make_attacker(&s.mode, s.eps, scale.as_ref())?);
-    }
+    let perturber = Perturber::new(&p)?;
     let reliable = parse_reliability(&p.qos)?;
-    let topic = |n: &str| id.topic(n);
-    let (in_t, out_t, info_t) = (
-        topic(&p.input_topic)?,
-        topic(&p.output_topic)?,
-        topic(&p.info_topic)?,
-    );
+    let t = Topics::resolve(&p, id)?;
     let mut ros = id.start()?;
-    let out_pub = ros.publisher::<Observation>(&out_t, qos(reliable, 10))?;
-    let info_pub = ros.publisher::<PerturbationInfo>(&info_t, qos(reliable, 100))?;
+    let mut fwd = Forwarder {
+        out_pub: ros.publisher::<Observation>(&t.output, qos(reliable, 10))?,
+        info_pub: ros.publisher::<PerturbationInfo>(&t.info, qos(reliable, 100))?,
+        perturber,
+        stats: AttackerStats::default(),
+        log: RateLimitedLog::new(Duration::from_secs(5)),
+    };
     eprintln!(
-        "[INFO] rz_attacker: {in_t} -> {out_t}, schedule {:?} (domain {})",
-        schedule.segments(),
+        "[INFO] rz_attacker: {} -> {}, schedule {:?} (domain {})",
+        t.input,
+        t.output,
+        fwd.perturber.schedule.segments(),
         id.domain_id
     );
     if !within(
         p.wait_for_subscriber_s,
-        out_pub.wait_for_subscription(&ros.node),
+        fwd.out_pub.wait_for_subscription(&ros.node),
     )
     .await
     {
         eprintln!(
-            "[WARN] no subscriber on {out_t} after {} s; going on",
-            p.wait_for_subscriber_s
+            "[WARN] no subscriber on {} after {} s; going on",
+            t.output, p.wait_for_subscriber_s
         );
     }
-    let sub = ros.subscription::<Observation>(&in_t, qos(reliable, 10))?;
+    let sub = ros.subscription::<Observation>(&t.input, qos(reliable, 10))?;
     let mut stream = Box::pin(sub.async_stream());
-    let mut rng: CoreRng = rng_stream(p.seed, 200, 0);
-    let mut stats = AttackerStats::default();
-    let mut log = RateLimitedLog::new(Duration::from_secs(5));
-    let mut t0: Option<Instant> = None;
-    let mut episode: Option<u64> = None;
     let stop = shutdown_signal();
     tokio::pin!(stop);
     loop {
@@ -287,76 +447,16 @@ pub async fn run(p: AttackerParams, id: &NodeIdentity) -> Result<AttackerStats, 
             _ = &mut stop => break,
             m = stream.next() => m,
         };
-        let clean = match msg {
+        match msg {
             None => break,
-            Some(Err(e)) => {
-                log.warn("receive_error", &format!("{e:?}"));
-                continue;
-            }
-            Some(Ok((o, _))) => o,
-        };
-        let start = *t0.get_or_insert_with(Instant::now);
-        let t = start.elapsed().as_secs_f64();
-        let seg = schedule.active(t);
-        if episode != Some(clean.episode) {
-            episode = Some(clean.episode);
-            for a in &mut attackers {
-                a.reset();
-            }
-        }
-        let (perturbed, linf, mode, eps) = match seg {
-            Some(i) => {
-                let a = &mut attackers[i];
-                let (v, l) = perturb(a.as_mut(), &clean.data, scale.as_ref(), &mut rng);
-                (v, l, a.name().to_string(), a.eps().get())
-            }
-            None => (clean.data.clone(), 0.0, "none".to_string(), 0.0),
-        };
-        let out = Observation {
-            data: perturbed.clone(),
-            ..clean.clone()
-        };
-        if out_pub.publish(out).is_err() {
-            stats.publish_errors += 1;
-            log.warn("publish_error", "perturbed observation not published");
-        }
-        stats.observations += 1;
-        stats.max_linf = stats.max_linf.max(linf);
-        if linf > eps {
-            stats.eps_violations += 1;
-        }
-        let rec = stats.episodes.entry(clean.episode).or_default();
-        rec.steps += 1;
-        if mode != "none" && eps > 0.0 {
-            rec.attacked_steps += 1;
-            let tag = format!("{mode}@{eps}");
-            if !rec.modes.contains(&tag) {
-                rec.modes.push(tag);
-            }
-        }
-        let info = PerturbationInfo {
-            header: Header {
-                stamp: crate::now_stamp(),
-                frame_id: clean.header.frame_id.clone(),
-            },
-            observation_stamp: clean.header.stamp,
-            episode: clean.episode,
-            step: clean.step,
-            mode,
-            eps,
-            eps_unit: unit.name().into(),
-            clean: clean.data,
-            perturbed,
-            linf,
-        };
-        if info_pub.publish(info).is_err() {
-            stats.publish_errors += 1;
+            Some(Err(e)) => fwd.log.warn("receive_error", &format!("{e:?}")),
+            Some(Ok((clean, _))) => fwd.forward(clean),
         }
     }
     drop(stream);
     drop(sub);
     ros.shutdown().await;
-    Ok(stats)
+    Ok(fwd.stats)
 }
 
 #[cfg(test)]

@@ -14,6 +14,7 @@ use std::time::Duration;
 
 use ros2_client::error::WriteError;
 use ros2_client::{Node, Publisher, QosProfile};
+use rz_bags::TopicInfo;
 use rz_bags::replay::{Rate, ReplayPlan, parse_episodes, schedule};
 use rz_msgs::{
     Action, AgentDiagnostics, AnyMessage, Observation, PerturbationInfo, RosMessage, SearchInfo,
@@ -264,6 +265,139 @@ any_publisher!(
     AgentDiagnostics
 );
 
+/// The replay's publishers by recorded topic: the output topic and its publisher.
+type Publishers = BTreeMap<String, (String, AnyPublisher)>;
+
+/// Creates the publisher of each recorded topic on its output topic (the recorded name
+/// remapped) with QoS `q`, and the topic's entry in `stats`.
+fn create_publishers(
+    ros: &mut RosNode,
+    outputs: &[(&TopicInfo, TopicName)],
+    q: &QosProfile,
+    stats: &mut ReplayStats,
+) -> Result<Publishers, NodeError> {
+    let mut pubs = Publishers::new();
+    for (t, out) in outputs {
+        let publisher = AnyPublisher::create(ros, &t.type_name, out, q.clone())?;
+        eprintln!(
+            "[INFO] rz_bags_replay: {} -> {out} [{}]",
+            t.topic, t.type_name
+        );
+        stats.topics.insert(
+            out.to_string(),
+            TopicStats {
+                recorded: t.topic.clone(),
+                type_name: t.type_name.clone(),
+                messages: t.message_count,
+                published: 0,
+            },
+        );
+        pubs.insert(t.topic.clone(), (out.to_string(), publisher));
+    }
+    Ok(pubs)
+}
+
+/// Waits up to `secs` for a subscriber on every output topic; returns (and warns about) the
+/// output topics that still have none.
+async fn wait_for_subscribers(node: &Node, pubs: &Publishers, secs: f64) -> Vec<String> {
+    if secs > 0.0 {
+        let waits = pubs.values().map(|(_, pb)| pb.wait(node));
+        within(secs, async {
+            futures::future::join_all(waits).await;
+        })
+        .await;
+    }
+    let without: Vec<String> = pubs
+        .values()
+        .filter(|(_, pb)| pb.subscribers(node) == 0)
+        .map(|(out, _)| out.clone())
+        .collect();
+    if !without.is_empty() {
+        eprintln!(
+            "[WARN] rz_bags_replay: no subscriber yet on {}; publishing anyway",
+            without.join(", ")
+        );
+    }
+    without
+}
+
+/// Waits until `due`: on the timer up to [`FINE_WAIT`] before it, on the thread for the rest.
+/// `false` when `stop` completed first.
+async fn wait_until<F: Future<Output = ()>>(due: Instant, stop: Pin<&mut F>) -> bool {
+    if due > Instant::now() + FINE_WAIT {
+        tokio::select! {
+            biased;
+            _ = stop => return false,
+            _ = tokio::time::sleep_until(due - FINE_WAIT) => {}
+        }
+    }
+    // The last stretch on the thread: tokio's timer ticks in whole milliseconds (jitter
+    // of a step at 1 kHz), a thread sleep is good to ~0.1 ms.
+    let rest = due.saturating_duration_since(Instant::now());
+    if !rest.is_zero() {
+        std::thread::sleep(rest);
+    }
+    true
+}
+
+impl ReplayStats {
+    /// Counts the outcome of one publish on the output topic `out`.
+    fn count(&mut self, out: &str, result: Result<(), String>) {
+        match result {
+            Ok(()) => {
+                self.published += 1;
+                if let Some(t) = self.topics.get_mut(out) {
+                    t.published += 1;
+                }
+            }
+            Err(e) => {
+                self.publish_errors += 1;
+                if self.publish_error_samples.len() < 5 {
+                    self.publish_error_samples.push(format!("{out}: {e}"));
+                }
+            }
+        }
+    }
+}
+
+/// Publishes the messages of `plan` at their scheduled times (the recorded timing scaled by
+/// `p.rate`) until the end or `stop`; fills the counts, lags and wall time of `stats`.
+async fn publish_plan<F: Future<Output = ()>>(
+    plan: ReplayPlan,
+    p: &ReplayParams,
+    pubs: &Publishers,
+    mut stop: Pin<&mut F>,
+    stats: &mut ReplayStats,
+) {
+    let offsets = schedule(&plan.log_times(), p.rate);
+    let patience = Duration::from_secs_f64(p.publish_timeout_s);
+    let mut lags = Vec::with_capacity(plan.messages.len());
+    let start = Instant::now();
+    let mut last_publish = start;
+    for (m, offset) in plan.messages.into_iter().zip(offsets) {
+        let due = start + offset;
+        if !wait_until(due, stop.as_mut()).await {
+            stats.interrupted = true;
+            break;
+        }
+        lags.push(due.elapsed().as_secs_f32() * 1e3);
+        let Some((out, publisher)) = pubs.get(&m.topic) else {
+            continue;
+        };
+        let result = tokio::select! {
+            biased;
+            _ = stop.as_mut() => { stats.interrupted = true; break; }
+            r = publisher.publish(m.message, patience) => r,
+        };
+        last_publish = Instant::now();
+        stats.count(out, result);
+    }
+    stats.wall_s = last_publish.duration_since(start).as_secs_f64();
+    stats.lag_p50_ms = quantile(&lags, 0.5);
+    stats.lag_p99_ms = quantile(&lags, 0.99);
+    stats.lag_max_ms = quantile(&lags, 1.0);
+}
+
 /// Replays `plan` until its end (or Ctrl-C/SIGTERM) as the node `id`.
 pub async fn run(
     plan: ReplayPlan,
@@ -285,94 +419,13 @@ pub async fn run(
         outputs.push((t, out));
     }
     let mut ros = id.start()?;
-    let mut pubs: BTreeMap<String, (String, AnyPublisher)> = BTreeMap::new();
-    for (t, out) in &outputs {
-        let publisher = AnyPublisher::create(&mut ros, &t.type_name, out, qos(reliable, p.depth))?;
-        eprintln!(
-            "[INFO] rz_bags_replay: {} -> {out} [{}]",
-            t.topic, t.type_name
-        );
-        stats.topics.insert(
-            out.to_string(),
-            TopicStats {
-                recorded: t.topic.clone(),
-                type_name: t.type_name.clone(),
-                messages: t.message_count,
-                published: 0,
-            },
-        );
-        pubs.insert(t.topic.clone(), (out.to_string(), publisher));
-    }
-    if p.wait_for_subscribers_s > 0.0 {
-        let waits = pubs.values().map(|(_, pb)| pb.wait(&ros.node));
-        within(p.wait_for_subscribers_s, async {
-            futures::future::join_all(waits).await;
-        })
-        .await;
-    }
-    stats.without_subscriber = pubs
-        .values()
-        .filter(|(_, pb)| pb.subscribers(&ros.node) == 0)
-        .map(|(out, _)| out.clone())
-        .collect();
-    if !stats.without_subscriber.is_empty() {
-        eprintln!(
-            "[WARN] rz_bags_replay: no subscriber yet on {}; publishing anyway",
-            stats.without_subscriber.join(", ")
-        );
-    }
+    let pubs = create_publishers(&mut ros, &outputs, &qos(reliable, p.depth), &mut stats)?;
+    stats.without_subscriber =
+        wait_for_subscribers(&ros.node, &pubs, p.wait_for_subscribers_s).await;
 
-    let offsets = schedule(&plan.log_times(), p.rate);
-    let patience = Duration::from_secs_f64(p.publish_timeout_s);
     let stop = shutdown_signal();
     tokio::pin!(stop);
-    let mut lags = Vec::with_capacity(plan.messages.len());
-    let start = Instant::now();
-    let mut last_publish = start;
-    for (m, offset) in plan.messages.into_iter().zip(offsets) {
-        let due = start + offset;
-        if due > Instant::now() + FINE_WAIT {
-            tokio::select! {
-                biased;
-                _ = &mut stop => { stats.interrupted = true; break; }
-                _ = tokio::time::sleep_until(due - FINE_WAIT) => {}
-            }
-        }
-        // The last stretch on the thread: tokio's timer ticks in whole milliseconds (jitter
-        // of a step at 1 kHz), a thread sleep is good to ~0.1 ms.
-        let rest = due.saturating_duration_since(Instant::now());
-        if !rest.is_zero() {
-            std::thread::sleep(rest);
-        }
-        lags.push(due.elapsed().as_secs_f32() * 1e3);
-        let Some((out, publisher)) = pubs.get(&m.topic) else {
-            continue;
-        };
-        let result = tokio::select! {
-            biased;
-            _ = &mut stop => { stats.interrupted = true; break; }
-            r = publisher.publish(m.message, patience) => r,
-        };
-        last_publish = Instant::now();
-        match result {
-            Ok(()) => {
-                stats.published += 1;
-                if let Some(t) = stats.topics.get_mut(out) {
-                    t.published += 1;
-                }
-            }
-            Err(e) => {
-                stats.publish_errors += 1;
-                if stats.publish_error_samples.len() < 5 {
-                    stats.publish_error_samples.push(format!("{out}: {e}"));
-                }
-            }
-        }
-    }
-    stats.wall_s = last_publish.duration_since(start).as_secs_f64();
-    stats.lag_p50_ms = quantile(&lags, 0.5);
-    stats.lag_p99_ms = quantile(&lags, 0.99);
-    stats.lag_max_ms = quantile(&lags, 1.0);
+    publish_plan(plan, p, &pubs, stop.as_mut(), &mut stats).await;
     if !stats.interrupted && p.linger_s > 0.0 {
         tokio::select! {
             _ = &mut stop => stats.interrupted = true,

@@ -7,15 +7,15 @@
 //! the summary's `damage` list.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 
-use rz_bags::BagReader;
 use rz_bags::replay::{ReplayPlan, Selection};
+use rz_bags::{BagReader, TopicInfo};
 use rz_node::cli::{NodeArgs, NodeCli, NodeCommandLine};
-use rz_node::replay::{self, ReplayParams};
+use rz_node::replay::{self, ReplayParams, ReplayStats};
 
 /// Exit status of a replay of a damaged bag.
 const EXIT_DAMAGED: i32 = 3;
@@ -54,46 +54,12 @@ impl NodeCli for Cli {
 fn main() -> Result<()> {
     let line = NodeCommandLine::<Cli>::from_env("rz_bags_replay")?;
     let cli = &line.cli;
-    let topics = (!cli.topics.is_empty()).then(|| cli.topics.join(","));
-    let params: ReplayParams = line.resolve(vec![
-        ("rate", cli.rate.clone()),
-        ("topics", topics),
-        ("episodes", cli.episodes.clone()),
-    ])?;
-    params.validate()?;
+    let params = resolve_params(&line)?;
     if line.print_params(&params)? {
         return Ok(());
     }
     let id = line.identity()?;
-
-    let bag = BagReader::open(&cli.file)?;
-    let selection = Selection {
-        topics: params.topics.clone(),
-        episodes: params.episodes.clone(),
-    };
-    let mut plan = ReplayPlan::load(&bag, &selection)
-        .with_context(|| format!("replaying {}", cli.file.display()))?;
-    drop(bag);
-    let damage = std::mem::take(&mut plan.damage);
-    for t in &plan.skipped_topics {
-        eprintln!(
-            "[WARN] rz_bags_replay: skipping {} ({} messages): type {} is not an rz_msgs type",
-            t.topic, t.message_count, t.type_name
-        );
-    }
-    if plan.messages.is_empty() {
-        if damage.is_empty() {
-            bail!(
-                "{}: nothing to replay (no message matches the selection)",
-                cli.file.display()
-            );
-        }
-        bail!(
-            "{}: nothing to replay, the bag is damaged: {}",
-            cli.file.display(),
-            damage.join("; ")
-        );
-    }
+    let (plan, damage) = load_plan(&cli.file, &params)?;
     eprintln!(
         "[INFO] rz_bags_replay: {}: {} messages on {} topics over {:.3} s, rate {} (domain {})",
         cli.file.display(),
@@ -106,11 +72,72 @@ fn main() -> Result<()> {
     let skipped = plan.skipped_topics.clone();
     let stats =
         rz_node::block_on(1, replay::run(plan, &params, &id)).context("tokio runtime")??;
-    let mut v = rz_node::summary_json("rz_bags_replay", &stats)?;
+    print_summary(&cli.file, &stats, &damage, &skipped)?;
+    exit_status(&cli.file, &stats, &damage)
+}
+
+/// The replay parameters: the flags `--rate`, `--topics` and `--episodes` over the ROS
+/// parameters, validated.
+fn resolve_params(line: &NodeCommandLine<Cli>) -> Result<ReplayParams> {
+    let cli = &line.cli;
+    let topics = (!cli.topics.is_empty()).then(|| cli.topics.join(","));
+    let params: ReplayParams = line.resolve(vec![
+        ("rate", cli.rate.clone()),
+        ("topics", topics),
+        ("episodes", cli.episodes.clone()),
+    ])?;
+    params.validate()?;
+    Ok(params)
+}
+
+/// Reads the selected messages of the bag `file` into a plan; returns it with its damage
+/// (taken out of the plan) after warning about the topics it skips. An error when nothing
+/// is left to replay.
+fn load_plan(file: &Path, params: &ReplayParams) -> Result<(ReplayPlan, Vec<String>)> {
+    let bag = BagReader::open(file)?;
+    let selection = Selection {
+        topics: params.topics.clone(),
+        episodes: params.episodes.clone(),
+    };
+    let mut plan = ReplayPlan::load(&bag, &selection)
+        .with_context(|| format!("replaying {}", file.display()))?;
+    drop(bag);
+    let damage = std::mem::take(&mut plan.damage);
+    for t in &plan.skipped_topics {
+        eprintln!(
+            "[WARN] rz_bags_replay: skipping {} ({} messages): type {} is not an rz_msgs type",
+            t.topic, t.message_count, t.type_name
+        );
+    }
+    if plan.messages.is_empty() {
+        if damage.is_empty() {
+            bail!(
+                "{}: nothing to replay (no message matches the selection)",
+                file.display()
+            );
+        }
+        bail!(
+            "{}: nothing to replay, the bag is damaged: {}",
+            file.display(),
+            damage.join("; ")
+        );
+    }
+    Ok((plan, damage))
+}
+
+/// Prints the JSON summary on stdout (the stats with the file, its damage and the skipped
+/// topics) and a one-line report on stderr.
+fn print_summary(
+    file: &Path,
+    stats: &ReplayStats,
+    damage: &[String],
+    skipped: &[TopicInfo],
+) -> Result<()> {
+    let mut v = rz_node::summary_json("rz_bags_replay", stats)?;
     if let Some(m) = v.as_object_mut() {
-        m.insert("file".into(), cli.file.display().to_string().into());
-        m.insert("damage".into(), serde_json::to_value(&damage)?);
-        m.insert("skipped_topics".into(), serde_json::to_value(&skipped)?);
+        m.insert("file".into(), file.display().to_string().into());
+        m.insert("damage".into(), serde_json::to_value(damage)?);
+        m.insert("skipped_topics".into(), serde_json::to_value(skipped)?);
     }
     eprintln!(
         "[INFO] rz_bags_replay: published {} of {} messages in {:.3} s ({} errors), lag p50 {:.2} ms p99 {:.2} ms{}",
@@ -128,10 +155,16 @@ fn main() -> Result<()> {
     );
     println!("{v}");
     std::io::stdout().flush()?;
+    Ok(())
+}
+
+/// Ends the process: exit status [`EXIT_DAMAGED`] for a damaged bag, an error when messages
+/// could not be published, else `Ok`.
+fn exit_status(file: &Path, stats: &ReplayStats, damage: &[String]) -> Result<()> {
     if !damage.is_empty() {
         eprintln!(
             "[ERROR] rz_bags_replay: {} is damaged; replayed every readable message. {}",
-            cli.file.display(),
+            file.display(),
             damage.join("; ")
         );
         std::process::exit(EXIT_DAMAGED);
