@@ -105,6 +105,13 @@ pub struct TrainConfig {
     pub num_envs: usize,
     /// Learner batch size (default 256).
     pub batch_size: usize,
+    /// Threads one learner update splits its batch over (default 1): each computes the loss
+    /// and gradients of a chunk of rows on its own fork of the network, and the gradients are
+    /// summed, weighted by the chunks' sizes (see [`crate::train::learner`]). The gradient is
+    /// the unsplit one up to float summation order, so a run with 2 is not bit-identical to
+    /// one with 1. RobustZero's learner always uses 1.
+    #[serde(default = "one")]
+    pub learner_threads: usize,
     /// Adam learning rate (default 3e-3).
     pub learning_rate: f64,
     /// Decoupled (AdamW-style) weight decay coefficient w of the S-MuZero learners (`smuzero`,
@@ -189,6 +196,9 @@ pub struct TrainConfig {
     pub offline: Option<OfflineConfig>,
 }
 
+fn one() -> usize {
+    1
+}
 fn yes() -> bool {
     true
 }
@@ -352,6 +362,7 @@ impl TrainConfig {
             env_steps,
             num_envs: 8,
             batch_size: 256,
+            learner_threads: 1,
             learning_rate: 3e-3,
             weight_decay: DEFAULT_WEIGHT_DECAY,
             grad_clip_norm: 0.5,
@@ -384,6 +395,7 @@ impl TrainConfig {
         let positive = [
             ("num_envs", self.num_envs),
             ("batch_size", self.batch_size),
+            ("learner_threads", self.learner_threads),
             ("unroll_steps", self.unroll_steps),
             ("td_steps", self.td_steps),
             ("replay_capacity", self.replay_capacity),

@@ -200,6 +200,35 @@ pub struct TrainBatch {
     pub value_scalar: Vec<f32>,
 }
 
+impl TrainBatch {
+    /// Rows `range` of the batch, every per-row field sliced (the learner splits one batch
+    /// over threads with it). `clean_missing` is not known per row: a part carries 0, so
+    /// only callers that never read it (the S-MuZero learner) split batches.
+    pub fn rows(&self, range: std::ops::Range<usize>) -> TrainBatch {
+        let (u, k) = (self.unroll, self.k);
+        fn cut<T: Clone>(v: &[T], row: usize, r: &std::ops::Range<usize>) -> Vec<T> {
+            v[r.start * row..r.end * row].to_vec()
+        }
+        TrainBatch {
+            batch: range.len(),
+            obs: cut(&self.obs, self.obs_dim, &range),
+            clean_obs: cut(&self.clean_obs, self.obs_dim, &range),
+            clean_missing: 0,
+            actions: cut(&self.actions, u * self.enc_dim, &range),
+            value_target: cut(&self.value_target, (u + 1) * self.value_bins, &range),
+            value_mask: cut(&self.value_mask, u + 1, &range),
+            reward_target: cut(&self.reward_target, u * self.reward_bins, &range),
+            reward_mask: cut(&self.reward_mask, u, &range),
+            policy_u: cut(&self.policy_u, (u + 1) * k * self.dc, &range),
+            policy_d: cut(&self.policy_d, (u + 1) * k * self.dd, &range),
+            policy_target: cut(&self.policy_target, (u + 1) * k, &range),
+            policy_mask: cut(&self.policy_mask, u + 1, &range),
+            value_scalar: cut(&self.value_scalar, u + 1, &range),
+            ..*self
+        }
+    }
+}
+
 /// A [`ReplayBuffer`]'s contents, for checkpoints: everything sampling depends on (the
 /// sampling index is rebuilt from the episodes).
 #[derive(Clone, Debug, Default, PartialEq)]

@@ -1,7 +1,7 @@
 //! `rz_train bench --sweep`: scaling curves of the core (issue 32) in the Pendulum setting of
 //! `rz_train bench` (K = 20, no uniform root children, learner unroll 5): search throughput
 //! against batch, simulations, latent width and root rule, and learner updates per second
-//! against batch and latent width. One fresh network per width; each point runs for one
+//! against batch (one thread, and split over two) and latent width. One fresh network per width; each point runs for one
 //! wall-clock slice.
 
 use serde::Serialize;
@@ -50,6 +50,8 @@ pub struct SweepReport {
     pub sims_per_s_by_latent: Vec<Point>,
     /// Learner updates/s against batch size (latent 128).
     pub learner_updates_per_s_by_batch: Vec<Point>,
+    /// The same with each update split over 2 threads (`learner_threads` 2).
+    pub learner_updates_per_s_by_batch_2threads: Vec<Point>,
     /// Learner updates/s against latent width (batch 256).
     pub learner_updates_per_s_by_latent: Vec<Point>,
     /// Backend name.
@@ -108,9 +110,15 @@ fn model(cfg: &TrainConfig) -> Result<(BurnModel, usize), TrainError> {
 }
 
 /// Learner updates per second at `batch` on a replay of self-played Pendulum episodes.
-fn learner_rate(cfg: &TrainConfig, batch: usize, slice: Duration) -> Result<f64, TrainError> {
+fn learner_rate(
+    cfg: &TrainConfig,
+    batch: usize,
+    threads: usize,
+    slice: Duration,
+) -> Result<f64, TrainError> {
     let mut cfg = cfg.clone();
     cfg.batch_size = batch;
+    cfg.learner_threads = threads;
     let spec = net_spec(&cfg)?;
     let train_device = cfg.backend.device()?.autodiff();
     let net = MuZeroNet::new(&spec, &train_device);
@@ -171,16 +179,18 @@ pub fn run(backend: Backend, slice: Duration) -> Result<SweepReport, TrainError>
             x: latent as u64,
             rate,
         });
-        let rate = learner_rate(&cfg, 256, slice)?;
+        let rate = learner_rate(&cfg, 256, 1, slice)?;
         learn_latent.push(Point {
             x: latent as u64,
             rate,
         });
     }
-    let mut learn_batch = Vec::new();
+    let (mut learn_batch, mut learn_batch2) = (Vec::new(), Vec::new());
     for b in LEARNER_BATCHES {
-        let rate = learner_rate(&base, b, slice)?;
+        let rate = learner_rate(&base, b, 1, slice)?;
         learn_batch.push(Point { x: b as u64, rate });
+        let rate = learner_rate(&base, b, 2, slice)?;
+        learn_batch2.push(Point { x: b as u64, rate });
     }
     Ok(SweepReport {
         sims_per_s_by_batch: by_batch,
@@ -188,6 +198,7 @@ pub fn run(backend: Backend, slice: Duration) -> Result<SweepReport, TrainError>
         sims_per_s_by_simulations_gumbel: gumbel,
         sims_per_s_by_latent: sims_latent,
         learner_updates_per_s_by_batch: learn_batch,
+        learner_updates_per_s_by_batch_2threads: learn_batch2,
         learner_updates_per_s_by_latent: learn_latent,
         backend: backend.name().into(),
         k: base.search.num_sampled_actions,

@@ -73,8 +73,8 @@ enum Command {
         #[arg(long, num_args = 1..)]
         gym: Vec<String>,
         /// Scaling curves instead (search against batch 1-64, simulations 8-400 for each root
-        /// rule and latent 32-256; learner against batch 32-512 and latent), one slice per
-        /// point (--latent and --gym do not apply).
+        /// rule and latent 32-256; learner against batch 32-512 on one thread and on two, and
+        /// against latent), one slice per point (--latent and --gym do not apply).
         #[arg(long)]
         sweep: bool,
     },

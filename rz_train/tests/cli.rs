@@ -544,6 +544,7 @@ fn bench_sweep_writes_every_curve() {
         ("sims_per_s_by_simulations_gumbel", 6),
         ("sims_per_s_by_latent", 4),
         ("learner_updates_per_s_by_batch", 5),
+        ("learner_updates_per_s_by_batch_2threads", 5),
         ("learner_updates_per_s_by_latent", 4),
     ] {
         let p = report[curve].as_array().expect(curve);

@@ -20,7 +20,7 @@
 //! the old coupled baselines (L2 1e-4) and RobustZero (w2 ≈ 1e-7) incomparable.
 
 use burn::module::{Module, ModuleMapper, Param};
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Bytes, Device, Tensor};
 
 use crate::config::TrainConfig;
@@ -106,6 +106,93 @@ pub fn decay_decoupled<M: Module>(theta: M, learning_rate: f64, w: f32) -> (M, f
         return (theta, 0.0);
     }
     (theta.map(&mut Shrink(1.0 - per_step)), per_step)
+}
+
+/// The gradients of the MuZero loss (the mean over `batch`'s rows) at `net`, and the loss
+/// parts [total, value, reward, policy, entropy], with the rows split over `threads` threads
+/// (at most one per row). Each thread takes a contiguous chunk on its own fork of `net` (its
+/// own autodiff graph; parameter ids are kept), its mean loss weighted by the chunk's share of
+/// the rows, and the chunks' gradients are summed by burn's `GradientsAccumulator`: the
+/// unsplit gradient up to float summation order. One thread computes exactly the unsplit loss.
+pub fn batch_grads(
+    net: &MuZeroNet,
+    spec: &NetSpec,
+    batch: &TrainBatch,
+    cfg: &TrainConfig,
+    device: &Device,
+    threads: usize,
+) -> Result<(GradientsParams, Vec<f32>), CoreError> {
+    let n = batch.batch;
+    let threads = threads.clamp(1, n.max(1));
+    if threads == 1 {
+        return chunk_grads(net, spec, batch, cfg, device, None);
+    }
+    let parts: Vec<TrainBatch> = (0..threads)
+        .map(|i| batch.rows(i * n / threads..(i + 1) * n / threads))
+        .collect();
+    let share = |p: &TrainBatch| Some(p.batch as f32 / n as f32);
+    let results = std::thread::scope(|s| {
+        let handles: Vec<_> = parts[1..]
+            .iter()
+            .map(|p| {
+                let fork = net.clone().fork(device);
+                s.spawn(move || chunk_grads(&fork, spec, p, cfg, device, share(p)))
+            })
+            .collect();
+        let mut all = vec![chunk_grads(
+            net,
+            spec,
+            &parts[0],
+            cfg,
+            device,
+            share(&parts[0]),
+        )];
+        for h in handles {
+            let panicked = || Err(CoreError::Backend("learner thread panicked".into()));
+            all.push(h.join().unwrap_or_else(|_| panicked()));
+        }
+        all
+    });
+    let mut acc = GradientsAccumulator::<MuZeroNet>::new();
+    let mut sum = vec![0.0f32; 5];
+    for r in results {
+        let (g, v) = r?;
+        acc.accumulate(net, g);
+        sum.iter_mut().zip(v).for_each(|(s, x)| *s += x);
+    }
+    Ok((acc.grads(), sum))
+}
+
+/// One chunk's gradients and loss parts, both scaled by `weight` when given.
+fn chunk_grads(
+    net: &MuZeroNet,
+    spec: &NetSpec,
+    batch: &TrainBatch,
+    cfg: &TrainConfig,
+    device: &Device,
+    weight: Option<f32>,
+) -> Result<(GradientsParams, Vec<f32>), CoreError> {
+    let tensors = BatchTensors::new(batch, device);
+    let out = muzero_loss(net, spec, &tensors, &cfg.loss);
+    let parts = [
+        out.total.clone(),
+        out.value,
+        out.reward,
+        out.policy,
+        out.entropy,
+    ];
+    let mut parts = Tensor::cat(parts.to_vec(), 0);
+    let mut total = out.total;
+    if let Some(w) = weight {
+        parts = parts.mul_scalar(w);
+        total = total.mul_scalar(w);
+    }
+    let grads = GradientsParams::from_grads(total.backward(), net);
+    let v = parts
+        .into_data()
+        .try_into_vec::<f32>()
+        .map_err(|e| CoreError::Backend(format!("{e:?}")))?;
+    Ok((grads, v))
 }
 
 /// Samples an unrolled batch of `cfg.batch_size` positions from `buffer` for `spec`'s network;
@@ -229,29 +316,21 @@ impl Learner {
         let Some(batch) = sample_batch(buffer, &self.spec, cfg, &mut self.rng) else {
             return Ok(None);
         };
-        let tensors = BatchTensors::new(&batch, &self.device);
         let net = self.net.take().expect("network present between updates");
-        let out = muzero_loss(&net, &self.spec, &tensors, &cfg.loss);
-        let parts = Tensor::cat(
-            vec![
-                out.total.clone(),
-                out.value,
-                out.reward,
-                out.policy,
-                out.entropy,
-            ],
-            0,
-        );
-        let mut grads = GradientsParams::from_grads(out.total.backward(), &net);
+        let threads = cfg.learner_threads;
+        let grads = batch_grads(&net, &self.spec, &batch, cfg, &self.device, threads);
+        let (mut grads, v) = match grads {
+            Ok(g) => g,
+            Err(e) => {
+                self.net = Some(net);
+                return Err(e);
+            }
+        };
         let grad_norm = clip_global_norm(&net, &mut grads, cfg.grad_clip_norm);
         let param_norm = param_norm(&net);
         let (net, decay_per_step) = decay_decoupled(net, cfg.learning_rate, cfg.weight_decay);
         self.net = Some(self.optim.step(cfg.learning_rate, net, grads));
         self.updates += 1;
-        let v = parts
-            .into_data()
-            .try_into_vec::<f32>()
-            .map_err(|e| CoreError::Backend(format!("{e:?}")))?;
         Ok(Some(UpdateStats {
             total: v[0],
             value: v[1],
