@@ -14,6 +14,9 @@
 #   search   no training: the committed S-MuZero CartPole agents of results/robust_protocols
 #            (seeds 0, 1; trained with pUCT at 50) evaluated with each root rule at 2-50
 #            simulations, 20 episodes each, into results/efficiency/search_eval/
+#   cross    no training: the puct8 and gumbel8 CartPole agents (runs/efficiency/, from the
+#            gumbel group) each evaluated with both root rules at 8 simulations, 20 episodes,
+#            into results/efficiency/cross_eval/ (which rule trained it vs which one acts)
 #   bash scripts/reproduce_efficiency.sh [GROUP...]     # default: every group
 # A run whose metrics are in results/efficiency/<run>/ is skipped. RZ_JOBS jobs at a time
 # (default 1). scripts/summarize_efficiency.py makes summary.json and README.md.
@@ -32,9 +35,24 @@ declare -A GROUP=(
   [pendulum]="puct8 gumbel8 puct50 gumbel50"
 )
 groups=("$@")
-[ ${#groups[@]} -gt 0 ] || groups=(replay combined gumbel pendulum search)
+[ ${#groups[@]} -gt 0 ] || groups=(replay combined gumbel pendulum search cross)
 jobs_file="$(mktemp)"
 for g in "${groups[@]}"; do
+  if [ "$g" = cross ]; then
+    mkdir -p "$OUT/cross_eval"
+    for seed in 0 1 2; do
+      for trained in puct8 gumbel8; do
+        for root in puct gumbel; do
+          tag="${trained}_cartpole_seed${seed}_${root}8"
+          [ ! -f "$OUT/cross_eval/$tag.json" ] || continue
+          echo "$B eval --checkpoint $RUNS/${trained}_cartpole_seed${seed} --search-root $root \
+--simulations 8 --episodes 20 --seed 12345 --json $OUT/cross_eval/$tag.json > /dev/null \
+2>> $RUNS/logs/cross_eval.log" >> "$jobs_file"
+        done
+      done
+    done
+    continue
+  fi
   if [ "$g" = search ]; then
     mkdir -p "$OUT/search_eval"
     for seed in 0 1; do
@@ -50,7 +68,7 @@ for g in "${groups[@]}"; do
     done
     continue
   fi
-  [ -n "${GROUP[$g]:-}" ] || { echo "unknown group $g (replay | combined | gumbel | pendulum | search)" >&2; exit 2; }
+  [ -n "${GROUP[$g]:-}" ] || { echo "unknown group $g (replay | combined | gumbel | pendulum | search | cross)" >&2; exit 2; }
   env=cartpole; steps=12000; configs="$OUT/configs"
   [ "$g" != pendulum ] || { env=pendulum; steps=30000; configs="$OUT/configs/pendulum"; }
   for seed in 0 1 2; do

@@ -121,6 +121,23 @@ def search_study(root: pathlib.Path) -> dict:
     }
 
 
+CROSS = re.compile(r"^(?P<trained>puct8|gumbel8)_cartpole_seed(?P<seed>\d+)_(?P<root>puct|gumbel)8\.json$")
+
+
+def cross_study(root: pathlib.Path) -> dict:
+    """{trained: {acting root: {per_seed, median}}} from cross_eval/."""
+    table: dict[str, dict[str, dict[int, float]]] = {}
+    folder = root / "cross_eval"
+    for f in sorted(folder.glob("*.json")) if folder.is_dir() else []:
+        m = CROSS.match(f.name)
+        if m:
+            mean = json.loads(f.read_text())["mean"]
+            table.setdefault(m["trained"], {}).setdefault(m["root"], {})[int(m["seed"])] = mean
+    return {t: {r: {"per_seed": {str(k): v for k, v in sorted(s.items())}, "median": statistics.median(s.values())}
+                for r, s in sorted(by.items(), key=lambda kv: kv[0] != "puct")}
+            for t, by in sorted(table.items(), key=lambda kv: kv[0] != "puct8")}
+
+
 def deadline_study(root: pathlib.Path) -> list:
     folder = root / "deadline"
     rows = [json.loads(f.read_text()) for f in sorted(folder.glob("*ms.json"))] if folder.is_dir() else []
@@ -191,6 +208,15 @@ def readme(summary: dict, root: pathlib.Path) -> str:
                 cells.append("–" if c is None else
                              " / ".join(fmt(v, 1) for v in c["per_seed"].values()) + f" (med {fmt(c['median'], 1)})")
             out.append(f"| {rule} | " + " | ".join(cells) + " |")
+    if summary.get("cross"):
+        out += ["", "### Which rule trained the agent, which one acts", "",
+                "The puct8 and gumbel8 CartPole agents above (12k env steps), each evaluated at 8 simulations",
+                "with both root rules (20 episodes, seed 12345): mean return per seed, then the median.", "",
+                "| trained with | acting with pUCT | acting with Gumbel |", "|---|---|---|"]
+        for trained, by in summary["cross"].items():
+            cells = [" / ".join(fmt(v, 1) for v in by[r]["per_seed"].values()) + f" (med {fmt(by[r]['median'], 1)})"
+                     if r in by else "–" for r in ("puct", "gumbel")]
+            out.append(f"| {trained} | {cells[0]} | {cells[1]} |")
     if summary["deadline"]:
         out += ["", "## The node's deadline", "",
                 "`bash scripts/deadline_curve.sh`: the CartPole drill (committed checkpoint, lockstep, no",
@@ -215,7 +241,14 @@ def readme(summary: dict, root: pathlib.Path) -> str:
 def main() -> None:
     root = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/efficiency")
     summary = {"variants": variants(root), "search": search_study(root),
-               "deadline": deadline_study(root)}
+               "deadline": deadline_study(root), "cross": cross_study(root)}
+    summary["what"] = ("per task and variant, medians over seeds: env steps to first reach each bar, "
+                       "best and final greedy evaluation")
+    summary["table"] = [
+        {"env": env, "variant": name, "seeds": len(v["seeds"]),
+         **{f"steps_to_{b}": v["median_reach"][b]["env_steps"] for b in v["median_reach"]},
+         "best_eval": v["median_best_eval"], "final_eval": v["median_final_eval"]}
+        for env, vs in summary["variants"].items() for name, v in vs.items()]
     (root / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     (root / "README.md").write_text(readme(summary, root))
     print(f"wrote {root / 'summary.json'} and {root / 'README.md'}")
