@@ -10,7 +10,8 @@
 #   gumbel   puct8 | gumbel8 (8 simulations, pUCT or Gumbel root) | gumbel50 (50 simulations;
 #            pUCT at 50 is `default`)
 #   pendulum Pendulum-v1 (its defaults: K = 20, Reanalyse, 5 uniform root children), 30,000 env
-#            steps, evaluation every 2,000: puct8 | gumbel8 | puct50 | gumbel50 (configs/pendulum/)
+#            steps, evaluation every 2,000: puct8 | gumbel8 | puct50 | gumbel50 | puct200 (its
+#            default, 200 simulations) (configs/pendulum/)
 #   search   no training: the committed S-MuZero CartPole agents of results/robust_protocols
 #            (seeds 0, 1; trained with pUCT at 50) evaluated with each root rule at 2-50
 #            simulations, 20 episodes each, into results/efficiency/search_eval/
@@ -32,7 +33,7 @@ declare -A GROUP=(
   [replay]="default rr1 rr1_reanalyse rr1_min500"
   [combined]="rr2_min500 rr1_min500_reanalyse gumbel16_rr1_min500"
   [gumbel]="puct8 gumbel8 gumbel50"
-  [pendulum]="puct8 gumbel8 puct50 gumbel50"
+  [pendulum]="puct8 gumbel8 puct50 gumbel50 puct200"
 )
 groups=("$@")
 [ ${#groups[@]} -gt 0 ] || groups=(replay combined gumbel pendulum search cross)

@@ -28,7 +28,7 @@ EVAL = re.compile(r"^smuzero_cartpole_seed(?P<seed>\d+)_(?P<root>puct|gumbel)(?P
 # The bars each task's first-reach columns report (issue 32: 475 CartPole, -200 Pendulum).
 BARS = {"cartpole": (200, 475), "pendulum": (-400, -200)}
 ORDER = ["default", "rr1", "rr1_min500", "rr1_reanalyse", "rr2_min500", "rr1_min500_reanalyse",
-         "gumbel16_rr1_min500", "puct8", "gumbel8", "puct50", "gumbel50"]
+         "gumbel16_rr1_min500", "puct8", "gumbel8", "puct50", "gumbel50", "puct200"]
 
 
 def first_reach(lines: list[dict], bar: float) -> dict | None:
