@@ -15,6 +15,8 @@
 #   search   no training: the committed S-MuZero CartPole agents of results/robust_protocols
 #            (seeds 0, 1; trained with pUCT at 50) evaluated with each root rule at 2-50
 #            simulations, 20 episodes each, into results/efficiency/search_eval/
+#   wallclock lt1 | lt2: the default CartPole run with its learner on 1 or 2 threads
+#            (`learner_threads`), seeds 0-1, one run at a time on an otherwise idle machine
 #   cross    no training: the puct8 and gumbel8 CartPole agents (runs/efficiency/, from the
 #            gumbel group) each evaluated with both root rules at 8 simulations, 20 episodes,
 #            into results/efficiency/cross_eval/ (which rule trained it vs which one acts)
@@ -34,9 +36,10 @@ declare -A GROUP=(
   [combined]="rr2_min500 rr1_min500_reanalyse gumbel16_rr1_min500"
   [gumbel]="puct8 gumbel8 gumbel50"
   [pendulum]="puct8 gumbel8 puct50 gumbel50 puct200"
+  [wallclock]="lt1 lt2"
 )
 groups=("$@")
-[ ${#groups[@]} -gt 0 ] || groups=(replay combined gumbel pendulum search cross)
+[ ${#groups[@]} -gt 0 ] || groups=(replay combined gumbel pendulum wallclock search cross)
 jobs_file="$(mktemp)"
 for g in "${groups[@]}"; do
   if [ "$g" = cross ]; then
@@ -69,10 +72,11 @@ for g in "${groups[@]}"; do
     done
     continue
   fi
-  [ -n "${GROUP[$g]:-}" ] || { echo "unknown group $g (replay | combined | gumbel | pendulum | search | cross)" >&2; exit 2; }
+  [ -n "${GROUP[$g]:-}" ] || { echo "unknown group $g (replay | combined | gumbel | pendulum | wallclock | search | cross)" >&2; exit 2; }
   env=cartpole; steps=12000; configs="$OUT/configs"
   [ "$g" != pendulum ] || { env=pendulum; steps=30000; configs="$OUT/configs/pendulum"; }
-  for seed in 0 1 2; do
+  seeds="0 1 2"; [ "$g" != wallclock ] || seeds="0 1"
+  for seed in $seeds; do
     for variant in ${GROUP[$g]}; do
       run="${variant}_${env}_seed${seed}"
       [ ! -f "$OUT/$run/metrics.jsonl" ] || continue
