@@ -170,9 +170,7 @@ pub fn log_prob(space: &ActionSpace, params: &[f32], continuous: &[f32], discret
     let mut offset = 2 * dc;
     for (d, &n) in space.discrete.iter().enumerate() {
         let logits = &params[offset..offset + n];
-        let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let lse = max + logits.iter().map(|l| (l - max).exp()).sum::<f32>().ln();
-        lp += logits[discrete[d] as usize] - lse;
+        lp += logits[discrete[d] as usize] - log_sum_exp(logits);
         offset += n;
     }
     lp
@@ -205,6 +203,12 @@ fn sample_categorical(logits: &[f32], rng: &mut CoreRng) -> u32 {
         }
     }
     (logits.len() - 1) as u32
+}
+
+/// ln Σ exp(x), computed stably (−∞ for an empty slice).
+pub fn log_sum_exp(x: &[f32]) -> f32 {
+    let max = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    max + x.iter().map(|l| (l - max).exp()).sum::<f32>().ln()
 }
 
 /// Replaces `v` by softmax(v).

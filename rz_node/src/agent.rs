@@ -403,7 +403,7 @@ impl Controller {
                 let (a, s) = self.fallback.action(None);
                 Ok((a, s, None))
             }
-            Ok(v) => self.search(v, (obs.episode, obs.step == 0), t0).await,
+            Ok(v) => self.search(v, obs.episode, obs.step == 0, t0).await,
         }
     }
 
@@ -443,12 +443,13 @@ impl Controller {
         }
     }
 
-    /// Searches `v` on the worker under the deadline (counted from `t0`, its arrival), or
-    /// answers with the fallback.
+    /// Searches `v` (of `episode`; `first`: its step 0) on the worker under the deadline
+    /// (counted from `t0`, its arrival), or answers with the fallback.
     async fn search(
         &mut self,
         v: Vec<f32>,
-        episode: (u64, bool),
+        episode: u64,
+        first: bool,
         t0: Instant,
     ) -> Result<Answer, NodeError> {
         if let Some(rx) = self.pending.as_mut() {
@@ -466,7 +467,7 @@ impl Controller {
             return Ok((a, s, None));
         }
         let stop_at = self.stop_after.map(|d| t0 + d);
-        let Some(mut rx) = self.worker.submit(v.clone(), episode, stop_at) else {
+        let Some(mut rx) = self.worker.submit(v.clone(), episode, first, stop_at) else {
             return Err(NodeError::Ros("search worker thread is gone".into()));
         };
         let left = self.deadline.saturating_sub(t0.elapsed());

@@ -162,7 +162,8 @@ impl SearchWorker {
     pub fn submit(
         &self,
         obs: Vec<f32>,
-        (episode, first): (u64, bool),
+        episode: u64,
+        first: bool,
         stop_at: Option<Instant>,
     ) -> Option<oneshot::Receiver<Result<Outcome, String>>> {
         let (reply, rx) = oneshot::channel();

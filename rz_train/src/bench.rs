@@ -7,6 +7,7 @@ use burn::module::Module;
 use serde::Serialize;
 use std::time::{Duration, Instant};
 
+use crate::bench_sweep::timed;
 use crate::error::TrainError;
 use rz_core::config::TrainConfig;
 use rz_core::env::{EnvKind, EnvSpec, NativeVecEnv};
@@ -118,18 +119,6 @@ pub fn run_gym(
         worker_env_steps_per_s: worker,
         worker_share: selfplay / worker,
     })
-}
-
-fn timed<F: FnMut() -> Result<u64, TrainError>>(
-    slice: Duration,
-    mut f: F,
-) -> Result<f64, TrainError> {
-    let start = Instant::now();
-    let mut work = 0u64;
-    while start.elapsed() < slice {
-        work += f()?;
-    }
-    Ok(work as f64 / start.elapsed().as_secs_f64())
 }
 
 /// Runs the benchmark with the given backend, latent width and time slice per figure.

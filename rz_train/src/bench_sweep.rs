@@ -89,13 +89,23 @@ pub fn sims_rate(
         add_exploration_noise: true,
     };
     let per_call = u64::from(search_cfg.num_simulations) * batch as u64;
-    let start = Instant::now();
-    let mut work = 0u64;
-    while start.elapsed() < slice {
+    timed(slice, || {
         search(
             model, &obs, batch, search_cfg, options, &mut rng, &mut arena, &mut out,
         )?;
-        work += per_call;
+        Ok(per_call)
+    })
+}
+
+/// Units of work per second of `f` (which returns the units it did) repeated for `slice`.
+pub fn timed<F: FnMut() -> Result<u64, TrainError>>(
+    slice: Duration,
+    mut f: F,
+) -> Result<f64, TrainError> {
+    let start = Instant::now();
+    let mut work = 0u64;
+    while start.elapsed() < slice {
+        work += f()?;
     }
     Ok(work as f64 / start.elapsed().as_secs_f64())
 }
@@ -136,13 +146,10 @@ fn learner_rate(
     }
     let mut learner = Learner::new(net, spec, train_device, &cfg, stream(2, 0, 0));
     learner.update(&buffer, &cfg)?; // warm-up
-    let start = Instant::now();
-    let mut updates = 0u64;
-    while start.elapsed() < slice {
+    timed(slice, || {
         learner.update(&buffer, &cfg)?;
-        updates += 1;
-    }
-    Ok(updates as f64 / start.elapsed().as_secs_f64())
+        Ok(1)
+    })
 }
 
 /// Runs every curve with `slice` per point.

@@ -49,8 +49,7 @@ pub fn policy_kl(space: &ActionSpace, p: &[f32], q: &[f32]) -> f32 {
 }
 
 fn log_softmax(x: &[f32]) -> Vec<f32> {
-    let m = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let lse = m + x.iter().map(|v| (v - m).exp()).sum::<f32>().ln();
+    let lse = crate::policy::log_sum_exp(x);
     x.iter().map(|v| v - lse).collect()
 }
 

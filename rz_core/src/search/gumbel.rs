@@ -9,6 +9,7 @@
 
 use super::SearchConfig;
 use super::tree::Forest;
+use crate::policy::{log_sum_exp, softmax_in_place};
 use crate::rng::CoreRng;
 use crate::space::ActionSpace;
 use rand::RngExt;
@@ -65,8 +66,7 @@ pub(super) fn write_logits(
     let pure_discrete = space.continuous_dim() == 0 && space.discrete_dim() == 1;
     if pure_discrete {
         let logits = &params[..space.discrete[0]];
-        let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let lse = max + logits.iter().map(|l| (l - max).exp()).sum::<f32>().ln();
+        let lse = log_sum_exp(logits);
         for id in first..first + count {
             let a = forest.act_d[id] as usize;
             forest.logit[id] = (logits[a] - lse).max(LOW_LOGIT);
@@ -147,10 +147,14 @@ pub(super) fn root_child(
     let done = forest.visits[root] as usize;
     let wanted = s.sequence.get(done).copied();
     completed_q(forest, root, config, s);
-    best_scored(forest, root, &s.sigma, |v| Some(v) == wanted)
-        // The schedule always leaves a child with the count it asks for; should it not (a
-        // budget past the schedule), the best scored child of all is visited.
-        .unwrap_or_else(|| best_scored(forest, root, &s.sigma, |_| true).unwrap_or(0))
+    let pick = best_scored(forest, root, &s.sigma, |v| Some(v) == wanted);
+    // The schedule always leaves a child with the count it asks for (see
+    // `considered_visits`); the best scored child of all stands in only if that broke.
+    debug_assert!(
+        pick.is_some(),
+        "no root child has the {wanted:?} visits the schedule asks for"
+    );
+    pick.unwrap_or_else(|| best_scored(forest, root, &s.sigma, |_| true).unwrap_or(0))
 }
 
 /// An interior node's child: argmax of π'(a) − N(a) / (1 + ΣN) with π' = softmax(logit +
@@ -238,11 +242,9 @@ fn best_scored(
 }
 
 fn softmax_into(x: &[f32], out: &mut Vec<f32>) {
-    let max = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
     out.clear();
-    out.extend(x.iter().map(|v| (v - max).exp()));
-    let total: f32 = out.iter().sum();
-    out.iter_mut().for_each(|p| *p /= total);
+    out.extend_from_slice(x);
+    softmax_in_place(out);
 }
 
 #[cfg(test)]
