@@ -27,8 +27,8 @@ def load(arg):
 
 
 def same_prefix(a: list, b: list) -> int:
-    """Leading metrics lines of a and b that are equal once wall_s is dropped."""
-    a, b = ([{k: v for k, v in d.items() if k != "wall_s"} for d in lines] for lines in (a, b))
+    """Leading metrics lines of a and b that are equal once the clock (wall_s, timing) is dropped."""
+    a, b = ([{k: v for k, v in d.items() if k not in ("wall_s", "timing")} for d in lines] for lines in (a, b))
     return next((i for i, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
 
 

@@ -1065,6 +1065,7 @@ def verify(cat: Catalogue, fam: Family, run_name: str, lines: int, bin_path: pat
             for line in path.read_text().splitlines()[:lines] if path.is_file() else []:
                 d = json.loads(line)
                 d.pop("wall_s", None)
+                d.pop("timing", None)
                 rows.append(d)
             return rows
 

@@ -14,6 +14,10 @@ Search study: search_eval/smuzero_cartpole_seed<k>_<root><sims>.json, `rz_train 
 --search-root ROOT --simulations SIMS` of a committed agent; the mean return per root rule and
 budget, per seed and the median.
 
+Wall-clock study: wc_base_<env>_seed<k>/ and wc_head_<env>_seed<k>/ (scripts/wallclock_50k.sh),
+two builds' default runs of 50k env steps: median wall-clock, the speedup, final evaluations, and
+where head's time went (the metrics lines' `timing`).
+
 NOTES.md in the folder, if there, is appended to the generated README. Standard library only.
 """
 
@@ -151,6 +155,54 @@ def deadline_study(root: pathlib.Path) -> list:
     return sorted(rows, key=lambda r: (r["root"] != "puct", r["deadline_ms"]))
 
 
+def phase_seconds(folder: pathlib.Path) -> dict | None:
+    """The run's `timing` objects summed over its metrics lines (None before they were logged)."""
+    lines = [json.loads(l) for l in (folder / "metrics.jsonl").read_text().splitlines() if l]
+    timed = [l["timing"] for l in lines if "timing" in l]
+    if len(timed) != len(lines) or not timed:
+        return None
+    keys = ("collect_s", "learn_s", "reanalyse_s", "eval_s")
+    return {k: round(sum(t[k] for t in timed), 1) for k in keys} | {
+        "max_snapshot_lag_updates": max(t["max_snapshot_lag_updates"] for t in timed)}
+
+
+def wallclock_study(root: pathlib.Path, vs_by_env: dict) -> list:
+    """wc_base against wc_head per task (scripts/wallclock_50k.sh): medians over seeds."""
+    rows = []
+    for env, vs in vs_by_env.items():
+        base, head = vs.get("wc_base"), vs.get("wc_head")
+        if not base or not head:
+            continue
+        phases = [phase_seconds(root / f"wc_head_{env}_seed{s}") for s in head["seeds"]]
+        rows.append({
+            "env": env, "seeds": [len(base["seeds"]), len(head["seeds"])],
+            "base_wall_s": base["median_wall_s"], "head_wall_s": head["median_wall_s"],
+            "speedup": round(base["median_wall_s"] / head["median_wall_s"], 2),
+            "base_final_eval": base["median_final_eval"], "head_final_eval": head["median_final_eval"],
+            "base_last5_eval": base["median_tail_mean_eval"], "head_last5_eval": head["median_tail_mean_eval"],
+            "head_phases_s": phases[0] if len(phases) == 1 else
+            {k: statistics.median(p[k] for p in phases) for k in phases[0]} if all(phases) else None,
+        })
+    return rows
+
+
+def wallclock_table(rows: list) -> list[str]:
+    out = ["", "## Wall-clock per 50,000 env steps", "",
+           "`RZ_BASE_BIN=... bash scripts/wallclock_50k.sh`: each task's default run, 50k env steps, seeds 0–2,",
+           "one run at a time; `base` is a build of the commit before this issue's work (1f83105), `head`",
+           "today's defaults. Medians over seeds; `head` phases: seconds summed over the run (its `timing`).", "",
+           "| task | base s | head s | speedup | final eval base / head | last 5 evals base / head "
+           "| head: collect / learn / reanalyse / eval s |",
+           "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        p = r["head_phases_s"]
+        ph = "–" if not p else " / ".join(fmt(p[k]) for k in ("collect_s", "learn_s", "reanalyse_s", "eval_s"))
+        out.append(f"| {r['env']} | {fmt(r['base_wall_s'])} | {fmt(r['head_wall_s'])} | {r['speedup']:.2f}× | "
+                   f"{fmt(r['base_final_eval'], 1)} / {fmt(r['head_final_eval'], 1)} | "
+                   f"{fmt(r['base_last5_eval'], 1)} / {fmt(r['head_last5_eval'], 1)} | {ph} |")
+    return out
+
+
 def fmt(x, nd=0):
     return "–" if x is None else f"{x:,.{nd}f}"
 
@@ -195,7 +247,9 @@ def readme(summary: dict, root: pathlib.Path) -> str:
         "",
     ]
     for env, vs in summary["variants"].items():
-        out += training_table(env, vs) + [""]
+        out += training_table(env, {k: v for k, v in vs.items() if not k.startswith("wc_")}) + [""]
+    if summary.get("wallclock"):
+        out += wallclock_table(summary["wallclock"]) + [""]
     study = summary["search"]
     if study:
         sims = sorted({int(s) for r in study.values() for s in r})
@@ -247,6 +301,7 @@ def main() -> None:
     root = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/efficiency")
     summary = {"variants": variants(root), "search": search_study(root),
                "deadline": deadline_study(root), "cross": cross_study(root)}
+    summary["wallclock"] = wallclock_study(root, summary["variants"])
     summary["what"] = ("per task and variant, medians over seeds: env steps to first reach each bar, "
                        "best and final greedy evaluation")
     summary["table"] = [
@@ -255,6 +310,10 @@ def main() -> None:
          "best_eval": v["median_best_eval"], "last5_mean_eval": v["median_tail_mean_eval"],
          "final_eval": v["median_final_eval"]}
         for env, vs in summary["variants"].items() for name, v in vs.items()]
+    summary["table"] += [{"env": r["env"], "variant": "wallclock_50k", "speedup": r["speedup"],
+                          "base_wall_s": r["base_wall_s"], "head_wall_s": r["head_wall_s"],
+                          "base_final_eval": r["base_final_eval"], "head_final_eval": r["head_final_eval"]}
+                         for r in summary["wallclock"]]
     (root / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     (root / "README.md").write_text(readme(summary, root))
     print(f"wrote {root / 'summary.json'} and {root / 'README.md'}")

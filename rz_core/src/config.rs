@@ -105,7 +105,8 @@ pub struct TrainConfig {
     pub num_envs: usize,
     /// Learner batch size (default 256).
     pub batch_size: usize,
-    /// Threads one learner update splits its batch over (default 1): each computes the loss
+    /// Threads one learner update splits its batch over (default 2; 1 when a config file
+    /// predates the key): each computes the loss
     /// and gradients of a chunk of rows on its own fork of the network, and the gradients are
     /// summed, weighted by the chunks' sizes (see [`crate::train::learner`]). The gradient is
     /// the unsplit one up to float summation order, so a run with 2 is not bit-identical to
@@ -145,6 +146,15 @@ pub struct TrainConfig {
     /// `offline.reanalyse_steps_per_iteration` instead. The cursor restarts on `--resume`.
     #[serde(default)]
     pub reanalyse_steps_per_iteration: usize,
+    /// Run online Reanalyse on the collectors' thread, after their steps and beside the
+    /// learner's updates, with the snapshot the collectors acted with (default true), instead
+    /// of after the join with the refreshed one. Its targets then come from weights one
+    /// iteration older (the lag is logged as `timing.max_snapshot_lag_updates`) and it skips
+    /// the episodes collected in the same iteration until the next lap; the learner reads the
+    /// new targets from the next iteration on either way. False when a config file predates
+    /// the key, so older runs resume as they were trained.
+    #[serde(default)]
+    pub reanalyse_overlap: bool,
     /// What a Reanalyse (online or offline) overwrites: `"all"` (root values, bootstrap and
     /// policy targets; CartPole's default and the value when absent) or `"values"` (root
     /// values and bootstrap; the policy targets recorded at collection are kept; Pendulum's,
@@ -362,7 +372,7 @@ impl TrainConfig {
             env_steps,
             num_envs: 8,
             batch_size: 256,
-            learner_threads: 1,
+            learner_threads: 2,
             learning_rate: 3e-3,
             weight_decay: DEFAULT_WEIGHT_DECAY,
             grad_clip_norm: 0.5,
@@ -373,6 +383,7 @@ impl TrainConfig {
             min_replay_steps: 2_000,
             steps_per_iteration: 256,
             reanalyse_steps_per_iteration,
+            reanalyse_overlap: true,
             reanalyse_targets,
             log_interval: 5_000,
             eval_episodes: 10,

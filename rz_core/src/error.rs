@@ -91,6 +91,17 @@ pub enum CoreError {
         /// Positions sampled.
         batch: usize,
     },
+    /// Reanalysed targets were to be written into an episode the replay buffer no longer
+    /// holds (the buffer changed between searching and writing: a bug of the caller).
+    #[error(
+        "reanalyse: buffer {stream} no longer holds episode {episode} whose targets were searched"
+    )]
+    ReanalyseStale {
+        /// The buffer (0: D_WC, 1: D_RC).
+        stream: usize,
+        /// The episode's index.
+        episode: usize,
+    },
     /// A saved training state (checkpoint's trainer state) does not fit the run restoring it,
     /// or a state could not be taken.
     #[error("saved trainer state: {what}: {reason}")]

@@ -173,6 +173,9 @@ pub fn train(job: AdversaryJob) -> Result<TrainedAdversary, TrainError> {
     Ok(TrainedAdversary { meta, attacker })
 }
 
+/// (env steps, mean return) points of a learning curve.
+type Curve = Vec<(f64, f64)>;
+
 /// Iterates `trainer` against `victim` until `env_steps`, writing `out/metrics.jsonl` and a
 /// progress bar; returns the learning curve (env steps, mean victim return per iteration) and
 /// every finished episode's (env steps, return).
@@ -182,7 +185,7 @@ fn train_loop(
     env_steps: u64,
     out: &Path,
     quiet: bool,
-) -> Result<(Vec<(f64, f64)>, Vec<(u64, f64)>), TrainError> {
+) -> Result<(Curve, Vec<(u64, f64)>), TrainError> {
     let start = Instant::now();
     let metrics_path = out.join("metrics.jsonl");
     let mut metrics = std::fs::File::create(&metrics_path).map_err(io(&metrics_path))?;

@@ -267,6 +267,9 @@ fn build_episode(
     Ok(Some((ep, mode, missing)))
 }
 
+/// The observation the agent saw and the clean one.
+type SeenAndClean<'a> = (&'a [f64], &'a [f64]);
+
 /// The observation the agent saw at `step` and the clean one (the same without a
 /// PerturbationInfo); `None` at the end of the usable steps. Collects attacker modes.
 fn observed<'a>(
@@ -275,7 +278,7 @@ fn observed<'a>(
     env: &EnvSpec,
     ambiguous: Option<&[String]>,
     modes: &mut BTreeSet<String>,
-) -> Result<Option<(&'a [f64], &'a [f64])>, (u32, String)> {
+) -> Result<Option<SeenAndClean<'a>>, (u32, String)> {
     match (&rec.perturbation, &rec.obs) {
         (Some(p), _) => {
             modes.insert(p.mode.clone());

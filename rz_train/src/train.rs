@@ -73,6 +73,22 @@ pub struct MetricsLine {
     /// The agent's mean return under the exploring adversary during the interval's refreshes.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub adv_victim_return: Option<f64>,
+    /// Where the interval's wall-clock went. Measurements: the one field besides `wall_s` in
+    /// which two runs of the same seed differ.
+    pub timing: Timing,
+}
+
+/// Seconds per phase over one log interval (see [`rz_core::train::PhaseTimes`]), the
+/// evaluation's, and the largest lag of the acting snapshot behind the learner.
+#[derive(Debug, Default, Serialize)]
+pub struct Timing {
+    /// The iterations' phases, summed.
+    #[serde(flatten)]
+    pub phases: rz_core::train::PhaseTimes,
+    /// The evaluation after the interval.
+    pub eval_s: f64,
+    /// The most updates the collectors' weights lagged the learner's in one iteration.
+    pub max_snapshot_lag_updates: u64,
 }
 
 /// The seed of the in-training evaluations (fixed per run so the curve compares like with like).
@@ -315,6 +331,7 @@ fn drive(
             continue;
         }
         next_log = (trainer.progress() / interval + 1) * interval;
+        let eval_clock = Instant::now();
         let (eval_return, eval_std) = if cfg.eval_episodes > 0 {
             let outcome = trainer.evaluate(cfg.eval_episodes, eval_seed(&cfg))?;
             let (m, s) = mean_std(&outcome.returns);
@@ -322,6 +339,7 @@ fn drive(
         } else {
             (None, None)
         };
+        acc.timing.eval_s = eval_clock.elapsed().as_secs_f64();
         let line = MetricsLine {
             env_steps,
             updates,
@@ -410,10 +428,14 @@ struct Interval {
     reanalysed: usize,
     wc_returns: Vec<f64>,
     adv_returns: Vec<f64>,
+    timing: Timing,
 }
 
 impl Interval {
     fn absorb(&mut self, report: rz_core::train::IterationReport) {
+        self.timing.phases.add(&report.timing);
+        let lag = &mut self.timing.max_snapshot_lag_updates;
+        *lag = (*lag).max(report.snapshot_lag_updates);
         self.reanalysed += report.reanalysed_steps;
         self.wc_returns.extend(report.wc_returns);
         self.adv_returns
@@ -439,6 +461,7 @@ impl Interval {
             collect_return_wc: mean_of(&self.wc_returns),
             adv_refreshes: None,
             adv_victim_return: mean_of(&self.adv_returns),
+            timing: self.timing,
         }
     }
 }

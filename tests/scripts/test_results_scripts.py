@@ -205,6 +205,30 @@ class EfficiencySummaryTest(unittest.TestCase):
             self.assertIsNone(r["median_reach"]["475"]["env_steps"])
             self.assertIn("| rr1 |", se.readme({"variants": se.variants(out), "search": {}, "deadline": []}, out))
 
+    def test_wallclock_speedup_and_phases(self):
+        with tempfile.TemporaryDirectory() as tmp:
+            out = pathlib.Path(tmp)
+            for seed, wall in ((0, 10.0), (1, 12.0), (2, 30.0)):
+                train_run(out, f"wc_base_cartpole_seed{seed}", [100, 300], wall_per_line=wall)
+            for seed, wall in ((0, 5.0), (1, 8.0), (2, 6.0)):
+                train_run(out, f"wc_head_cartpole_seed{seed}", [100, 320], wall_per_line=wall)
+                run = out / f"wc_head_cartpole_seed{seed}"
+                lines = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()]
+                for l in lines:
+                    l["timing"] = {"collect_s": 1.0, "learn_s": wall, "reanalyse_s": 0.0, "iteration_s": wall,
+                                   "eval_s": 0.5, "max_snapshot_lag_updates": 64 + seed}
+                (run / "metrics.jsonl").write_text("".join(json.dumps(l) + "\n" for l in lines))
+            rows = se.wallclock_study(out, se.variants(out))
+            self.assertEqual(len(rows), 1)
+            r = rows[0]
+            # Medians of the last lines' wall_s: base 24 (of 20, 24, 60), head 12 (of 10, 16, 12).
+            self.assertEqual((r["base_wall_s"], r["head_wall_s"], r["speedup"]), (24.0, 12.0, 2.0))
+            self.assertEqual(r["head_final_eval"], 320)
+            self.assertEqual(r["head_phases_s"]["learn_s"], 12.0, "the median seed's sum over two lines")
+            self.assertEqual(r["head_phases_s"]["max_snapshot_lag_updates"], 65)
+            text = "\n".join(se.wallclock_table(rows))
+            self.assertIn("| cartpole | 24 | 12 | 2.00× |", text)
+
 
 class ProtocolsSummaryTest(unittest.TestCase):
     def test_verdicts_seen_of_smuzero_and_the_separating_eps(self):

@@ -622,7 +622,7 @@ fn gae(ro: &Rollout, n: usize, t_max: usize, gamma: f32, lambda: f32) -> (Vec<f3
     let mut adv = vec![0.0f32; total];
     let mut next_adv = vec![0.0f32; n];
     for t in (0..t_max).rev() {
-        for i in 0..n {
+        for (i, next) in next_adv.iter_mut().enumerate() {
             let k = t * n + i;
             let next_v = if t + 1 < t_max {
                 ro.vals[k + n]
@@ -631,8 +631,8 @@ fn gae(ro: &Rollout, n: usize, t_max: usize, gamma: f32, lambda: f32) -> (Vec<f3
             };
             let nonterminal = if ro.dones[k] { 0.0 } else { 1.0 };
             let delta = ro.rews[k] + gamma * next_v * nonterminal - ro.vals[k];
-            next_adv[i] = delta + gamma * lambda * nonterminal * next_adv[i];
-            adv[k] = next_adv[i];
+            *next = delta + gamma * lambda * nonterminal * *next;
+            adv[k] = *next;
         }
     }
     let rets = adv.iter().zip(&ro.vals).map(|(a, v)| a + v).collect();

@@ -251,7 +251,7 @@ impl VectorEnv for NativeVecEnv {
         crate::error::check_vector("saved observations", observations, n * d)?;
         for ((env, rng), s) in self.envs.iter_mut().zip(&mut self.rngs).zip(saved) {
             env.import_state(&s.env)?;
-            *rng = rng_from_state(s.rng.clone())?;
+            *rng = rng_from_state(s.rng)?;
         }
         self.step.obs.copy_from_slice(observations);
         Ok(())
@@ -302,8 +302,7 @@ mod tests {
         }
         let saved = a.export_state().expect("natives save");
         let mut b = NativeVecEnv::new(EnvKind::Pendulum, 3, 0, 0).expect("envs");
-        b.import_state(&saved, &a.observations().to_vec())
-            .expect("import");
+        b.import_state(&saved, a.observations()).expect("import");
         for _ in 0..300 {
             let acts = [act(0.9), act(0.1), act(-0.4)];
             let x = a.step(&acts).expect("a").clone();

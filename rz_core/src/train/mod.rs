@@ -5,7 +5,8 @@
 //! [`RobustLearner`]. Offline runs ([`Trainer::offline`]) fill the buffers once from recorded
 //! episodes and alternate [`reanalyse`] with updates instead of collecting; online runs may
 //! reanalyse stored episodes after every iteration (`reanalyse_steps_per_iteration`).
-//! No files or clocks here: the CLI reads the reports and writes checkpoints; [`snapshot`] is
+//! No files here, and clocks only measure ([`PhaseTimes`]): the CLI reads the reports and
+//! writes checkpoints; [`snapshot`] is
 //! the state a checkpoint holds besides the networks, so a resumed run continues exactly.
 
 pub mod collect;
@@ -21,6 +22,7 @@ pub use robust::{RobustLearner, RobustStats};
 pub use snapshot::TrainerSnapshot;
 
 use std::sync::Arc;
+use std::time::Instant;
 
 use burn::module::Module;
 use burn::tensor::{Bytes, Device};
@@ -65,6 +67,54 @@ pub struct IterationReport {
     pub adversary: Option<refresh::RefreshReport>,
     /// Stored steps re-searched by Reanalyse in this iteration (0 when it is off).
     pub reanalysed_steps: usize,
+    /// Where the iteration's wall-clock went.
+    pub timing: PhaseTimes,
+    /// How many updates the weights the collectors (and an overlapped Reanalyse) acted with
+    /// lag behind the learner's at the iteration's end: the updates made meanwhile, at most
+    /// `updates_per_env_step × steps_per_iteration` (rounded up to whole batched steps).
+    pub snapshot_lag_updates: u64,
+}
+
+/// Seconds of wall-clock one iteration spent per phase. The collectors and the learner run
+/// side by side, so `collect_s + learn_s` may exceed `iteration_s`; an overlapped Reanalyse
+/// runs after the collectors on their thread. Measurements only: nothing in a run depends on
+/// them, so they are the one part of a report that differs between two runs of a seed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct PhaseTimes {
+    /// The collectors' steps (their thread).
+    pub collect_s: f64,
+    /// The learner's updates (the calling thread, with its helper threads).
+    pub learn_s: f64,
+    /// Online Reanalyse (the collectors' thread when overlapped, else after the join).
+    pub reanalyse_s: f64,
+    /// The whole iteration, attacker refresh included.
+    pub iteration_s: f64,
+}
+
+impl PhaseTimes {
+    /// Adds `other`'s seconds to these.
+    pub fn add(&mut self, other: &PhaseTimes) {
+        self.collect_s += other.collect_s;
+        self.learn_s += other.learn_s;
+        self.reanalyse_s += other.reanalyse_s;
+        self.iteration_s += other.iteration_s;
+    }
+}
+
+/// What [`Trainer::iterate`] does this time (see [`Trainer::plan_iteration`]).
+struct IterationPlan {
+    per_stream: usize,
+    temperature: f32,
+    taken: usize,
+    updates: u64,
+}
+
+/// What the overlapped part of an iteration brought back.
+struct Overlap {
+    episodes: (Vec<Episode>, Vec<Episode>),
+    refreshed: Option<Vec<reanalyse::Refreshed>>,
+    updates: (Vec<UpdateStats>, Vec<RobustStats>),
+    timing: PhaseTimes,
 }
 
 /// The network spec of `cfg`'s environment when it is native (a gymnasium environment's
@@ -605,12 +655,58 @@ impl Trainer {
 
     /// One iteration: the collectors gather `steps_per_iteration` steps between them with the
     /// current snapshot while the learner catches up with its update budget on the replay as
-    /// it was; then the new episodes join replay and the snapshot is refreshed.
+    /// it was; then the new episodes join replay and the snapshot is refreshed. Online
+    /// Reanalyse runs after the join with the refreshed snapshot, or, with
+    /// `reanalyse_overlap`, on the collectors' thread after their steps with the snapshot
+    /// they acted with (its targets are written before the new episodes join).
     pub fn iterate(&mut self) -> Result<IterationReport, CoreError> {
         if self.is_offline() {
             return self.iterate_offline();
         }
+        let started = Instant::now();
         let adversary = self.refresh_adversary()?;
+        let plan = self.plan_iteration();
+        let out = self.collect_and_learn(&plan)?;
+        // A failed attacker left clean observations in these episodes: none enters replay.
+        self.faults.check()?;
+        let mut timing = out.timing;
+        let mut reanalysed_steps = 0;
+        if let Some(refreshed) = out.refreshed {
+            let mut buffers = [
+                self.wc.as_mut().map(|s| &mut s.buffer),
+                self.rc.as_mut().map(|s| &mut s.buffer),
+            ];
+            reanalysed_steps =
+                reanalyse::apply_targets(&mut buffers, refreshed, self.cfg.search.discount)?;
+        }
+        let (returns, wc_returns) = self.store_episodes(out.episodes);
+        self.env_steps += plan.taken as u64;
+        self.fold_observations();
+        self.actor.set_net(self.learner.inference_net());
+        if !self.cfg.reanalyse_overlap {
+            let t = Instant::now();
+            reanalysed_steps = self.reanalyse_some(self.cfg.reanalyse_steps_per_iteration)?;
+            timing.reanalyse_s = t.elapsed().as_secs_f64();
+        }
+        timing.iteration_s = started.elapsed().as_secs_f64();
+        let (plain, robust) = out.updates;
+        Ok(IterationReport {
+            env_steps: self.env_steps,
+            updates: self.learner.updates(),
+            stats: UpdateStats::mean(&plain),
+            robust: RobustStats::mean(&robust),
+            returns,
+            wc_returns,
+            adversary,
+            reanalysed_steps,
+            timing,
+            snapshot_lag_updates: plain.len().max(robust.len()) as u64,
+        })
+    }
+
+    /// This iteration's steps per stream, exploration temperature, steps taken in all and
+    /// learner updates due.
+    fn plan_iteration(&self) -> IterationPlan {
         let cfg = &self.cfg;
         let streams = usize::from(self.wc.is_some()) + usize::from(self.rc.is_some());
         let remaining = cfg.env_steps.saturating_sub(self.env_steps) as usize;
@@ -618,10 +714,9 @@ impl Trainer {
             .steps_per_iteration
             .min(remaining.max(1))
             .div_ceil(streams);
-        let temperature = cfg.temperature(self.env_steps as f64 / cfg.env_steps as f64);
         // Each stream collects per_stream rounded up to whole batched steps.
         let taken = per_stream.div_ceil(cfg.num_envs) * cfg.num_envs * streams;
-        let n_updates = if self.replay_steps() * streams >= cfg.min_replay_steps {
+        let updates = if self.replay_steps() * streams >= cfg.min_replay_steps {
             let learnable =
                 self.env_steps.saturating_sub(cfg.min_replay_steps as u64) + taken as u64;
             let target = (f64::from(cfg.updates_per_env_step) * learnable as f64) as u64;
@@ -629,31 +724,77 @@ impl Trainer {
         } else {
             0
         };
+        IterationPlan {
+            per_stream,
+            temperature: cfg.temperature(self.env_steps as f64 / cfg.env_steps as f64),
+            taken,
+            updates,
+        }
+    }
+
+    /// The collectors' thread (collection, then the overlapped Reanalyse when configured)
+    /// beside the learner's updates on this one, joined.
+    fn collect_and_learn(&mut self, plan: &IterationPlan) -> Result<Overlap, CoreError> {
+        let cfg = &self.cfg;
+        let obs_dim = self.spec.obs_dim;
         let actor = &mut self.actor;
+        let cursor = self.reanalyse.as_mut().filter(|_| cfg.reanalyse_overlap);
         let (wc, rc, learner) = (&mut self.wc, &mut self.rc, &mut self.learner);
-        let (episodes, updates) = std::thread::scope(|s| {
+        std::thread::scope(|s| {
             let (wc_collector, wc_buffer) = split(wc);
             let (rc_collector, rc_buffer) = split(rc);
             let handle = s.spawn(move || -> Result<_, CoreError> {
-                let mut out = (Vec::new(), Vec::new());
+                let t = Instant::now();
+                let mut episodes = (Vec::new(), Vec::new());
                 if let Some(c) = wc_collector {
-                    out.0 = c.collect(actor, &cfg.search, per_stream, temperature)?;
+                    episodes.0 =
+                        c.collect(actor, &cfg.search, plan.per_stream, plan.temperature)?;
                 }
                 if let Some(c) = rc_collector {
-                    out.1 = c.collect(actor, &cfg.search, per_stream, temperature)?;
+                    episodes.1 =
+                        c.collect(actor, &cfg.search, plan.per_stream, plan.temperature)?;
                 }
-                Ok(out)
+                let collect_s = t.elapsed().as_secs_f64();
+                let t = Instant::now();
+                let refreshed = match cursor {
+                    Some(c) => Some(c.search_targets(
+                        actor,
+                        [wc_buffer, rc_buffer],
+                        obs_dim,
+                        &cfg.search,
+                        cfg.reanalyse_steps_per_iteration,
+                    )?),
+                    None => None,
+                };
+                Ok((episodes, refreshed, collect_s, t.elapsed().as_secs_f64()))
             });
-            let updates = run_updates(learner, wc_buffer, rc_buffer, cfg, n_updates);
-            let episodes = handle
+            let t = Instant::now();
+            let updates = run_updates(learner, wc_buffer, rc_buffer, cfg, plan.updates);
+            let learn_s = t.elapsed().as_secs_f64();
+            let collected = handle
                 .join()
                 .unwrap_or_else(|_| Err(CoreError::Backend("collector thread panicked".into())));
-            (episodes, updates)
-        });
-        let (plain, robust) = updates?;
-        let (wc_eps, rc_eps) = episodes?;
-        // A failed attacker left clean observations in these episodes: none enters replay.
-        self.faults.check()?;
+            let (episodes, refreshed, collect_s, reanalyse_s) = collected?;
+            Ok(Overlap {
+                episodes,
+                refreshed,
+                updates: updates?,
+                timing: PhaseTimes {
+                    collect_s,
+                    learn_s,
+                    reanalyse_s,
+                    iteration_s: 0.0,
+                },
+            })
+        })
+    }
+
+    /// Puts the collected episodes into their buffers and returns the collectors' finished
+    /// returns (all, and D_WC's).
+    fn store_episodes(
+        &mut self,
+        (wc_eps, rc_eps): (Vec<Episode>, Vec<Episode>),
+    ) -> (Vec<f64>, Vec<f64>) {
         let mut returns = Vec::new();
         let mut wc_returns = Vec::new();
         for (is_wc, stream, eps) in [(true, &mut self.wc, wc_eps), (false, &mut self.rc, rc_eps)] {
@@ -670,20 +811,7 @@ impl Trainer {
                 }
             }
         }
-        self.env_steps += taken as u64;
-        self.fold_observations();
-        self.actor.set_net(self.learner.inference_net());
-        let reanalysed_steps = self.reanalyse_some(self.cfg.reanalyse_steps_per_iteration)?;
-        Ok(IterationReport {
-            env_steps: self.env_steps,
-            updates: self.learner.updates(),
-            stats: UpdateStats::mean(&plain),
-            robust: RobustStats::mean(&robust),
-            returns,
-            wc_returns,
-            adversary,
-            reanalysed_steps,
-        })
+        (returns, wc_returns)
     }
 
     /// One offline iteration: Reanalyse the next `reanalyse_steps_per_iteration` recorded
@@ -697,13 +825,17 @@ impl Trainer {
                 reason: "not an offline run",
             });
         };
+        let started = Instant::now();
         let reanalysed_steps = self.reanalyse_some(off.reanalyse_steps_per_iteration)?;
+        let reanalyse_s = started.elapsed().as_secs_f64();
         let n = (off.updates_per_iteration as u64).min(off.updates.saturating_sub(self.updates()));
         let (wc, rc) = (
             self.wc.as_ref().map(|s| &s.buffer),
             self.rc.as_ref().map(|s| &s.buffer),
         );
+        let t = Instant::now();
         let (plain, robust) = run_updates(&mut self.learner, wc, rc, &self.cfg, n)?;
+        let learn_s = t.elapsed().as_secs_f64();
         if plain.len() + robust.len() == 0 {
             return Err(CoreError::InvalidConfig {
                 field: "offline data",
@@ -721,6 +853,13 @@ impl Trainer {
             wc_returns: Vec::new(),
             adversary: None,
             reanalysed_steps,
+            timing: PhaseTimes {
+                collect_s: 0.0,
+                learn_s,
+                reanalyse_s,
+                iteration_s: started.elapsed().as_secs_f64(),
+            },
+            snapshot_lag_updates: 0,
         })
     }
 

@@ -91,8 +91,10 @@ impl ReanalyseCursor {
     }
 
     /// Re-searches whole episodes from the cursor on until at least `steps` steps are done
-    /// (fewer only when every buffer is empty) and returns the steps done. An episode index
-    /// past a buffer's end (episodes evicted or not yet stored) moves on to the other buffer.
+    /// (fewer only when every buffer is empty), overwrites their targets and returns the steps
+    /// done. An episode index past a buffer's end (episodes evicted or not yet stored) moves
+    /// on to the other buffer. The same as [`ReanalyseCursor::search_targets`] followed by
+    /// [`apply_targets`].
     pub fn run<M: Model + ?Sized>(
         &mut self,
         model: &mut M,
@@ -101,22 +103,37 @@ impl ReanalyseCursor {
         config: &SearchConfig,
         steps: usize,
     ) -> Result<usize, CoreError> {
+        let shared = [buffers[0].as_deref(), buffers[1].as_deref()];
+        let refreshed = self.search_targets(model, shared, obs_dim, config, steps)?;
+        apply_targets(&mut buffers, refreshed, config.discount)
+    }
+
+    /// What [`ReanalyseCursor::run`] searches, without writing it: the buffers are only read,
+    /// so a learner may sample them meanwhile (the online run overlaps the two). The targets
+    /// come back in search order; [`apply_targets`] writes them while the buffers still hold
+    /// the same episodes (no push in between).
+    pub fn search_targets<M: Model + ?Sized>(
+        &mut self,
+        model: &mut M,
+        buffers: [Option<&ReplayBuffer>; 2],
+        obs_dim: usize,
+        config: &SearchConfig,
+        steps: usize,
+    ) -> Result<Vec<Refreshed>, CoreError> {
+        let mut out = Vec::new();
         let mut done = 0;
         // Buffer switches in a row without finding an episode: three means a whole lap (both
         // buffers from their first episode) found nothing.
         let mut misses = 0;
         while done < steps && misses < 3 {
-            let ep = buffers[self.stream]
-                .as_mut()
-                .and_then(|b| b.episode_mut(self.episode));
-            let Some(ep) = ep else {
+            let Some(ep) = buffers[self.stream].and_then(|b| b.episode(self.episode)) else {
                 self.stream = (self.stream + 1) % 2;
                 self.episode = 0;
                 misses += 1;
                 continue;
             };
             misses = 0;
-            reanalyse_episode(
+            let targets = episode_targets(
                 model,
                 ep,
                 obs_dim,
@@ -125,11 +142,82 @@ impl ReanalyseCursor {
                 &mut self.rng,
                 &mut self.scratch,
             )?;
+            out.push(Refreshed {
+                stream: self.stream,
+                episode: self.episode,
+                targets,
+            });
             done += ep.len();
             self.episode += 1;
         }
-        Ok(done)
+        Ok(out)
     }
+}
+
+/// One episode's searched targets, and where the episode is.
+pub struct Refreshed {
+    /// The buffer (0: D_WC, 1: D_RC).
+    pub stream: usize,
+    /// The episode's index in it.
+    pub episode: usize,
+    /// Its new targets.
+    pub targets: EpisodeTargets,
+}
+
+/// The targets a Reanalyse writes into one episode (see [`reanalyse_episode`]).
+///
+/// # Shapes
+/// `root_values: [T]`; with policy targets, `children: (child_c [T·K·dc], child_d [T·K·dd],
+/// child_policy [T·K])`.
+pub struct EpisodeTargets {
+    /// Root values, one per step.
+    pub root_values: Vec<f32>,
+    /// Sampled children and their policy target (`None`: the stored ones are kept).
+    pub children: Option<(Vec<f32>, Vec<u32>, Vec<f32>)>,
+}
+
+impl EpisodeTargets {
+    /// Writes the targets into `ep` (and, for a truncated episode, its Bellman bootstrap).
+    pub fn apply(self, ep: &mut Episode, discount: f32) -> Result<(), CoreError> {
+        if self.root_values.len() != ep.len() {
+            return Err(CoreError::DimensionMismatch {
+                what: "reanalysed root values",
+                expected: ep.len(),
+                got: self.root_values.len(),
+            });
+        }
+        ep.root_values = self.root_values;
+        if let Some((c, d, p)) = self.children {
+            (ep.child_c, ep.child_d, ep.child_policy) = (c, d, p);
+        }
+        if !ep.terminated && !ep.is_empty() {
+            ep.final_value = bellman_final_value(ep, discount);
+        }
+        Ok(())
+    }
+}
+
+/// Writes [`ReanalyseCursor::search_targets`]' targets into the buffers they were searched
+/// from and returns the steps written. An episode that is no longer there (the buffers
+/// changed in between, a caller's bug) is an error.
+pub fn apply_targets(
+    buffers: &mut [Option<&mut ReplayBuffer>; 2],
+    refreshed: Vec<Refreshed>,
+    discount: f32,
+) -> Result<usize, CoreError> {
+    let mut done = 0;
+    for r in refreshed {
+        let ep = buffers[r.stream]
+            .as_deref_mut()
+            .and_then(|b| b.episode_mut(r.episode))
+            .ok_or(CoreError::ReanalyseStale {
+                stream: r.stream,
+                episode: r.episode,
+            })?;
+        done += ep.len();
+        r.targets.apply(ep, discount)?;
+    }
+    Ok(done)
 }
 
 /// Re-searches every step of `ep` (from its `obs`, the observations the agent acted on) with
@@ -154,6 +242,23 @@ pub fn reanalyse_episode<M: Model + ?Sized>(
     rng: &mut CoreRng,
     scratch: &mut ReanalyseScratch,
 ) -> Result<(), CoreError> {
+    let targets = episode_targets(model, ep, obs_dim, config, options, rng, scratch)?;
+    targets.apply(ep, config.discount)
+}
+
+/// The targets [`reanalyse_episode`] writes into `ep`, searched without touching it.
+///
+/// # Shapes
+/// As [`reanalyse_episode`].
+pub fn episode_targets<M: Model + ?Sized>(
+    model: &mut M,
+    ep: &Episode,
+    obs_dim: usize,
+    config: &SearchConfig,
+    options: ReanalyseOptions,
+    rng: &mut CoreRng,
+    scratch: &mut ReanalyseScratch,
+) -> Result<EpisodeTargets, CoreError> {
     let t = ep.len();
     let o = obs_dim;
     if ep.obs.len() != t * o {
@@ -166,13 +271,14 @@ pub fn reanalyse_episode<M: Model + ?Sized>(
     let space = model.action_space().clone();
     let (dc, dd) = (space.continuous_dim(), space.discrete_dim());
     let k = config.num_sampled_actions as usize;
-    let policy = options.targets == ReanalyseTargets::All;
-    ep.root_values.clear();
-    if policy {
-        ep.child_c.clear();
-        ep.child_d.clear();
-        ep.child_policy.clear();
-    }
+    let mut root_values = Vec::with_capacity(t);
+    let mut children = (options.targets == ReanalyseTargets::All).then(|| {
+        (
+            Vec::with_capacity(t * k * dc),
+            Vec::with_capacity(t * k * dd),
+            Vec::with_capacity(t * k),
+        )
+    });
     for start in (0..t).step_by(BATCH) {
         let n = BATCH.min(t - start);
         search(
@@ -186,23 +292,23 @@ pub fn reanalyse_episode<M: Model + ?Sized>(
             &mut scratch.results,
         )?;
         for res in &scratch.results[..n] {
-            ep.root_values.push(res.value);
-            if !policy {
+            root_values.push(res.value);
+            let Some((c, d, p)) = children.as_mut() else {
                 continue;
-            }
+            };
             let m = res.num_children;
-            ep.child_c.extend_from_slice(&res.continuous[..m * dc]);
-            ep.child_c.resize(ep.child_c.len() + (k - m) * dc, 0.0);
-            ep.child_d.extend_from_slice(&res.discrete[..m * dd]);
-            ep.child_d.resize(ep.child_d.len() + (k - m) * dd, 0);
-            ep.child_policy.extend_from_slice(&res.policy[..m]);
-            ep.child_policy.resize(ep.child_policy.len() + (k - m), 0.0);
+            c.extend_from_slice(&res.continuous[..m * dc]);
+            c.resize(c.len() + (k - m) * dc, 0.0);
+            d.extend_from_slice(&res.discrete[..m * dd]);
+            d.resize(d.len() + (k - m) * dd, 0);
+            p.extend_from_slice(&res.policy[..m]);
+            p.resize(p.len() + (k - m), 0.0);
         }
     }
-    if !ep.terminated && t > 0 {
-        ep.final_value = bellman_final_value(ep, config.discount);
-    }
-    Ok(())
+    Ok(EpisodeTargets {
+        root_values,
+        children,
+    })
 }
 
 /// `(v_{T−1} − r_{T−1}) / γ`: the bootstrap value of the observation after the last step

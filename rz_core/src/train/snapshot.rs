@@ -295,7 +295,10 @@ mod tests {
         b
     }
 
+    /// The report without its clock (`timing` measures, it is not state).
     fn report(r: &super::super::IterationReport) -> String {
+        let mut r = r.clone();
+        r.timing = Default::default();
         format!("{r:?}")
     }
 

@@ -23,15 +23,17 @@ pub const TINY: &str = r#"{"num_envs": 4, "batch_size": 32, "min_replay_steps": 
   "log_interval": 300, "eval_episodes": 2, "search": {"num_simulations": 8},
   "net": {"latent_dim": 32, "hidden": 32, "head_hidden": 32}}"#;
 
-/// The metrics lines of the run in `run` without their wall-clock field (`wall_s`), the only
-/// field two runs of the same seed may differ in.
+/// The metrics lines of the run in `run` without their wall-clock fields (`wall_s`, `timing`),
+/// the only fields two runs of the same seed may differ in.
 pub fn metrics_without_wall(run: &std::path::Path) -> Vec<serde_json::Value> {
     std::fs::read_to_string(run.join("metrics.jsonl"))
         .expect("metrics")
         .lines()
         .map(|l| {
             let mut v: serde_json::Value = serde_json::from_str(l).expect("json line");
-            v.as_object_mut().expect("object").remove("wall_s");
+            let o = v.as_object_mut().expect("object");
+            o.remove("wall_s");
+            o.remove("timing");
             v
         })
         .collect()
