@@ -49,102 +49,145 @@ pub fn step_messages(
     step: u32,
     t_ns: u64,
 ) -> Vec<(&'static str, AnyMessage)> {
-    let seed = episode * 1_000_003 + u64::from(step) * 97;
-    let stamp = Time::from_nanos(t_ns);
-    let header = |frame: &str| Header {
-        stamp,
-        frame_id: frame.to_owned(),
+    let at = StepStamp {
+        episode,
+        step,
+        stamp: Time::from_nanos(t_ns),
+        seed: episode * 1_000_003 + u64::from(step) * 97,
     };
     let clean: Vec<f64> = (0..shape.obs_dim)
-        .map(|i| wiggle(seed + i as u64))
+        .map(|i| wiggle(at.seed + i as u64))
         .collect();
     let perturbed: Vec<f64> = clean
         .iter()
         .enumerate()
-        .map(|(i, x)| x + 0.1 * wiggle(seed + 500 + i as u64))
+        .map(|(i, x)| x + 0.1 * wiggle(at.seed + 500 + i as u64))
         .collect();
-    let linf = clean
-        .iter()
-        .zip(&perturbed)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f64::max);
-    let k = shape.num_sampled as usize;
-    let last = step + 1 == shape.steps;
-    let obs = |data: Vec<f64>| Observation {
-        header: header("Hopper-v5"),
-        episode,
-        step,
-        data,
-    };
     vec![
-        (topics::OBSERVATION_CLEAN, obs(clean.clone()).into()),
-        (topics::OBSERVATION, obs(perturbed.clone()).into()),
+        (
+            topics::OBSERVATION_CLEAN,
+            at.observation(clean.clone()).into(),
+        ),
+        (
+            topics::OBSERVATION,
+            at.observation(perturbed.clone()).into(),
+        ),
         (
             topics::PERTURBATION,
-            PerturbationInfo {
-                header: header("rz_attacker"),
-                observation_stamp: stamp,
-                episode,
-                step,
-                mode: "uniform".into(),
-                eps: 0.1,
-                eps_unit: "raw".into(),
-                clean,
-                perturbed,
-                linf,
-            }
-            .into(),
+            at.perturbation(clean, perturbed).into(),
         ),
-        (
-            topics::ACTION,
-            Action {
-                header: header("rz_agent"),
-                observation_stamp: stamp,
-                episode,
-                step,
-                continuous: (0..shape.action_dim)
-                    .map(|i| wiggle(seed + 900 + i as u64))
-                    .collect(),
-                discrete: Vec::new(),
-                source: Action::SOURCE_SEARCH,
-                latency_ms: 1.25,
-            }
-            .into(),
-        ),
-        (
-            topics::SEARCH_INFO,
-            SearchInfo {
-                header: header("rz_agent"),
-                observation_stamp: stamp,
-                episode,
-                step,
-                root_value: wiggle(seed + 7) as f32,
-                num_simulations: 50,
-                num_sampled: shape.num_sampled,
-                continuous_dim: shape.action_dim as u32,
-                discrete_dim: 0,
-                sampled_continuous: (0..k * shape.action_dim)
-                    .map(|i| wiggle(seed + 2000 + i as u64))
-                    .collect(),
-                sampled_discrete: Vec::new(),
-                visit_policy: vec![1.0 / k.max(1) as f32; k],
-            }
-            .into(),
-        ),
-        (
-            topics::STEP_FEEDBACK,
-            StepFeedback {
-                header: header("Hopper-v5"),
-                episode,
-                step,
-                reward: 1.0 + wiggle(seed + 11),
-                terminated: false,
-                truncated: last,
-                episode_return: f64::from(step + 1),
-            }
-            .into(),
-        ),
+        (topics::ACTION, at.action(shape).into()),
+        (topics::SEARCH_INFO, at.search_info(shape).into()),
+        (topics::STEP_FEEDBACK, at.step_feedback(shape).into()),
     ]
+}
+
+/// What every message of one synthetic step shares: its place, its stamp and the seed of its
+/// [`wiggle`] values.
+struct StepStamp {
+    episode: u64,
+    step: u32,
+    /// Every header's stamp and every `observation_stamp`.
+    stamp: Time,
+    /// Base of the step's [`wiggle`] seeds (each field adds its own offset).
+    seed: u64,
+}
+
+impl StepStamp {
+    /// A header at the step's stamp in `frame`.
+    fn header(&self, frame: &str) -> Header {
+        Header {
+            stamp: self.stamp,
+            frame_id: frame.to_owned(),
+        }
+    }
+
+    /// The simulator's Observation carrying `data`.
+    fn observation(&self, data: Vec<f64>) -> Observation {
+        Observation {
+            header: self.header("Hopper-v5"),
+            episode: self.episode,
+            step: self.step,
+            data,
+        }
+    }
+
+    /// The attacker's PerturbationInfo (uniform, ε = 0.1) with its L∞ distance.
+    ///
+    /// # Shapes
+    /// `clean`, `perturbed`: `[obs_dim]`.
+    fn perturbation(&self, clean: Vec<f64>, perturbed: Vec<f64>) -> PerturbationInfo {
+        let linf = clean
+            .iter()
+            .zip(&perturbed)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        PerturbationInfo {
+            header: self.header("rz_attacker"),
+            observation_stamp: self.stamp,
+            episode: self.episode,
+            step: self.step,
+            mode: "uniform".into(),
+            eps: 0.1,
+            eps_unit: "raw".into(),
+            clean,
+            perturbed,
+            linf,
+        }
+    }
+
+    /// The agent's searched Action, `continuous` of length `action_dim`.
+    fn action(&self, shape: &EpisodeShape) -> Action {
+        Action {
+            header: self.header("rz_agent"),
+            observation_stamp: self.stamp,
+            episode: self.episode,
+            step: self.step,
+            continuous: (0..shape.action_dim)
+                .map(|i| wiggle(self.seed + 900 + i as u64))
+                .collect(),
+            discrete: Vec::new(),
+            source: Action::SOURCE_SEARCH,
+            latency_ms: 1.25,
+        }
+    }
+
+    /// The agent's SearchInfo with K = `num_sampled` children and a uniform visit policy.
+    ///
+    /// # Shapes
+    /// `sampled_continuous`: `[K × action_dim]`; `visit_policy`: `[K]`.
+    fn search_info(&self, shape: &EpisodeShape) -> SearchInfo {
+        let k = shape.num_sampled as usize;
+        SearchInfo {
+            header: self.header("rz_agent"),
+            observation_stamp: self.stamp,
+            episode: self.episode,
+            step: self.step,
+            root_value: wiggle(self.seed + 7) as f32,
+            num_simulations: 50,
+            num_sampled: shape.num_sampled,
+            continuous_dim: shape.action_dim as u32,
+            discrete_dim: 0,
+            sampled_continuous: (0..k * shape.action_dim)
+                .map(|i| wiggle(self.seed + 2000 + i as u64))
+                .collect(),
+            sampled_discrete: Vec::new(),
+            visit_policy: vec![1.0 / k.max(1) as f32; k],
+        }
+    }
+
+    /// The simulator's StepFeedback; the episode's last step is truncated.
+    fn step_feedback(&self, shape: &EpisodeShape) -> StepFeedback {
+        StepFeedback {
+            header: self.header("Hopper-v5"),
+            episode: self.episode,
+            step: self.step,
+            reward: 1.0 + wiggle(self.seed + 11),
+            terminated: false,
+            truncated: self.step + 1 == shape.steps,
+            episode_return: f64::from(self.step + 1),
+        }
+    }
 }
 
 /// One measured configuration.

@@ -184,49 +184,15 @@ impl ReplayPlan {
     /// Reads the selection from `bag`. Unknown topics and episodes, and topics of foreign
     /// types that were asked for by name, are errors; damage is collected, not fatal.
     pub fn load(bag: &BagReader, selection: &Selection) -> Result<Self, BagError> {
+        let (topics, skipped_topics) = select_topics(&bag.topics(), &selection.topics)?;
         let mut plan = Self {
             recovery: bag.recovery().cloned(),
+            topics,
+            skipped_topics,
             ..Self::default()
         };
-        let all = bag.topics();
-        let known = || join(all.iter().map(|t| t.topic.as_str()));
-        let publishable = |t: &TopicInfo| AnyMessage::schema_text_of(&t.type_name).is_some();
-        if selection.topics.is_empty() {
-            let (ok, foreign): (Vec<_>, Vec<_>) = all.iter().cloned().partition(publishable);
-            plan.topics = ok;
-            plan.skipped_topics = foreign;
-        } else {
-            for want in &selection.topics {
-                let want = if want.starts_with('/') {
-                    want.clone()
-                } else {
-                    format!("/{want}")
-                };
-                let Some(t) = all.iter().find(|t| t.topic == want) else {
-                    return Err(BagError::UnknownTopic {
-                        topic: want,
-                        known: known(),
-                    });
-                };
-                if !publishable(t) {
-                    return Err(BagError::UnknownSchema {
-                        topic: t.topic.clone(),
-                        schema: t.type_name.clone(),
-                    });
-                }
-                if !plan.topics.contains(t) {
-                    plan.topics.push(t.clone());
-                }
-            }
-        }
         let episodes = select_episodes(bag, &selection.episodes)?;
-        let (start, end) = match episodes.as_deref() {
-            None => (0, u64::MAX),
-            Some(e) => (
-                e.iter().map(|e| e.start_ns).min().unwrap_or(0),
-                e.iter().map(|e| e.end_ns).max().unwrap_or(0),
-            ),
-        };
+        let (start, end) = episode_window(episodes.as_deref());
         let names: Vec<&str> = plan.topics.iter().map(|t| t.topic.as_str()).collect();
         // An empty topic list would read every topic: none selected means nothing to read.
         let (raw, bad_chunks) = if names.is_empty() {
@@ -234,17 +200,8 @@ impl ReplayPlan {
         } else {
             bag.messages_between_salvaged(&names, start, end)
         };
-        if let Some(r) = &plan.recovery {
-            plan.damage.push(format!(
-                "summary unusable ({}); recovered {} complete chunks{}",
-                r.summary_problem,
-                r.complete_chunks,
-                r.stopped_by
-                    .as_ref()
-                    .map(|s| format!(", scan stopped: {s}"))
-                    .unwrap_or_default()
-            ));
-        }
+        plan.damage
+            .extend(plan.recovery.as_ref().map(recovery_damage));
         plan.damage.extend(bad_chunks.iter().map(|e| e.to_string()));
         for m in raw {
             let message = match m.decode() {
@@ -254,16 +211,10 @@ impl ReplayPlan {
                     continue;
                 }
             };
-            if let Some(eps) = &episodes {
-                let keep = match message.episode() {
-                    Some(n) => eps.iter().any(|e| e.episode == n),
-                    None => eps
-                        .iter()
-                        .any(|e| (e.start_ns..=e.end_ns).contains(&m.log_time)),
-                };
-                if !keep {
-                    continue;
-                }
+            if let Some(eps) = &episodes
+                && !in_episodes(eps, &message, m.log_time)
+            {
+                continue;
             }
             plan.messages.push(ReplayMessage {
                 topic: m.topic,
@@ -289,6 +240,79 @@ impl ReplayPlan {
             (Some(a), Some(b)) => b.log_time.saturating_sub(a.log_time) as f64 * 1e-9,
             _ => 0.0,
         }
+    }
+}
+
+/// The topics to replay out of `all` (the bag's), in the order asked for, and the foreign
+/// ones left out. No `wanted` topic: every rz_msgs topic, the rest left out. Otherwise each
+/// wanted one (a missing leading `/` added), an error when it is unknown or of a foreign type.
+fn select_topics(
+    all: &[TopicInfo],
+    wanted: &[String],
+) -> Result<(Vec<TopicInfo>, Vec<TopicInfo>), BagError> {
+    let publishable = |t: &TopicInfo| AnyMessage::schema_text_of(&t.type_name).is_some();
+    if wanted.is_empty() {
+        return Ok(all.iter().cloned().partition(publishable));
+    }
+    let mut topics: Vec<TopicInfo> = Vec::new();
+    for want in wanted {
+        let want = if want.starts_with('/') {
+            want.clone()
+        } else {
+            format!("/{want}")
+        };
+        let Some(t) = all.iter().find(|t| t.topic == want) else {
+            return Err(BagError::UnknownTopic {
+                topic: want,
+                known: join(all.iter().map(|t| t.topic.as_str())),
+            });
+        };
+        if !publishable(t) {
+            return Err(BagError::UnknownSchema {
+                topic: t.topic.clone(),
+                schema: t.type_name.clone(),
+            });
+        }
+        if !topics.contains(t) {
+            topics.push(t.clone());
+        }
+    }
+    Ok((topics, Vec::new()))
+}
+
+/// The log-time window `(start, end)` in ns to read: everything without an episode filter,
+/// else from the earliest selected episode's start to the latest one's end.
+fn episode_window(episodes: Option<&[EpisodeInfo]>) -> (u64, u64) {
+    match episodes {
+        None => (0, u64::MAX),
+        Some(e) => (
+            e.iter().map(|e| e.start_ns).min().unwrap_or(0),
+            e.iter().map(|e| e.end_ns).max().unwrap_or(0),
+        ),
+    }
+}
+
+/// The damage line of a bag read by recovery.
+fn recovery_damage(r: &Recovery) -> String {
+    format!(
+        "summary unusable ({}); recovered {} complete chunks{}",
+        r.summary_problem,
+        r.complete_chunks,
+        r.stopped_by
+            .as_ref()
+            .map(|s| format!(", scan stopped: {s}"))
+            .unwrap_or_default()
+    )
+}
+
+/// Whether `message`, logged at `log_time` ns, belongs to one of `episodes`: by its
+/// `episode` field, or for a message without one by its log time.
+fn in_episodes(episodes: &[EpisodeInfo], message: &AnyMessage, log_time: u64) -> bool {
+    match message.episode() {
+        Some(n) => episodes.iter().any(|e| e.episode == n),
+        None => episodes
+            .iter()
+            .any(|e| (e.start_ns..=e.end_ns).contains(&log_time)),
     }
 }
 

@@ -403,45 +403,7 @@ impl TrainConfig {
     pub fn validate(&self) -> Result<(), CoreError> {
         self.search.validate()?;
         self.net.validate()?;
-        let positive = [
-            ("num_envs", self.num_envs),
-            ("batch_size", self.batch_size),
-            ("learner_threads", self.learner_threads),
-            ("unroll_steps", self.unroll_steps),
-            ("td_steps", self.td_steps),
-            ("replay_capacity", self.replay_capacity),
-            ("steps_per_iteration", self.steps_per_iteration),
-        ];
-        for (field, v) in positive {
-            if v == 0 {
-                return Err(CoreError::InvalidConfig {
-                    field,
-                    value: "0".into(),
-                    reason: "must be >= 1",
-                });
-            }
-        }
-        if self.env_steps == 0 {
-            return Err(CoreError::InvalidConfig {
-                field: "env_steps",
-                value: "0".into(),
-                reason: "must be >= 1",
-            });
-        }
-        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
-            return Err(CoreError::InvalidConfig {
-                field: "learning_rate",
-                value: self.learning_rate.to_string(),
-                reason: "must be finite and > 0",
-            });
-        }
-        if !(self.updates_per_env_step.is_finite() && self.updates_per_env_step >= 0.0) {
-            return Err(CoreError::InvalidConfig {
-                field: "updates_per_env_step",
-                value: self.updates_per_env_step.to_string(),
-                reason: "must be finite and >= 0",
-            });
-        }
+        self.validate_numbers()?;
         self.robust.validate()?;
         if let Some(o) = &self.offline {
             o.validate()?;
@@ -467,19 +429,60 @@ impl TrainConfig {
                 reason: "std units need the run's observation normaliser (obs_norm on) and no adversary refresh (it trains in raw units)",
             });
         }
-        if !(self.reward_scale.is_finite() && self.reward_scale > 0.0) {
-            return Err(CoreError::InvalidConfig {
-                field: "reward_scale",
-                value: self.reward_scale.to_string(),
-                reason: "must be finite and > 0",
-            });
+        Ok(())
+    }
+
+    /// The counts that must be at least 1 and the rates that must be finite and positive.
+    fn validate_numbers(&self) -> Result<(), CoreError> {
+        let positive = [
+            ("num_envs", self.num_envs as u64),
+            ("batch_size", self.batch_size as u64),
+            ("learner_threads", self.learner_threads as u64),
+            ("unroll_steps", self.unroll_steps as u64),
+            ("td_steps", self.td_steps as u64),
+            ("replay_capacity", self.replay_capacity as u64),
+            ("steps_per_iteration", self.steps_per_iteration as u64),
+            ("env_steps", self.env_steps),
+            ("log_interval", self.log_interval),
+        ];
+        for (field, v) in positive {
+            if v == 0 {
+                return Err(CoreError::InvalidConfig {
+                    field,
+                    value: "0".into(),
+                    reason: "must be >= 1",
+                });
+            }
         }
-        if self.log_interval == 0 {
-            return Err(CoreError::InvalidConfig {
-                field: "log_interval",
-                value: "0".into(),
-                reason: "must be >= 1",
-            });
+        // (field, value, whether 0 is allowed, the value as the config file spells it)
+        let u = self.updates_per_env_step;
+        let rates = [
+            (
+                "learning_rate",
+                self.learning_rate,
+                false,
+                self.learning_rate.to_string(),
+            ),
+            ("updates_per_env_step", f64::from(u), true, u.to_string()),
+            (
+                "reward_scale",
+                self.reward_scale,
+                false,
+                self.reward_scale.to_string(),
+            ),
+        ];
+        for (field, v, zero_ok, text) in rates {
+            if !(v.is_finite() && (v > 0.0 || (zero_ok && v == 0.0))) {
+                return Err(CoreError::InvalidConfig {
+                    field,
+                    value: text,
+                    reason: if zero_ok {
+                        "must be finite and >= 0"
+                    } else {
+                        "must be finite and > 0"
+                    },
+                });
+            }
         }
         Ok(())
     }

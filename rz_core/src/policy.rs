@@ -82,60 +82,9 @@ pub fn sample_children(
     out.gumbel.clear();
     let pure_discrete = dc == 0 && dd == 1;
     if pure_discrete {
-        let logits = &params[..space.discrete[0]];
-        let n = logits.len();
-        let count = k.min(n);
-        // Gumbel top-k: the k largest logit + Gumbel noise are a sample without replacement.
-        // (key, action, its Gumbel noise g): key = logit + g.
-        let mut keyed: Vec<(f32, u32, f32)> = logits
-            .iter()
-            .enumerate()
-            .map(|(i, &l)| {
-                let u: f32 = rng.random::<f32>().max(f32::MIN_POSITIVE);
-                let g = -(-u.ln()).ln();
-                (l + g, i as u32, g)
-            })
-            .collect();
-        keyed.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-        let from_policy = count - uniform.min(count);
-        // The uniform ones: the actions the policy left, re-keyed flat and drawn in key order
-        // (uniform without replacement).
-        let rest = &mut keyed[from_policy..];
-        if from_policy < count {
-            rest.iter_mut().for_each(|e| e.0 = rng.random::<f32>());
-            rest.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        }
-        // The sample is a set: keep it in index order so the tree's layout is canonical.
-        let chosen = &mut keyed[..count];
-        chosen.sort_unstable_by_key(|e| e.1);
-        out.discrete.extend(chosen.iter().map(|e| e.1));
-        out.gumbel.extend(chosen.iter().map(|e| e.2));
-        out.count = count;
+        sample_distinct(&params[..space.discrete[0]], k, uniform, rng, out);
     } else {
-        let from_policy = k - uniform.min(k);
-        for _ in 0..from_policy {
-            for d in 0..dc {
-                let mean = params[d];
-                let std = softplus(params[dc + d]) + MIN_STD;
-                let z: f32 = StandardNormal.sample(rng);
-                out.continuous.push((mean + std * z).tanh());
-            }
-            let mut offset = 2 * dc;
-            for &n in &space.discrete {
-                out.discrete
-                    .push(sample_categorical(&params[offset..offset + n], rng));
-                offset += n;
-            }
-        }
-        for _ in from_policy..k {
-            for _ in 0..dc {
-                out.continuous.push(rng.random::<f32>() * 2.0 - 1.0);
-            }
-            for &n in &space.discrete {
-                out.discrete.push(rng.random_range(0..n as u32));
-            }
-        }
-        out.count = k;
+        sample_independent(space, params, k, uniform, rng, out);
     }
     match prior_mode {
         PriorMode::Uniform => out.prior.resize(out.count, 1.0 / out.count as f32),
@@ -152,6 +101,95 @@ pub fn sample_children(
             softmax_in_place(&mut out.prior);
         }
     }
+}
+
+/// [`sample_children`] for a single discrete dimension with `logits`: `min(k, n)` distinct
+/// actions by Gumbel top-k, the last `uniform` of them drawn uniformly from the actions the
+/// policy left. Sets `out.discrete`, `out.gumbel` (in action order) and `out.count`.
+///
+/// Draws one `f32` per action, then (with `uniform > 0`) one per action not taken from the
+/// policy.
+///
+/// # Shapes
+/// `logits`: `[n]`; `out.discrete`, `out.gumbel`: `[min(k, n)]`.
+fn sample_distinct(
+    logits: &[f32],
+    k: usize,
+    uniform: usize,
+    rng: &mut CoreRng,
+    out: &mut SampledChildren,
+) {
+    let n = logits.len();
+    let count = k.min(n);
+    // Gumbel top-k: the k largest logit + Gumbel noise are a sample without replacement.
+    // (key, action, its Gumbel noise g): key = logit + g.
+    let mut keyed: Vec<(f32, u32, f32)> = logits
+        .iter()
+        .enumerate()
+        .map(|(i, &l)| {
+            let u: f32 = rng.random::<f32>().max(f32::MIN_POSITIVE);
+            let g = -(-u.ln()).ln();
+            (l + g, i as u32, g)
+        })
+        .collect();
+    keyed.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    let from_policy = count - uniform.min(count);
+    // The uniform ones: the actions the policy left, re-keyed flat and drawn in key order
+    // (uniform without replacement).
+    let rest = &mut keyed[from_policy..];
+    if from_policy < count {
+        rest.iter_mut().for_each(|e| e.0 = rng.random::<f32>());
+        rest.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    }
+    // The sample is a set: keep it in index order so the tree's layout is canonical.
+    let chosen = &mut keyed[..count];
+    chosen.sort_unstable_by_key(|e| e.1);
+    out.discrete.extend(chosen.iter().map(|e| e.1));
+    out.gumbel.extend(chosen.iter().map(|e| e.2));
+    out.count = count;
+}
+
+/// [`sample_children`] for any other space: `k` independent samples, the first `k - uniform`
+/// from the product distribution of `params`, the rest uniform (continuous parts in [-1, 1],
+/// discrete parts over their values). Sets `out.continuous`, `out.discrete` and `out.count`.
+///
+/// Per child it draws the continuous dimensions in order, then the discrete ones.
+///
+/// # Shapes
+/// `params`: `[policy_dim]`; `out.continuous`: `[k × dc]`; `out.discrete`: `[k × dd]`.
+fn sample_independent(
+    space: &ActionSpace,
+    params: &[f32],
+    k: usize,
+    uniform: usize,
+    rng: &mut CoreRng,
+    out: &mut SampledChildren,
+) {
+    let dc = space.continuous_dim();
+    let from_policy = k - uniform.min(k);
+    for _ in 0..from_policy {
+        for d in 0..dc {
+            let mean = params[d];
+            let std = softplus(params[dc + d]) + MIN_STD;
+            let z: f32 = StandardNormal.sample(rng);
+            out.continuous.push((mean + std * z).tanh());
+        }
+        let mut offset = 2 * dc;
+        for &n in &space.discrete {
+            out.discrete
+                .push(sample_categorical(&params[offset..offset + n], rng));
+            offset += n;
+        }
+    }
+    for _ in from_policy..k {
+        for _ in 0..dc {
+            out.continuous.push(rng.random::<f32>() * 2.0 - 1.0);
+        }
+        for &n in &space.discrete {
+            out.discrete.push(rng.random_range(0..n as u32));
+        }
+    }
+    out.count = k;
 }
 
 /// Log-density of the action (normalised continuous part, discrete part) under `params`,

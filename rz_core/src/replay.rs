@@ -379,42 +379,84 @@ pub fn build_batch(
     value_support: Support,
     reward_support: Support,
 ) -> TrainBatch {
-    let (u, k, o) = (shape.unroll, shape.k, shape.obs_dim);
-    let (dc, dd, enc) = (
-        space.continuous_dim(),
-        space.discrete_dim(),
-        space.encoding_dim(),
-    );
-    let (vb, rb) = (value_support.bins(), reward_support.bins());
-    let n = items.len();
-    let mut b = TrainBatch {
-        batch: n,
-        unroll: u,
-        k,
-        obs_dim: o,
-        enc_dim: enc,
-        dc,
-        dd,
-        value_bins: vb,
-        reward_bins: rb,
-        obs: Vec::with_capacity(n * o),
-        clean_obs: Vec::with_capacity(n * o),
-        actions: vec![0.0; n * u * enc],
-        value_target: vec![0.0; n * (u + 1) * vb],
-        value_mask: vec![0.0; n * (u + 1)],
-        reward_target: vec![0.0; n * u * rb],
-        reward_mask: vec![0.0; n * u],
-        policy_u: vec![0.0; n * (u + 1) * k * dc],
-        policy_d: vec![0; n * (u + 1) * k * dd],
-        policy_target: vec![0.0; n * (u + 1) * k],
-        policy_mask: vec![0.0; n * (u + 1)],
-        value_scalar: vec![0.0; n * (u + 1)],
-        ..TrainBatch::default()
+    let mut w = BatchWriter {
+        b: TrainBatch::zeroed(
+            items.len(),
+            shape,
+            space,
+            value_support.bins(),
+            reward_support.bins(),
+        ),
+        shape,
+        space,
+        value_support,
+        reward_support,
+        zeros_c: vec![0.0f32; space.continuous_dim()],
+        zeros_d: vec![0u32; space.discrete_dim()],
     };
-    let zeros_c = vec![0.0f32; dc];
-    let zeros_d = vec![0u32; dd];
     for (row, &(ep, i)) in items.iter().enumerate() {
-        let t = ep.len();
+        w.row(row, ep, i);
+    }
+    w.b
+}
+
+impl TrainBatch {
+    /// A batch of `n` rows for `shape` and `space` with `vb` value and `rb` reward bins: every
+    /// target and mask zero, `obs` and `clean_obs` empty with room for `n` rows.
+    fn zeroed(n: usize, shape: BatchShape, space: &ActionSpace, vb: usize, rb: usize) -> Self {
+        let (u, k, o) = (shape.unroll, shape.k, shape.obs_dim);
+        let (dc, dd, enc) = (
+            space.continuous_dim(),
+            space.discrete_dim(),
+            space.encoding_dim(),
+        );
+        TrainBatch {
+            batch: n,
+            unroll: u,
+            k,
+            obs_dim: o,
+            enc_dim: enc,
+            dc,
+            dd,
+            value_bins: vb,
+            reward_bins: rb,
+            obs: Vec::with_capacity(n * o),
+            clean_obs: Vec::with_capacity(n * o),
+            actions: vec![0.0; n * u * enc],
+            value_target: vec![0.0; n * (u + 1) * vb],
+            value_mask: vec![0.0; n * (u + 1)],
+            reward_target: vec![0.0; n * u * rb],
+            reward_mask: vec![0.0; n * u],
+            policy_u: vec![0.0; n * (u + 1) * k * dc],
+            policy_d: vec![0; n * (u + 1) * k * dd],
+            policy_target: vec![0.0; n * (u + 1) * k],
+            policy_mask: vec![0.0; n * (u + 1)],
+            value_scalar: vec![0.0; n * (u + 1)],
+            ..TrainBatch::default()
+        }
+    }
+}
+
+/// [`build_batch`]'s state: the batch being filled and what every row is encoded with.
+struct BatchWriter<'a> {
+    /// The batch, rows filled in order.
+    b: TrainBatch,
+    shape: BatchShape,
+    space: &'a ActionSpace,
+    value_support: Support,
+    reward_support: Support,
+    /// Continuous part of the action encoded past an episode's end, `[dc]`.
+    zeros_c: Vec<f32>,
+    /// Its discrete part, `[dd]`.
+    zeros_d: Vec<u32>,
+}
+
+impl BatchWriter<'_> {
+    /// Fills batch row `row` from position `i` of `ep`: its observations, then the targets of
+    /// the U + 1 unrolled positions and the U actions and rewards between them.
+    fn row(&mut self, row: usize, ep: &Episode, i: usize) {
+        let (u, o) = (self.shape.unroll, self.shape.obs_dim);
+        let b = &mut self.b;
         b.obs.extend_from_slice(&ep.obs[i * o..(i + 1) * o]);
         let clean = ep.clean_obs.as_ref().unwrap_or_else(|| {
             b.clean_missing += 1;
@@ -424,49 +466,79 @@ pub fn build_batch(
         for step in 0..=u {
             let p = i + step;
             let s = row * (u + 1) + step;
-            let (z, trained) = ep.value_target(p, shape.td_steps, shape.discount);
-            if trained {
-                value_support.encode_into(f64::from(z), &mut b.value_target[s * vb..(s + 1) * vb]);
-                b.value_mask[s] = 1.0;
-                b.value_scalar[s] = z;
-            }
-            if p < t {
-                b.policy_mask[s] = 1.0;
-                b.policy_target[s * k..(s + 1) * k]
-                    .copy_from_slice(&ep.child_policy[p * k..(p + 1) * k]);
-                for c in 0..k {
-                    for d in 0..dc {
-                        let a = ep.child_c[(p * k + c) * dc + d]
-                            .clamp(-crate::policy::ATANH_CLAMP, crate::policy::ATANH_CLAMP);
-                        b.policy_u[(s * k + c) * dc + d] = a.atanh();
-                    }
-                    b.policy_d[(s * k + c) * dd..(s * k + c + 1) * dd]
-                        .copy_from_slice(&ep.child_d[(p * k + c) * dd..(p * k + c + 1) * dd]);
-                }
+            self.value(s, ep, p);
+            if p < ep.len() {
+                self.policy(s, ep, p);
             }
             if step < u {
-                let s2 = row * u + step;
-                let (ac, ad) = if p < t {
-                    (
-                        &ep.act_c[p * dc..(p + 1) * dc],
-                        &ep.act_d[p * dd..(p + 1) * dd],
-                    )
-                } else {
-                    (&zeros_c[..], &zeros_d[..])
-                };
-                space.encode_into(ac, ad, &mut b.actions[s2 * enc..(s2 + 1) * enc]);
-                let rslot = &mut b.reward_target[s2 * rb..(s2 + 1) * rb];
-                if p < t {
-                    reward_support.encode_into(f64::from(ep.rewards[p]), rslot);
-                    b.reward_mask[s2] = 1.0;
-                } else if ep.terminated {
-                    reward_support.encode_into(0.0, rslot);
-                    b.reward_mask[s2] = 1.0;
-                }
+                self.transition(row * u + step, ep, p);
             }
         }
     }
-    b
+
+    /// The n-step value target of position `p` of `ep` into slot `s` of `[B, U+1]`, when it
+    /// is trained.
+    fn value(&mut self, s: usize, ep: &Episode, p: usize) {
+        let (vb, b) = (self.b.value_bins, &mut self.b);
+        let (z, trained) = ep.value_target(p, self.shape.td_steps, self.shape.discount);
+        if trained {
+            self.value_support
+                .encode_into(f64::from(z), &mut b.value_target[s * vb..(s + 1) * vb]);
+            b.value_mask[s] = 1.0;
+            b.value_scalar[s] = z;
+        }
+    }
+
+    /// The sampled children and visit distribution of step `p < T` of `ep` into slot `s` of
+    /// `[B, U+1]`.
+    ///
+    /// # Shapes
+    /// Reads `ep.child_c[p]`: `[K, dc]`, `ep.child_d[p]`: `[K, dd]`, `ep.child_policy[p]`:
+    /// `[K]`; writes `policy_u[s]`: `[K, dc]` (atanh of the clamped children),
+    /// `policy_d[s]`: `[K, dd]`, `policy_target[s]`: `[K]`.
+    fn policy(&mut self, s: usize, ep: &Episode, p: usize) {
+        let b = &mut self.b;
+        let (k, dc, dd) = (b.k, b.dc, b.dd);
+        b.policy_mask[s] = 1.0;
+        b.policy_target[s * k..(s + 1) * k].copy_from_slice(&ep.child_policy[p * k..(p + 1) * k]);
+        for c in 0..k {
+            for d in 0..dc {
+                let a = ep.child_c[(p * k + c) * dc + d]
+                    .clamp(-crate::policy::ATANH_CLAMP, crate::policy::ATANH_CLAMP);
+                b.policy_u[(s * k + c) * dc + d] = a.atanh();
+            }
+            b.policy_d[(s * k + c) * dd..(s * k + c + 1) * dd]
+                .copy_from_slice(&ep.child_d[(p * k + c) * dd..(p * k + c + 1) * dd]);
+        }
+    }
+
+    /// The action taken at position `p` of `ep` (zeros past its end) and the reward of that
+    /// transition into slot `s2` of `[B, U]`: 0 and trained past a terminal end, masked past
+    /// a truncated one.
+    fn transition(&mut self, s2: usize, ep: &Episode, p: usize) {
+        let b = &mut self.b;
+        let (dc, dd, enc, rb) = (b.dc, b.dd, b.enc_dim, b.reward_bins);
+        let t = ep.len();
+        let (ac, ad) = if p < t {
+            (
+                &ep.act_c[p * dc..(p + 1) * dc],
+                &ep.act_d[p * dd..(p + 1) * dd],
+            )
+        } else {
+            (&self.zeros_c[..], &self.zeros_d[..])
+        };
+        self.space
+            .encode_into(ac, ad, &mut b.actions[s2 * enc..(s2 + 1) * enc]);
+        let rslot = &mut b.reward_target[s2 * rb..(s2 + 1) * rb];
+        if p < t {
+            self.reward_support
+                .encode_into(f64::from(ep.rewards[p]), rslot);
+            b.reward_mask[s2] = 1.0;
+        } else if ep.terminated {
+            self.reward_support.encode_into(0.0, rslot);
+            b.reward_mask[s2] = 1.0;
+        }
+    }
 }
 
 #[cfg(test)]

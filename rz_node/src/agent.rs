@@ -710,6 +710,30 @@ fn start_recording(
 }
 
 impl Outputs {
+    /// Creates the Action, AgentDiagnostics and (when named) SearchInfo publishers on `t`,
+    /// then starts the `record` bag and its taps ([`start_recording`]).
+    fn open(
+        p: &AgentParams,
+        id: &NodeIdentity,
+        t: &Topics,
+        ros: &mut crate::ros::RosNode,
+        taps: &mut Taps,
+        reliable: bool,
+    ) -> Result<Self, NodeError> {
+        Ok(Self {
+            act_pub: ros.publisher::<Action>(&t.act, qos(reliable, 10))?,
+            diag_pub: ros.publisher::<AgentDiagnostics>(&t.diag, qos(reliable, 10))?,
+            info_pub: match &t.info {
+                Some(x) => Some(ros.publisher::<SearchInfo>(x, qos(reliable, 10))?),
+                None => None,
+            },
+            recorder: start_recording(p, id, t, ros, taps, reliable)?,
+            act_t: t.act.clone(),
+            diag_t: t.diag.clone(),
+            info_t: t.info.clone(),
+        })
+    }
+
     /// Publishes AgentDiagnostics (and records it, so a bag carries the alarms too).
     fn diagnostics(&self, c: &mut Controller, name: &str) {
         let d = diagnostics(&c.stats, &c.lat, name);
@@ -763,18 +787,7 @@ pub async fn run(p: AgentParams, id: &NodeIdentity) -> Result<AgentStats, NodeEr
     let reliable = parse_reliability(&p.qos)?;
     let mut ros = id.start()?;
     let mut taps = Taps::new();
-    let out = Outputs {
-        act_pub: ros.publisher::<Action>(&t.act, qos(reliable, 10))?,
-        diag_pub: ros.publisher::<AgentDiagnostics>(&t.diag, qos(reliable, 10))?,
-        info_pub: match &t.info {
-            Some(x) => Some(ros.publisher::<SearchInfo>(x, qos(reliable, 10))?),
-            None => None,
-        },
-        recorder: start_recording(&p, id, &t, &mut ros, &mut taps, reliable)?,
-        act_t: t.act.clone(),
-        diag_t: t.diag.clone(),
-        info_t: t.info.clone(),
-    };
+    let out = Outputs::open(&p, id, &t, &mut ros, &mut taps, reliable)?;
     eprintln!(
         "[INFO] rz_agent: {banner}; {} -> {} (domain {})",
         t.obs, t.act, id.domain_id
@@ -790,6 +803,23 @@ pub async fn run(p: AgentParams, id: &NodeIdentity) -> Result<AgentStats, NodeEr
         );
     }
     let obs_sub = ros.subscription::<Observation>(&t.obs, qos(reliable, p.observation_depth))?;
+    serve(&p, &mut c, &out, &obs_sub, &t.obs, &space, &id.name).await?;
+    drop(obs_sub);
+    finish(&p, c, out, taps, ros, &id.name).await
+}
+
+/// The agent's loop: answers every observation on `obs_sub` (recorded on `obs_topic`) and
+/// ticks diagnostics, until the shutdown signal, the end of the stream or the idle exit.
+/// Returns an error when the search worker is gone.
+async fn serve(
+    p: &AgentParams,
+    c: &mut Controller,
+    out: &Outputs,
+    obs_sub: &ros2_client::Subscription<Observation>,
+    obs_topic: &TopicName,
+    space: &ActionSpace,
+    name: &str,
+) -> Result<(), NodeError> {
     let mut stream = Box::pin(obs_sub.async_stream());
     let mut last_obs = Instant::now();
     let mut silent = false;
@@ -800,7 +830,7 @@ pub async fn run(p: AgentParams, id: &NodeIdentity) -> Result<AgentStats, NodeEr
         let msg = tokio::select! {
             _ = &mut stop => break,
             _ = tick.tick() => {
-                if !on_tick(&p, &mut c, &out, &id.name, last_obs, &mut silent) {
+                if !on_tick(p, c, out, name, last_obs, &mut silent) {
                     break;
                 }
                 continue;
@@ -819,7 +849,7 @@ pub async fn run(p: AgentParams, id: &NodeIdentity) -> Result<AgentStats, NodeEr
         last_obs = t0;
         silent = false;
         if let Some(r) = &out.recorder {
-            r.record(t.obs.as_str(), obs.clone());
+            r.record(obs_topic.as_str(), obs.clone());
         }
         c.stats.observations += 1;
         let from = Arrival {
@@ -827,20 +857,12 @@ pub async fn run(p: AgentParams, id: &NodeIdentity) -> Result<AgentStats, NodeEr
             sequence: info.sequence_number(),
         };
         let answer = c.answer(&obs, from, t0).await?;
-        out.send(
-            &mut c,
-            &obs,
-            answer,
-            t0.elapsed().as_secs_f32() * 1e3,
-            &space,
-        );
+        out.send(c, &obs, answer, t0.elapsed().as_secs_f32() * 1e3, space);
         if std::mem::take(&mut c.alarm) {
-            out.diagnostics(&mut c, &id.name);
+            out.diagnostics(c, name);
         }
     }
-    drop(stream);
-    drop(obs_sub);
-    finish(&p, c, out, taps, ros, &id.name).await
+    Ok(())
 }
 
 /// The periodic tick: silence detection, idle exit, diagnostics; `false` to stop.

@@ -19,7 +19,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-use rz_bags::{BagReader, topics};
+use rz_bags::{BagReader, EpisodeInfo, topics};
 use rz_core::env::EnvSpec;
 use rz_core::net::NetSpec;
 use rz_core::replay::Episode;
@@ -124,38 +124,7 @@ pub fn load(
         };
         let infos = reader.episodes().map_err(|e| bad(path, e.to_string()))?;
         for info in infos {
-            let raw = reader
-                .episode_messages(&info, &[])
-                .map_err(|e| bad(path, e.to_string()))?;
-            let mut steps: BTreeMap<u32, StepRecord> = BTreeMap::new();
-            for m in raw {
-                let msg = m.decode().map_err(|e| {
-                    bad(
-                        path,
-                        format!("episode {}: message on {}: {e}", info.episode, m.topic),
-                    )
-                })?;
-                let (episode, step) = match &msg {
-                    AnyMessage::Observation(o) => (o.episode, o.step),
-                    AnyMessage::PerturbationInfo(o) => (o.episode, o.step),
-                    AnyMessage::Action(o) => (o.episode, o.step),
-                    AnyMessage::StepFeedback(o) => (o.episode, o.step),
-                    AnyMessage::SearchInfo(o) => (o.episode, o.step),
-                    _ => continue,
-                };
-                if episode != info.episode {
-                    continue;
-                }
-                let rec = steps.entry(step).or_default();
-                match msg {
-                    AnyMessage::Observation(o) if obs_topic.is(&m.topic) => rec.obs = Some(o),
-                    AnyMessage::PerturbationInfo(o) => rec.perturbation = Some(o),
-                    AnyMessage::Action(o) => rec.action = Some(o),
-                    AnyMessage::StepFeedback(o) => rec.feedback = Some(o),
-                    AnyMessage::SearchInfo(o) => rec.search = Some(o),
-                    _ => {}
-                }
-            }
+            let steps = step_records(&reader, &info, &obs_topic, path)?;
             let where_ = |step: u32| format!("episode {} step {step}", info.episode);
             let built = build_episode(&steps, env, obs_dim, &space, k, ambiguous)
                 .map_err(|(step, why)| bad(path, format!("{}: {why}", where_(step))))?;
@@ -163,25 +132,11 @@ pub fn load(
                 data.report.empty += 1;
                 continue;
             };
-            if !info.complete {
-                data.report.incomplete += 1;
-            }
-            if info.recovered {
-                data.report.recovered_episodes += 1;
-            }
             if !ep.terminated {
                 ep.final_value = bellman_final_value(&ep, discount);
             }
-            data.report.steps_without_search_info += missing;
-            data.report.episodes += 1;
-            data.report.steps += ep.len();
             total_return += ep.episode_return();
-            *data.report.modes.entry(mode.clone()).or_default() += 1;
-            if matches!(mode.as_str(), "ppo" | "ddpg" | "mad") {
-                data.worst_case.push(ep);
-            } else {
-                data.random_case.push(ep);
-            }
+            data.add(ep, mode, missing, &info);
         }
     }
     data.report.worst_case_episodes = data.worst_case.len();
@@ -198,6 +153,74 @@ pub fn load(
         });
     }
     Ok(data)
+}
+
+impl BagData {
+    /// Files a built episode (recorded under attacker `mode`, `missing` steps without
+    /// SearchInfo) into its buffer and counts it in the report.
+    fn add(&mut self, ep: Episode, mode: String, missing: usize, info: &EpisodeInfo) {
+        let report = &mut self.report;
+        if !info.complete {
+            report.incomplete += 1;
+        }
+        if info.recovered {
+            report.recovered_episodes += 1;
+        }
+        report.steps_without_search_info += missing;
+        report.episodes += 1;
+        report.steps += ep.len();
+        let worst_case = matches!(mode.as_str(), "ppo" | "ddpg" | "mad");
+        *report.modes.entry(mode).or_default() += 1;
+        if worst_case {
+            self.worst_case.push(ep);
+        } else {
+            self.random_case.push(ep);
+        }
+    }
+}
+
+/// The messages of episode `info` in the bag at `path`, grouped by step: the Observation on
+/// `obs_topic`, the PerturbationInfo, Action, StepFeedback and SearchInfo whose `episode`
+/// field is `info`'s (other messages are skipped). Returns an error on an undecodable one.
+fn step_records(
+    reader: &BagReader,
+    info: &EpisodeInfo,
+    obs_topic: &ObsTopic,
+    path: &Path,
+) -> Result<BTreeMap<u32, StepRecord>, TrainError> {
+    let raw = reader
+        .episode_messages(info, &[])
+        .map_err(|e| bad(path, e.to_string()))?;
+    let mut steps: BTreeMap<u32, StepRecord> = BTreeMap::new();
+    for m in raw {
+        let msg = m.decode().map_err(|e| {
+            bad(
+                path,
+                format!("episode {}: message on {}: {e}", info.episode, m.topic),
+            )
+        })?;
+        let (episode, step) = match &msg {
+            AnyMessage::Observation(o) => (o.episode, o.step),
+            AnyMessage::PerturbationInfo(o) => (o.episode, o.step),
+            AnyMessage::Action(o) => (o.episode, o.step),
+            AnyMessage::StepFeedback(o) => (o.episode, o.step),
+            AnyMessage::SearchInfo(o) => (o.episode, o.step),
+            _ => continue,
+        };
+        if episode != info.episode {
+            continue;
+        }
+        let rec = steps.entry(step).or_default();
+        match msg {
+            AnyMessage::Observation(o) if obs_topic.is(&m.topic) => rec.obs = Some(o),
+            AnyMessage::PerturbationInfo(o) => rec.perturbation = Some(o),
+            AnyMessage::Action(o) => rec.action = Some(o),
+            AnyMessage::StepFeedback(o) => rec.feedback = Some(o),
+            AnyMessage::SearchInfo(o) => rec.search = Some(o),
+            _ => {}
+        }
+    }
+    Ok(steps)
 }
 
 #[derive(Default)]

@@ -6,8 +6,8 @@
 //! episodes and alternate [`reanalyse`] with updates instead of collecting; online runs may
 //! reanalyse stored episodes after every iteration (`reanalyse_steps_per_iteration`).
 //! No files here, and clocks only measure ([`PhaseTimes`]): the CLI reads the reports and
-//! writes checkpoints; [`snapshot`] is
-//! the state a checkpoint holds besides the networks, so a resumed run continues exactly.
+//! writes checkpoints; [`snapshot`] is the state a checkpoint holds besides the networks, so a
+//! resumed run continues exactly.
 
 pub mod collect;
 pub mod learner;
@@ -70,8 +70,9 @@ pub struct IterationReport {
     /// Where the iteration's wall-clock went.
     pub timing: PhaseTimes,
     /// How many updates the weights the collectors (and an overlapped Reanalyse) acted with
-    /// lag behind the learner's at the iteration's end: the updates made meanwhile, at most
-    /// `updates_per_env_step × steps_per_iteration` (rounded up to whole batched steps).
+    /// lag behind the learner's at the iteration's end: the updates made meanwhile, about
+    /// `updates_per_env_step × steps_per_iteration`, more in the iteration where learning
+    /// starts (it catches up with the steps collected before replay held `min_replay_steps`).
     pub snapshot_lag_updates: u64,
 }
 
@@ -291,16 +292,7 @@ impl Trainer {
             .then(|| SharedScale::new(RunningNorm::new(spec.obs_dim).std_scale()));
         let uniform: AttackerFactory =
             in_units(Box::new(move |_| Box::new(UniformNoise(eps))), &std_scale);
-        let wc_factory = if cfg.collects_worst_case() {
-            Some(worst_case.ok_or(CoreError::InvalidConfig {
-                field: "adversary",
-                value: "none".into(),
-                reason: "this algorithm collects under a worst-case attacker: give one (--adversary)",
-            })?)
-        } else {
-            None
-        }
-        .map(|f| in_units(f, &std_scale));
+        let wc_factory = worst_case_in_units(&cfg, worst_case, &std_scale)?;
         let none: AttackerFactory = Box::new(|_| Box::new(NoAttack));
         let (wc, rc) = match cfg.algo {
             Algo::Smuzero => (None, Some(make(none, 0)?)),
@@ -380,48 +372,7 @@ impl Trainer {
             actor.set_net(learner.inference_net());
             norm
         });
-        let (use_wc, use_rc) = match cfg.algo {
-            Algo::Smuzero => (false, true),
-            Algo::SmuzeroWorst => (true, false),
-            Algo::SmuzeroRandom => (false, true),
-            Algo::Robustzero => (cfg.robust.uses_wc(), cfg.robust.uses_rc()),
-        };
-        let (wc_eps, rc_eps) = if cfg.algo == Algo::Smuzero {
-            (
-                Vec::new(),
-                worst_case.into_iter().chain(random_case).collect(),
-            )
-        } else {
-            (worst_case, random_case)
-        };
-        let fill = |name: &'static str, eps: Vec<Episode>| -> Result<Stream, CoreError> {
-            let steps: usize = eps.iter().map(Episode::len).sum();
-            if steps == 0 {
-                return Err(CoreError::InvalidConfig {
-                    field: "offline data",
-                    value: format!("no {name} episodes"),
-                    reason: "this algorithm trains on that buffer: record episodes for it",
-                });
-            }
-            let mut buffer = ReplayBuffer::new(cfg.replay_capacity.max(steps));
-            for ep in eps {
-                buffer.push(ep);
-            }
-            Ok(Stream {
-                collector: None,
-                buffer,
-            })
-        };
-        let wc = if use_wc {
-            Some(fill("worst-case", wc_eps)?)
-        } else {
-            None
-        };
-        let rc = if use_rc {
-            Some(fill("random-case", rc_eps)?)
-        } else {
-            None
-        };
+        let (wc, rc) = offline_streams(&cfg, worst_case, random_case)?;
         let env_steps = [&wc, &rc]
             .iter()
             .filter_map(|s| s.as_ref().map(|s| s.buffer.steps() as u64))
@@ -1005,6 +956,77 @@ fn build_learner(
         train_device,
         rng,
     )))
+}
+
+/// The worst-case attacker factory of a run that collects under one (in ε's unit), `None` for
+/// one that does not; a missing one where it is needed is an error.
+fn worst_case_in_units(
+    cfg: &TrainConfig,
+    worst_case: Option<AttackerFactory>,
+    std_scale: &Option<SharedScale>,
+) -> Result<Option<AttackerFactory>, CoreError> {
+    if !cfg.collects_worst_case() {
+        return Ok(None);
+    }
+    let f = worst_case.ok_or(CoreError::InvalidConfig {
+        field: "adversary",
+        value: "none".into(),
+        reason: "this algorithm collects under a worst-case attacker: give one (--adversary)",
+    })?;
+    Ok(Some(in_units(f, std_scale)))
+}
+
+/// An offline run's D_WC and D_RC filled from the recorded episodes, as `cfg.algo` uses them
+/// (S-MuZero: both sets as one buffer; see [`Trainer::offline_on`]). A buffer the algorithm
+/// trains on that would stay empty is an error.
+fn offline_streams(
+    cfg: &TrainConfig,
+    worst_case: Vec<Episode>,
+    random_case: Vec<Episode>,
+) -> Result<(Option<Stream>, Option<Stream>), CoreError> {
+    let (use_wc, use_rc) = match cfg.algo {
+        Algo::Smuzero => (false, true),
+        Algo::SmuzeroWorst => (true, false),
+        Algo::SmuzeroRandom => (false, true),
+        Algo::Robustzero => (cfg.robust.uses_wc(), cfg.robust.uses_rc()),
+    };
+    let (wc_eps, rc_eps) = if cfg.algo == Algo::Smuzero {
+        (
+            Vec::new(),
+            worst_case.into_iter().chain(random_case).collect(),
+        )
+    } else {
+        (worst_case, random_case)
+    };
+    let fill = |name: &'static str, eps: Vec<Episode>| -> Result<Stream, CoreError> {
+        let steps: usize = eps.iter().map(Episode::len).sum();
+        if steps == 0 {
+            return Err(CoreError::InvalidConfig {
+                field: "offline data",
+                value: format!("no {name} episodes"),
+                reason: "this algorithm trains on that buffer: record episodes for it",
+            });
+        }
+        let mut buffer = ReplayBuffer::new(cfg.replay_capacity.max(steps));
+        for ep in eps {
+            buffer.push(ep);
+        }
+        Ok(Stream {
+            collector: None,
+            buffer,
+        })
+    };
+    let wc = if use_wc {
+        Some(fill("worst-case", wc_eps)?)
+    } else {
+        None
+    };
+    let rc = if use_rc {
+        Some(fill("random-case", rc_eps)?)
+    } else {
+        None
+    };
+    Ok((wc, rc))
 }
 
 /// `f`'s attackers measuring ε in `scale`'s standard deviations, when given.

@@ -17,7 +17,7 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 use futures::StreamExt;
 
-use rz_msgs::{Action, Header, Observation};
+use rz_msgs::{Action, Header, Observation, Time};
 use rz_node::names::TopicName;
 use rz_node::params::domain_id_from_env;
 use rz_node::ros::{RosNode, qos, within};
@@ -218,61 +218,116 @@ async fn run(cli: Cli) -> Result<()> {
         ros.shutdown().await;
         return Ok(());
     }
+    let trips = round_trips(&cli, &obs_pub, &mut stream).await?;
+    trips.report(&cli)?;
+    drop(stream);
+    ros.shutdown().await;
+    Ok(())
+}
+
+/// What the round-trip mode measured.
+struct RoundTrips {
+    /// Round-trip times of the answered measured observations, ms.
+    rtt: Vec<f32>,
+    /// The agent's own `latency_ms` of those answers.
+    agent_ms: Vec<f32>,
+    /// Observations (warm-up included) without an answer within 2 s.
+    lost: u64,
+    /// Measured answers that came from the fallback.
+    fallbacks: u64,
+    /// Seconds the whole loop took.
+    wall: f64,
+}
+
+/// Round-trip mode: `cli.warmup + cli.count` observations, each published once its
+/// predecessor was answered or given up on; returns what the measured ones took.
+async fn round_trips(
+    cli: &Cli,
+    obs_pub: &ros2_client::Publisher<Observation>,
+    stream: &mut (
+             impl futures::Stream<Item = ros2_client::ReadResult<(Action, ros2_client::MessageInfo)>>
+             + Unpin
+         ),
+) -> Result<RoundTrips> {
     let (mut rtt, mut agent_ms, mut lost, mut fallbacks) = (Vec::new(), Vec::new(), 0u64, 0u64);
     let t_all = Instant::now();
     for i in 0..cli.warmup + cli.count {
         let ep = (i as u64) / u64::from(cli.episode_len.max(1));
         let step = (i as u64 % u64::from(cli.episode_len.max(1))) as u32;
-        let obs = observation(&cli, i);
+        let obs = observation(cli, i);
         let stamp = obs.header.stamp;
         debug_assert_eq!((obs.episode, obs.step), (ep, step));
         let t = Instant::now();
         obs_pub
             .publish(obs)
             .map_err(|e| anyhow::anyhow!("publish: {e:?}"))?;
-        let got = tokio::time::timeout(Duration::from_secs(2), async {
-            while let Some(m) = stream.next().await {
-                if let Ok((a, _)) = m
-                    && a.observation_stamp == stamp
-                {
-                    return Some(a);
-                }
-            }
-            None
-        })
-        .await;
-        match got {
-            Ok(Some(a)) if i >= cli.warmup => {
+        match answer_to(stream, stamp).await {
+            Some(a) if i >= cli.warmup => {
                 rtt.push(t.elapsed().as_secs_f32() * 1e3);
                 agent_ms.push(a.latency_ms);
                 if a.source != Action::SOURCE_SEARCH {
                     fallbacks += 1;
                 }
             }
-            Ok(Some(_)) => {}
-            _ => lost += 1,
+            Some(_) => {}
+            None => lost += 1,
         }
     }
-    let wall = t_all.elapsed().as_secs_f64();
-    println!(
-        "{}",
-        serde_json::json!({
-            "rz_bench_node": "summary", "obs_dim": cli.obs_dim, "n": rtt.len(), "lost": lost,
-            "fallbacks": fallbacks,
-            "rtt_p50_ms": quantile(&rtt, 0.5), "rtt_p99_ms": quantile(&rtt, 0.99),
-            "rtt_max_ms": quantile(&rtt, 1.0),
-            "agent_p50_ms": quantile(&agent_ms, 0.5), "agent_p99_ms": quantile(&agent_ms, 0.99),
-            "round_trips_per_s": (cli.warmup + cli.count) as f64 / wall,
-        })
-    );
-    if let Some(path) = &cli.samples {
-        let v = serde_json::json!({"rtt_ms": rtt, "agent_ms": agent_ms});
-        std::fs::write(path, v.to_string())
-            .with_context(|| format!("writing {}", path.display()))?;
+    Ok(RoundTrips {
+        rtt,
+        agent_ms,
+        lost,
+        fallbacks,
+        wall: t_all.elapsed().as_secs_f64(),
+    })
+}
+
+/// The first Action on `stream` answering the observation stamped `stamp`; `None` when none
+/// arrives within 2 s or the stream ends.
+async fn answer_to(
+    stream: &mut (
+             impl futures::Stream<Item = ros2_client::ReadResult<(Action, ros2_client::MessageInfo)>>
+             + Unpin
+         ),
+    stamp: Time,
+) -> Option<Action> {
+    let got = tokio::time::timeout(Duration::from_secs(2), async {
+        while let Some(m) = stream.next().await {
+            if let Ok((a, _)) = m
+                && a.observation_stamp == stamp
+            {
+                return Some(a);
+            }
+        }
+        None
+    })
+    .await;
+    got.ok().flatten()
+}
+
+impl RoundTrips {
+    /// Prints the summary line and, with `--samples`, writes every sample; returns an error
+    /// when the samples file cannot be written.
+    fn report(&self, cli: &Cli) -> Result<()> {
+        let (rtt, agent_ms) = (&self.rtt, &self.agent_ms);
+        println!(
+            "{}",
+            serde_json::json!({
+                "rz_bench_node": "summary", "obs_dim": cli.obs_dim, "n": rtt.len(),
+                "lost": self.lost, "fallbacks": self.fallbacks,
+                "rtt_p50_ms": quantile(rtt, 0.5), "rtt_p99_ms": quantile(rtt, 0.99),
+                "rtt_max_ms": quantile(rtt, 1.0),
+                "agent_p50_ms": quantile(agent_ms, 0.5), "agent_p99_ms": quantile(agent_ms, 0.99),
+                "round_trips_per_s": (cli.warmup + cli.count) as f64 / self.wall,
+            })
+        );
+        if let Some(path) = &cli.samples {
+            let v = serde_json::json!({"rtt_ms": rtt, "agent_ms": agent_ms});
+            std::fs::write(path, v.to_string())
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        Ok(())
     }
-    drop(stream);
-    ros.shutdown().await;
-    Ok(())
 }
 
 fn main() -> Result<()> {
