@@ -190,7 +190,8 @@ def wallclock_table(rows: list) -> list[str]:
     out = ["", "## Wall-clock per 50,000 env steps", "",
            "`RZ_BASE_BIN=... bash scripts/wallclock_50k.sh`: each task's default run, 50k env steps, seeds 0–2,",
            "one run at a time; `base` is a build of the commit before this issue's work (1f83105), `head`",
-           "today's defaults. Medians over seeds; `head` phases: seconds summed over the run (its `timing`).", "",
+           "today's build with `configs/both_cores.json` (learner on 2 threads, Reanalyse beside it). Medians",
+           "over seeds; `head` phases: seconds summed over the run (its `timing`).", "",
            "| task | base s | head s | speedup | final eval base / head | last 5 evals base / head "
            "| head: collect / learn / reanalyse / eval s |",
            "|---|---|---|---|---|---|---|"]

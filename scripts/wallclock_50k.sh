@@ -3,7 +3,8 @@
 # Pendulum-v1 runs (each task's own defaults, evaluation every 5,000 env steps), seeds 0-2, one
 # run at a time on an otherwise idle machine, by two builds of rz_train:
 #   wc_base  RZ_BASE_BIN: a release build of the commit before issue 32's work (1f83105)
-#   wc_head  RZ_BIN (default: this checkout's release build): today's defaults
+#   wc_head  RZ_BIN (default: this checkout's release build) with configs/both_cores.json (the
+#            learner on 2 threads, Reanalyse beside it; the defaults of the runs' day)
 #   RZ_BASE_BIN=/path/to/old/rz_train bash scripts/wallclock_50k.sh [base|head]...
 # A run whose metrics are in results/efficiency/<run>/ is skipped; scripts/summarize_efficiency.py
 # makes the table.
@@ -19,8 +20,8 @@ which=("$@")
 [ ${#which[@]} -gt 0 ] || which=(base head)
 for w in "${which[@]}"; do
   case "$w" in
-    base) bin="${RZ_BASE_BIN:?RZ_BASE_BIN: a release rz_train built at 1f83105}" ;;
-    head) bin="$HEAD_BIN" ;;
+    base) bin="${RZ_BASE_BIN:?RZ_BASE_BIN: a release rz_train built at 1f83105}"; config=() ;;
+    head) bin="$HEAD_BIN"; config=(--config "$OUT/configs/both_cores.json") ;;
     *) echo "unknown build $w (base | head)" >&2; exit 2 ;;
   esac
   for env in cartpole pendulum; do
@@ -29,7 +30,7 @@ for w in "${which[@]}"; do
       [ ! -f "$OUT/$run/metrics.jsonl" ] || continue
       rm -rf "$RUNS/$run"
       "$bin" train --env "$env" --env-steps 50000 --seed "$seed" --out "$RUNS/$run" \
-        > "$RUNS/logs/$run.log" 2>&1
+        "${config[@]}" > "$RUNS/logs/$run.log" 2>&1
       mkdir -p "$OUT/$run"
       cp "$RUNS/$run/config.json" "$RUNS/$run/metrics.jsonl" "$OUT/$run/"
     done

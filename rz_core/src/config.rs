@@ -105,8 +105,9 @@ pub struct TrainConfig {
     pub num_envs: usize,
     /// Learner batch size (default 256).
     pub batch_size: usize,
-    /// Threads one learner update splits its batch over (default 2; 1 when a config file
-    /// predates the key): each computes the loss
+    /// Threads one learner update splits its batch over (default 1; 2 on a 2-core machine
+    /// is 1.6× the updates/s, see BENCHMARKS.md and `results/efficiency/configs/both_cores.json`):
+    /// each computes the loss
     /// and gradients of a chunk of rows on its own fork of the network, and the gradients are
     /// summed, weighted by the chunks' sizes (see [`crate::train::learner`]). The gradient is
     /// the unsplit one up to float summation order, so a run with 2 is not bit-identical to
@@ -147,12 +148,13 @@ pub struct TrainConfig {
     #[serde(default)]
     pub reanalyse_steps_per_iteration: usize,
     /// Run online Reanalyse on the collectors' thread, after their steps and beside the
-    /// learner's updates, with the snapshot the collectors acted with (default true), instead
-    /// of after the join with the refreshed one. Its targets then come from weights one
+    /// learner's updates, with the snapshot the collectors acted with, instead of after the
+    /// join with the refreshed one (default false). Its targets then come from weights one
     /// iteration older (the lag is logged as `timing.max_snapshot_lag_updates`) and it skips
     /// the episodes collected in the same iteration until the next lap; the learner reads the
-    /// new targets from the next iteration on either way. False when a config file predates
-    /// the key, so older runs resume as they were trained.
+    /// new targets from the next iteration on either way. With `learner_threads` 2 it makes
+    /// Pendulum's 50k-step default run 1.31× faster, CartPole's 1.28× (BENCHMARKS.md). Both
+    /// stay off by default so that every committed experiment's command reproduces its runs.
     #[serde(default)]
     pub reanalyse_overlap: bool,
     /// What a Reanalyse (online or offline) overwrites: `"all"` (root values, bootstrap and
@@ -372,7 +374,7 @@ impl TrainConfig {
             env_steps,
             num_envs: 8,
             batch_size: 256,
-            learner_threads: 2,
+            learner_threads: 1,
             learning_rate: 3e-3,
             weight_decay: DEFAULT_WEIGHT_DECAY,
             grad_clip_norm: 0.5,
@@ -383,7 +385,7 @@ impl TrainConfig {
             min_replay_steps: 2_000,
             steps_per_iteration: 256,
             reanalyse_steps_per_iteration,
-            reanalyse_overlap: true,
+            reanalyse_overlap: false,
             reanalyse_targets,
             log_interval: 5_000,
             eval_episodes: 10,

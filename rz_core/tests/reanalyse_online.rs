@@ -122,8 +122,9 @@ fn online_reanalyse_is_deterministic_and_changes_the_targets() {
     let off = tiny(EnvKind::Pendulum, 512);
     let mut on = off.clone();
     on.reanalyse_steps_per_iteration = 200;
-    // After the join, with the refreshed snapshot (the overlapped Reanalyse is the next test's).
-    on.reanalyse_overlap = false;
+    // After the join, with the refreshed snapshot (the default; the overlapped Reanalyse is
+    // the next test's).
+    assert!(!on.reanalyse_overlap);
     let (a, b, plain) = (run(&on), run(&on), run(&off));
     assert_eq!(
         losses(&plain),
@@ -226,7 +227,7 @@ fn overlapped_reanalyse_acts_with_the_older_snapshot_and_reports_its_time() {
     let _turn = exclusive();
     let mut overlapped = tiny(EnvKind::Pendulum, 1024);
     overlapped.reanalyse_steps_per_iteration = 200;
-    assert!(overlapped.reanalyse_overlap, "the default for new runs");
+    overlapped.reanalyse_overlap = true;
     let mut serial = overlapped.clone();
     serial.reanalyse_overlap = false;
     let (a, b, s) = (run(&overlapped), run(&overlapped), run(&serial));
