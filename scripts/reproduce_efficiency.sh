@@ -12,6 +12,8 @@
 #   pendulum Pendulum-v1 (its defaults: K = 20, Reanalyse, 5 uniform root children), 30,000 env
 #            steps, evaluation every 2,000: puct8 | gumbel8 | puct50 | gumbel50 | puct200 (its
 #            default, 200 simulations) (configs/pendulum/)
+#   pendulum50 puct50 | gumbel50 of the pendulum group, seeds 3-4 added (seeds 0-2 are the pendulum
+#            group's runs): the 50-simulation comparison on 5 seeds
 #   search   no training: the committed S-MuZero CartPole agents of results/robust_protocols
 #            (seeds 0, 1; trained with pUCT at 50) evaluated with each root rule at 2-50
 #            simulations, 20 episodes each, into results/efficiency/search_eval/
@@ -37,9 +39,10 @@ declare -A GROUP=(
   [gumbel]="puct8 gumbel8 gumbel50"
   [pendulum]="puct8 gumbel8 puct50 gumbel50 puct200"
   [wallclock]="lt1 lt2"
+  [pendulum50]="puct50 gumbel50"
 )
 groups=("$@")
-[ ${#groups[@]} -gt 0 ] || groups=(replay combined gumbel pendulum wallclock search cross)
+[ ${#groups[@]} -gt 0 ] || groups=(replay combined gumbel pendulum pendulum50 wallclock search cross)
 jobs_file="$(mktemp)"
 for g in "${groups[@]}"; do
   if [ "$g" = cross ]; then
@@ -72,10 +75,10 @@ for g in "${groups[@]}"; do
     done
     continue
   fi
-  [ -n "${GROUP[$g]:-}" ] || { echo "unknown group $g (replay | combined | gumbel | pendulum | wallclock | search | cross)" >&2; exit 2; }
+  [ -n "${GROUP[$g]:-}" ] || { echo "unknown group $g (replay | combined | gumbel | pendulum | pendulum50 | wallclock | search | cross)" >&2; exit 2; }
   env=cartpole; steps=12000; configs="$OUT/configs"
-  [ "$g" != pendulum ] || { env=pendulum; steps=30000; configs="$OUT/configs/pendulum"; }
-  seeds="0 1 2"; [ "$g" != wallclock ] || seeds="0 1"
+  case "$g" in pendulum*) env=pendulum; steps=30000; configs="$OUT/configs/pendulum" ;; esac
+  seeds="0 1 2"; [ "$g" != wallclock ] || seeds="0 1"; [ "$g" != pendulum50 ] || seeds="0 1 2 3 4"
   for seed in $seeds; do
     for variant in ${GROUP[$g]}; do
       run="${variant}_${env}_seed${seed}"
