@@ -180,8 +180,8 @@ def wallclock_study(root: pathlib.Path, vs_by_env: dict) -> list:
             "speedup": round(base["median_wall_s"] / head["median_wall_s"], 2),
             "base_final_eval": base["median_final_eval"], "head_final_eval": head["median_final_eval"],
             "base_last5_eval": base["median_tail_mean_eval"], "head_last5_eval": head["median_tail_mean_eval"],
-            "head_phases_s": phases[0] if len(phases) == 1 else
-            {k: statistics.median(p[k] for p in phases) for k in phases[0]} if all(phases) else None,
+            "head_phases_s": {k: statistics.median(p[k] for p in phases) for k in phases[0]}
+            if all(phases) else None,
         })
     return rows
 

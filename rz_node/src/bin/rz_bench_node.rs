@@ -112,14 +112,22 @@ impl Window {
     }
 }
 
+/// The agent's Action subscription as the bench reads it (one bound for every mode).
+trait Answers:
+    futures::Stream<Item = ros2_client::ReadResult<(Action, ros2_client::MessageInfo)>> + Unpin
+{
+}
+
+impl<S> Answers for S where
+    S: futures::Stream<Item = ros2_client::ReadResult<(Action, ros2_client::MessageInfo)>> + Unpin
+{
+}
+
 /// Soak mode: open-loop at `cli.rate_hz`, a JSON line per window, a total at the end.
 async fn soak(
     cli: &Cli,
     obs_pub: &ros2_client::Publisher<Observation>,
-    stream: &mut (
-             impl futures::Stream<Item = ros2_client::ReadResult<(Action, ros2_client::MessageInfo)>>
-             + Unpin
-         ),
+    stream: &mut impl Answers,
 ) -> Result<()> {
     use std::collections::HashMap;
     let period = Duration::from_secs_f64(1.0 / cli.rate_hz);
@@ -244,10 +252,7 @@ struct RoundTrips {
 async fn round_trips(
     cli: &Cli,
     obs_pub: &ros2_client::Publisher<Observation>,
-    stream: &mut (
-             impl futures::Stream<Item = ros2_client::ReadResult<(Action, ros2_client::MessageInfo)>>
-             + Unpin
-         ),
+    stream: &mut impl Answers,
 ) -> Result<RoundTrips> {
     let (mut rtt, mut agent_ms, mut lost, mut fallbacks) = (Vec::new(), Vec::new(), 0u64, 0u64);
     let t_all = Instant::now();
@@ -284,13 +289,7 @@ async fn round_trips(
 
 /// The first Action on `stream` answering the observation stamped `stamp`; `None` when none
 /// arrives within 2 s or the stream ends.
-async fn answer_to(
-    stream: &mut (
-             impl futures::Stream<Item = ros2_client::ReadResult<(Action, ros2_client::MessageInfo)>>
-             + Unpin
-         ),
-    stamp: Time,
-) -> Option<Action> {
+async fn answer_to(stream: &mut impl Answers, stamp: Time) -> Option<Action> {
     let got = tokio::time::timeout(Duration::from_secs(2), async {
         while let Some(m) = stream.next().await {
             if let Ok((a, _)) = m
