@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Creates (or brings up to date) the sim bridge's Python venv: ROS 2 Kilted from PyPI (rclpy,
 # Fast DDS), the simulators (MuJoCo, highway-env, and dss-python for the IEEE volt-var envs in
-# rz_voltvar), the pinned test tools, the rz_msgs interface package built from msgs/rz_msgs into
+# rz_voltvar), the pinned test tools, the rz_msgs interface package built from rz_msgs/rz_msgs into
 # the venv prefix, and sim_bridge itself (a .pth file, no copy: rz_sim_bridge and rz_voltvar).
 #
 #   sim_bridge/setup_venv.sh            # idempotent; ~1 s when nothing changed
@@ -20,7 +20,7 @@ set -euo pipefail
 
 BRIDGE_DIR="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 REPO_DIR="$(dirname "$BRIDGE_DIR")"
-MSGS_DIR="$REPO_DIR/msgs/rz_msgs"
+MSGS_DIR="$REPO_DIR/rz_msgs/rz_msgs"
 CACHE="${RZ_CACHE:-$HOME/.cache/robustzero}"
 VENV="${RZ_VENV:-$CACHE/venv}"
 BUILD_DIR="$CACHE/build/rz_msgs"

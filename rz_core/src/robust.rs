@@ -2,7 +2,7 @@
 //! scalar rules: the adaptive weight w1 from the worst-case consistency loss, the adaptive decay
 //! w2 from gradient and parameter norms, their 0.1/0.9 smoothing, and the ablation switches.
 //! The tensor side (projector, predictor, consistency loss) is in [`crate::net::consistency`],
-//! the update in [`crate::train::robust`].
+//! the update in [`crate::train::robust_learner`].
 
 use std::collections::VecDeque;
 

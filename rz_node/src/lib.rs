@@ -1,7 +1,7 @@
 //! ROS 2 runtime of RobustZero on ros2-client: the agent node (sampled MCTS as a controller,
 //! with a real deadline and fallbacks), the attacker node (observation perturbation drills),
-//! a small `rz topic` tool and the bag replayer `rz_bags_replay` ([`replay`]). The binaries in
-//! `src/bin/` are thin; the logic lives here.
+//! a small `rz topic` tool and the bag republisher `rz_republish` ([`republish`]). The
+//! binaries in `src/bin/` are thin; the logic lives here.
 //!
 //! Parameters follow ROS conventions ([`params`]), names are validated ([`names`]), bad
 //! input and unexpected publishers are gated per DDS writer ([`gate`]) and answered with a
@@ -21,7 +21,7 @@ pub mod names;
 pub mod params;
 pub mod record;
 pub mod relay;
-pub mod replay;
+pub mod republish;
 pub mod ros;
 pub mod schedule;
 pub mod security;

@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-GEN = REPO / "msgs" / "tests" / "gen_rclpy_fixtures.py"
-CANONICAL = REPO / "msgs" / "tests" / "fixtures" / "canonical.json"
-FIXTURES = REPO / "msgs" / "tests" / "fixtures" / "rclpy"
+GEN = REPO / "rz_msgs" / "tests" / "gen_rclpy_fixtures.py"
+CANONICAL = REPO / "rz_msgs" / "tests" / "fixtures" / "canonical.json"
+FIXTURES = REPO / "rz_msgs" / "tests" / "fixtures" / "rclpy"
 NAMES = ["Observation", "Action", "StepFeedback", "PerturbationInfo", "SearchInfo", "AgentDiagnostics"]
 
 

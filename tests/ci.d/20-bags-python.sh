@@ -35,6 +35,6 @@ timeout 1200 cargo run -q -p rz_bags --example write_fixture_bag -- "$OUT" \
   || fail "write_fixture_bag failed"
 # The venv's own python; clear ROS wheel bootstrap variables a parent venv may have set.
 env -u LD_LIBRARY_PATH -u _ROS_WHEELS_BOOTSTRAP_COMPLETE \
-  timeout 300 "$VENV/bin/python" bags/tests/read_with_python.py "$OUT" \
+  timeout 300 "$VENV/bin/python" rz_bags/tests/read_with_python.py "$OUT" \
   || fail "external readers disagree with the bag (see above)"
 echo "20-bags-python: OK"

@@ -3,7 +3,7 @@
 //! loss with global-norm gradient clipping and a decoupled weight decay.
 //!
 //! # Decay: one semantics for every variant
-//! Every learner, RobustZero's included ([`crate::train::robust`]), decays θ the same way:
+//! Every learner, RobustZero's included ([`crate::train::robust_learner`]), decays θ the same way:
 //! decoupled from the gradient, AdamW-style (Loshchilov & Hutter, 2019), after clipping,
 //!
 //! ```text

@@ -13,12 +13,12 @@ pub mod collect;
 pub mod learner;
 pub mod reanalyse;
 pub mod refresh;
-pub mod robust;
+pub mod robust_learner;
 pub mod snapshot;
 
 pub use collect::{Collector, EvalOutcome, EvalStep, evaluate, evaluate_observed, purpose};
 pub use learner::{Learner, UpdateStats};
-pub use robust::{RobustLearner, RobustStats};
+pub use robust_learner::{RobustLearner, RobustStats};
 pub use snapshot::TrainerSnapshot;
 
 use std::sync::Arc;

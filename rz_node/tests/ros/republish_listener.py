@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
-"""rclpy receiver for the replay suite (tests/ci.d/45-replay.sh): proves `rz_bags replay`
-publishes under the ROS type names rclpy (Fast DDS) matches, with every field intact.
+"""rclpy receiver for the republish suite (tests/ci.d/45-republish.sh): proves
+`rz_bags republish` publishes under the ROS type names rclpy (Fast DDS) matches, with every
+field intact.
 
-    "$RZ_PYTHON" replay_listener.py EXPECTED.jsonl OUT.json LIMIT_S [FROM=TO ...]
+    "$RZ_PYTHON" republish_listener.py EXPECTED.jsonl OUT.json LIMIT_S [FROM=TO ...]
 
 EXPECTED.jsonl is `rz_bags cat BAG` (one {"topic", "type", "log_time_ns", "message"} per
-line). Subscribes to every topic (renamed by FROM=TO, like the replayer's -r remappings) with
+line). Subscribes to every topic (renamed by FROM=TO, like the republisher's -r remappings) with
 its type, collects until each topic has its count or LIMIT_S passes, then compares the
 messages per topic in order, field by field: exact for integers, strings and float64;
 float32 fields (latency_ms, root_value, visit_policy...) after rounding both sides to
@@ -74,7 +75,7 @@ def main() -> int:
 
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node("rz_replay_listener", context=ctx)
+    node = rclpy.create_node("rz_republish_listener", context=ctx)
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000, reliability=ReliabilityPolicy.RELIABLE)
     got: dict[str, list] = {t: [] for t in expected}
     for topic, cls in types.items():

@@ -232,7 +232,7 @@ impl BagReader {
     }
 
     /// Like [`BagReader::messages_between`], but a damaged indexed chunk is skipped and
-    /// returned beside the messages of every intact chunk (for replaying what survives).
+    /// returned beside the messages of every intact chunk (for republishing what survives).
     pub fn messages_between_salvaged(
         &self,
         topics: &[&str],

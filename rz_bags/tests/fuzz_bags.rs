@@ -328,7 +328,7 @@ fn committed_fuzz_corpus_replays() {
 /// Found by the libFuzzer target `mcap_read` (out-of-memory, minimised to these 22 bytes): a
 /// 5-byte Header record whose profile string declares 0x6531_0400 bytes made `mcap` reserve
 /// 1.7 GB in the recovery scan. Length prefixes are now checked against their record before
-/// `mcap` parses it (`bags/src/guard.rs`).
+/// `mcap` parses it (`rz_bags/src/guard.rs`).
 #[test]
 fn regression_header_string_length_past_the_record() {
     let bytes = b"\x89MCAP0\r\n\x01\x05\0\0\0\0\0\0\0\x00\x04\x31\x65\x39";

@@ -1,10 +1,10 @@
-//! `rz_bags_replay`: republishes a recorded MCAP bag on ROS 2 topics with the recorded timing
-//! (see `rz_node::replay`). `rz_bags replay ...` runs this binary with the same arguments.
+//! `rz_republish`: republishes a recorded MCAP bag on ROS 2 topics with the recorded timing
+//! (see `rz_node::republish`). `rz_bags republish ...` runs this binary with the same arguments.
 //!
-//! Exit status: 0 replayed; 1 an error before or while replaying (bad arguments, unknown
-//! topic or episode, unreadable file, nothing to replay); 3 the bag is damaged (truncated
-//! or corrupt): every readable message was replayed, the damage is reported on stderr and in
-//! the summary's `damage` list.
+//! Exit status: 0 republished; 1 an error before or while republishing (bad arguments,
+//! unknown topic or episode, unreadable file, nothing to republish); 3 the bag is damaged
+//! (truncated or corrupt): every readable message was republished, the damage is reported on
+//! stderr and in the summary's `damage` list.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -12,22 +12,22 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 
-use rz_bags::replay::{ReplayPlan, Selection};
+use rz_bags::plan::{BagPlan, Selection};
 use rz_bags::{BagReader, TopicInfo};
 use rz_node::cli::{NodeArgs, NodeCli, NodeCommandLine};
-use rz_node::replay::{self, ReplayParams, ReplayStats};
+use rz_node::republish::{self, RepublishParams, RepublishStats};
 
-/// Exit status of a replay of a damaged bag.
+/// Exit status of republishing a damaged bag.
 const EXIT_DAMAGED: i32 = 3;
 
 /// Republish a bag's messages on ROS 2 topics with their recorded relative timing.
 #[derive(Parser, Debug)]
 #[command(
-    name = "rz_bags_replay",
+    name = "rz_republish",
     after_help = "ROS arguments after --ros-args: -p name:=value, -r from:=to (recorded topic \
 names are absolute: -r /rz/observation:=/robot1/observation), -r __node:=name, --params-file FILE. \
 ROS_DOMAIN_ID is read from the environment. Parameters: see --print-params. Exit status: 0 done, \
-1 error, 3 damaged bag (everything readable was replayed, the damage is reported)."
+1 error, 3 damaged bag (everything readable was republished, the damage is reported)."
 )]
 struct Cli {
     /// The bag (.mcap).
@@ -52,7 +52,7 @@ impl NodeCli for Cli {
 }
 
 fn main() -> Result<()> {
-    let line = NodeCommandLine::<Cli>::from_env("rz_bags_replay")?;
+    let line = NodeCommandLine::<Cli>::from_env("rz_republish")?;
     let cli = &line.cli;
     let params = resolve_params(&line)?;
     if line.print_params(&params)? {
@@ -61,7 +61,7 @@ fn main() -> Result<()> {
     let id = line.identity()?;
     let (plan, damage) = load_plan(&cli.file, &params)?;
     eprintln!(
-        "[INFO] rz_bags_replay: {}: {} messages on {} topics over {:.3} s, rate {} (domain {})",
+        "[INFO] rz_republish: {}: {} messages on {} topics over {:.3} s, rate {} (domain {})",
         cli.file.display(),
         plan.messages.len(),
         plan.topics.len(),
@@ -71,17 +71,17 @@ fn main() -> Result<()> {
     );
     let skipped = plan.skipped_topics.clone();
     let stats =
-        rz_node::block_on(1, replay::run(plan, &params, &id)).context("tokio runtime")??;
+        rz_node::block_on(1, republish::run(plan, &params, &id)).context("tokio runtime")??;
     print_summary(&cli.file, &stats, &damage, &skipped)?;
     exit_status(&cli.file, &stats, &damage)
 }
 
-/// The replay parameters: the flags `--rate`, `--topics` and `--episodes` over the ROS
+/// The republishing parameters: the flags `--rate`, `--topics` and `--episodes` over the ROS
 /// parameters, validated.
-fn resolve_params(line: &NodeCommandLine<Cli>) -> Result<ReplayParams> {
+fn resolve_params(line: &NodeCommandLine<Cli>) -> Result<RepublishParams> {
     let cli = &line.cli;
     let topics = (!cli.topics.is_empty()).then(|| cli.topics.join(","));
-    let params: ReplayParams = line.resolve(vec![
+    let params: RepublishParams = line.resolve(vec![
         ("rate", cli.rate.clone()),
         ("topics", topics),
         ("episodes", cli.episodes.clone()),
@@ -92,32 +92,32 @@ fn resolve_params(line: &NodeCommandLine<Cli>) -> Result<ReplayParams> {
 
 /// Reads the selected messages of the bag `file` into a plan; returns it with its damage
 /// (taken out of the plan) after warning about the topics it skips. An error when nothing
-/// is left to replay.
-fn load_plan(file: &Path, params: &ReplayParams) -> Result<(ReplayPlan, Vec<String>)> {
+/// is left to republish.
+fn load_plan(file: &Path, params: &RepublishParams) -> Result<(BagPlan, Vec<String>)> {
     let bag = BagReader::open(file)?;
     let selection = Selection {
         topics: params.topics.clone(),
         episodes: params.episodes.clone(),
     };
-    let mut plan = ReplayPlan::load(&bag, &selection)
-        .with_context(|| format!("replaying {}", file.display()))?;
+    let mut plan = BagPlan::load(&bag, &selection)
+        .with_context(|| format!("republishing {}", file.display()))?;
     drop(bag);
     let damage = std::mem::take(&mut plan.damage);
     for t in &plan.skipped_topics {
         eprintln!(
-            "[WARN] rz_bags_replay: skipping {} ({} messages): type {} is not an rz_msgs type",
+            "[WARN] rz_republish: skipping {} ({} messages): type {} is not an rz_msgs type",
             t.topic, t.message_count, t.type_name
         );
     }
     if plan.messages.is_empty() {
         if damage.is_empty() {
             bail!(
-                "{}: nothing to replay (no message matches the selection)",
+                "{}: nothing to republish (no message matches the selection)",
                 file.display()
             );
         }
         bail!(
-            "{}: nothing to replay, the bag is damaged: {}",
+            "{}: nothing to republish, the bag is damaged: {}",
             file.display(),
             damage.join("; ")
         );
@@ -129,18 +129,18 @@ fn load_plan(file: &Path, params: &ReplayParams) -> Result<(ReplayPlan, Vec<Stri
 /// topics) and a one-line report on stderr.
 fn print_summary(
     file: &Path,
-    stats: &ReplayStats,
+    stats: &RepublishStats,
     damage: &[String],
     skipped: &[TopicInfo],
 ) -> Result<()> {
-    let mut v = rz_node::summary_json("rz_bags_replay", stats)?;
+    let mut v = rz_node::summary_json("rz_republish", stats)?;
     if let Some(m) = v.as_object_mut() {
         m.insert("file".into(), file.display().to_string().into());
         m.insert("damage".into(), serde_json::to_value(damage)?);
         m.insert("skipped_topics".into(), serde_json::to_value(skipped)?);
     }
     eprintln!(
-        "[INFO] rz_bags_replay: published {} of {} messages in {:.3} s ({} errors), lag p50 {:.2} ms p99 {:.2} ms{}",
+        "[INFO] rz_republish: published {} of {} messages in {:.3} s ({} errors), lag p50 {:.2} ms p99 {:.2} ms{}",
         stats.published,
         stats.messages,
         stats.wall_s,
@@ -160,10 +160,10 @@ fn print_summary(
 
 /// Ends the process: exit status [`EXIT_DAMAGED`] for a damaged bag, an error when messages
 /// could not be published, else `Ok`.
-fn exit_status(file: &Path, stats: &ReplayStats, damage: &[String]) -> Result<()> {
+fn exit_status(file: &Path, stats: &RepublishStats, damage: &[String]) -> Result<()> {
     if !damage.is_empty() {
         eprintln!(
-            "[ERROR] rz_bags_replay: {} is damaged; replayed every readable message. {}",
+            "[ERROR] rz_republish: {} is damaged; republished every readable message. {}",
             file.display(),
             damage.join("; ")
         );

@@ -24,8 +24,8 @@ or unknown field is an error, so a fixture never silently encodes a default valu
 
 Run with the bridge venv's Python (it needs rclpy and the built rz_msgs package)::
 
-    "$RZ_PYTHON" msgs/tests/gen_rclpy_fixtures.py            # write the fixtures
-    "$RZ_PYTHON" msgs/tests/gen_rclpy_fixtures.py --check    # exit 1 if any file differs
+    "$RZ_PYTHON" rz_msgs/tests/gen_rclpy_fixtures.py            # write the fixtures
+    "$RZ_PYTHON" rz_msgs/tests/gen_rclpy_fixtures.py --check    # exit 1 if any file differs
 """
 from __future__ import annotations
 

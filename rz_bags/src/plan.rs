@@ -1,13 +1,13 @@
-//! The ROS-free half of replaying a bag: what to republish and when.
+//! The ROS-free half of republishing a bag: what to republish and when.
 //!
-//! - [`ReplayPlan::load`] selects messages by topic and episode, decodes them into typed
+//! - [`BagPlan::load`] selects messages by topic and episode, decodes them into typed
 //!   [`AnyMessage`]s, orders them by log time and collects the damage it met (a summary that
-//!   had to be recovered, damaged chunks, undecodable payloads) so the caller can replay what
-//!   survived and report the rest.
+//!   had to be recovered, damaged chunks, undecodable payloads) so the caller can republish
+//!   what survived and report the rest.
 //! - [`schedule`] turns recorded log times and a [`Rate`] into publish offsets.
 //!
-//! The publishing side (ROS 2, ros2-client) is `rz_bags_replay` in the `rz_node` crate;
-//! `rz_bags replay` hands over to it, so this crate stays free of ROS.
+//! The publishing side (ROS 2, ros2-client) is `rz_republish` in the `rz_node` crate;
+//! `rz_bags republish` hands over to it, so this crate stays free of ROS.
 
 use std::collections::BTreeSet;
 use std::fmt;
@@ -19,7 +19,7 @@ use serde::Serialize;
 
 use crate::{BagError, BagReader, EpisodeInfo, Recovery, TopicInfo};
 
-/// Replay speed: a factor of the recorded speed, or as fast as possible.
+/// Republishing speed: a factor of the recorded speed, or as fast as possible.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Rate {
     /// `2.0` plays twice as fast as recorded; finite and > 0.
@@ -90,7 +90,7 @@ impl Serialize for Rate {
     }
 }
 
-/// Publish offsets from the start of the replay: `(t_i - min t) / rate`, all zero at
+/// Publish offsets from the start of publishing: `(t_i - min t) / rate`, all zero at
 /// [`Rate::Max`]. Offsets keep the input order; sorted input gives sorted offsets.
 pub fn schedule(log_times: &[u64], rate: Rate) -> Vec<Duration> {
     let Some(&t0) = log_times.iter().min() else {
@@ -142,7 +142,7 @@ pub fn parse_episodes(spec: &str) -> Result<Vec<u64>, BagError> {
     Ok(out.into_iter().collect())
 }
 
-/// What to replay: topics (all rz_msgs topics when empty) and episodes (all when empty). With
+/// What to republish: topics (all rz_msgs topics when empty) and episodes (all when empty). With
 /// episodes, a message is kept when its `episode` field is selected; messages without one
 /// (AgentDiagnostics) when their log time lies inside a selected episode's recorded window.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -155,7 +155,7 @@ pub struct Selection {
 
 /// One message to republish.
 #[derive(Debug, Clone, PartialEq)]
-pub struct ReplayMessage {
+pub struct PlannedMessage {
     /// The recorded topic.
     pub topic: String,
     /// Its log time in ns.
@@ -164,23 +164,23 @@ pub struct ReplayMessage {
     pub message: AnyMessage,
 }
 
-/// The messages of a replay in publishing order, and what was left out.
+/// The messages of a bag to republish, in publishing order, and what was left out.
 #[derive(Debug, Clone, Default)]
-pub struct ReplayPlan {
+pub struct BagPlan {
     /// Messages sorted by log time (ties keep file order).
-    pub messages: Vec<ReplayMessage>,
-    /// The replayed topics with their types; `message_count` counts the plan's messages.
+    pub messages: Vec<PlannedMessage>,
+    /// The planned topics with their types; `message_count` counts the plan's messages.
     pub topics: Vec<TopicInfo>,
     /// Topics left out because their type is not an rz_msgs type.
     pub skipped_topics: Vec<TopicInfo>,
     /// Set when the bag's summary was unusable and the bag was read by a recovery scan.
     pub recovery: Option<Recovery>,
-    /// Everything that could not be replayed, one line each (damaged chunks, bad payloads,
+    /// Everything that could not be republished, one line each (damaged chunks, bad payloads,
     /// and the recovery scan's stop reason).
     pub damage: Vec<String>,
 }
 
-impl ReplayPlan {
+impl BagPlan {
     /// Reads the selection from `bag`. Unknown topics and episodes, and topics of foreign
     /// types that were asked for by name, are errors; damage is collected, not fatal.
     pub fn load(bag: &BagReader, selection: &Selection) -> Result<Self, BagError> {
@@ -216,7 +216,7 @@ impl ReplayPlan {
             {
                 continue;
             }
-            plan.messages.push(ReplayMessage {
+            plan.messages.push(PlannedMessage {
                 topic: m.topic,
                 log_time: m.log_time,
                 message,
@@ -243,7 +243,7 @@ impl ReplayPlan {
     }
 }
 
-/// The topics to replay out of `all` (the bag's), in the order asked for, and the foreign
+/// The topics to republish out of `all` (the bag's), in the order asked for, and the foreign
 /// ones left out. No `wanted` topic: every rz_msgs topic, the rest left out. Otherwise each
 /// wanted one (a missing leading `/` added), an error when it is unknown or of a foreign type.
 fn select_topics(

@@ -1,4 +1,4 @@
-//! Rust mirrors of the `rz_msgs` ROS 2 interface package (`msgs/rz_msgs/msg/*.msg`).
+//! Rust mirrors of the `rz_msgs` ROS 2 interface package (`rz_msgs/rz_msgs/msg/*.msg`).
 //!
 //! Every message is a plain serde struct whose fields follow its `.msg` file field for field
 //! and in order. The [`RosMessage`] trait adds what a recorder or a DDS publisher needs: the

@@ -1,4 +1,4 @@
-//! Replay plans: selection by topic and episode, log-time order, foreign topics, and damaged
+//! Bag plans: selection by topic and episode, log-time order, foreign topics, and damaged
 //! bags (truncated: every complete chunk; a bad chunk in an indexed bag: every other chunk)
 //! with the damage reported.
 
@@ -7,7 +7,7 @@ mod common;
 use std::collections::BTreeMap;
 use std::io::Cursor;
 
-use rz_bags::replay::{ReplayPlan, Selection};
+use rz_bags::plan::{BagPlan, Selection};
 use rz_bags::{BagError, BagReader, Compression, topics};
 use rz_msgs::{AnyMessage, Observation, RosMessage};
 
@@ -20,15 +20,15 @@ fn fixture(seed: u64) -> (Rec, Vec<u8>) {
     (rec, bytes)
 }
 
-fn plan(bytes: &[u8], topics: &[&str], episodes: &[u64]) -> Result<ReplayPlan, BagError> {
+fn plan(bytes: &[u8], topics: &[&str], episodes: &[u64]) -> Result<BagPlan, BagError> {
     let sel = Selection {
         topics: topics.iter().map(|s| s.to_string()).collect(),
         episodes: episodes.to_vec(),
     };
-    ReplayPlan::load(&BagReader::from_bytes(bytes.to_vec()), &sel)
+    BagPlan::load(&BagReader::from_bytes(bytes.to_vec()), &sel)
 }
 
-fn flat(p: &ReplayPlan) -> Rec {
+fn flat(p: &BagPlan) -> Rec {
     p.messages
         .iter()
         .map(|m| {
@@ -115,7 +115,7 @@ fn unknown_topics_and_episodes_are_errors() {
 }
 
 #[test]
-fn truncated_bag_replays_every_complete_chunk() {
+fn truncated_bag_plans_every_complete_chunk() {
     let (rec, bytes) = fixture(4);
     let cut = &bytes[..bytes.len() / 2];
     let p = plan(cut, &[], &[]).expect("plan of a cut bag");
@@ -124,7 +124,7 @@ fn truncated_bag_replays_every_complete_chunk() {
     assert_eq!(flat(&p), rec[..p.messages.len()].to_vec());
     assert_eq!(p.damage.len(), 1, "{:?}", p.damage);
     assert!(p.damage[0].contains("recovered"), "{:?}", p.damage);
-    // Not a bag at all: nothing to replay, and the damage says why.
+    // Not a bag at all: nothing to republish, and the damage says why.
     let p = plan(b"definitely not an mcap file", &[], &[]).expect("plan");
     assert!(p.messages.is_empty() && !p.damage.is_empty());
 }
@@ -203,7 +203,7 @@ fn foreign_topics_are_skipped_unless_asked_for() {
     assert!(p.damage.is_empty(), "{:?}", p.damage);
     let e = plan(&bytes, &["/chatter"], &[]).expect_err("foreign topic by name");
     assert!(e.to_string().contains("std_msgs/msg/String"), "{e}");
-    // Only foreign topics: nothing to replay, and nothing is damaged.
+    // Only foreign topics: nothing to republish, and nothing is damaged.
     let p = plan(&foreign_bag(None), &[], &[]).expect("plan");
     assert!(
         p.messages.is_empty() && p.topics.is_empty(),

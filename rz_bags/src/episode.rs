@@ -180,7 +180,7 @@ pub(crate) struct Rebuilt {
     pub(crate) unfinished: u64,
 }
 
-/// Replays the writer's episode tracking over `messages` (in file order, as the writer saw
+/// Re-runs the writer's episode tracking over `messages` (in file order, as the writer saw
 /// them) for the episodes not in `listed` (those with a record), so a rebuilt episode gets the
 /// fields its record would have had. Messages that do not decode carry no episode and are
 /// skipped.

@@ -11,18 +11,18 @@
 //!   blocks the caller, and a full queue counts a dropped message instead.
 //! - [`BagReader`] reads finished bags through the summary and, when the summary is missing
 //!   (a recorder killed by SIGKILL), recovers every complete chunk by a linear scan.
-//! - [`replay`] plans a replay (selection, decoding, damage report, publish schedule); the
-//!   ROS 2 publishing side is `rz_bags_replay` in the `rz_node` crate, which `rz_bags replay`
-//!   executes.
+//! - [`plan`] plans the republishing of a bag (selection, decoding, damage report, publish
+//!   schedule); the ROS 2 publishing side is `rz_republish` in the `rz_node` crate, which
+//!   `rz_bags republish` executes.
 
 pub mod bench;
 mod chunk;
 mod episode;
 mod error;
 mod guard;
+pub mod plan;
 mod reader;
 mod recorder;
-pub mod replay;
 mod scan;
 pub mod topics;
 mod writer;

@@ -1,11 +1,12 @@
-//! `rz_bags_replay` end to end: a synthetic bag is replayed by the binary (a child process)
+//! `rz_republish` end to end: a synthetic bag is republished by the binary (a child process)
 //! and received in this process by ros2-client subscribers; every message must arrive equal
 //! field for field, in order, on the (remapped) topics, no faster than the rate allows.
-//! Also: episode/topic selection at `rate max`, a truncated bag (exit 3 after replaying every
-//! complete chunk), and argument errors.
+//! Also: episode/topic selection at `rate max`, a truncated bag (exit 3 after republishing
+//! every complete chunk), and argument errors.
 //!
 //! The DDS tests are `#[ignore]`d (they need loopback multicast and a few seconds each) and
-//! run by `tests/ci.d/45-replay.sh`: `cargo test -p rz_node --test replay_e2e -- --ignored`.
+//! run by `tests/ci.d/45-republish.sh`:
+//! `cargo test -p rz_node --test republish_e2e -- --ignored`.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -14,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use futures::StreamExt;
 use futures::future::LocalBoxFuture;
-use rz_bags::replay::{ReplayPlan, Selection};
+use rz_bags::plan::{BagPlan, Selection};
 use rz_bags::{BagReader, BagWriter, WriterOptions, bench, topics};
 use rz_msgs::{
     Action, AgentDiagnostics, AnyMessage, Header, Observation, PerturbationInfo, SearchInfo,
@@ -24,11 +25,11 @@ use rz_node::names::TopicName;
 use rz_node::ros::{RosNode, qos};
 use serde::de::DeserializeOwned;
 
-const BIN: &str = env!("CARGO_BIN_EXE_rz_bags_replay");
+const BIN: &str = env!("CARGO_BIN_EXE_rz_republish");
 const T0: u64 = 1_800_000_000_000_000_000;
 
 fn temp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rz-replay-e2e-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("rz-republish-e2e-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     dir.join(name)
 }
@@ -85,14 +86,14 @@ fn write_bag(path: &Path, rec: &[(u64, String, AnyMessage)], chunk_size: u64) {
     w.finish().expect("finish");
 }
 
-/// Runs the replayer to completion on `domain` with output to files.
-fn replay(domain: u16, args: &[&str]) -> Output {
+/// Runs the republisher to completion on `domain` with output to files.
+fn republish(domain: u16, args: &[&str]) -> Output {
     Command::new(BIN)
         .args(args)
         .env("ROS_DOMAIN_ID", domain.to_string())
         .stdin(Stdio::null())
         .output()
-        .expect("run rz_bags_replay")
+        .expect("run rz_republish")
 }
 
 /// What one topic's subscriber received, and when the first and last message arrived.
@@ -140,9 +141,10 @@ where
     })
 }
 
-/// Subscribes to every topic of `expected` (typed by its first message), runs the replayer
+/// Subscribes to every topic of `expected` (typed by its first message), runs the republisher
 /// with `args` and collects until every topic has its count or `limit` passes. Returns the
-/// messages by topic, the time from the first to the last arrival, and the replayer's output.
+/// messages by topic, the time from the first to the last arrival, and the republisher's
+/// output.
 fn run_case(
     domain: u16,
     expected: &BTreeMap<String, Vec<AnyMessage>>,
@@ -156,7 +158,7 @@ fn run_case(
         .expect("runtime");
     let args: Vec<String> = args.iter().map(|s| s.to_string()).collect();
     rt.block_on(async move {
-        let mut ros = RosNode::start("replay_e2e", "/", domain).expect("node");
+        let mut ros = RosNode::start("republish_e2e", "/", domain).expect("node");
         let mut futs = Vec::new();
         for (topic, msgs) in expected {
             let n = msgs.len();
@@ -177,10 +179,10 @@ fn run_case(
         }
         let child = tokio::task::spawn_blocking(move || {
             let a: Vec<&str> = args.iter().map(String::as_str).collect();
-            replay(domain, &a)
+            republish(domain, &a)
         });
         let results = futures::future::join_all(futs).await;
-        let output = child.await.expect("replayer task");
+        let output = child.await.expect("republisher task");
         ros.shutdown().await;
         let first = results.iter().filter_map(|(_, r)| r.first).min();
         let last = results.iter().filter_map(|(_, r)| r.last).max();
@@ -201,7 +203,7 @@ fn summary(out: &Output) -> serde_json::Value {
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text
         .lines()
-        .rfind(|l| l.contains("\"rz_bags_replay\""))
+        .rfind(|l| l.contains("\"rz_republish\""))
         .unwrap_or_else(|| panic!("no summary; stderr:\n{}", stderr(out)));
     serde_json::from_str(line).expect("summary JSON")
 }
@@ -231,7 +233,7 @@ fn assert_same(
         assert_eq!(
             g.len(),
             w.len(),
-            "{topic}: received {} of {}; replayer stderr:\n{}",
+            "{topic}: received {} of {}; republisher stderr:\n{}",
             g.len(),
             w.len(),
             stderr(out)
@@ -243,13 +245,13 @@ fn assert_same(
 }
 
 #[test]
-#[ignore = "DDS over loopback; run by tests/ci.d/45-replay.sh"]
-fn replays_every_message_equal_with_recorded_timing() {
+#[ignore = "DDS over loopback; run by tests/ci.d/45-republish.sh"]
+fn republishes_every_message_equal_with_recorded_timing() {
     // 2 episodes x 40 steps at 100 steps/s: 0.79 s recorded, ~0.4 s at rate 2.
     let rec = synthetic(2, 40, 100);
     let bag = temp("timing.mcap");
     write_bag(&bag, &rec, 16 * 1024);
-    let want = by_topic(&rec, &[("/rz/action", "/replayed/action")]);
+    let want = by_topic(&rec, &[("/rz/action", "/republished/action")]);
     assert_eq!(want.len(), 7, "every rz_msgs type and topic is covered");
     let d = domain(0);
     let path = bag.to_str().expect("utf-8 path");
@@ -264,15 +266,19 @@ fn replays_every_message_equal_with_recorded_timing() {
             "wait_for_subscribers_s=20",
             "--ros-args",
             "-r",
-            "/rz/action:=/replayed/action",
+            "/rz/action:=/republished/action",
         ],
         Duration::from_secs(40),
     );
-    assert!(out.status.success(), "replayer failed:\n{}", stderr(&out));
+    assert!(
+        out.status.success(),
+        "republisher failed:\n{}",
+        stderr(&out)
+    );
     assert_same(&got, &want, &out);
     let s = summary(&out);
     assert_eq!(s["published"], rec.len() as u64);
-    assert_eq!(s["topics"]["/replayed/action"]["recorded"], "/rz/action");
+    assert_eq!(s["topics"]["/republished/action"]["recorded"], "/rz/action");
     assert_eq!(s["without_subscriber"].as_array().map(Vec::len), Some(0));
     // Recorded span 0.79 s at rate 2: ~0.395 s. Never faster than scheduled (less DDS
     // jitter on the first arrival); the upper bound is loose for loaded CI machines.
@@ -281,7 +287,7 @@ fn replays_every_message_equal_with_recorded_timing() {
     let wall = s["wall_s"].as_f64().expect("wall_s");
     assert!(
         wall >= scheduled * 0.99 && wall < scheduled + 5.0,
-        "replayer wall {wall:.3} s for a scheduled {scheduled:.3} s"
+        "republisher wall {wall:.3} s for a scheduled {scheduled:.3} s"
     );
     assert!(
         span.as_secs_f64() >= scheduled - 0.05,
@@ -290,7 +296,7 @@ fn replays_every_message_equal_with_recorded_timing() {
 }
 
 #[test]
-#[ignore = "DDS over loopback; run by tests/ci.d/45-replay.sh"]
+#[ignore = "DDS over loopback; run by tests/ci.d/45-republish.sh"]
 fn max_rate_with_episode_and_topic_selection() {
     let rec = synthetic(3, 60, 50);
     let bag = temp("select.mcap");
@@ -326,7 +332,11 @@ fn max_rate_with_episode_and_topic_selection() {
         ],
         Duration::from_secs(40),
     );
-    assert!(out.status.success(), "replayer failed:\n{}", stderr(&out));
+    assert!(
+        out.status.success(),
+        "republisher failed:\n{}",
+        stderr(&out)
+    );
     assert_same(&got, &want, &out);
     let s = summary(&out);
     assert_eq!(s["published"], 121);
@@ -337,16 +347,16 @@ fn max_rate_with_episode_and_topic_selection() {
 }
 
 #[test]
-#[ignore = "DDS over loopback; run by tests/ci.d/45-replay.sh"]
-fn truncated_bag_replays_complete_chunks_then_exits_3() {
+#[ignore = "DDS over loopback; run by tests/ci.d/45-republish.sh"]
+fn truncated_bag_republishes_complete_chunks_then_exits_3() {
     let rec = synthetic(2, 50, 100);
     let whole = temp("whole.mcap");
     write_bag(&whole, &rec, 8 * 1024);
     let bytes = std::fs::read(&whole).expect("read");
     let cut = temp("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).expect("write cut");
-    let plan = ReplayPlan::load(&BagReader::open(&cut).expect("open"), &Selection::default())
-        .expect("plan");
+    let plan =
+        BagPlan::load(&BagReader::open(&cut).expect("open"), &Selection::default()).expect("plan");
     let n = plan.messages.len();
     assert!(n > 0 && n < rec.len(), "the cut must keep some chunks");
     // What survives is exactly the first n messages written.
@@ -384,13 +394,13 @@ fn argument_errors_fail_before_publishing() {
         (vec![path, "--rate", "fast"], "rate"),
         (
             vec![garbage.to_str().expect("utf-8"), "--rate", "max"],
-            "nothing to replay",
+            "nothing to republish",
         ),
         (vec![missing.to_str().expect("utf-8")], "missing.mcap"),
     ];
     for (args, needle) in cases {
         let t0 = Instant::now();
-        let out = replay(domain(3), &args);
+        let out = republish(domain(3), &args);
         let err = stderr(&out);
         assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
         assert!(

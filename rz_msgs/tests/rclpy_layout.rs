@@ -30,7 +30,7 @@ fn check<M: RosMessage + DeserializeOwned>() -> Result<(), String> {
     let path = fixtures().join("rclpy").join(format!("{}.cdr", M::NAME));
     let theirs = std::fs::read(&path).map_err(|e| {
         format!(
-            "{}: {e} (generate with msgs/tests/gen_rclpy_fixtures.py)",
+            "{}: {e} (generate with rz_msgs/tests/gen_rclpy_fixtures.py)",
             path.display()
         )
     })?;

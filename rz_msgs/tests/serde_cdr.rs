@@ -17,7 +17,7 @@ fn check<M: RosMessage + Serialize + DeserializeOwned>() {
     let serde_body = cdr_encoding::to_vec::<_, LittleEndian>(&msg).expect("serde CDR");
     assert_eq!(&msg.to_cdr()[4..], serde_body.as_slice(), "{}", M::NAME);
     let rclpy = std::fs::read(dir.join("rclpy").join(format!("{}.cdr", M::NAME)))
-        .expect("rclpy fixture (msgs/tests/gen_rclpy_fixtures.py)");
+        .expect("rclpy fixture (rz_msgs/tests/gen_rclpy_fixtures.py)");
     let (back, _): (M, usize) =
         cdr_encoding::from_bytes::<M, LittleEndian>(&rclpy[4..]).expect("decodes");
     assert_eq!(back, msg, "{}", M::NAME);

@@ -1,7 +1,7 @@
-//! Bag replay on ROS 2 (`rz_bags_replay`, also reached as `rz_bags replay`): republishes a
-//! [`ReplayPlan`] (built by `rz_bags`, ROS-free) with the recorded relative timing scaled by
-//! the rate, on one typed publisher per topic under its rz_msgs type. Recorded topic names are
-//! absolute; `-r from:=to` remaps them like any node's names.
+//! Bag republishing on ROS 2 (`rz_republish`, also reached as `rz_bags republish`):
+//! republishes a [`BagPlan`] (built by `rz_bags`, ROS-free) with the recorded relative timing
+//! scaled by the rate, on one typed publisher per topic under its rz_msgs type. Recorded topic
+//! names are absolute; `-r from:=to` remaps them like any node's names.
 //!
 //! Reliable publishers apply back-pressure (RustDDS blocks a write while the send window is
 //! full): a message waits up to `publish_timeout_s` for room instead of being dropped, so
@@ -15,7 +15,7 @@ use std::time::Duration;
 use ros2_client::error::WriteError;
 use ros2_client::{Node, Publisher, QosProfile};
 use rz_bags::TopicInfo;
-use rz_bags::replay::{Rate, ReplayPlan, parse_episodes, schedule};
+use rz_bags::plan::{BagPlan, Rate, parse_episodes, schedule};
 use rz_msgs::{
     Action, AgentDiagnostics, AnyMessage, Observation, PerturbationInfo, RosMessage, SearchInfo,
     StepFeedback,
@@ -28,25 +28,25 @@ use crate::names::TopicName;
 use crate::ros::{NodeIdentity, RosNode, parse_reliability, qos, shutdown_signal, within};
 use crate::stats::quantile;
 
-/// The replayer's parameters (ROS names; CLI flags `--rate`, `--topics`, `--episodes` set the
+/// The republisher's parameters (ROS names; CLI flags `--rate`, `--topics`, `--episodes` set the
 /// first three).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct ReplayParams {
+pub struct RepublishParams {
     /// Speed factor (1.0 recorded speed, 2.0 twice as fast) or `max`.
     #[serde(deserialize_with = "de_rate")]
     pub rate: Rate,
-    /// Recorded topics to replay (a list, or one comma-separated string); empty: all.
+    /// Recorded topics to republish (a list, or one comma-separated string); empty: all.
     #[serde(deserialize_with = "de_topics")]
     pub topics: Vec<String>,
-    /// Episodes to replay (a list, a number, or a string like `0,2-4`); empty: all.
+    /// Episodes to republish (a list, a number, or a string like `0,2-4`); empty: all.
     #[serde(deserialize_with = "de_episodes")]
     pub episodes: Vec<u64>,
     /// reliable | best_effort (all topics).
     pub qos: String,
     /// Keep-last history depth of each publisher.
     pub depth: usize,
-    /// Wait up to this long for a subscriber on every replayed topic before starting
+    /// Wait up to this long for a subscriber on every republished topic before starting
     /// (0: start at once; messages published before discovery completes are lost).
     pub wait_for_subscribers_s: f64,
     /// Keep the publishers alive this long after the last message (reliable delivery of the
@@ -57,7 +57,7 @@ pub struct ReplayParams {
     pub publish_timeout_s: f64,
 }
 
-impl Default for ReplayParams {
+impl Default for RepublishParams {
     fn default() -> Self {
         Self {
             rate: Rate::Factor(1.0),
@@ -72,7 +72,7 @@ impl Default for ReplayParams {
     }
 }
 
-impl ReplayParams {
+impl RepublishParams {
     /// Checks values that serde cannot.
     pub fn validate(&self) -> Result<(), NodeError> {
         for (n, v) in [
@@ -139,7 +139,7 @@ fn de_episodes<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<u64>, D::Error> {
     }
 }
 
-/// One output topic of a replay.
+/// One output topic of a republishing.
 #[derive(Clone, Debug, Serialize)]
 pub struct TopicStats {
     /// The topic as recorded.
@@ -152,10 +152,10 @@ pub struct TopicStats {
     pub published: u64,
 }
 
-/// What a replay did (the exit summary).
+/// What a republishing did (the exit summary).
 #[derive(Clone, Debug, Default, Serialize)]
-pub struct ReplayStats {
-    /// The rate replayed at.
+pub struct RepublishStats {
+    /// The rate republished at.
     pub rate: String,
     /// Messages in the plan.
     pub messages: u64,
@@ -265,7 +265,7 @@ any_publisher!(
     AgentDiagnostics
 );
 
-/// The replay's publishers by recorded topic: the output topic and its publisher.
+/// The republisher's publishers by recorded topic: the output topic and its publisher.
 type Publishers = BTreeMap<String, (String, AnyPublisher)>;
 
 /// Creates the publisher of each recorded topic on its output topic (the recorded name
@@ -274,13 +274,13 @@ fn create_publishers(
     ros: &mut RosNode,
     outputs: &[(&TopicInfo, TopicName)],
     q: &QosProfile,
-    stats: &mut ReplayStats,
+    stats: &mut RepublishStats,
 ) -> Result<Publishers, NodeError> {
     let mut pubs = Publishers::new();
     for (t, out) in outputs {
         let publisher = AnyPublisher::create(ros, &t.type_name, out, q.clone())?;
         eprintln!(
-            "[INFO] rz_bags_replay: {} -> {out} [{}]",
+            "[INFO] rz_republish: {} -> {out} [{}]",
             t.topic, t.type_name
         );
         stats.topics.insert(
@@ -314,7 +314,7 @@ async fn wait_for_subscribers(node: &Node, pubs: &Publishers, secs: f64) -> Vec<
         .collect();
     if !without.is_empty() {
         eprintln!(
-            "[WARN] rz_bags_replay: no subscriber yet on {}; publishing anyway",
+            "[WARN] rz_republish: no subscriber yet on {}; publishing anyway",
             without.join(", ")
         );
     }
@@ -340,7 +340,7 @@ async fn wait_until<F: Future<Output = ()>>(due: Instant, stop: Pin<&mut F>) -> 
     true
 }
 
-impl ReplayStats {
+impl RepublishStats {
     /// Counts the outcome of one publish on the output topic `out`.
     fn count(&mut self, out: &str, result: Result<(), String>) {
         match result {
@@ -363,11 +363,11 @@ impl ReplayStats {
 /// Publishes the messages of `plan` at their scheduled times (the recorded timing scaled by
 /// `p.rate`) until the end or `stop`; fills the counts, lags and wall time of `stats`.
 async fn publish_plan<F: Future<Output = ()>>(
-    plan: ReplayPlan,
-    p: &ReplayParams,
+    plan: BagPlan,
+    p: &RepublishParams,
     pubs: &Publishers,
     mut stop: Pin<&mut F>,
-    stats: &mut ReplayStats,
+    stats: &mut RepublishStats,
 ) {
     let offsets = schedule(&plan.log_times(), p.rate);
     let patience = Duration::from_secs_f64(p.publish_timeout_s);
@@ -398,19 +398,19 @@ async fn publish_plan<F: Future<Output = ()>>(
     stats.lag_max_ms = quantile(&lags, 1.0);
 }
 
-/// Replays `plan` until its end (or Ctrl-C/SIGTERM) as the node `id`.
+/// Republishes `plan` until its end (or Ctrl-C/SIGTERM) as the node `id`.
 pub async fn run(
-    plan: ReplayPlan,
-    p: &ReplayParams,
+    plan: BagPlan,
+    p: &RepublishParams,
     id: &NodeIdentity,
-) -> Result<ReplayStats, NodeError> {
+) -> Result<RepublishStats, NodeError> {
     p.validate()?;
     let reliable = parse_reliability(&p.qos)?;
-    let mut stats = ReplayStats {
+    let mut stats = RepublishStats {
         rate: p.rate.to_string(),
         messages: plan.messages.len() as u64,
         recorded_span_s: plan.span_s(),
-        ..ReplayStats::default()
+        ..RepublishStats::default()
     };
     // Names first: a bad remapping fails before DDS starts.
     let mut outputs = Vec::new();
@@ -443,17 +443,17 @@ mod tests {
 
     #[test]
     fn params_accept_numbers_strings_and_lists() {
-        let p: ReplayParams =
+        let p: RepublishParams =
             serde_yaml::from_str("rate: max\ntopics: /a,/b\nepisodes: 0,2-3\n").expect("yaml");
         assert_eq!(p.rate, Rate::Max);
         assert_eq!(p.topics, vec!["/a", "/b"]);
         assert_eq!(p.episodes, vec![0, 2, 3]);
-        let p: ReplayParams =
+        let p: RepublishParams =
             serde_yaml::from_str("rate: 2\ntopics: [/a, /c]\nepisodes: 4\n").expect("yaml");
         assert_eq!(p.rate, Rate::Factor(2.0));
         assert_eq!(p.topics, vec!["/a", "/c"]);
         assert_eq!(p.episodes, vec![4]);
-        let p: ReplayParams = serde_yaml::from_str("episodes: [1, 5]\n").expect("yaml");
+        let p: RepublishParams = serde_yaml::from_str("episodes: [1, 5]\n").expect("yaml");
         assert_eq!(p.episodes, vec![1, 5]);
         assert!(p.validate().is_ok());
         for bad in [
@@ -464,11 +464,14 @@ mod tests {
             "topics: 5",
             "colour: red",
         ] {
-            assert!(serde_yaml::from_str::<ReplayParams>(bad).is_err(), "{bad}");
+            assert!(
+                serde_yaml::from_str::<RepublishParams>(bad).is_err(),
+                "{bad}"
+            );
         }
-        let bad = ReplayParams {
+        let bad = RepublishParams {
             qos: "sometimes".into(),
-            ..ReplayParams::default()
+            ..RepublishParams::default()
         };
         assert!(bad.validate().is_err());
         assert_eq!(short_type("rz_msgs/msg/Action"), Some("Action"));

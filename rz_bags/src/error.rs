@@ -71,7 +71,7 @@ pub enum BagError {
         /// The bag's episodes, comma separated.
         known: String,
     },
-    /// A command-line or parameter value is malformed (a replay rate, an episode list...).
+    /// A command-line or parameter value is malformed (a republishing rate, an episode list...).
     #[error("bad {what} {value:?}: {reason}")]
     BadArgument {
         /// Which argument.
