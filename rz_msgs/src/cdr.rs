@@ -1,116 +1,55 @@
-//! A small CDR (XCDR1, little-endian) encoder and a bounds-checked decoder, as used by ROS 2.
+//! CDR (XCDR1, little-endian) as ROS 2 puts it on the wire, derived from the message structs
+//! through serde: one layout for the bag files and for ros2-client's DDS traffic.
+//!
+//! - **Encoding** is `cdr-encoding`'s serde serializer, the very codec ros2-client (RustDDS)
+//!   publishes with; [`encode`] only puts the encapsulation header in front.
+//! - **Decoding** is [`decode`]: a serde deserializer over the bounds-checked [`CdrReader`].
+//!   `cdr-encoding`'s own deserializer is not used for untrusted bytes because it accepts a
+//!   string whose last byte is not NUL (it logs a warning and keeps the bytes) and names
+//!   neither field nor offset in its errors; this one rejects every malformed input with a
+//!   [`MsgError`] that does (`tests/fuzz_cdr.rs`, `tests/serde_cdr.rs`).
 //!
 //! Alignment is relative to the start of the body, i.e. after the 4-byte encapsulation
 //! header: every primitive is aligned to its own size (8 for 64-bit values). Strings are a
 //! `u32` length counting the NUL terminator, the bytes, then NUL. Sequences are a `u32` count,
-//! then the elements.
+//! then the elements. Structs are their fields in order, with nothing between them.
+
+use byteorder::LittleEndian;
+use serde::de::{self, DeserializeOwned, DeserializeSeed, SeqAccess, Visitor};
+use serde::{Deserializer, Serialize};
 
 use crate::MsgError;
 
 /// The encapsulation header for CDR little-endian with zero options.
 pub const ENCAPSULATION_CDR_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 
-/// Appends CDR-encoded primitives to a buffer that starts with the encapsulation header.
-#[derive(Debug)]
-pub struct CdrWriter {
-    buf: Vec<u8>,
+/// `msg` as CDR little-endian bytes, encapsulation header `00 01 00 00` first.
+///
+/// Every message of this crate is primitives, strings and sequences of known length, which
+/// `cdr-encoding` always serialises; the one way it could fail, a sequence of 2^32 elements or
+/// more, is far outside what the struct types carry, so it is a panic naming the type.
+pub fn encode<M: Serialize>(msg: &M) -> Vec<u8> {
+    // 1 KiB holds a Hopper-sized step's largest message (SearchInfo, K = 20: 644 bytes) without
+    // growing; from 256 bytes, growing made SearchInfo's encoding ~1.4x slower (BENCHMARKS.md).
+    let mut buf = Vec::with_capacity(1024);
+    buf.extend_from_slice(&ENCAPSULATION_CDR_LE);
+    // The serializer counts alignment from its own first byte: the body's start.
+    if let Err(e) = cdr_encoding::to_writer::<M, LittleEndian, _>(&mut buf, msg) {
+        panic!("{} cannot be CDR-encoded: {e}", std::any::type_name::<M>());
+    }
+    buf
 }
 
-impl Default for CdrWriter {
-    fn default() -> Self {
-        Self::with_capacity(64)
-    }
-}
-
-impl CdrWriter {
-    /// A writer whose buffer already holds the encapsulation header.
-    pub fn with_capacity(capacity: usize) -> Self {
-        let mut buf = Vec::with_capacity(capacity + 4);
-        buf.extend_from_slice(&ENCAPSULATION_CDR_LE);
-        Self { buf }
-    }
-
-    fn align(&mut self, n: usize) {
-        let body = self.buf.len() - 4;
-        let pad = (n - body % n) % n;
-        self.buf.resize(self.buf.len() + pad, 0);
-    }
-
-    /// Writes a `uint8`.
-    pub fn u8(&mut self, v: u8) {
-        self.buf.push(v);
-    }
-    /// Writes a `bool` as one byte.
-    pub fn bool(&mut self, v: bool) {
-        self.buf.push(u8::from(v));
-    }
-    /// Writes a `uint32`.
-    pub fn u32(&mut self, v: u32) {
-        self.align(4);
-        self.buf.extend_from_slice(&v.to_le_bytes());
-    }
-    /// Writes an `int32`.
-    pub fn i32(&mut self, v: i32) {
-        self.align(4);
-        self.buf.extend_from_slice(&v.to_le_bytes());
-    }
-    /// Writes a `uint64`.
-    pub fn u64(&mut self, v: u64) {
-        self.align(8);
-        self.buf.extend_from_slice(&v.to_le_bytes());
-    }
-    /// Writes a `float32`.
-    pub fn f32(&mut self, v: f32) {
-        self.align(4);
-        self.buf.extend_from_slice(&v.to_le_bytes());
-    }
-    /// Writes a `float64`.
-    pub fn f64(&mut self, v: f64) {
-        self.align(8);
-        self.buf.extend_from_slice(&v.to_le_bytes());
-    }
-    /// Writes a sequence length prefix. Lengths above `u32::MAX` cannot be represented in CDR;
-    /// such a sequence is a programming error far outside any message this crate carries.
-    fn len(&mut self, n: usize) {
-        self.u32(u32::try_from(n).unwrap_or(u32::MAX));
-    }
-    /// Writes a `string`.
-    pub fn string(&mut self, s: &str) {
-        self.len(s.len() + 1);
-        self.buf.extend_from_slice(s.as_bytes());
-        self.buf.push(0);
-    }
-    /// Writes a `float64[]`.
-    pub fn f64_seq(&mut self, v: &[f64]) {
-        self.len(v.len());
-        if !v.is_empty() {
-            self.align(8);
-        }
-        for x in v {
-            self.buf.extend_from_slice(&x.to_le_bytes());
-        }
-    }
-    /// Writes a `float32[]`.
-    pub fn f32_seq(&mut self, v: &[f32]) {
-        self.len(v.len());
-        for x in v {
-            self.buf.extend_from_slice(&x.to_le_bytes());
-        }
-    }
-    /// Writes an `int64[]`.
-    pub fn i64_seq(&mut self, v: &[i64]) {
-        self.len(v.len());
-        if !v.is_empty() {
-            self.align(8);
-        }
-        for x in v {
-            self.buf.extend_from_slice(&x.to_le_bytes());
-        }
-    }
-    /// The encoded bytes, encapsulation header included.
-    pub fn finish(self) -> Vec<u8> {
-        self.buf
-    }
+/// Decodes CDR bytes (encapsulation header first) into `M`; any malformed input, including
+/// more than 3 bytes of padding after the last field, is an error.
+pub fn decode<M: DeserializeOwned>(bytes: &[u8]) -> Result<M, MsgError> {
+    let mut de = Decoder {
+        r: CdrReader::new(bytes)?,
+        field: "",
+    };
+    let msg = M::deserialize(&mut de)?;
+    de.r.finish()?;
+    Ok(msg)
 }
 
 /// Reads CDR primitives from a message body, checking every bound.
@@ -133,7 +72,7 @@ impl<'a> CdrReader<'a> {
     }
 
     fn align(&mut self, n: usize) {
-        self.pos += (n - self.pos % n) % n;
+        self.pos = self.pos.next_multiple_of(n);
     }
 
     fn take(&mut self, n: usize) -> Result<&'a [u8], MsgError> {
@@ -150,20 +89,18 @@ impl<'a> CdrReader<'a> {
         Ok(s)
     }
 
-    fn array<const N: usize>(&mut self) -> Result<[u8; N], MsgError> {
+    /// The next `N` bytes after aligning to `N`: one primitive of that size.
+    fn primitive<const N: usize>(&mut self) -> Result<[u8; N], MsgError> {
+        self.align(N);
         let mut out = [0u8; N];
         out.copy_from_slice(self.take(N)?);
         Ok(out)
     }
 
-    /// Reads a `uint8`.
-    pub fn u8(&mut self) -> Result<u8, MsgError> {
-        Ok(self.array::<1>()?[0])
-    }
     /// Reads a `bool`, rejecting bytes other than 0 and 1.
     pub fn bool(&mut self, field: &'static str) -> Result<bool, MsgError> {
         let offset = self.pos;
-        match self.u8()? {
+        match self.primitive::<1>()?[0] {
             0 => Ok(false),
             1 => Ok(true),
             value => Err(MsgError::BadBool {
@@ -173,49 +110,15 @@ impl<'a> CdrReader<'a> {
             }),
         }
     }
-    /// Reads a `uint32`.
-    pub fn u32(&mut self) -> Result<u32, MsgError> {
-        self.align(4);
-        Ok(u32::from_le_bytes(self.array()?))
-    }
-    /// Reads an `int32`.
-    pub fn i32(&mut self) -> Result<i32, MsgError> {
-        self.align(4);
-        Ok(i32::from_le_bytes(self.array()?))
-    }
-    /// Reads a `uint64`.
-    pub fn u64(&mut self) -> Result<u64, MsgError> {
-        self.align(8);
-        Ok(u64::from_le_bytes(self.array()?))
-    }
-    /// Reads a `float32`.
-    pub fn f32(&mut self) -> Result<f32, MsgError> {
-        self.align(4);
-        Ok(f32::from_le_bytes(self.array()?))
-    }
-    /// Reads a `float64`.
-    pub fn f64(&mut self) -> Result<f64, MsgError> {
-        self.align(8);
-        Ok(f64::from_le_bytes(self.array()?))
-    }
 
-    /// Reads a length prefix and checks that `len * elem` bytes can follow (after aligning to
-    /// `elem_align`), so a corrupt prefix never triggers a huge allocation.
-    fn seq_len(
-        &mut self,
-        field: &'static str,
-        elem: usize,
-        elem_align: usize,
-    ) -> Result<usize, MsgError> {
+    /// Reads a string or sequence length prefix and checks that as many bytes follow (every
+    /// element takes at least one), so a corrupt prefix never triggers a huge allocation.
+    pub fn seq_len(&mut self, field: &'static str) -> Result<usize, MsgError> {
         let offset = self.pos.next_multiple_of(4);
-        let length = self.u32()?;
-        let mut start = self.pos;
-        if length > 0 {
-            start = start.next_multiple_of(elem_align);
-        }
-        let available = self.body.len().saturating_sub(start);
+        let length = u32::from_le_bytes(self.primitive()?);
+        let available = self.body.len().saturating_sub(self.pos);
         let n = length as usize;
-        if n.checked_mul(elem).is_none_or(|bytes| bytes > available) {
+        if n > available {
             return Err(MsgError::AbsurdLength {
                 field,
                 length,
@@ -226,47 +129,20 @@ impl<'a> CdrReader<'a> {
         Ok(n)
     }
 
-    /// Reads a `string`.
+    /// Reads a `string`: NUL-terminated UTF-8 (an empty string may come as length 0).
     pub fn string(&mut self, field: &'static str) -> Result<String, MsgError> {
         let offset = self.pos.next_multiple_of(4);
-        let n = self.seq_len(field, 1, 1)?;
+        let n = self.seq_len(field)?;
         if n == 0 {
             // Some writers encode an empty string as length 0 without a terminator.
             return Ok(String::new());
         }
-        let bytes = self.take(n)?;
-        match bytes.split_last() {
+        match self.take(n)?.split_last() {
             Some((0, text)) => std::str::from_utf8(text)
                 .map(str::to_owned)
                 .map_err(|_| MsgError::BadString { field, offset }),
             _ => Err(MsgError::BadString { field, offset }),
         }
-    }
-    /// Reads a `float64[]`.
-    pub fn f64_seq(&mut self, field: &'static str) -> Result<Vec<f64>, MsgError> {
-        let n = self.seq_len(field, 8, 8)?;
-        if n > 0 {
-            self.align(8);
-        }
-        (0..n).map(|_| self.f64()).collect()
-    }
-    /// Reads a `float32[]`.
-    pub fn f32_seq(&mut self, field: &'static str) -> Result<Vec<f32>, MsgError> {
-        let n = self.seq_len(field, 4, 4)?;
-        (0..n).map(|_| self.f32()).collect()
-    }
-    /// Reads an `int64[]`.
-    pub fn i64_seq(&mut self, field: &'static str) -> Result<Vec<i64>, MsgError> {
-        let n = self.seq_len(field, 8, 8)?;
-        if n > 0 {
-            self.align(8);
-        }
-        (0..n)
-            .map(|_| {
-                self.align(8);
-                Ok(i64::from_le_bytes(self.array()?))
-            })
-            .collect()
     }
 
     /// Accepts at most 3 bytes of trailing alignment padding after the last field.
@@ -279,5 +155,127 @@ impl<'a> CdrReader<'a> {
             });
         }
         Ok(())
+    }
+}
+
+/// The serde deserializer behind [`decode`]: the struct's field being read names the errors.
+struct Decoder<'a> {
+    r: CdrReader<'a>,
+    field: &'static str,
+}
+
+macro_rules! primitive {
+    ($($method:ident => $ty:ty, $visit:ident;)*) => {
+        $(
+            fn $method<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, MsgError> {
+                visitor.$visit(<$ty>::from_le_bytes(self.r.primitive()?))
+            }
+        )*
+    };
+}
+
+impl<'de> Deserializer<'de> for &mut Decoder<'_> {
+    type Error = MsgError;
+
+    primitive! {
+        deserialize_u8 => u8, visit_u8;
+        deserialize_u16 => u16, visit_u16;
+        deserialize_u32 => u32, visit_u32;
+        deserialize_u64 => u64, visit_u64;
+        deserialize_i8 => i8, visit_i8;
+        deserialize_i16 => i16, visit_i16;
+        deserialize_i32 => i32, visit_i32;
+        deserialize_i64 => i64, visit_i64;
+        deserialize_f32 => f32, visit_f32;
+        deserialize_f64 => f64, visit_f64;
+    }
+
+    fn deserialize_bool<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, MsgError> {
+        visitor.visit_bool(self.r.bool(self.field)?)
+    }
+
+    fn deserialize_str<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, MsgError> {
+        visitor.visit_string(self.r.string(self.field)?)
+    }
+
+    fn deserialize_string<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, MsgError> {
+        self.deserialize_str(visitor)
+    }
+
+    fn deserialize_seq<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, MsgError> {
+        let left = self.r.seq_len(self.field)?;
+        visitor.visit_seq(Elements {
+            de: self,
+            fields: None,
+            next: 0,
+            left,
+        })
+    }
+
+    fn deserialize_struct<V: Visitor<'de>>(
+        self,
+        _name: &'static str,
+        fields: &'static [&'static str],
+        visitor: V,
+    ) -> Result<V::Value, MsgError> {
+        let outer = self.field;
+        let value = visitor.visit_seq(Elements {
+            de: &mut *self,
+            fields: Some(fields),
+            next: 0,
+            left: fields.len(),
+        })?;
+        self.field = outer;
+        Ok(value)
+    }
+
+    /// CDR is not self-describing: what a message type asks for must be named.
+    fn deserialize_any<V: Visitor<'de>>(self, _visitor: V) -> Result<V::Value, MsgError> {
+        Err(MsgError::Layout(format!(
+            "field `{}` needs a type CDR cannot describe by itself",
+            self.field
+        )))
+    }
+
+    serde::forward_to_deserialize_any! {
+        i128 u128 char bytes byte_buf option unit unit_struct newtype_struct tuple
+        tuple_struct map enum identifier ignored_any
+    }
+}
+
+/// A sequence's elements or a struct's fields, in order; a struct's field names the errors.
+struct Elements<'a, 'b> {
+    de: &'a mut Decoder<'b>,
+    fields: Option<&'static [&'static str]>,
+    next: usize,
+    left: usize,
+}
+
+impl<'de> SeqAccess<'de> for Elements<'_, '_> {
+    type Error = MsgError;
+
+    fn next_element_seed<T: DeserializeSeed<'de>>(
+        &mut self,
+        seed: T,
+    ) -> Result<Option<T::Value>, MsgError> {
+        if self.left == 0 {
+            return Ok(None);
+        }
+        if let Some(name) = self.fields.and_then(|f| f.get(self.next)) {
+            self.de.field = name;
+        }
+        self.next += 1;
+        self.left -= 1;
+        seed.deserialize(&mut *self.de).map(Some)
+    }
+
+    fn size_hint(&self) -> Option<usize> {
+        Some(self.left)
+    }
+}
+
+impl de::Error for MsgError {
+    fn custom<T: std::fmt::Display>(msg: T) -> Self {
+        Self::Layout(msg.to_string())
     }
 }

@@ -59,6 +59,10 @@ pub enum MsgError {
         /// Length of the body.
         body_len: usize,
     },
+    /// A message struct asked the decoder for something CDR cannot carry (a programming
+    /// error in this crate's types, never caused by the bytes).
+    #[error("message layout: {0}")]
+    Layout(String),
     /// [`crate::AnyMessage::from_cdr`] was given a type name this crate does not know.
     #[error("unknown message type `{0}`")]
     UnknownType(String),

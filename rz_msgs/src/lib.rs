@@ -3,14 +3,14 @@
 //! Every message is a plain serde struct whose fields follow its `.msg` file field for field
 //! and in order. The [`RosMessage`] trait adds what a recorder or a DDS publisher needs: the
 //! ROS type name, the DDS type name, the full `ros2msg` schema text as rosbag2 writes it, and
-//! CDR (little-endian, with the 4-byte encapsulation header) encode and decode. Decoding
-//! untrusted bytes returns [`MsgError`], never panics.
+//! CDR (little-endian, with the 4-byte encapsulation header) encode and decode, both derived
+//! from the struct through serde ([`cdr`]): a new field is a change to the struct and its
+//! `.msg` file only. Decoding untrusted bytes returns [`MsgError`], never panics.
 //!
 //! With the `ros2` feature every message also implements `ros2_client::Message`.
 
 mod any;
 pub mod cdr;
-mod codec;
 mod error;
 mod messages;
 #[cfg(feature = "ros2")]

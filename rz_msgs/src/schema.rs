@@ -1,11 +1,14 @@
-//! The [`RosMessage`] trait: type names, the `ros2msg` schema text and CDR encode/decode.
+//! The [`RosMessage`] trait: type names, the `ros2msg` schema text and CDR encode/decode
+//! (derived from the struct through serde, [`crate::cdr`]).
 //!
 //! The schema text is built the way rosbag2 stores it in MCAP: the message's own `.msg` text,
 //! then for every (transitive) dependency a line of 80 `=`, a line `MSG: pkg/Name` and the
 //! dependency's definition.
 
-use crate::MsgError;
-use crate::cdr::{CdrReader, CdrWriter};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::{MsgError, cdr};
 
 /// The ROS package of every message in this crate.
 pub const PACKAGE: &str = "rz_msgs";
@@ -47,23 +50,17 @@ pub(crate) const HEADER_DEPS: &[Dependency] = &[
     ("builtin_interfaces/Time", TIME_MSG),
 ];
 
-/// One `rz_msgs` message type.
-pub trait RosMessage: Sized + Clone + PartialEq + std::fmt::Debug {
+/// One `rz_msgs` message type: a serde struct whose fields follow its `.msg` file in order,
+/// which is all its CDR layout needs.
+pub trait RosMessage:
+    Sized + Clone + PartialEq + std::fmt::Debug + Serialize + DeserializeOwned
+{
     /// The short type name, e.g. `Observation`.
     const NAME: &'static str;
     /// The message's own `.msg` text.
     const MSG_TEXT: &'static str;
     /// Transitive dependencies in the order the schema text lists them.
     const DEPENDENCIES: &'static [Dependency];
-
-    /// Writes the fields of the body (everything after the encapsulation header).
-    fn encode_body(&self, w: &mut CdrWriter);
-    /// Reads the fields of the body.
-    fn decode_body(r: &mut CdrReader<'_>) -> Result<Self, MsgError>;
-    /// A size hint for the encoded message, in bytes.
-    fn size_hint(&self) -> usize {
-        64
-    }
 
     /// The ROS 2 type name, e.g. `rz_msgs/msg/Observation`.
     fn type_name() -> String {
@@ -88,15 +85,33 @@ pub trait RosMessage: Sized + Clone + PartialEq + std::fmt::Debug {
     }
     /// CDR little-endian bytes, encapsulation header `00 01 00 00` first.
     fn to_cdr(&self) -> Vec<u8> {
-        let mut w = CdrWriter::with_capacity(self.size_hint());
-        self.encode_body(&mut w);
-        w.finish()
+        cdr::encode(self)
     }
     /// Decodes CDR bytes (encapsulation header first); errors on any malformed input.
     fn from_cdr(bytes: &[u8]) -> Result<Self, MsgError> {
-        let mut r = CdrReader::new(bytes)?;
-        let msg = Self::decode_body(&mut r)?;
-        r.finish()?;
-        Ok(msg)
+        cdr::decode(bytes)
     }
 }
+
+/// [`RosMessage`] for a struct of this crate: its name, `.msg` file and dependencies.
+macro_rules! ros_message {
+    ($($name:ident),* $(,)?) => {
+        $(
+            impl RosMessage for crate::messages::$name {
+                const NAME: &'static str = stringify!($name);
+                const MSG_TEXT: &'static str =
+                    include_str!(concat!("../rz_msgs/msg/", stringify!($name), ".msg"));
+                const DEPENDENCIES: &'static [Dependency] = HEADER_DEPS;
+            }
+        )*
+    };
+}
+
+ros_message!(
+    Observation,
+    Action,
+    StepFeedback,
+    PerturbationInfo,
+    SearchInfo,
+    AgentDiagnostics
+);

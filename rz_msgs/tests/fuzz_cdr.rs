@@ -479,16 +479,17 @@ fn huge_length_prefixes_are_rejected_before_allocating() {
     }
 }
 
-/// A bare length prefix of 2^32 - 1 for each string and sequence reader, with nothing after.
+/// A bare length prefix of 2^32 - 1 with nothing after, read as a string and as a sequence.
 #[test]
 fn max_length_prefix_with_empty_rest_is_absurd() {
     let mut bytes = vec![0, 1, 0, 0];
     bytes.extend_from_slice(&u32::MAX.to_le_bytes());
     for decoded in [
         rz_msgs::cdr::CdrReader::new(&bytes).and_then(|mut r| r.string("s").map(|_| ())),
-        rz_msgs::cdr::CdrReader::new(&bytes).and_then(|mut r| r.f64_seq("s").map(|_| ())),
-        rz_msgs::cdr::CdrReader::new(&bytes).and_then(|mut r| r.f32_seq("s").map(|_| ())),
-        rz_msgs::cdr::CdrReader::new(&bytes).and_then(|mut r| r.i64_seq("s").map(|_| ())),
+        rz_msgs::cdr::CdrReader::new(&bytes).and_then(|mut r| r.seq_len("s").map(|_| ())),
+        rz_msgs::cdr::decode::<Vec<f64>>(&bytes).map(|_| ()),
+        rz_msgs::cdr::decode::<Vec<i64>>(&bytes).map(|_| ()),
+        rz_msgs::cdr::decode::<Vec<f32>>(&bytes).map(|_| ()),
     ] {
         assert!(
             matches!(
