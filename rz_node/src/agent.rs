@@ -464,6 +464,9 @@ impl Controller {
             self.log
                 .warn("worker_busy", "a late search is still running: fallback");
             let (a, s) = self.fallback.action(Some(&v));
+            // The filter still takes this step, behind the late search.
+            self.worker.book_observation(v, episode, first);
+            self.worker.book_published(&a);
             return Ok((a, s, None));
         }
         let stop_at = self.stop_after.map(|d| t0 + d);
@@ -477,6 +480,7 @@ impl Controller {
                 self.stats.search_errors += 1;
                 self.log.warn("search_error", &e);
                 let (a, s) = self.fallback.action(Some(&v));
+                self.worker.book_published(&a);
                 Ok((a, s, None))
             }
             Ok(Err(_)) => Err(NodeError::Ros("search worker died".into())),
@@ -486,6 +490,8 @@ impl Controller {
                 self.log.warn("deadline_miss", &text);
                 self.pending = Some(rx);
                 let (a, s) = self.fallback.action(Some(&v));
+                // Overrides the searched action the late search will book.
+                self.worker.book_published(&a);
                 Ok((a, s, None))
             }
         }

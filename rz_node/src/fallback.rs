@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use rz_core::net::infer::BurnModel;
 use rz_core::policy::mode_action;
 use rz_core::search::{Inference, Model};
-use rz_core::space::ActionSpace;
+use rz_core::space::{Action, ActionSpace};
 use rz_msgs::{Action as ActionMsg, Observation};
 
 /// The fallback policy (`fallback` parameter).
@@ -55,6 +55,20 @@ impl EnvAction {
                 .map(|(d, &c)| f64::from(space.to_env(d, c)))
                 .collect(),
             discrete: discrete.iter().map(|&i| i64::from(i)).collect(),
+        }
+    }
+
+    /// The normalised action the model's action space encodes (the inverse of
+    /// [`Self::from_normalised`]; continuous values clamped to the bounds, discrete indices
+    /// outside `u32` to 0). Its continuous part must have the space's width.
+    pub fn to_normalised(&self, space: &ActionSpace) -> Action {
+        Action {
+            continuous: (self.continuous.iter().enumerate())
+                .map(|(d, &v)| space.from_env(d, v as f32))
+                .collect(),
+            discrete: (self.discrete.iter())
+                .map(|&i| u32::try_from(i).unwrap_or(0))
+                .collect(),
         }
     }
 

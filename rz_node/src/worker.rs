@@ -1,6 +1,12 @@
 //! The search worker: a thread that owns the network and the search arena and answers one
 //! observation at a time, so the node's deadline is real (the async side stops waiting and
 //! publishes the fallback while the search finishes in the background).
+//!
+//! A filter defense on the thread must see the episode as it happened: every observation the
+//! node answered and every action it published. The node books what the search did not
+//! decide ([`SearchWorker::book_observation`] for an observation answered without a search,
+//! [`SearchWorker::book_published`] for a fallback published instead of the searched
+//! action); these queue behind the running search, so the filter takes them in order.
 
 use std::sync::mpsc;
 use std::thread;
@@ -12,7 +18,7 @@ use rz_core::rng::{CoreRng, stream};
 use rz_core::search::{
     Model, RootResult, SearchArena, SearchConfig, SearchOptions, search_anytime,
 };
-use rz_core::space::ActionSpace;
+use rz_core::space::{Action, ActionSpace};
 use tokio::sync::oneshot;
 
 use crate::fallback::EnvAction;
@@ -30,9 +36,24 @@ pub struct Outcome {
     pub simulations: u32,
     /// The defense acted on another child than the search recommended.
     pub overridden: bool,
+    /// What was searched: the filter's estimate, or the observation itself without a filter.
+    pub searched: Vec<f32>,
 }
 
-/// One request.
+/// What the thread is asked: a search, or a booking for the filter.
+enum Msg {
+    Search(Job),
+    /// An observation the node answered without a search (the worker was busy).
+    Observed {
+        obs: Vec<f32>,
+        episode: u64,
+        first: bool,
+    },
+    /// The action the node published for the last observation, when not the searched one.
+    Published(Action),
+}
+
+/// One search request.
 struct Job {
     obs: Vec<f32>,
     /// The observation's episode (a filter restarts when it changes).
@@ -103,8 +124,8 @@ impl WorkerState {
             .map_err(|e| format!("defense: {e}"))?[0];
         let space = model.action_space();
         let chosen = rz_core::search::child_action(&root, i, space);
-        // What the filter predicts from: the searched action (a fallback published instead,
-        // after a missed deadline, is not seen here).
+        // What the filter predicts from: the searched action, unless the node books the
+        // fallback it published instead (`Msg::Published`, queued behind this job).
         self.defender.played(0, &chosen, space);
         let (cont, disc) = (&chosen.continuous[..], &chosen.discrete[..]);
         let action = EnvAction::from_normalised(space, cont, disc);
@@ -114,15 +135,38 @@ impl WorkerState {
             root,
             search_ms: t.elapsed().as_secs_f32() * 1e3,
             simulations: done,
+            searched: self.obs.clone(),
         })
+    }
+
+    /// The filter's bookings: an observation answered without a search, or the action
+    /// published in place of the searched one.
+    fn book(&mut self, msg: Msg, space: &ActionSpace) {
+        match msg {
+            Msg::Observed {
+                obs,
+                episode,
+                first,
+            } => {
+                if first {
+                    self.defender.restart(0);
+                }
+                self.obs.clear();
+                self.defender.observe(0, episode, &obs, &mut self.obs);
+            }
+            Msg::Published(a) => self.defender.played(0, &a, space),
+            Msg::Search(_) => {}
+        }
     }
 }
 
 /// Handle to the worker thread; dropping it ends the thread after its current job.
 pub struct SearchWorker {
-    tx: Option<mpsc::Sender<Job>>,
+    tx: Option<mpsc::Sender<Msg>>,
     handle: Option<thread::JoinHandle<()>>,
     space: ActionSpace,
+    /// A filter is on: the bookings matter (without one they are not sent).
+    filtering: bool,
 }
 
 impl SearchWorker {
@@ -130,7 +174,8 @@ impl SearchWorker {
     /// among the searched children.
     pub fn spawn(mut model: BurnModel, config: SearchConfig, seed: u64, defense: Defense) -> Self {
         let space = model.action_space().clone();
-        let (tx, rx) = mpsc::channel::<Job>();
+        let filtering = defense.filter.is_some();
+        let (tx, rx) = mpsc::channel::<Msg>();
         let space_dim = space.encoding_dim();
         let handle = thread::Builder::new()
             .name("rz_search".into())
@@ -142,7 +187,12 @@ impl SearchWorker {
                     defender: Defender::new(&defense, 1, space_dim, stream(seed, 101, 0)),
                     obs: Vec::new(),
                 };
-                while let Ok(job) = rx.recv() {
+                let space = model.action_space().clone();
+                while let Ok(msg) = rx.recv() {
+                    let Msg::Search(job) = msg else {
+                        state.book(msg, &space);
+                        continue;
+                    };
                     let r = state.answer(&mut model, &config, &job);
                     // The receiver may have given up (deadline): that is fine.
                     let _ = job.reply.send(r);
@@ -153,6 +203,7 @@ impl SearchWorker {
             tx: Some(tx),
             handle,
             space,
+            filtering,
         }
     }
 
@@ -170,15 +221,38 @@ impl SearchWorker {
         self.handle.as_ref()?;
         self.tx
             .as_ref()?
-            .send(Job {
+            .send(Msg::Search(Job {
                 obs,
                 episode,
                 first,
                 reply,
                 stop_at,
-            })
+            }))
             .ok()?;
         Some(rx)
+    }
+
+    /// Books for the filter an observation of `episode` (`first`: its step 0) that the node
+    /// answered without a search. A thread that is gone is the next [`Self::submit`]'s error.
+    pub fn book_observation(&self, obs: Vec<f32>, episode: u64, first: bool) {
+        self.send(Msg::Observed {
+            obs,
+            episode,
+            first,
+        });
+    }
+
+    /// Books for the filter the action the node published for the last observation booked or
+    /// searched, when it is not the searched one (a fallback).
+    pub fn book_published(&self, action: &EnvAction) {
+        self.send(Msg::Published(action.to_normalised(&self.space)));
+    }
+
+    /// Sends a booking when a filter is on (a gone thread shows at the next submit).
+    fn send(&self, msg: Msg) {
+        if let (true, Some(tx)) = (self.filtering, self.tx.as_ref()) {
+            let _ = tx.send(msg);
+        }
     }
 
     /// The model's action space.
@@ -193,5 +267,107 @@ impl Drop for SearchWorker {
         if let Some(h) = self.handle.take() {
             let _ = h.join();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rz_core::filter::{BiasFilter, FilterSpec, LinearDynamics};
+    use rz_core::perturb::{EpsUnit, Epsilon};
+
+    const OBS: usize = 4;
+
+    /// A bias filter whose dynamics move every dimension by +0.5 per unit of the first action
+    /// code and by -0.5 per unit of the others: the prediction tells the actions apart.
+    fn filter(space: &ActionSpace) -> Defense {
+        let e = space.encoding_dim();
+        let m = OBS + e + 1;
+        let mut weights = vec![0.0; OBS * m];
+        for k in 0..OBS {
+            for j in 0..e {
+                weights[(OBS + j) * OBS + k] = if j == 0 { 0.5 } else { -0.5 };
+            }
+        }
+        let dynamics = LinearDynamics {
+            obs_dim: OBS,
+            action_dim: e,
+            weights,
+            residual_var: vec![1e-4; OBS],
+            transitions: 100,
+        };
+        let spec = FilterSpec::parse("bias,radius=0.05")
+            .expect("spec")
+            .expect("on");
+        let eps = Epsilon::new(0.05).expect("eps");
+        let f = BiasFilter::new(&spec, dynamics, vec![0.05; OBS], eps, EpsUnit::Raw).expect("f");
+        Defense {
+            filter: Some(f),
+            ball: None,
+        }
+    }
+
+    fn search(w: &SearchWorker, obs: &[f32], first: bool) -> Outcome {
+        let rx = w.submit(obs.to_vec(), 0, first, None).expect("worker");
+        rx.blocking_recv().expect("reply").expect("searched")
+    }
+
+    /// The filter sees what the node published: a booked fallback replaces the searched
+    /// action it predicts from, and an observation answered without a search is a step.
+    #[test]
+    fn the_filter_predicts_from_what_was_published() {
+        let model = crate::model::load("untrained:4:d2").expect("model").model;
+        let space = model.action_space().clone();
+        let defense = filter(&space);
+        let config = SearchConfig {
+            num_simulations: 4,
+            ..SearchConfig::default()
+        };
+        let w = SearchWorker::spawn(model, config, 7, defense.clone());
+        let reference = || Defender::new(&defense, 1, space.encoding_dim(), stream(0, 0, 0));
+        let o = [
+            [0.1f32, -0.2, 0.3, 0.0],
+            [0.2, -0.1, 0.25, 0.05],
+            [0.3, 0.0, 0.2, 0.1],
+        ];
+        let first = search(&w, &o[0], true);
+        // The searched action, booked by the worker itself.
+        let second = search(&w, &o[1], false);
+        let mut r = reference();
+        let mut est = Vec::new();
+        r.observe(0, 0, &o[0], &mut est);
+        assert_eq!(est, first.searched);
+        r.played(0, &first.action.to_normalised(&space), &space);
+        est.clear();
+        r.observe(0, 0, &o[1], &mut est);
+        assert_eq!(est, second.searched, "predicted from the searched action");
+        // A fallback published instead of the second search's action, then an observation
+        // answered without a search and its fallback.
+        let other = EnvAction {
+            continuous: Vec::new(),
+            discrete: vec![1 - second.action.discrete[0]],
+        };
+        w.book_published(&other);
+        w.book_observation(o[2].to_vec(), 0, false);
+        w.book_published(&other);
+        let fourth = search(&w, &o[0], false);
+        for obs in [&o[2], &o[0]] {
+            r.played(0, &other.to_normalised(&space), &space);
+            est.clear();
+            r.observe(0, 0, obs, &mut est);
+        }
+        assert_eq!(
+            est, fourth.searched,
+            "predicted from the published fallbacks"
+        );
+        let mut unbooked = reference();
+        let mut skip = Vec::new();
+        unbooked.observe(0, 0, &o[0], &mut skip);
+        unbooked.played(0, &first.action.to_normalised(&space), &space);
+        unbooked.observe(0, 0, &o[1], &mut skip);
+        unbooked.played(0, &second.action.to_normalised(&space), &space);
+        skip.clear();
+        unbooked.observe(0, 0, &o[0], &mut skip);
+        assert_ne!(skip, fourth.searched, "the bookings changed the estimate");
     }
 }
