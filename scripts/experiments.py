@@ -158,14 +158,17 @@ class Run:
         return self.family.judge["budgets"][self.env]
 
     def transfer_seed(self) -> int | None:
-        """[judges.protocols]: the seed whose training attacker is RUN's transfer attacker (the next
-        seed of its group's S-MuZero runs, cyclically); None without transfer or another seed."""
+        """[judges.protocols]: the seed whose training attacker is RUN's transfer attacker; None
+        without transfer or another seed. The family's S-MuZero seeds of RUN's env, sorted, are
+        paired (1st with 2nd, 3rd with 4th, ...) and the odd one out takes the first: adding seeds
+        leaves every judged pair's transfer attacker as it was (seeds 0, 1: each other's)."""
         if not self.protocols or not self.family.judge["transfer"]:
             return None
         seeds = sorted({r.seed for r in self.family.members if r.algo == "smuzero" and r.env == self.env})
         if self.seed not in seeds or len(seeds) < 2:
             return None
-        return seeds[(seeds.index(self.seed) + 1) % len(seeds)]
+        partner = seeds.index(self.seed) ^ 1
+        return seeds[partner] if partner < len(seeds) else seeds[0]
 
     def attacker_of(self, seed: int) -> str:
         return f"{self.family.runs}/attacker_{self.env}_seed{seed}_eps{num(self.eps)}"

@@ -25,10 +25,15 @@ import re
 import statistics
 import sys
 
-AGENTS = ["robustzero", "smuzero", "smuzero-worst", "smuzero-random"]
+AGENTS = ["robustzero", "smuzero", "smuzero-worst", "smuzero-random", "robustzero-w1", "robustzero-w1win"]
 BASELINES = ["smuzero", "smuzero-worst", "smuzero-random"]
+# robustzero-w1 (w1 held at 1, the paper's ablation) and robustzero-w1win (robust.w1_ctr_window
+# = 100, an option, not the paper) are tabled beside the others for issue 28's w1 study; the
+# verdicts are the paper's RobustZero's alone.
 LABEL = {"robustzero": "RobustZero", "smuzero": "S-MuZero", "smuzero-worst": "S-MuZero-worst",
-         "smuzero-random": "S-MuZero-random"}
+         "smuzero-random": "S-MuZero-random", "robustzero-w1": "RobustZero/w1",
+         "robustzero-w1win": "RobustZero-w1win"}
+SATURATED = 0.99  # w1 within 1 % of 1: the w1 ablation (w1 = 1) in effect
 PROTOCOLS = ["seen", "transfer", "adaptive", "single_ppo", "random"]
 RUN = re.compile(r"^(?P<agent>[a-z0-9-]+)_(?P<env>[a-z0-9]+)_seed(?P<seed>\d+)$")
 
@@ -236,10 +241,57 @@ def readme(folder: pathlib.Path, summary: dict) -> str:
                         for c in (at[a] for a in AGENTS if a in at) if "adaptive" in c and "single_ppo" in c)
             lines.append(f"- Adaptive worst case at or below the single-PPO figure: {'yes' if below else 'NO'}")
             by = {a: sorted(set(v for v in at[a]["adaptive_by"].values() if v)) for a in AGENTS if a in at}
+            by = {a: v for a, v in by.items() if v}
             lines.append("- Adaptive worst case found by: " + "; ".join(f"{LABEL[a]} {', '.join(v)}"
                                                                          for a, v in by.items()))
             lines.append("")
     return "\n".join(lines) + "\n"
+
+
+def w1_trajectory(rep: pathlib.Path) -> dict | None:
+    """w1 over one RobustZero run's train_metrics.jsonl: each line's mean, min and max over its
+    updates; `saturated_from`: the first env step from which every later line's mean w1 is at
+    least SATURATED (None when it never stays there)."""
+    path = rep / "train_metrics.jsonl"
+    if not path.is_file():
+        return None
+    lines = [json.loads(l) for l in path.read_text().splitlines() if l.strip()]
+    rows = [(l["env_steps"], l["robust"]) for l in lines if "w1_min" in (l.get("robust") or {})]
+    if not rows:
+        return None
+    saturated_from = None
+    for step, r in reversed(rows):
+        if r["w1"] < SATURATED:
+            break
+        saturated_from = step
+    later = [r["w1"] for _, r in rows[1:]] or [rows[0][1]["w1"]]
+    return {"mean_after_first_line": statistics.fmean(later), "min": min(r["w1_min"] for _, r in rows),
+            "max": max(r["w1_max"] for _, r in rows), "saturated_from": saturated_from,
+            "final_ctr_wc": rows[-1][1].get("ctr_wc"), "window": rows[-1][1].get("w1_input") != rows[-1][1].get("ctr_wc")}
+
+
+def w1_section(folder: pathlib.Path) -> list[str]:
+    """Issue 28's w1 study: where the paper's w1 saturates, and the window option beside it."""
+    runs = []
+    for rep in sorted(folder.glob("robustzero*_seed*/")):
+        m = RUN.match(rep.name)
+        t = w1_trajectory(rep) if m else None
+        if t:
+            runs.append((rep.name, t))
+    if not runs:
+        return []
+    lines = ["## w1 over training (issue 28)", "",
+             "Eq. 7's w1 = 2·σ(−λ1(L̃_ctr + 1)), smoothed (Eq. 12). Per run: the mean of the logged w1 after the "
+             "first line (each line averages its updates), the smallest and largest w1 of any update, and the "
+             f"env step from which every later line's mean w1 is at least {SATURATED} (within 1 % of 1: the w1 "
+             "ablation in effect). RobustZero-w1win reads L̃_ctr min-max normalised over the last 100 updates "
+             "(`robust.w1_ctr_window`, configs/w1_window100.json).", "",
+             "| run | mean w1 | min w1 | max w1 | saturated from env step | final L̃_ctr (WC) |", "|---|---|---|---|---|---|"]
+    for name, t in runs:
+        sat = "never" if t["saturated_from"] is None else f"{t['saturated_from']}"
+        ctr = "–" if t["final_ctr_wc"] is None else f"{t['final_ctr_wc']:.3f}"
+        lines.append(f"| {name} | {t['mean_after_first_line']:.3f} | {t['min']:.3f} | {t['max']:.4f} | {sat} | {ctr} |")
+    return lines + [""]
 
 
 def w2_runaway(folder: pathlib.Path) -> list[str]:
@@ -272,7 +324,7 @@ def main() -> int:
         d = [t["mean_decay_per_update"] for t in s["training"].values()]
         s["decay_ratio"] = max(d) / min(d) if d and min(d) > 0 else None
     (folder / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-    (folder / "README.md").write_text(readme(folder, summary) + "\n".join(w2_runaway(folder)))
+    (folder / "README.md").write_text(readme(folder, summary) + "\n".join(w1_section(folder) + w2_runaway(folder)))
     print(f"wrote {folder / 'summary.json'} and README.md ({sum(len(s['natural']) for s in summary.values())} "
           "agent groups)")
     return 0

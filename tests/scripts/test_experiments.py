@@ -376,6 +376,15 @@ variants = ["smuzero", "robustzero", "smuzero-random"]
 
 
 class ProtocolsTest(DriverTest):
+    def test_transfer_attackers_pair_seeds_and_the_odd_one_takes_the_first(self) -> None:
+        self.manifest("p", P.replace("seeds = [3, 5]", "seeds = [0, 1, 2, 3, 4]"))
+        done = self.run_driver("--jobs", "2")
+        self.assertEqual(done.returncode, 0, done.stderr)
+        by = {self.tags()[i]: a for i, a in enumerate(self.calls())}
+        for seed, other in ((0, 1), (1, 0), (2, 3), (3, 2), (4, 0)):
+            argv = by[f"robustness robustzero_cartpole_seed{seed}"]
+            self.assertEqual(argv[argv.index("--transfer") + 1], f"runs/p/attacker_cartpole_seed{other}_eps0.2")
+
     def test_judges_read_their_seeds_attacker_as_seen_and_the_next_seeds_as_transfer(self) -> None:
         self.manifest("p", P)
         done = self.run_driver("--jobs", "2")
