@@ -13,7 +13,7 @@
 //!   (a recorder killed by SIGKILL), recovers every complete chunk by a linear scan.
 //! - [`plan`] plans the republishing of a bag (selection, decoding, damage report, publish
 //!   schedule); the ROS 2 publishing side is `rz_republish` in the `rz_node` crate, which
-//!   `rz_bags republish` executes.
+//!   depends on this one.
 
 pub mod bench;
 mod chunk;

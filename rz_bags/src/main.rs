@@ -5,9 +5,9 @@
 //! - `rz_bags cat FILE [--topic T]... [--episode N]`: messages as JSON lines.
 //! - `rz_bags record-synthetic FILE`: synthetic Hopper episodes through the background Recorder.
 //! - `rz_bags bench [--json OUT] [--episodes N]`: write/read throughput of Hopper episodes.
-//! - `rz_bags republish FILE [--rate R|max] [--topics T,..] [--episodes N,..] [--ros-args ...]`:
-//!   republishes a bag on ROS 2 topics. This crate has no ROS dependency, so it executes
-//!   `rz_republish` (crate rz_node) with the same arguments; see [`republish_exec`].
+//!
+//! Republishing a bag on ROS 2 topics is the ROS side's: `rz_republish` of crate rz_node,
+//! which depends on this crate (never the other way round).
 
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
@@ -81,15 +81,6 @@ enum Command {
         /// Repetitions; the best is reported.
         #[arg(long, default_value_t = 3)]
         repeats: u32,
-    },
-    /// Republish a bag on ROS 2 topics with the recorded timing. Runs `rz_republish` (crate
-    /// rz_node, the ROS side) with these arguments: see `rz_bags republish --help`.
-    #[command(disable_help_flag = true)]
-    Republish {
-        /// Everything for rz_republish: FILE [--rate R|max] [--topics T,..]
-        /// [--episodes N,..] [--ros-args -r from:=to -p name:=value].
-        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
-        args: Vec<String>,
     },
 }
 
@@ -288,54 +279,8 @@ fn rz_bags_now_ns() -> u64 {
         .unwrap_or(0)
 }
 
-/// The ROS side of `rz_bags republish`: `$RZ_REPUBLISH`, else `rz_republish` next to this
-/// executable (the same cargo target folder), else on `PATH`.
-fn find_republish_binary() -> Option<PathBuf> {
-    const NAME: &str = "rz_republish";
-    if let Some(p) = std::env::var_os("RZ_REPUBLISH") {
-        return Some(PathBuf::from(p));
-    }
-    let sibling = std::env::current_exe()
-        .ok()
-        .and_then(|exe| Some(exe.parent()?.join(NAME)));
-    if let Some(p) = sibling.filter(|p| p.is_file()) {
-        return Some(p);
-    }
-    std::env::split_paths(&std::env::var_os("PATH")?)
-        .map(|dir| dir.join(NAME))
-        .find(|p| p.is_file())
-}
-
-/// Replaces this process by `rz_republish ARGS` (on Unix; elsewhere runs it and exits with
-/// its status), so signals and the exit status are the republisher's own.
-fn republish_exec(args: &[String]) -> Result<()> {
-    let Some(bin) = find_republish_binary() else {
-        bail!(
-            "rz_bags republish needs the ROS 2 side, the `rz_republish` binary of the rz_node \
-             crate, and found none next to rz_bags or on PATH. Build it with \
-             `cargo build -p rz_node --bin rz_republish`, or point RZ_REPUBLISH at it."
-        );
-    };
-    let mut cmd = std::process::Command::new(&bin);
-    cmd.args(args);
-    #[cfg(unix)]
-    {
-        use std::os::unix::process::CommandExt;
-        let e = cmd.exec();
-        bail!("cannot execute {}: {e}", bin.display());
-    }
-    #[cfg(not(unix))]
-    {
-        let status = cmd
-            .status()
-            .with_context(|| format!("cannot run {}", bin.display()))?;
-        std::process::exit(status.code().unwrap_or(1));
-    }
-}
-
 fn main() -> Result<()> {
     match Cli::parse().command {
-        Command::Republish { args } => republish_exec(&args),
         Command::Info { file, json } => info(&file, json),
         Command::Cat {
             file,

@@ -6,8 +6,8 @@
 //!   what survived and report the rest.
 //! - [`schedule`] turns recorded log times and a [`Rate`] into publish offsets.
 //!
-//! The publishing side (ROS 2, ros2-client) is `rz_republish` in the `rz_node` crate;
-//! `rz_bags republish` hands over to it, so this crate stays free of ROS.
+//! The publishing side (ROS 2, ros2-client) is `rz_republish` in the `rz_node` crate, so
+//! this crate stays free of ROS.
 
 use std::collections::BTreeSet;
 use std::fmt;

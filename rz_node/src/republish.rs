@@ -1,4 +1,4 @@
-//! Bag republishing on ROS 2 (`rz_republish`, also reached as `rz_bags republish`):
+//! Bag republishing on ROS 2 (`rz_republish`):
 //! republishes a [`BagPlan`] (built by `rz_bags`, ROS-free) with the recorded relative timing
 //! scaled by the rate, on one typed publisher per topic under its rz_msgs type. Recorded topic
 //! names are absolute; `-r from:=to` remaps them like any node's names.

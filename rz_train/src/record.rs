@@ -7,7 +7,7 @@
 //! actions, visit policy), the Action and the StepFeedback. Evaluation runs its episodes as
 //! one batch; the bag holds them one after the other, in the order they finish, on a simulated
 //! clock that starts at the wall time of the evaluation and advances by the environment's
-//! step period (CartPole 20 ms, Pendulum 50 ms), so `rz_bags republish` at rate 1 runs at the
+//! step period (CartPole 20 ms, Pendulum 50 ms), so `rz_republish` at rate 1 runs at the
 //! simulator's pace. `Action.latency_ms` is 0: an offline evaluation has no deadline.
 
 use std::collections::BTreeMap;

@@ -1,11 +1,10 @@
 #!/usr/bin/env bash
-# CI suite: bag republishing (`rz_bags republish`, which executes `rz_republish` of crate
-# rz_node).
+# CI suite: bag republishing (`rz_republish` of crate rz_node).
 #  1. Rust end to end (rz_node/tests/republish_e2e.rs, its #[ignore]d DDS tests): synthetic bags
 #     republished by the binary, received in-process by ros2-client subscribers and compared
 #     field for field: rate 2 with a remapping (timing checked), rate max with --episodes and
 #     --topics, a truncated bag (every complete chunk republished, exit status 3).
-#  2. rclpy interop: `rz_bags record-synthetic` -> `rz_bags republish --rate 4 -r ...` -> one
+#  2. rclpy interop: `rz_bags record-synthetic` -> `rz_republish --rate 4 -r ...` -> one
 #     rclpy subscriber per topic (Fast DDS matches on the ROS type names), every message
 #     compared field for field with `rz_bags cat` of the same bag.
 # Hard timeouts on every step; unique ROS_DOMAIN_ID; LOCALHOST discovery.
@@ -33,9 +32,9 @@ timeout 60 "$RZ_BIN/rz_bags" record-synthetic "$BAG" --episodes 2 --steps 30 --r
 timeout 60 "$RZ_BIN/rz_bags" cat "$BAG" > "$RZ_LOG/expected.jsonl" || fail "rz_bags cat"
 rz_start listener timeout --kill-after=5 120 "$RZ_PYTHON" rz_node/tests/ros/republish_listener.py \
   "$RZ_LOG/expected.jsonl" "$RZ_LOG/listener.json" 90 /rz/action=/republished/action
-timeout --kill-after=5 120 "$RZ_BIN/rz_bags" republish "$BAG" --rate 4 -p wait_for_subscribers_s=30 \
+timeout --kill-after=5 120 "$RZ_BIN/rz_republish" "$BAG" --rate 4 -p wait_for_subscribers_s=30 \
   --ros-args -r /rz/action:=/republished/action > "$RZ_LOG/republish.out" 2> "$RZ_LOG/republish.err" \
-  || fail "rz_bags republish (exit $?)"
+  || fail "rz_republish (exit $?)"
 listener_rc=0; wait "$(rz_pid listener)" || listener_rc=$?
 cat "$RZ_LOG/listener.out"
 [ "$listener_rc" = 0 ] || fail "rclpy listener (exit $listener_rc): $(cat "$RZ_LOG/listener.json" 2>/dev/null)"

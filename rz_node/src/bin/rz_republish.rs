@@ -1,5 +1,5 @@
 //! `rz_republish`: republishes a recorded MCAP bag on ROS 2 topics with the recorded timing
-//! (see `rz_node::republish`). `rz_bags republish ...` runs this binary with the same arguments.
+//! (see `rz_node::republish`).
 //!
 //! Exit status: 0 republished; 1 an error before or while republishing (bad arguments,
 //! unknown topic or episode, unreadable file, nothing to republish); 3 the bag is damaged

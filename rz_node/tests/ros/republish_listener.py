@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """rclpy receiver for the republish suite (tests/ci.d/45-republish.sh): proves
-`rz_bags republish` publishes under the ROS type names rclpy (Fast DDS) matches, with every
+`rz_republish` publishes under the ROS type names rclpy (Fast DDS) matches, with every
 field intact.
 
     "$RZ_PYTHON" republish_listener.py EXPECTED.jsonl OUT.json LIMIT_S [FROM=TO ...]
