@@ -201,7 +201,8 @@ def readme(folder: pathlib.Path, summary: dict) -> str:
              "(attacker_<env>_seed<k>_eps<e>), are the training attackers: S-MuZero seed k's PPO judge "
              "ppo-default-s<k> at the family's eps, whose weights are committed in "
              "smuzero_<env>_seed<k>/eps<e>/adversaries/ (the driver checks they match). Each agent's weights "
-             "are in its folder's agent/, so `rz_train robustness --checkpoint <folder>/agent` re-judges it; "
+             "are in its folder's agent/ (not the w1 study's RobustZero/w1 and -w1win: their manifest groups train "
+             "them again), so `rz_train robustness --checkpoint <folder>/agent` re-judges it; "
              "the other adversaries' weights are not committed (a rerun trains them again).", ""]
     for env, s in sorted(summary.items()):
         sep = s.get("separating")
