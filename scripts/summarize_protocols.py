@@ -268,7 +268,7 @@ def w1_trajectory(rep: pathlib.Path) -> dict | None:
     later = [r["w1"] for _, r in rows[1:]] or [rows[0][1]["w1"]]
     return {"mean_after_first_line": statistics.fmean(later), "min": min(r["w1_min"] for _, r in rows),
             "max": max(r["w1_max"] for _, r in rows), "saturated_from": saturated_from,
-            "final_ctr_wc": rows[-1][1].get("ctr_wc"), "window": rows[-1][1].get("w1_input") != rows[-1][1].get("ctr_wc")}
+            "final_ctr_wc": rows[-1][1].get("ctr_wc")}
 
 
 def w1_section(folder: pathlib.Path) -> list[str]:

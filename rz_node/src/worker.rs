@@ -36,8 +36,8 @@ pub struct Outcome {
     pub simulations: u32,
     /// The defense acted on another child than the search recommended.
     pub overridden: bool,
-    /// What was searched: the filter's estimate, or the observation itself without a filter.
-    pub searched: Vec<f32>,
+    /// The filter's estimate that was searched (`None` without a filter: the observation).
+    pub filtered: Option<Vec<f32>>,
 }
 
 /// What the thread is asked: a search, or a booking for the filter.
@@ -84,6 +84,8 @@ struct WorkerState {
     arena: SearchArena,
     out: Vec<RootResult>,
     defender: Defender,
+    /// A filter is on ([`Outcome::filtered`] is filled).
+    filtering: bool,
     /// What the search ran on (the filter's estimate, or the observation).
     obs: Vec<f32>,
 }
@@ -101,11 +103,7 @@ impl WorkerState {
             add_exploration_noise: false,
         };
         let mut stop = |_: u32| job.stop_at.is_some_and(|at| Instant::now() >= at);
-        self.obs.clear();
-        if job.first {
-            self.defender.restart(0);
-        }
-        (self.defender).observe(0, job.episode, &job.obs, &mut self.obs);
+        self.receive(&job.obs, job.episode, job.first);
         let done = search_anytime(
             model,
             &self.obs,
@@ -135,28 +133,18 @@ impl WorkerState {
             root,
             search_ms: t.elapsed().as_secs_f32() * 1e3,
             simulations: done,
-            searched: self.obs.clone(),
+            filtered: self.filtering.then(|| self.obs.clone()),
         })
     }
 
-    /// The filter's bookings: an observation answered without a search, or the action
-    /// published in place of the searched one.
-    fn book(&mut self, msg: Msg, space: &ActionSpace) {
-        match msg {
-            Msg::Observed {
-                obs,
-                episode,
-                first,
-            } => {
-                if first {
-                    self.defender.restart(0);
-                }
-                self.obs.clear();
-                self.defender.observe(0, episode, &obs, &mut self.obs);
-            }
-            Msg::Published(a) => self.defender.played(0, &a, space),
-            Msg::Search(_) => {}
+    /// Hands the defender an observation of `episode` (`first`: its step 0); `self.obs`
+    /// becomes what it acts on.
+    fn receive(&mut self, obs: &[f32], episode: u64, first: bool) {
+        if first {
+            self.defender.restart(0);
         }
+        self.obs.clear();
+        self.defender.observe(0, episode, obs, &mut self.obs);
     }
 }
 
@@ -185,17 +173,24 @@ impl SearchWorker {
                     arena: SearchArena::default(),
                     out: Vec::new(),
                     defender: Defender::new(&defense, 1, space_dim, stream(seed, 101, 0)),
+                    filtering,
                     obs: Vec::new(),
                 };
                 let space = model.action_space().clone();
                 while let Ok(msg) = rx.recv() {
-                    let Msg::Search(job) = msg else {
-                        state.book(msg, &space);
-                        continue;
-                    };
-                    let r = state.answer(&mut model, &config, &job);
-                    // The receiver may have given up (deadline): that is fine.
-                    let _ = job.reply.send(r);
+                    match msg {
+                        Msg::Search(job) => {
+                            let r = state.answer(&mut model, &config, &job);
+                            // The receiver may have given up (deadline): that is fine.
+                            let _ = job.reply.send(r);
+                        }
+                        Msg::Observed {
+                            obs,
+                            episode,
+                            first,
+                        } => state.receive(&obs, episode, first),
+                        Msg::Published(a) => state.defender.played(0, &a, &space),
+                    }
                 }
             })
             .ok();
@@ -336,11 +331,15 @@ mod tests {
         let mut r = reference();
         let mut est = Vec::new();
         r.observe(0, 0, &o[0], &mut est);
-        assert_eq!(est, first.searched);
+        assert_eq!(Some(est.clone()), first.filtered);
         r.played(0, &first.action.to_normalised(&space), &space);
         est.clear();
         r.observe(0, 0, &o[1], &mut est);
-        assert_eq!(est, second.searched, "predicted from the searched action");
+        assert_eq!(
+            Some(est.clone()),
+            second.filtered,
+            "predicted from the searched action"
+        );
         // A fallback published instead of the second search's action, then an observation
         // answered without a search and its fallback.
         let other = EnvAction {
@@ -357,7 +356,8 @@ mod tests {
             r.observe(0, 0, obs, &mut est);
         }
         assert_eq!(
-            est, fourth.searched,
+            Some(est),
+            fourth.filtered,
             "predicted from the published fallbacks"
         );
         let mut unbooked = reference();
@@ -368,6 +368,10 @@ mod tests {
         unbooked.played(0, &second.action.to_normalised(&space), &space);
         skip.clear();
         unbooked.observe(0, 0, &o[0], &mut skip);
-        assert_ne!(skip, fourth.searched, "the bookings changed the estimate");
+        assert_ne!(
+            Some(skip),
+            fourth.filtered,
+            "the bookings changed the estimate"
+        );
     }
 }
