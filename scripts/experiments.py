@@ -79,7 +79,7 @@ ATTACKED = ("robustzero", "smuzero-worst")  # trained under the worst-case attac
 POST = ("reference_returns", "pendulum_failures", "summarize", "protocols")
 FAMILY_KEYS = {"kind", "about", "runs", "steps", "eps", "attacker", "smuzero_from", "post", "judges", "group",
                "command", "headline"}
-GROUP_KEYS = {"envs", "seeds", "variants", "config", "overrides", "suffix", "judge_eps"}
+GROUP_KEYS = {"envs", "seeds", "variants", "config", "overrides", "suffix", "judge_eps", "weights"}
 HEADLINES = ("robust", "evals", "reports", "table", "none")
 # [judges.protocols]: `rz_train robustness` with seen/transfer attackers and the adaptive portfolio.
 PROTOCOL_KEYS = {"eps", "ppo_seeds", "ppo_settings", "corners", "corner_episodes", "transfer"}
@@ -114,6 +114,7 @@ class Run:
     config: str | None  # overlay passed as --config (written by the driver for inline overrides)
     overrides: dict | None
     judge_eps: list | None = None  # [judges.protocols]: the group's budgets after the family's eps
+    weights: bool = True  # its agent's weights are committed beside the report (else results/.gitignore drops them)
 
     @property
     def run_name(self) -> str:
@@ -323,7 +324,9 @@ def parse_family(name: str, path: pathlib.Path, data: dict, root: pathlib.Path) 
         gwhere = f"{where} group {i + 1}"
         if set(group) - GROUP_KEYS or not {"envs", "seeds", "variants"} <= set(group):
             raise ManifestError(f"{gwhere}: takes envs, seeds, variants and optionally config, overrides, suffix, "
-                                "judge_eps")
+                                "judge_eps, weights")
+        if not isinstance(group.get("weights", True), bool):
+            raise ManifestError(f"{gwhere}: weights is true or false")
         suffix = group.get("suffix", "")
         judge_eps = group.get("judge_eps")
         if judge_eps is not None:
@@ -350,7 +353,7 @@ def parse_family(name: str, path: pathlib.Path, data: dict, root: pathlib.Path) 
                                             "(it is the plain recipe every attacker is trained against)")
                     rname = "smuzero" if algo == "smuzero" else f"{algo}{'-' + ablation if ablation else ''}{suffix}"
                     run = Run(fam, env, int(seed), variant, algo, ablation, rname, group.get("config"),
-                              group.get("overrides"), judge_eps)
+                              group.get("overrides"), judge_eps, group.get("weights", True))
                     if fam.find(run.name, env, run.seed):
                         raise ManifestError(f"{gwhere}: {run.run_name} twice")
                     fam.members.append(run)

@@ -357,6 +357,14 @@ class AttackerTest(DriverTest):
         self.assertIn("trained at eps 0.2, not the eps 0.1", done.stderr)
 
 
+    def test_weights_is_a_boolean(self) -> None:
+        self.manifest("a", A.replace('variants = ["smuzero", "robustzero/cl", "smuzero-random"]',
+                                     'variants = ["smuzero", "robustzero/cl", "smuzero-random"]\nweights = "no"'))
+        done = self.run_driver("--dry-run")
+        self.assertEqual(done.returncode, 2)
+        self.assertIn("weights is true or false", done.stderr)
+
+
 P = """
 runs = "runs/p"
 steps = 50000
@@ -531,7 +539,13 @@ class CommittedManifestsTest(unittest.TestCase):
                     ppo = next(r["adversary"] for r in report["at"][0]["adaptive"]
                                if r["attack"] == f"ppo-default-s{run.seed}")
                     self.assertTrue(adv <= ppo["env_steps"] < adv + 1024 and ppo["seed"] == run.seed, where)
-                    self.assertTrue((ROOT / run.rep / "agent" / "checkpoint" / "model.bpk").is_file(), where)
+                    model = f"{run.rep}/agent/checkpoint/model.bpk"
+                    if run.weights:  # committed, so any later attack can re-judge it
+                        self.assertTrue((ROOT / model).is_file(), where)
+                    else:  # the manifest says its weights stay out: results/.gitignore must agree
+                        ignored = subprocess.run(["git", "-C", str(ROOT), "check-ignore", "-q", model])
+                        self.assertEqual(ignored.returncode, 0, f"{where}: weights = false but {model} is not ignored")
+                    self.assertTrue((ROOT / run.rep / "agent" / "config.json").is_file(), where)
                 else:
                     self.assertEqual((report["eps"], report["episodes"], report["seed"], report["agent_env_steps"]),
                                      (run.eps, fam.judge["episodes"], fam.judge["seed"], run.steps), where)
