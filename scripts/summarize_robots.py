@@ -16,6 +16,28 @@ import sys
 TARGETS = {"gym:Hopper-v5": 2500.0, "gym:HalfCheetah-v5": 4000.0}
 
 
+def recipe_of(config: dict) -> str:
+    """The recipe knobs issue 27's study varies, as the run's config.json spells them."""
+    search, loss, net = config.get("search", {}), config.get("loss", {}), config.get("net", {})
+    parts = [search.get("root", "puct"), f"{search.get('num_simulations')} sims"]
+    uniform = search.get("root_uniform_samples", 0)
+    parts.append(f"{uniform} uniform root children" + (" (target corrected)" if search.get("root_uniform_correction")
+                                                       else "") if uniform else "no uniform root children")
+    if loss.get("temporal_weight"):
+        parts.append(f"temporal consistency λ {loss['temporal_weight']:g} (width {net.get('temporal_dim')})")
+    parts.append(f"{config.get('updates_per_env_step')} updates/step")
+    if config.get("reanalyse_steps_per_iteration"):
+        parts.append(f"Reanalyse {config.get('reanalyse_targets')}")
+    return ", ".join(parts)
+
+
+def entropies(metrics: pathlib.Path) -> tuple:
+    """The policy entropy of the first and the last logged update (the uniform-children study)."""
+    seen = [json.loads(l)["loss"]["entropy"] for l in metrics.read_text().splitlines()
+            if l.strip() and "loss" in json.loads(l)]
+    return (seen[0], seen[-1]) if seen else (None, None)
+
+
 def curve(metrics: pathlib.Path) -> list:
     points = []
     for line in metrics.read_text().splitlines():
@@ -36,7 +58,10 @@ def main() -> None:
         r = json.loads(path.read_text())
         name = path.name.removesuffix("_eval.json")
         pts = curve(folder / f"{name}_metrics.jsonl")
+        config = json.loads((folder / f"{name}_config.json").read_text())
+        first, last = entropies(folder / f"{name}_metrics.jsonl")
         runs.append({
+            "recipe": recipe_of(config), "entropy_first": first, "entropy_last": last,
             "run": name, "env": r["env"], "algo": r["algo"], "episodes": r["episodes"],
             "mean": r["mean"], "std": r["std"], "env_steps": pts[-1][0] if pts else None,
             "train_wall_min": pts[-1][2] / 60 if pts else None,
@@ -46,8 +71,9 @@ def main() -> None:
     out = [f"# Robots: S-MuZero on gymnasium environments (issue 27)\n",
            f"Produced by `{producer}` (figures read from the JSON files; `summary.json` holds them).",
            "Greedy evaluation: 10 episodes, seed 12345, the run's own 50 simulations.\n",
-           "| run | env steps | train wall (min) | natural return (mean ± std) | target | median vs target |",
-           "|---|---|---|---|---|---|"]
+           "| run | env steps | train wall (min) | natural return (mean ± std) | target | median vs target "
+           "| policy entropy, first → last update |",
+           "|---|---|---|---|---|---|---|"]
     # Seeds of one recipe (the run name without its seed) share a median.
     recipe = lambda r: r["run"].rsplit("_seed", 1)[0]
     by_recipe = {}
@@ -59,7 +85,9 @@ def main() -> None:
         med = statistics.median(seeds)
         verdict = "" if t is None else f"{med:.0f} of {t:.0f} ({100 * med / t:.0f} %, {len(seeds)} seed(s))"
         out.append(f"| {r['run']} | {r['env_steps']} | {r['train_wall_min']:.0f} | {r['mean']:.1f} ± {r['std']:.1f} "
-                   f"| {'' if t is None else f'{t:.0f}'} | {verdict} |")
+                   f"| {'' if t is None else f'{t:.0f}'} | {verdict} | {r['entropy_first']:.2f} → {r['entropy_last']:.2f} |")
+    out.append("\nRecipes (from each run's config.json):\n")
+    out.extend(f"- {r['run']}: {r['recipe']}" for r in runs)
     out.append("\nLearning curves (in-training greedy eval, 5 episodes, every 50,000 env steps):\n")
     for r in runs:
         pts, mark = [], 50000

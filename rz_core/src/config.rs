@@ -422,6 +422,7 @@ impl TrainConfig {
         if let EnvSpec::Gym(g) = &self.env {
             g.validate()?;
         }
+        self.validate_temporal()?;
         if self.robust.eps_unit == crate::perturb::EpsUnit::Std
             && (!self.normalises_observations() || self.robust.refreshes_adversary())
         {
@@ -432,6 +433,26 @@ impl TrainConfig {
             });
         }
         Ok(())
+    }
+
+    /// The temporal consistency needs its head, a head needs the term (an untrained head would
+    /// be weights that do nothing), and λ is finite and not negative.
+    fn validate_temporal(&self) -> Result<(), CoreError> {
+        let (w, dim) = (self.loss.temporal_weight, self.net.temporal_dim);
+        let reason = if !(w.is_finite() && w >= 0.0) {
+            "must be finite and >= 0"
+        } else if w > 0.0 && dim == 0 {
+            "needs net.temporal_dim > 0 (the projector and predictor the term trains)"
+        } else if w == 0.0 && dim > 0 {
+            "is 0 while net.temporal_dim > 0: the head would never be trained"
+        } else {
+            return Ok(());
+        };
+        Err(CoreError::InvalidConfig {
+            field: "loss.temporal_weight",
+            value: w.to_string(),
+            reason,
+        })
     }
 
     /// The counts that must be at least 1 and the rates that must be finite and positive.
@@ -507,5 +528,39 @@ impl TrainConfig {
         } else {
             self.temperatures[2]
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn field_of(cfg: &TrainConfig) -> Option<&'static str> {
+        match cfg.validate() {
+            Err(CoreError::InvalidConfig { field, .. }) => Some(field),
+            _ => None,
+        }
+    }
+
+    #[test]
+    fn the_temporal_term_and_its_head_come_together() {
+        let mut cfg = TrainConfig::for_env(EnvKind::Cartpole, 0, 1000);
+        assert_eq!(field_of(&cfg), None, "both off");
+        cfg.loss.temporal_weight = 2.0;
+        assert_eq!(
+            field_of(&cfg),
+            Some("loss.temporal_weight"),
+            "a term without its head"
+        );
+        cfg.net.temporal_dim = 16;
+        assert_eq!(field_of(&cfg), None, "both on");
+        cfg.loss.temporal_weight = 0.0;
+        assert_eq!(
+            field_of(&cfg),
+            Some("loss.temporal_weight"),
+            "a head never trained"
+        );
+        cfg.loss.temporal_weight = f32::NAN;
+        assert_eq!(field_of(&cfg), Some("loss.temporal_weight"), "NaN");
     }
 }

@@ -629,6 +629,15 @@ impl Defender {
         }
     }
 
+    /// Books a step of stream `j` whose observation was refused, answered with `action`: the
+    /// filter coasts through it ([`FilterBank::coast`]).
+    pub fn coasted(&mut self, j: usize, action: &Action, space: &ActionSpace) {
+        if let Some(b) = self.bank.as_mut() {
+            space.encode_into(&action.continuous, &action.discrete, &mut self.code);
+            b.coast(j, &self.code);
+        }
+    }
+
     /// The ball defense's counts (`None` without one).
     pub fn stats(&self) -> Option<DefenseStats> {
         self.ball.as_ref().map(|_| self.scratch.stats)

@@ -411,6 +411,26 @@ impl BiasFilter {
     }
 }
 
+impl BiasFilter {
+    /// A step whose observation never arrived (lost, or refused as malformed): the time update
+    /// alone, x̂ ← A·x̂ + B·a + c and b̂ ← ρ·b̂ after `action` (encoded), with nothing to correct
+    /// or clamp them by.
+    pub fn coast(&self, s: &mut FilterState, action: &[f32]) {
+        let (d, e) = (self.model.obs_dim, self.model.action_dim);
+        let x: Vec<f64> = (0..d)
+            .map(|k| {
+                let ax: f64 = (0..d).map(|j| self.a[k * d + j] * s.x[j]).sum();
+                let bu: f64 = (0..e)
+                    .map(|j| self.b[k * e + j] * f64::from(action[j]))
+                    .sum();
+                ax + bu + self.c[k]
+            })
+            .collect();
+        s.x = x;
+        s.b.iter_mut().for_each(|b| *b *= self.rho);
+    }
+}
+
 /// The filter's memory of one episode.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct FilterState {
@@ -564,6 +584,21 @@ impl FilterBank {
     pub fn restart(&mut self, j: usize) {
         if let Some(s) = self.streams.get_mut(j) {
             s.episode = None;
+        }
+    }
+
+    /// A step of stream `j` without an observation (the node refused it): the filter advances
+    /// by its model with the action booked for the step before ([`BiasFilter::coast`]) and
+    /// predicts the next one from `code`, the action played for this step. A stream with no
+    /// booked action (not started, or after a failed search) is left to restart at its next
+    /// observation.
+    pub fn coast(&mut self, j: usize, code: &[f32]) {
+        let Some(s) = self.streams.get_mut(j) else {
+            return;
+        };
+        if let (Some(last), Some(_)) = (&s.last, s.episode) {
+            self.filter.coast(&mut s.state, last);
+            s.last = Some(code.to_vec());
         }
     }
 

@@ -192,6 +192,47 @@ fn sample_independent(
     out.count = k;
 }
 
+/// ln π(a)/β(a) for each child of `children`, drawn by [`sample_children`] with its last
+/// `uniform` children uniform: the children are a sample of β = (1 − f)·π + f·U, f = uniform /
+/// count, with U the uniform density over the action box (2^−dc times 1/n of every discrete
+/// dimension) and π the policy's ([`log_prob`]: normalised actions, tanh change of variables
+/// included). ln(π/β) = −ln((1 − f) + f·U/π), computed as a log-sum-exp so that neither density
+/// under- or overflows. All 0 when no child is uniform. Pure discrete spaces, which
+/// [`sample_children`] samples without replacement, are not this mixture: the caller refuses
+/// them.
+///
+/// # Shapes
+/// `params`: `[policy_dim]`; `out`: `[children.count]`.
+pub fn log_proposal_ratios(
+    space: &ActionSpace,
+    params: &[f32],
+    children: &SampledChildren,
+    uniform: usize,
+    out: &mut Vec<f32>,
+) {
+    let (n, dc, dd) = (children.count, space.continuous_dim(), space.discrete_dim());
+    out.clear();
+    let f = uniform.min(n) as f64 / n.max(1) as f64;
+    if f == 0.0 {
+        out.resize(n, 0.0);
+        return;
+    }
+    let ln_u = -(dc as f64) * std::f64::consts::LN_2
+        - space.discrete.iter().map(|&k| (k as f64).ln()).sum::<f64>();
+    for c in 0..n {
+        let ln_pi = f64::from(log_prob(
+            space,
+            params,
+            &children.continuous[c * dc..(c + 1) * dc],
+            &children.discrete[c * dd..(c + 1) * dd],
+        ));
+        // ln(β/π) = ln((1 − f) + f·exp(ln U − ln π)), as a log-sum-exp of its two terms.
+        let (x, y) = ((1.0 - f).ln(), f.ln() + ln_u - ln_pi);
+        let m = x.max(y);
+        out.push(-(m + ((x - m).exp() + (y - m).exp()).ln()) as f32);
+    }
+}
+
 /// Log-density of the action (normalised continuous part, discrete part) under `params`,
 /// including the tanh change of variables.
 pub fn log_prob(space: &ActionSpace, params: &[f32], continuous: &[f32], discrete: &[u32]) -> f32 {

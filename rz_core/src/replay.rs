@@ -147,6 +147,9 @@ pub struct BatchShape {
     pub td_steps: usize,
     /// Discount γ.
     pub discount: f32,
+    /// Whether rows carry the observations of the U positions after theirs
+    /// ([`TrainBatch::next_obs`], for the temporal-consistency loss).
+    pub next_obs: bool,
 }
 
 /// A CPU training batch; layouts are documented per field (row-major).
@@ -198,6 +201,13 @@ pub struct TrainBatch {
     pub policy_mask: Vec<f32>,
     /// Scalar value targets `[B, U+1]` (for logging).
     pub value_scalar: Vec<f32>,
+    /// `[B, U, obs_dim]` the observations searched from at the U positions after each row's
+    /// (zeros past the episode's last stored observation); empty unless
+    /// [`BatchShape::next_obs`].
+    pub next_obs: Vec<f32>,
+    /// `[B, U]` 1 where `next_obs` holds an observation of the episode; empty unless
+    /// [`BatchShape::next_obs`].
+    pub next_obs_mask: Vec<f32>,
 }
 
 impl TrainBatch {
@@ -206,7 +216,11 @@ impl TrainBatch {
     /// only callers that never read it (the S-MuZero learner) split batches.
     pub fn rows(&self, range: std::ops::Range<usize>) -> TrainBatch {
         let (u, k) = (self.unroll, self.k);
+        // An empty field (`next_obs` of a batch without them) stays empty.
         fn cut<T: Clone>(v: &[T], row: usize, r: &std::ops::Range<usize>) -> Vec<T> {
+            if v.is_empty() {
+                return Vec::new();
+            }
             v[r.start * row..r.end * row].to_vec()
         }
         TrainBatch {
@@ -224,6 +238,8 @@ impl TrainBatch {
             policy_target: cut(&self.policy_target, (u + 1) * k, &range),
             policy_mask: cut(&self.policy_mask, u + 1, &range),
             value_scalar: cut(&self.value_scalar, u + 1, &range),
+            next_obs: cut(&self.next_obs, u * self.obs_dim, &range),
+            next_obs_mask: cut(&self.next_obs_mask, u, &range),
             ..*self
         }
     }
@@ -432,6 +448,16 @@ impl TrainBatch {
             policy_target: vec![0.0; n * (u + 1) * k],
             policy_mask: vec![0.0; n * (u + 1)],
             value_scalar: vec![0.0; n * (u + 1)],
+            next_obs: if shape.next_obs {
+                vec![0.0; n * u * o]
+            } else {
+                Vec::new()
+            },
+            next_obs_mask: if shape.next_obs {
+                vec![0.0; n * u]
+            } else {
+                Vec::new()
+            },
             ..TrainBatch::default()
         }
     }
@@ -463,6 +489,9 @@ impl BatchWriter<'_> {
             &ep.obs
         });
         b.clean_obs.extend_from_slice(&clean[i * o..(i + 1) * o]);
+        if self.shape.next_obs {
+            self.next_observations(row, ep, i);
+        }
         for step in 0..=u {
             let p = i + step;
             let s = row * (u + 1) + step;
@@ -472,6 +501,21 @@ impl BatchWriter<'_> {
             }
             if step < u {
                 self.transition(row * u + step, ep, p);
+            }
+        }
+    }
+
+    /// The observations of positions i+1 ..= i+U of `ep` into row `row` of `next_obs`, masked
+    /// past the last stored one (the observation after a final step is not stored).
+    fn next_observations(&mut self, row: usize, ep: &Episode, i: usize) {
+        let (u, o) = (self.shape.unroll, self.shape.obs_dim);
+        let b = &mut self.b;
+        for k in 0..u {
+            let p = i + 1 + k;
+            if p < ep.len() {
+                let s = row * u + k;
+                b.next_obs[s * o..(s + 1) * o].copy_from_slice(&ep.obs[p * o..(p + 1) * o]);
+                b.next_obs_mask[s] = 1.0;
             }
         }
     }
@@ -613,6 +657,7 @@ mod tests {
             k: 1,
             td_steps: 2,
             discount: 0.9,
+            next_obs: false,
         };
         let mut rng = crate::rng::stream(0, 0, 0);
         let b = buf
@@ -651,6 +696,7 @@ mod tests {
             k: 1,
             td_steps: 1,
             discount: 0.9,
+            next_obs: true,
         };
         let b = build_batch(
             &[(&with, 0), (&without, 1), (&with, 1)],
@@ -663,5 +709,50 @@ mod tests {
         assert_eq!(b.obs, vec![0.5, -1.0, 0.5]);
         assert_eq!(b.clean_obs, vec![0.25, -1.0, 0.25]);
         assert_eq!(b.clean_missing, 1);
+    }
+
+    #[test]
+    fn next_observations_by_hand_masked_past_the_last_stored_one() {
+        // Observations 0.0, 0.1, 0.2 (one dimension); unroll 2.
+        let ep = Episode {
+            obs: vec![0.0, 0.1, 0.2],
+            act_d: vec![0; 3],
+            rewards: vec![1.0; 3],
+            root_values: vec![0.0; 3],
+            child_d: vec![0; 3],
+            child_policy: vec![1.0; 3],
+            terminated: true,
+            ..Episode::default()
+        };
+        let mut shape = BatchShape {
+            obs_dim: 1,
+            unroll: 2,
+            k: 1,
+            td_steps: 1,
+            discount: 0.9,
+            next_obs: true,
+        };
+        let batch = |shape| {
+            build_batch(
+                &[(&ep, 0), (&ep, 1), (&ep, 2)],
+                shape,
+                &ActionSpace::discrete(2),
+                Support { range: 1 },
+                Support { range: 1 },
+            )
+        };
+        let b = batch(shape);
+        // Row 0: positions 1, 2; row 1: position 2, then none; row 2: none (the observation
+        // after the final step is not stored).
+        assert_eq!(b.next_obs, vec![0.1, 0.2, 0.2, 0.0, 0.0, 0.0]);
+        assert_eq!(b.next_obs_mask, vec![1.0, 1.0, 1.0, 0.0, 0.0, 0.0]);
+        let part = b.rows(1..2);
+        assert_eq!(
+            (part.next_obs, part.next_obs_mask),
+            (vec![0.2, 0.0], vec![1.0, 0.0])
+        );
+        shape.next_obs = false;
+        let b = batch(shape);
+        assert!(b.next_obs.is_empty() && b.next_obs_mask.is_empty());
     }
 }

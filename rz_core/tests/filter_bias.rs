@@ -194,3 +194,40 @@ fn a_restarted_stream_starts_from_the_observation() {
         "after a restart: the observation"
     );
 }
+
+/// A step whose observation the node refused: coasting advances the estimate by the model, so
+/// the next observation of a noise-free system is predicted exactly; without it the filter
+/// predicts one step short and mistakes the state's motion for an offset.
+#[test]
+fn a_refused_step_is_coasted_through() {
+    let sys = oscillator();
+    let model = LinearDynamics::fit(&data(&sys, 400), 1e-9).expect("fits");
+    let spec = FilterSpec::parse("bias").expect("parses").expect("on");
+    let eps = Epsilon::new(0.1).expect("eps");
+    let f = BiasFilter::new(&spec, model, vec![0.1; 2], eps, EpsUnit::Raw).expect("filter");
+    let x0 = [0.4f32, 0.0];
+    let x2 = sys.next(&sys.next(&x0, 0), 1);
+    let estimate = |coast: bool| {
+        let mut bank = rz_core::filter::FilterBank::new(f.clone(), 1);
+        bank.filtered(0, 0, &x0);
+        bank.played(0, &code(0));
+        if coast {
+            bank.coast(0, &code(1)); // x1 refused; action 1 answered it
+        }
+        bank.filtered(0, 0, &x2).to_vec()
+    };
+    let coasted = estimate(true);
+    assert!(
+        coasted.iter().zip(&x2).all(|(e, x)| (e - x).abs() < 1e-5),
+        "{coasted:?} vs {x2:?}"
+    );
+    let skipped = estimate(false);
+    assert!(
+        skipped.iter().zip(&x2).any(|(e, x)| (e - x).abs() > 1e-3),
+        "without coasting the estimate is off: {skipped:?} vs {x2:?}"
+    );
+    // A stream that never started (no booked action) is left to start at its observation.
+    let mut bank = rz_core::filter::FilterBank::new(f, 1);
+    bank.coast(0, &code(1));
+    assert_eq!(bank.filtered(0, 0, &x2), &x2[..]);
+}

@@ -9,7 +9,8 @@ use burn::nn::{Linear, LinearConfig};
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
 
-use rz_core::net::consistency::{Consistency, RobustNet, negative_cosine};
+use rz_core::net::RobustNet;
+use rz_core::net::consistency::{Consistency, negative_cosine};
 use rz_core::net::grad::{grad_norm, param_norm, param_values};
 use rz_core::net::{MuZeroNet, NetConfig, NetSpec};
 use rz_core::robust::w2_raw;
@@ -30,6 +31,7 @@ fn net(device: &Device) -> RobustNet {
             head_hidden: 8,
             value_support_range: 3,
             reward_support_range: 2,
+            temporal_dim: 0,
         },
         obs_dim: 3,
         action_space: ActionSpace::discrete(2),

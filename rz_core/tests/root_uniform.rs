@@ -109,3 +109,143 @@ fn more_uniform_children_than_k_is_a_config_error() {
         other => panic!("expected InvalidConfig, got {other:?}"),
     }
 }
+
+/// Every state's policy is `policy` (the parameters of [`rz_core::policy`]'s layout).
+struct Fixed {
+    space: ActionSpace,
+    policy: Vec<f32>,
+}
+
+impl Fixed {
+    fn fill(&self, batch: usize, out: &mut Inference) {
+        out.latent = (0..batch).map(|b| b as f32).collect();
+        out.reward = vec![0.0; batch];
+        // Values that differ by child, so visits spread unevenly.
+        out.value = (0..batch).map(|b| (b as f32 * 0.37).sin()).collect();
+        out.policy = self.policy.repeat(batch);
+    }
+}
+
+impl Model for Fixed {
+    fn latent_dim(&self) -> usize {
+        1
+    }
+    fn action_space(&self) -> &ActionSpace {
+        &self.space
+    }
+    fn initial(&mut self, _: &[f32], batch: usize, out: &mut Inference) -> Result<(), CoreError> {
+        self.fill(batch, out);
+        Ok(())
+    }
+    fn recurrent(
+        &mut self,
+        _: &[f32],
+        actions: &[f32],
+        batch: usize,
+        out: &mut Inference,
+    ) -> Result<(), CoreError> {
+        self.fill(batch, out);
+        // The value of a leaf depends on the action that led to it.
+        out.value
+            .iter_mut()
+            .zip(actions)
+            .for_each(|(v, a)| *v = -a * a);
+        Ok(())
+    }
+}
+
+fn run_fixed(
+    space: ActionSpace,
+    policy: Vec<f32>,
+    cfg: &SearchConfig,
+) -> Result<Vec<RootResult>, CoreError> {
+    let mut out = Vec::new();
+    search(
+        &mut Fixed { space, policy },
+        &[0.0; 2],
+        2,
+        cfg,
+        SearchOptions {
+            add_exploration_noise: true,
+        },
+        &mut stream(11, 0, 0),
+        &mut SearchArena::default(),
+        &mut out,
+    )?;
+    Ok(out)
+}
+
+#[test]
+fn the_uniform_correction_multiplies_each_share_by_pi_over_beta() {
+    // One dimension, π = tanh(N(0, σ)), σ = 0.3 (narrow enough that π's density on the
+    // normalised action falls towards ±1): raw_std with softplus(raw) + MIN_STD = σ.
+    const SIGMA: f64 = 0.3;
+    let raw = ((SIGMA - f64::from(rz_core::policy::MIN_STD)).exp() - 1.0).ln() as f32;
+    let space = ActionSpace::boxed(vec![Bound {
+        low: -1.0,
+        high: 1.0,
+    }]);
+    let plain = config(3);
+    let corrected = SearchConfig {
+        root_uniform_correction: true,
+        ..config(3)
+    };
+    let a = run_fixed(space.clone(), vec![0.0, raw], &plain).expect("search runs");
+    let b = run_fixed(space, vec![0.0, raw], &corrected).expect("search runs");
+    let f = 3.0 / 8.0;
+    for (a, b) in a.iter().zip(&b) {
+        // The same search (children, visits); only the returned target differs.
+        assert_eq!((&a.continuous, &a.visits), (&b.continuous, &b.visits));
+        let total: u32 = a.visits.iter().sum();
+        let fractions: Vec<f32> = a.visits.iter().map(|&v| v as f32 / total as f32).collect();
+        assert_eq!(a.policy, fractions, "uncorrected: the visit fractions");
+        // By hand: π(a) = φ(atanh(a)/σ)/(σ(1 − a²)) on the normalised action, U = 1/2 on [−1, 1],
+        // π/β = 1/((1 − f) + f·U/π).
+        let ratio = |x: f32| {
+            let x = f64::from(x);
+            let z = x.atanh() / SIGMA;
+            let density =
+                (-0.5 * z * z).exp() / (2.0 * std::f64::consts::PI).sqrt() / SIGMA / (1.0 - x * x);
+            1.0 / ((1.0 - f) + f * 0.5 / density)
+        };
+        let weighted: Vec<f64> = fractions
+            .iter()
+            .zip(&a.continuous)
+            .map(|(&p, &x)| f64::from(p) * ratio(x))
+            .collect();
+        let sum: f64 = weighted.iter().sum();
+        for (got, w) in b.policy.iter().zip(&weighted) {
+            assert!(
+                (f64::from(*got) - w / sum).abs() < 1e-5,
+                "got {:?}, want {:?}",
+                b.policy,
+                weighted
+            );
+        }
+        // The child farthest in π's tail loses the most of its share.
+        let far = (0..8)
+            .max_by(|&i, &j| a.continuous[i].abs().total_cmp(&a.continuous[j].abs()))
+            .expect("8 children");
+        let kept = |i: usize| b.policy[i] / a.policy[i].max(1e-9);
+        assert!(
+            (0..8)
+                .filter(|&i| a.policy[i] > 0.0 && i != far)
+                .all(|i| kept(i) >= kept(far) - 1e-6)
+        );
+    }
+}
+
+#[test]
+fn the_uniform_correction_refuses_a_pure_discrete_space() {
+    let cfg = SearchConfig {
+        root_uniform_correction: true,
+        num_sampled_actions: 3,
+        ..config(1)
+    };
+    match run_fixed(ActionSpace::discrete(3), vec![0.0, 0.0, 0.0], &cfg) {
+        Err(CoreError::InvalidConfig { field, .. }) => {
+            assert_eq!(field, "search.root_uniform_correction")
+        }
+        other => panic!("expected InvalidConfig, got {other:?}"),
+    }
+}

@@ -401,6 +401,8 @@ impl Controller {
                 self.log
                     .warn(r.name(), &reject_text(r, obs, self.obs_dim, from.writer));
                 let (a, s) = self.fallback.action(None);
+                // The state still moved on: the filter coasts through the step.
+                self.worker.book_refused(&a);
                 Ok((a, s, None))
             }
             Ok(v) => self.search(v, obs.episode, obs.step == 0, t0).await,

@@ -51,6 +51,9 @@ enum Msg {
     },
     /// The action the node published for the last observation, when not the searched one.
     Published(Action),
+    /// The action the node published for an observation it refused (the gate): the filter
+    /// coasts through the step.
+    Refused(Action),
 }
 
 /// One search request.
@@ -190,6 +193,7 @@ impl SearchWorker {
                             first,
                         } => state.receive(&obs, episode, first),
                         Msg::Published(a) => state.defender.played(0, &a, &space),
+                        Msg::Refused(a) => state.defender.coasted(0, &a, &space),
                     }
                 }
             })
@@ -241,6 +245,12 @@ impl SearchWorker {
     /// searched, when it is not the searched one (a fallback).
     pub fn book_published(&self, action: &EnvAction) {
         self.send(Msg::Published(action.to_normalised(&self.space)));
+    }
+
+    /// Books for the filter a step whose observation the node refused, answered with
+    /// `action` (the fallback): the filter advances by its model instead of skipping the step.
+    pub fn book_refused(&self, action: &EnvAction) {
+        self.send(Msg::Refused(action.to_normalised(&self.space)));
     }
 
     /// Sends a booking when a filter is on (a gone thread shows at the next submit).
@@ -372,6 +382,55 @@ mod tests {
             Some(skip),
             fourth.filtered,
             "the bookings changed the estimate"
+        );
+    }
+
+    #[test]
+    fn a_refused_observation_is_coasted_through() {
+        let model = crate::model::load("untrained:4:d2").expect("model").model;
+        let space = model.action_space().clone();
+        let defense = filter(&space);
+        let config = SearchConfig {
+            num_simulations: 4,
+            ..SearchConfig::default()
+        };
+        let w = SearchWorker::spawn(model, config, 7, defense.clone());
+        let first = search(&w, &[0.1, -0.2, 0.3, 0.0], true);
+        // The next observation was refused by the gate and answered with a fallback.
+        let fallback = EnvAction {
+            continuous: Vec::new(),
+            discrete: vec![1 - first.action.discrete[0]],
+        };
+        w.book_refused(&fallback);
+        // The model moves every dimension by +0.5 after action 0 and −0.5 after action 1:
+        // the third observation sits just off where the fallback leads, inside the filter's
+        // box, and a whole step away from where the first action alone would.
+        let to = if fallback.discrete[0] == 0 { 0.5 } else { -0.5 };
+        let o = [[0.1f32, -0.2, 0.3, 0.0], [to + 0.01; OBS]];
+        let third = search(&w, &o[1], false);
+        // The reference: the same bookings on a defender of its own, with and without the
+        // coasting step.
+        let estimate = |coast: bool| {
+            let mut r = Defender::new(&defense, 1, space.encoding_dim(), stream(0, 0, 0));
+            let mut est = Vec::new();
+            r.observe(0, 0, &o[0], &mut est);
+            r.played(0, &first.action.to_normalised(&space), &space);
+            if coast {
+                r.coasted(0, &fallback.to_normalised(&space), &space);
+            }
+            est.clear();
+            r.observe(0, 0, &o[1], &mut est);
+            est
+        };
+        assert_eq!(
+            Some(estimate(true)),
+            third.filtered,
+            "coasted through the refused step"
+        );
+        assert_ne!(
+            Some(estimate(false)),
+            third.filtered,
+            "the booking changed the estimate"
         );
     }
 }

@@ -1,13 +1,16 @@
-//! RobustZero's self-supervised consistency (SimSiam style): projector P1 and predictor P2
-//! (parameters φ) and L_ctr = −cos(P2(P1(h(õ))), sg(P1(h(o)))), averaged over the batch
-//! (SPEC section 2, paper Eq. 2). The clean branch is the target: no gradient flows through it.
+//! SimSiam-style consistency heads: projector P1 and predictor P2, and the loss
+//! −cos(P2(P1(online)), sg(P1(target))), the target branch stopped.
+//!
+//! Two objectives use them. RobustZero's L_ctr = −cos(P2(P1(h(õ))), sg(P1(h(o)))) over the batch
+//! (SPEC section 2, paper Eq. 2; its heads are φ, [`super::RobustNet`]'s `ctr`): the clean branch
+//! is the target. EfficientZero's temporal consistency (Ye et al. 2021; [`super::loss`]) between
+//! the unrolled latent and h of the observation actually reached, with heads inside θ
+//! ([`super::MuZeroNet`]'s temporal head).
 
 use burn::module::Module;
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
-
-use super::MuZeroNet;
 
 /// P1 and P2.
 #[derive(Module, Debug)]
@@ -64,19 +67,18 @@ impl Consistency {
 /// # Shapes
 /// `a, t: [B, D] -> [1]`
 pub fn negative_cosine(a: Tensor<2>, t: Tensor<2>) -> Tensor<1> {
+    cosine_rows(a, t).mean().neg()
+}
+
+/// cos(a_b, t_b) per row.
+///
+/// # Shapes
+/// `a, t: [B, D] -> [B]`
+pub fn cosine_rows(a: Tensor<2>, t: Tensor<2>) -> Tensor<1> {
     let dot = (a.clone() * t.clone()).sum_dim(1);
     let na = a.square().sum_dim(1).sqrt();
     let nt = t.square().sum_dim(1).sqrt();
-    (dot / (na * nt).add_scalar(1e-8)).mean().neg()
-}
-
-/// θ (the MuZero networks) and φ (P1, P2) in one module, so one optimiser steps both.
-#[derive(Module, Debug)]
-pub struct RobustNet {
-    /// θ.
-    pub mu: MuZeroNet,
-    /// φ.
-    pub ctr: Consistency,
+    (dot / (na * nt).add_scalar(1e-8)).squeeze_dim::<1>(1)
 }
 
 #[cfg(test)]

@@ -4,11 +4,20 @@
 //! optional entropy bonus. The policy target π̂ is the search's visit distribution over its K
 //! sampled actions; the log-density is the pre-squash Gaussian's (the tanh Jacobian is constant
 //! in θ, so it changes neither the gradient nor the optimum) times the categoricals'.
+//!
+//! With a temporal head (`net.temporal_dim` > 0) and `temporal_weight` λ > 0 the total adds
+//! EfficientZero's self-supervised temporal consistency (Ye et al., NeurIPS 2021), which the
+//! paper's code base (Sampled EfficientZero) trains every agent with:
+//! λ · Σ_{k=1..U} −cos(P2(P1(s_k)), sg(P1(h(o_{t+k})))), averaged over the batch, where s_k is
+//! the k-th unrolled latent (its gradient halved like every head's) and o_{t+k} the observation
+//! the episode actually reached (the one searched from); a step past the episode's last stored
+//! observation is masked.
 
 use burn::tensor::activation::{log_softmax, softmax, softplus};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
+use super::consistency::cosine_rows;
 use super::{MuZeroNet, NetSpec};
 use crate::policy::MIN_STD;
 use crate::replay::TrainBatch;
@@ -21,6 +30,9 @@ fn quarter() -> f32 {
 }
 fn entropy_default() -> f32 {
     5e-3
+}
+fn is_zero(x: &f32) -> bool {
+    *x == 0.0
 }
 
 /// Loss weights (LightZero's sampled MuZero defaults).
@@ -39,6 +51,10 @@ pub struct LossConfig {
     /// Weight of the policy entropy bonus (default 5e-3; 0 disables).
     #[serde(default = "entropy_default")]
     pub entropy_weight: f32,
+    /// λ of the temporal consistency (module docs; EfficientZero uses 2). Default 0: off, and
+    /// omitted from config files. Above 0 it needs the head (`net.temporal_dim` > 0).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub temporal_weight: f32,
 }
 
 impl Default for LossConfig {
@@ -48,6 +64,7 @@ impl Default for LossConfig {
             reward_weight: one(),
             policy_weight: one(),
             entropy_weight: entropy_default(),
+            temporal_weight: 0.0,
         }
     }
 }
@@ -73,6 +90,9 @@ pub struct BatchTensors {
     policy_target: Tensor<3>,
     /// `[B, U+1]`
     policy_mask: Tensor<2>,
+    /// `[B·U, obs_dim]` the observations reached after each row's, row-major over (row, k),
+    /// and `[B, U]` their mask; `None` when the batch carries none.
+    next_obs: Option<(Tensor<2>, Tensor<2>)>,
     batch: usize,
     unroll: usize,
     k: usize,
@@ -114,6 +134,11 @@ impl BatchTensors {
             policy_d,
             policy_target: f3(&b.policy_target, u + 1, k),
             policy_mask: f2(&b.policy_mask, u + 1),
+            next_obs: (!b.next_obs.is_empty()).then(|| {
+                let rows = n * u;
+                let obs = TensorData::new(b.next_obs.clone(), [rows, b.obs_dim]);
+                (Tensor::from_data(obs, device), f2(&b.next_obs_mask, u))
+            }),
             batch: n,
             unroll: u,
             k,
@@ -138,6 +163,8 @@ pub struct LossOutput {
     pub policy: Tensor<1>,
     /// Mean policy entropy.
     pub entropy: Tensor<1>,
+    /// Temporal consistency Σ_k −cos averaged over the batch, in [−U, U] (0 without the term).
+    pub temporal: Tensor<1>,
     /// h(o) at step 0, `[B, latent_dim]`.
     pub latent0: Tensor<2>,
 }
@@ -196,6 +223,40 @@ fn log_prob_and_entropy(
     (logp, entropy)
 }
 
+/// The temporal consistency's stopped targets sg(P1(h(o_{t+k}))), `[B, U, P]`, and their mask
+/// `[B, U]`.
+fn temporal_targets(net: &MuZeroNet, t: &BatchTensors) -> (Tensor<3>, Tensor<2>) {
+    let head = net
+        .temporal()
+        .expect("validated: loss.temporal_weight > 0 needs net.temporal_dim > 0");
+    let (obs, mask) = t
+        .next_obs
+        .clone()
+        .expect("batches carry next_obs when loss.temporal_weight > 0 (learner::sample_batch)");
+    let z = head.project(net.represent(obs)).detach();
+    let p = z.dims()[1];
+    (z.reshape([t.batch, t.unroll, p]), mask)
+}
+
+/// −Σ_rows mask·cos(P2(P1(s_k)), target_k) / B for the unrolled latent `latent` = s_k of step
+/// `k` (1-based) and the targets of [`temporal_targets`].
+fn temporal_step(
+    net: &MuZeroNet,
+    latent: Tensor<2>,
+    targets: &(Tensor<3>, Tensor<2>),
+    k: usize,
+) -> Tensor<1> {
+    let head = net.temporal().expect("checked by temporal_targets");
+    let n = latent.dims()[0];
+    let online = head.predict(head.project(latent));
+    let target = targets.0.clone().narrow(1, k - 1, 1).squeeze_dim::<2>(1);
+    let mask = targets.1.clone().narrow(1, k - 1, 1).squeeze_dim::<1>(1);
+    (cosine_rows(online, target) * mask)
+        .sum()
+        .neg()
+        .mul_scalar(1.0 / n as f32)
+}
+
 /// Unrolls `net` over the batch and returns the loss.
 pub fn muzero_loss(
     net: &MuZeroNet,
@@ -208,6 +269,8 @@ pub fn muzero_loss(
     let device = t.obs.device();
     let zero = || Tensor::<1>::zeros([1], &device);
     let (mut value, mut reward, mut policy, mut entropy) = (zero(), zero(), zero(), zero());
+    let mut temporal = zero();
+    let targets = (cfg.temporal_weight > 0.0).then(|| temporal_targets(net, t));
     let latent0 = net.represent(t.obs.clone());
     let mut latent = latent0.clone();
     for step in 0..=u {
@@ -237,18 +300,23 @@ pub fn muzero_loss(
             reward = reward + (soft_ce(reward_logits, rt) * rm).sum().mul_scalar(inv_b);
             // Halve the gradient flowing back through the dynamics (MuZero).
             latent = next.clone().mul_scalar(0.5) + next.detach().mul_scalar(0.5);
+            if let Some(targets) = &targets {
+                temporal = temporal + temporal_step(net, latent.clone(), targets, step + 1);
+            }
         }
     }
     let total = value.clone().mul_scalar(cfg.value_weight)
         + reward.clone().mul_scalar(cfg.reward_weight)
         + policy.clone().mul_scalar(cfg.policy_weight)
-        - entropy.clone().mul_scalar(cfg.entropy_weight);
+        - entropy.clone().mul_scalar(cfg.entropy_weight)
+        + temporal.clone().mul_scalar(cfg.temporal_weight);
     LossOutput {
         total,
         value,
         reward,
         policy,
         entropy,
+        temporal,
         latent0,
     }
 }
@@ -277,6 +345,7 @@ mod tests {
                 head_hidden: 4,
                 value_support_range: 1,
                 reward_support_range: 1,
+                temporal_dim: 0,
             },
             obs_dim: 2,
             action_space: ActionSpace::discrete(2),
@@ -330,6 +399,8 @@ mod tests {
             policy_target: vec![1.0, 0.0, 0.0, 1.0],
             policy_mask: vec![1.0, policy1],
             value_scalar: vec![0.0, 0.0],
+            next_obs: Vec::new(),
+            next_obs_mask: Vec::new(),
         }
     }
 
@@ -342,6 +413,7 @@ mod tests {
             reward_weight: 2.0,
             policy_weight: 0.5,
             entropy_weight: 0.1,
+            temporal_weight: 0.0,
         }
     }
 
@@ -442,5 +514,114 @@ mod tests {
         );
         // The bonus pushes towards the uniform policy: it lowers the larger logit.
         assert!(bonus[0] < 0.0 && bonus[1] > 0.0);
+    }
+
+    /// [`spec`] with a temporal head of width 8 (the constant heads of [`net`] are kept).
+    fn temporal_spec() -> NetSpec {
+        let mut s = spec();
+        s.config.temporal_dim = 8;
+        s
+    }
+
+    fn temporal_net(device: &Device) -> MuZeroNet {
+        device.seed(7);
+        let mut n = MuZeroNet::new(&temporal_spec(), device);
+        let plain = net(device);
+        (n.value_out, n.reward_out, n.policy_out) =
+            (plain.value_out, plain.reward_out, plain.policy_out);
+        n
+    }
+
+    /// [`batch`] with the observation reached after the row's, `next`, and its mask.
+    fn temporal_batch(next: [f32; 2], mask: f32) -> TrainBatch {
+        TrainBatch {
+            next_obs: next.to_vec(),
+            next_obs_mask: vec![mask],
+            ..batch(ALL)
+        }
+    }
+
+    #[test]
+    fn the_temporal_term_is_the_negative_cosine_of_the_unrolled_latent_and_h_of_what_came() {
+        let d = Device::flex().autodiff();
+        let n = temporal_net(&d);
+        let head = n.temporal().expect("a temporal head");
+        let cfg = LossConfig {
+            temporal_weight: 2.0,
+            ..weights()
+        };
+        let b = temporal_batch([0.25, 0.75], 1.0);
+        let out = muzero_loss(&n, &temporal_spec(), &BatchTensors::new(&b, &d), &cfg);
+        // By the network's own pieces: s1 = g(h(o0), a0); −cos(P2(P1(s1)), P1(h(o1))).
+        let row = |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [1, 2]), &d);
+        let (s1, _) = n.dynamics(n.represent(row(b.obs.clone())), row(b.actions.clone()));
+        let want = -read(crate::net::consistency::cosine_rows(
+            head.predict(head.project(s1)),
+            head.project(n.represent(row(b.next_obs.clone()))),
+        ))[0];
+        close(&read(out.temporal.clone()), &[want], "temporal");
+        assert!(
+            want.abs() > 1e-3,
+            "a cosine of 0 would not tell the term from a dropped one"
+        );
+        // It enters the total with its weight, and the other parts are as without it.
+        let plain = muzero_loss(
+            &net(&d),
+            &spec(),
+            &BatchTensors::new(&batch(ALL), &d),
+            &weights(),
+        );
+        close(
+            &read(out.total),
+            &[read(plain.total)[0] + 2.0 * want],
+            "total",
+        );
+        // A reached observation that is not stored (past the episode) is masked.
+        let masked = muzero_loss(
+            &n,
+            &temporal_spec(),
+            &BatchTensors::new(&temporal_batch([0.25, 0.75], 0.0), &d),
+            &cfg,
+        );
+        close(&read(masked.temporal), &[0.0], "masked");
+        // Another reached observation changes the term: the target is read.
+        let other = muzero_loss(
+            &n,
+            &temporal_spec(),
+            &BatchTensors::new(&temporal_batch([-0.9, 0.4], 1.0), &d),
+            &cfg,
+        );
+        assert!((read(other.temporal)[0] - want).abs() > 1e-4);
+    }
+
+    #[test]
+    fn the_temporal_target_branch_is_stopped_and_the_online_branch_trained() {
+        let d = Device::flex().autodiff();
+        let n = temporal_net(&d);
+        let cfg = LossConfig {
+            temporal_weight: 1.0,
+            value_weight: 0.0,
+            reward_weight: 0.0,
+            policy_weight: 0.0,
+            entropy_weight: 0.0,
+        };
+        let mut t = BatchTensors::new(&temporal_batch([0.25, 0.75], 1.0), &d);
+        let leaf = |v: [f32; 2]| {
+            Tensor::<2>::from_data(TensorData::new(v.to_vec(), [1, 2]), &d).require_grad()
+        };
+        let (obs, next) = (leaf([0.5, -0.5]), leaf([0.25, 0.75]));
+        t.obs = obs.clone();
+        t.next_obs = t.next_obs.map(|(_, mask)| (next.clone(), mask));
+        let g = muzero_loss(&n, &temporal_spec(), &t, &cfg).total.backward();
+        let online = obs
+            .grad(&g)
+            .map(read)
+            .expect("the unrolled branch is trained");
+        assert!(online.iter().any(|x| x.abs() > 1e-7), "{online:?}");
+        let target = next.grad(&g).map(read);
+        assert!(
+            target.as_ref().is_none_or(|v| v.iter().all(|x| *x == 0.0)),
+            "sg(P1(h(o_t+k))): no gradient reaches the reached observation, got {target:?}"
+        );
     }
 }

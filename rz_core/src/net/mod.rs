@@ -21,6 +21,7 @@ use crate::error::CoreError;
 use crate::norm::ObsScale;
 use crate::space::ActionSpace;
 use crate::support::Support;
+use consistency::Consistency;
 
 fn default_latent() -> usize {
     128
@@ -57,6 +58,16 @@ pub struct NetConfig {
     /// Reward support range (default 5, |reward| up to ~35).
     #[serde(default = "default_reward_range")]
     pub reward_support_range: u32,
+    /// Width of the temporal-consistency head's projection (0, the default: no head). With a
+    /// head, θ holds a projector and predictor (P1: latent → d → d, P2: d → d/2 → d) that
+    /// `loss.temporal_weight` trains (EfficientZero's self-supervised consistency, see
+    /// [`loss`]); omitted from config files while 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub temporal_dim: usize,
+}
+
+fn is_zero(x: &usize) -> bool {
+    *x == 0
 }
 
 impl Default for NetConfig {
@@ -67,6 +78,7 @@ impl Default for NetConfig {
             head_hidden: default_head_hidden(),
             value_support_range: default_value_range(),
             reward_support_range: default_reward_range(),
+            temporal_dim: 0,
         }
     }
 }
@@ -150,6 +162,8 @@ pub struct MuZeroNet {
     pred_hidden: LinearNorm,
     value_out: Linear,
     policy_out: Linear,
+    /// EfficientZero's temporal-consistency projector and predictor (`net.temporal_dim` > 0).
+    temporal: Option<Consistency>,
     /// The frozen observation normaliser h reads through (none: raw observations). Not a
     /// parameter: checkpoints store its statistics beside the weights.
     #[module(skip)]
@@ -173,8 +187,15 @@ impl MuZeroNet {
             pred_hidden: LinearNorm::new(l, hh, device),
             value_out: LinearConfig::new(hh, c.value_support().bins()).init(device),
             policy_out: LinearConfig::new(hh, spec.action_space.policy_dim()).init(device),
+            temporal: (c.temporal_dim > 0)
+                .then(|| Consistency::new(l, c.temporal_dim, (c.temporal_dim / 2).max(1), device)),
             obs_scale: None,
         }
+    }
+
+    /// The temporal-consistency head (projector P1, predictor P2), when `net.temporal_dim` > 0.
+    pub fn temporal(&self) -> Option<&Consistency> {
+        self.temporal.as_ref()
     }
 
     /// Sets (or, with `None`, removes) the observation normaliser h reads through.
@@ -236,4 +257,13 @@ impl MuZeroNet {
             self.value_out.forward(x),
         )
     }
+}
+
+/// θ (the MuZero networks) and φ (P1, P2) in one module, so one optimiser steps both.
+#[derive(Module, Debug)]
+pub struct RobustNet {
+    /// θ.
+    pub mu: MuZeroNet,
+    /// φ.
+    pub ctr: Consistency,
 }

@@ -5,7 +5,7 @@ use super::gumbel::{self, GumbelScratch};
 use super::tree::{Forest, UNEXPANDED};
 use super::{Inference, Model, RootResult, RootRule, SearchConfig, SearchOptions, UnvisitedValue};
 use crate::error::CoreError;
-use crate::policy::{SampledChildren, dirichlet, sample_children};
+use crate::policy::{SampledChildren, dirichlet, log_proposal_ratios, sample_children};
 use crate::rng::CoreRng;
 use crate::space::ActionSpace;
 
@@ -23,6 +23,11 @@ pub struct SearchArena {
     children: SampledChildren,
     noise: Vec<f32>,
     gumbel: GumbelScratch,
+    /// `B × K`: ln π/β of each root child when this search corrects its target for the uniform
+    /// root children ([`SearchConfig::root_uniform_correction`]); empty otherwise.
+    root_log_ratio: Vec<f32>,
+    /// Scratch of one root's ratios.
+    ratios: Vec<f32>,
 }
 
 /// Runs one sampled MCTS per row of `obs` (`[batch, obs_dim]`) and writes one [`RootResult`]
@@ -76,6 +81,13 @@ pub fn search_anytime<M: Model + ?Sized>(
         return Ok(0);
     }
     let space = model.action_space().clone();
+    if config.root_uniform_correction && space.continuous_dim() == 0 && space.discrete_dim() == 1 {
+        return Err(CoreError::InvalidConfig {
+            field: "search.root_uniform_correction",
+            value: "true".into(),
+            reason: "a pure discrete space samples its root children without replacement; the correction describes a mixture sample",
+        });
+    }
     let shape = Shape::new(model.latent_dim(), &space, config);
     arena.prepare(batch, &shape);
     model.initial(obs, batch, &mut arena.inference)?;
@@ -150,6 +162,7 @@ fn expand_roots(
     } else {
         0
     };
+    a.root_log_ratio.clear();
     for (b, res) in out.iter_mut().enumerate() {
         let root = a.forest.root(b);
         a.forest.store_latent(
@@ -170,6 +183,10 @@ fn expand_roots(
             params,
         );
         a.forest.raw_value[root] = a.inference.value[b];
+        if config.root_uniform_correction && root_uniform > 0 {
+            log_proposal_ratios(space, params, &a.children, root_uniform, &mut a.ratios);
+            a.root_log_ratio.extend_from_slice(&a.ratios);
+        }
         let explore = options.add_exploration_noise;
         if config.root == RootRule::Gumbel {
             gumbel::set_root_noise(&mut a.forest, root, explore, &a.children.gumbel, rng);
@@ -271,6 +288,9 @@ fn write_results(a: &mut SearchArena, s: &Shape, config: &SearchConfig, out: &mu
                 .extend(res.visits.iter().map(|&v| v as f32 / total.max(1) as f32));
             res.chosen = None;
         }
+        if !a.root_log_ratio.is_empty() {
+            reweight(&mut res.policy, &a.root_log_ratio[b * s.k..b * s.k + n]);
+        }
         res.q.clear();
         res.q.extend((first..first + n).map(|c| {
             if a.forest.visits[c] > 0 {
@@ -343,6 +363,27 @@ fn expand(
     }
     if config.root == RootRule::Gumbel {
         gumbel::write_logits(forest, space, params, first, children.count);
+    }
+}
+
+/// `policy` (a distribution) times exp(`log_ratio`), renormalised: the improved policy of a
+/// mixture sample corrected by π/β ([`SearchConfig::root_uniform_correction`]). Shares of 0
+/// stay 0; the largest ratio is factored out so that no exponential overflows.
+///
+/// # Shapes
+/// `policy`, `log_ratio`: `[n]`.
+fn reweight(policy: &mut [f32], log_ratio: &[f32]) {
+    let top = (0..policy.len())
+        .filter(|&i| policy[i] > 0.0)
+        .map(|i| log_ratio[i])
+        .fold(f32::NEG_INFINITY, f32::max);
+    let mut total = 0.0f64;
+    for (p, &l) in policy.iter_mut().zip(log_ratio) {
+        *p *= (l - top).exp();
+        total += f64::from(*p);
+    }
+    for p in policy.iter_mut() {
+        *p = (f64::from(*p) / total) as f32;
     }
 }
 

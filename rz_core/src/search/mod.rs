@@ -191,6 +191,20 @@ pub struct SearchConfig {
     /// exactly as the root noise does; evaluation and deployment searches never use it.
     #[serde(default)]
     pub root_uniform_samples: u32,
+    /// Whether the improved policy an exploring search returns (the training target) is
+    /// corrected for its uniform root children (default false: the visit fractions, or
+    /// Gumbel's improved policy, as they are). The K root children are a sample of
+    /// β = (1 − f)·π + f·U (f = `root_uniform_samples`/K, U uniform over the action box), not of
+    /// π: with the correction each child's share is multiplied by π(a)/β(a) and renormalised
+    /// (Sampled MuZero's β̂/β·π, applied to the target instead of the prior, so the uniform
+    /// children still get the prior 1/K that makes the search try them). Without it the policy
+    /// is trained towards the mixture, whose uniform part keeps its Gaussian wide: measured on
+    /// Hopper-v5 (results/robots), the policy entropy rises over training instead of falling.
+    /// Needs a space with a continuous part (a pure discrete space samples its children
+    /// without replacement, which this does not describe). Omitted from config files while
+    /// false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub root_uniform_correction: bool,
     /// The root rule: `puct` (default, and when absent) or `gumbel` (see [`RootRule`]).
     #[serde(default)]
     pub root: RootRule,
@@ -212,6 +226,7 @@ impl Default for SearchConfig {
             prior: PriorMode::Uniform,
             unvisited_value: UnvisitedValue::ParentMean,
             root_uniform_samples: 0,
+            root_uniform_correction: false,
             root: RootRule::Puct,
             gumbel: GumbelConfig::default(),
         }

@@ -51,6 +51,14 @@ pub struct UpdateStats {
     /// The effective decay of the step: the fraction ς·w of θ the decoupled decay removed
     /// (`learning_rate · weight_decay`; see the module docs).
     pub decay_per_step: f32,
+    /// Temporal consistency Σ_k −cos ([`crate::net::loss`]); omitted from metrics lines while
+    /// the term is off (`loss.temporal_weight` 0), where it is 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub temporal: f32,
+}
+
+fn is_zero(x: &f32) -> bool {
+    *x == 0.0
 }
 
 impl UpdateStats {
@@ -70,6 +78,7 @@ impl UpdateStats {
             m.grad_norm += s.grad_norm / n;
             m.param_norm += s.param_norm / n;
             m.decay_per_step += s.decay_per_step / n;
+            m.temporal += s.temporal / n;
         }
         Some(m)
     }
@@ -109,7 +118,7 @@ pub fn decay_decoupled<M: Module>(theta: M, learning_rate: f64, w: f32) -> (M, f
 }
 
 /// The gradients of the MuZero loss (the mean over `batch`'s rows) at `net`, and the loss
-/// parts [total, value, reward, policy, entropy], with the rows split over `threads` threads
+/// parts [total, value, reward, policy, entropy, temporal], with the rows split over `threads` threads
 /// (at most one per row). Each thread takes a contiguous chunk on its own fork of `net` (its
 /// own autodiff graph; parameter ids are kept), its mean loss weighted by the chunk's share of
 /// the rows, and the chunks' gradients are summed by burn's `GradientsAccumulator`: the
@@ -154,7 +163,7 @@ pub fn batch_grads(
         all
     });
     let mut acc = GradientsAccumulator::<MuZeroNet>::new();
-    let mut sum = vec![0.0f32; 5];
+    let mut sum = vec![0.0f32; 6];
     for r in results {
         let (g, v) = r?;
         acc.accumulate(net, g);
@@ -180,6 +189,7 @@ fn chunk_grads(
         out.reward,
         out.policy,
         out.entropy,
+        out.temporal,
     ];
     let mut parts = Tensor::cat(parts.to_vec(), 0);
     let mut total = out.total;
@@ -209,6 +219,7 @@ pub fn sample_batch(
         k: cfg.search.num_sampled_actions as usize,
         td_steps: cfg.td_steps,
         discount: cfg.search.discount,
+        next_obs: cfg.loss.temporal_weight > 0.0,
     };
     buffer.sample(
         cfg.batch_size,
@@ -340,6 +351,7 @@ impl Learner {
             grad_norm,
             param_norm,
             decay_per_step,
+            temporal: v[5],
         }))
     }
 

@@ -27,7 +27,7 @@ use burn::tensor::{Bytes, Device, Tensor};
 
 use crate::config::TrainConfig;
 use crate::error::CoreError;
-use crate::net::consistency::RobustNet;
+use crate::net::RobustNet;
 use crate::net::grad::{clip_global_norm, grad_norm, param_norm};
 use crate::net::loss::{BatchTensors, muzero_loss};
 use crate::net::{MuZeroNet, NetSpec};
@@ -436,6 +436,7 @@ mod tests {
                 head_hidden: 6,
                 value_support_range: 2,
                 reward_support_range: 1,
+                temporal_dim: 0,
             },
             obs_dim: 3,
             action_space: ActionSpace::discrete(2),
