@@ -563,4 +563,19 @@ mod tests {
         cfg.loss.temporal_weight = f32::NAN;
         assert_eq!(field_of(&cfg), Some("loss.temporal_weight"), "NaN");
     }
+
+    #[test]
+    fn the_smoothness_regulariser_needs_a_ball_and_a_step() {
+        let mut cfg = TrainConfig::for_env(EnvKind::Cartpole, 0, 1000);
+        cfg.robust.sa_weight = 0.5;
+        assert_eq!(field_of(&cfg), None);
+        cfg.robust.sa_steps = 0;
+        assert_eq!(field_of(&cfg), Some("robust.sa_weight"), "no PGD step");
+        cfg.robust.sa_steps = 3;
+        cfg.robust.eps = 0.0;
+        assert_eq!(field_of(&cfg), Some("robust.sa_weight"), "an empty ball");
+        cfg.robust.eps = 0.1;
+        cfg.robust.sa_weight = -1.0;
+        assert_eq!(field_of(&cfg), Some("robust.sa_weight"), "negative");
+    }
 }

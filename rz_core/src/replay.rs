@@ -208,6 +208,9 @@ pub struct TrainBatch {
     /// `[B, U]` 1 where `next_obs` holds an observation of the episode; empty unless
     /// [`BatchShape::next_obs`].
     pub next_obs_mask: Vec<f32>,
+    /// `[B, obs_dim]` in [−1, 1]: where the smoothness regulariser's PGD starts in each row's
+    /// box ([`crate::net::smooth`]); empty while it is off. Drawn by the learner's sampler.
+    pub sa_start: Vec<f32>,
 }
 
 impl TrainBatch {
@@ -240,6 +243,7 @@ impl TrainBatch {
             value_scalar: cut(&self.value_scalar, u + 1, &range),
             next_obs: cut(&self.next_obs, u * self.obs_dim, &range),
             next_obs_mask: cut(&self.next_obs_mask, u, &range),
+            sa_start: cut(&self.sa_start, self.obs_dim, &range),
             ..*self
         }
     }

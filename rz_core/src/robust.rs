@@ -161,6 +161,26 @@ pub struct RobustConfig {
     /// (default 10240, ten PPO rollouts of 16 × 64 steps).
     #[serde(default = "refresh_steps")]
     pub adversary_refresh_steps: u64,
+    /// κ of the SA-style smoothness regulariser on the representation (default 0: off, and
+    /// omitted from config files), for every algorithm: κ·mean (h(õ) − h(o))² at the worst õ
+    /// of the ε-ball around each sampled observation (`eps` in `eps_unit`) that
+    /// `sa_steps` PGD steps find ([`crate::net::smooth`]). Zhang et al.'s SA regulariser
+    /// (NeurIPS 2020), on h instead of a policy.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub sa_weight: f32,
+    /// PGD steps of the regulariser's inner maximisation (default 3), from a uniform start.
+    #[serde(default = "sa_steps", skip_serializing_if = "is_sa_steps_default")]
+    pub sa_steps: usize,
+}
+
+fn is_zero(x: &f32) -> bool {
+    *x == 0.0
+}
+fn sa_steps() -> usize {
+    3
+}
+fn is_sa_steps_default(x: &usize) -> bool {
+    *x == sa_steps()
 }
 
 impl Default for RobustConfig {
@@ -180,6 +200,8 @@ impl Default for RobustConfig {
             ablation: None,
             adversary_refresh_every: 0,
             adversary_refresh_steps: refresh_steps(),
+            sa_weight: 0.0,
+            sa_steps: sa_steps(),
         }
     }
 }
@@ -222,6 +244,20 @@ impl RobustConfig {
                 field: "robust.w1_ctr_window",
                 value: "1".into(),
                 reason: "0 (the paper's L̃_ctr) or a window of >= 2 updates to normalise over",
+            });
+        }
+        if !(self.sa_weight.is_finite() && self.sa_weight >= 0.0) {
+            return Err(CoreError::InvalidConfig {
+                field: "robust.sa_weight",
+                value: self.sa_weight.to_string(),
+                reason: "must be finite and >= 0",
+            });
+        }
+        if self.sa_weight > 0.0 && (self.sa_steps == 0 || self.eps == 0.0) {
+            return Err(CoreError::InvalidConfig {
+                field: "robust.sa_weight",
+                value: self.sa_weight.to_string(),
+                reason: "the regulariser needs sa_steps >= 1 and eps > 0 (the ball it searches)",
             });
         }
         if self.adversary_refresh_every > 0 && self.adversary_refresh_steps == 0 {

@@ -10,6 +10,7 @@ pub mod consistency;
 pub mod grad;
 pub mod infer;
 pub mod loss;
+pub mod smooth;
 
 use burn::module::Module;
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};

@@ -22,11 +22,13 @@
 use burn::module::{Module, ModuleMapper, Param};
 use burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Bytes, Device, Tensor};
+use rand::RngExt;
 
 use crate::config::TrainConfig;
 use crate::error::CoreError;
 use crate::net::grad::{clip_global_norm, param_norm};
 use crate::net::loss::{BatchTensors, muzero_loss};
+use crate::net::smooth::batch_penalty;
 use crate::net::{MuZeroNet, NetSpec};
 use crate::replay::{BatchShape, ReplayBuffer, TrainBatch};
 use crate::rng::{CoreRng, RngState, rng_from_state, rng_state};
@@ -55,6 +57,10 @@ pub struct UpdateStats {
     /// the term is off (`loss.temporal_weight` 0), where it is 0.
     #[serde(skip_serializing_if = "is_zero")]
     pub temporal: f32,
+    /// κ·L_SA, the smoothness regulariser's weighted term ([`crate::net::smooth`]); omitted
+    /// from metrics lines while it is off (`robust.sa_weight` 0).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub smooth: f32,
 }
 
 fn is_zero(x: &f32) -> bool {
@@ -79,6 +85,7 @@ impl UpdateStats {
             m.param_norm += s.param_norm / n;
             m.decay_per_step += s.decay_per_step / n;
             m.temporal += s.temporal / n;
+            m.smooth += s.smooth / n;
         }
         Some(m)
     }
@@ -118,7 +125,7 @@ pub fn decay_decoupled<M: Module>(theta: M, learning_rate: f64, w: f32) -> (M, f
 }
 
 /// The gradients of the MuZero loss (the mean over `batch`'s rows) at `net`, and the loss
-/// parts [total, value, reward, policy, entropy, temporal], with the rows split over `threads` threads
+/// parts [total, value, reward, policy, entropy, temporal, smooth], with the rows split over `threads` threads
 /// (at most one per row). Each thread takes a contiguous chunk on its own fork of `net` (its
 /// own autodiff graph; parameter ids are kept), its mean loss weighted by the chunk's share of
 /// the rows, and the chunks' gradients are summed by burn's `GradientsAccumulator`: the
@@ -163,7 +170,7 @@ pub fn batch_grads(
         all
     });
     let mut acc = GradientsAccumulator::<MuZeroNet>::new();
-    let mut sum = vec![0.0f32; 6];
+    let mut sum = vec![0.0f32; 7];
     for r in results {
         let (g, v) = r?;
         acc.accumulate(net, g);
@@ -183,16 +190,23 @@ fn chunk_grads(
 ) -> Result<(GradientsParams, Vec<f32>), CoreError> {
     let tensors = BatchTensors::new(batch, device);
     let out = muzero_loss(net, spec, &tensors, &cfg.loss);
+    let smooth = batch_penalty(net, device, batch, &cfg.robust)?;
+    let zero = || Tensor::<1>::zeros([1], device);
+    let total = match &smooth {
+        Some(s) => out.total + s.clone(),
+        None => out.total,
+    };
     let parts = [
-        out.total.clone(),
+        total.clone(),
         out.value,
         out.reward,
         out.policy,
         out.entropy,
         out.temporal,
+        smooth.unwrap_or_else(zero),
     ];
     let mut parts = Tensor::cat(parts.to_vec(), 0);
-    let mut total = out.total;
+    let mut total = total;
     if let Some(w) = weight {
         parts = parts.mul_scalar(w);
         total = total.mul_scalar(w);
@@ -206,7 +220,8 @@ fn chunk_grads(
 }
 
 /// Samples an unrolled batch of `cfg.batch_size` positions from `buffer` for `spec`'s network;
-/// `None` while the buffer is empty.
+/// `None` while the buffer is empty. With the smoothness regulariser on, `rng` then draws the
+/// rows' PGD starts (`sa_start`).
 pub fn sample_batch(
     buffer: &ReplayBuffer,
     spec: &NetSpec,
@@ -221,14 +236,20 @@ pub fn sample_batch(
         discount: cfg.search.discount,
         next_obs: cfg.loss.temporal_weight > 0.0,
     };
-    buffer.sample(
+    let mut batch = buffer.sample(
         cfg.batch_size,
         shape,
         &spec.action_space,
         spec.config.value_support(),
         spec.config.reward_support(),
         rng,
-    )
+    )?;
+    if cfg.robust.sa_weight > 0.0 {
+        batch.sa_start = (0..batch.obs.len())
+            .map(|_| rng.random_range(-1.0f32..=1.0))
+            .collect();
+    }
+    Some(batch)
 }
 
 /// Network, optimiser and sampling state of the learner.
@@ -352,6 +373,7 @@ impl Learner {
             param_norm,
             decay_per_step,
             temporal: v[5],
+            smooth: v[6],
         }))
     }
 

@@ -30,6 +30,7 @@ use crate::error::CoreError;
 use crate::net::RobustNet;
 use crate::net::grad::{clip_global_norm, grad_norm, param_norm};
 use crate::net::loss::{BatchTensors, muzero_loss};
+use crate::net::smooth::batch_penalty;
 use crate::net::{MuZeroNet, NetSpec};
 use crate::replay::{ReplayBuffer, TrainBatch};
 use crate::rng::{CoreRng, RngState, rng_from_state, rng_state};
@@ -247,7 +248,8 @@ impl RobustLearner {
     }
 
     /// One buffer's part of L' (Eq. 3 or 4): the S-MuZero loss of `batch`, whose perturbed
-    /// observations feed h, plus c3·L_ctr with the clean observations as the target. A
+    /// observations feed h (with the smoothness regulariser κ·L_SA when `robust.sa_weight` > 0,
+    /// as for every learner), plus c3·L_ctr with the clean observations as the target. A
     /// position without a clean observation is an error online (`buffer` names where it was
     /// sampled) and counted offline.
     fn branch(
@@ -258,7 +260,10 @@ impl RobustLearner {
         buffer: &'static str,
     ) -> Result<Branch, CoreError> {
         let t = BatchTensors::new(batch, &self.device);
-        let out = muzero_loss(&net.mu, &self.spec, &t, &cfg.loss);
+        let mut out = muzero_loss(&net.mu, &self.spec, &t, &cfg.loss);
+        if let Some(sa) = batch_penalty(&net.mu, &self.device, batch, &cfg.robust)? {
+            out.total = out.total + sa;
+        }
         if !cfg.robust.uses_consistency() {
             return Ok(Branch {
                 loss: out.total,
