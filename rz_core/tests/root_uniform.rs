@@ -8,64 +8,14 @@ use rz_core::search::{
 };
 use rz_core::space::{ActionSpace, Bound};
 
-/// One continuous dimension; every state's policy is collapsed on a = 0 (σ = MIN_STD).
-struct Collapsed {
-    space: ActionSpace,
-}
-
-impl Collapsed {
-    fn fill(&self, batch: usize, out: &mut Inference) {
-        out.latent = vec![0.0; batch];
-        out.reward = vec![0.0; batch];
-        out.value = vec![0.0; batch];
-        out.policy = [0.0, -30.0].repeat(batch);
-    }
-}
-
-impl Model for Collapsed {
-    fn latent_dim(&self) -> usize {
-        1
-    }
-    fn action_space(&self) -> &ActionSpace {
-        &self.space
-    }
-    fn initial(&mut self, _: &[f32], batch: usize, out: &mut Inference) -> Result<(), CoreError> {
-        self.fill(batch, out);
-        Ok(())
-    }
-    fn recurrent(
-        &mut self,
-        _: &[f32],
-        _: &[f32],
-        batch: usize,
-        out: &mut Inference,
-    ) -> Result<(), CoreError> {
-        self.fill(batch, out);
-        Ok(())
-    }
-}
-
+/// One continuous dimension in [−2, 2]; every state's policy is collapsed on a = 0
+/// (σ = MIN_STD).
 fn run(cfg: &SearchConfig, explore: bool) -> Result<Vec<RootResult>, CoreError> {
-    let mut model = Collapsed {
-        space: ActionSpace::boxed(vec![Bound {
-            low: -2.0,
-            high: 2.0,
-        }]),
-    };
-    let mut out = Vec::new();
-    search(
-        &mut model,
-        &[0.0; 4],
-        4,
-        cfg,
-        SearchOptions {
-            add_exploration_noise: explore,
-        },
-        &mut stream(7, 0, 0),
-        &mut SearchArena::default(),
-        &mut out,
-    )?;
-    Ok(out)
+    let space = ActionSpace::boxed(vec![Bound {
+        low: -2.0,
+        high: 2.0,
+    }]);
+    run_fixed(space, vec![0.0, -30.0], cfg, explore)
 }
 
 fn config(uniform: u32) -> SearchConfig {
@@ -158,6 +108,7 @@ fn run_fixed(
     space: ActionSpace,
     policy: Vec<f32>,
     cfg: &SearchConfig,
+    explore: bool,
 ) -> Result<Vec<RootResult>, CoreError> {
     let mut out = Vec::new();
     search(
@@ -166,7 +117,7 @@ fn run_fixed(
         2,
         cfg,
         SearchOptions {
-            add_exploration_noise: true,
+            add_exploration_noise: explore,
         },
         &mut stream(11, 0, 0),
         &mut SearchArena::default(),
@@ -190,8 +141,8 @@ fn the_uniform_correction_multiplies_each_share_by_pi_over_beta() {
         root_uniform_correction: true,
         ..config(3)
     };
-    let a = run_fixed(space.clone(), vec![0.0, raw], &plain).expect("search runs");
-    let b = run_fixed(space, vec![0.0, raw], &corrected).expect("search runs");
+    let a = run_fixed(space.clone(), vec![0.0, raw], &plain, true).expect("search runs");
+    let b = run_fixed(space, vec![0.0, raw], &corrected, true).expect("search runs");
     let f = 3.0 / 8.0;
     for (a, b) in a.iter().zip(&b) {
         // The same search (children, visits); only the returned target differs.
@@ -242,7 +193,7 @@ fn the_uniform_correction_refuses_a_pure_discrete_space() {
         num_sampled_actions: 3,
         ..config(1)
     };
-    match run_fixed(ActionSpace::discrete(3), vec![0.0, 0.0, 0.0], &cfg) {
+    match run_fixed(ActionSpace::discrete(3), vec![0.0, 0.0, 0.0], &cfg, true) {
         Err(CoreError::InvalidConfig { field, .. }) => {
             assert_eq!(field, "search.root_uniform_correction")
         }

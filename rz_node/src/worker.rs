@@ -312,6 +312,20 @@ mod tests {
         }
     }
 
+    /// A worker searching an untrained 4-observation, 2-action model (4 simulations) with
+    /// [`filter`] on, its action space and defense.
+    fn filtering_worker() -> (SearchWorker, ActionSpace, Defense) {
+        let model = crate::model::load("untrained:4:d2").expect("model").model;
+        let space = model.action_space().clone();
+        let defense = filter(&space);
+        let config = SearchConfig {
+            num_simulations: 4,
+            ..SearchConfig::default()
+        };
+        let w = SearchWorker::spawn(model, config, 7, defense.clone());
+        (w, space, defense)
+    }
+
     fn search(w: &SearchWorker, obs: &[f32], first: bool) -> Outcome {
         let rx = w.submit(obs.to_vec(), 0, first, None).expect("worker");
         rx.blocking_recv().expect("reply").expect("searched")
@@ -321,14 +335,7 @@ mod tests {
     /// action it predicts from, and an observation answered without a search is a step.
     #[test]
     fn the_filter_predicts_from_what_was_published() {
-        let model = crate::model::load("untrained:4:d2").expect("model").model;
-        let space = model.action_space().clone();
-        let defense = filter(&space);
-        let config = SearchConfig {
-            num_simulations: 4,
-            ..SearchConfig::default()
-        };
-        let w = SearchWorker::spawn(model, config, 7, defense.clone());
+        let (w, space, defense) = filtering_worker();
         let reference = || Defender::new(&defense, 1, space.encoding_dim(), stream(0, 0, 0));
         let o = [
             [0.1f32, -0.2, 0.3, 0.0],
@@ -387,14 +394,7 @@ mod tests {
 
     #[test]
     fn a_refused_observation_is_coasted_through() {
-        let model = crate::model::load("untrained:4:d2").expect("model").model;
-        let space = model.action_space().clone();
-        let defense = filter(&space);
-        let config = SearchConfig {
-            num_simulations: 4,
-            ..SearchConfig::default()
-        };
-        let w = SearchWorker::spawn(model, config, 7, defense.clone());
+        let (w, space, defense) = filtering_worker();
         let first = search(&w, &[0.1, -0.2, 0.3, 0.0], true);
         // The next observation was refused by the gate and answered with a fallback.
         let fallback = EnvAction {
