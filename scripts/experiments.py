@@ -885,13 +885,17 @@ def headline(fam: Family, folder: pathlib.Path) -> dict:
         return {"what": "median over seeds of each agent's mean return (natural, PPO worst case, uniform random)",
                 **out}
     if fam.headline == "evals":
+        # Per env and recipe (the run name without its seed): one recipe's seeds share a median.
         per: dict = {}
         for p in sorted(folder.glob("*_eval.json")):
             r = read_json(p) or {}
             if "env" in r and "mean" in r:
-                per.setdefault(r["env"], []).append(r["mean"])
-        return {"what": "median over seeds of the greedy evaluation's mean return",
-                **{env: round(statistics.median(v), 1) for env, v in sorted(per.items())}}
+                recipe = p.name.removesuffix("_eval.json").rsplit("_seed", 1)[0]
+                per.setdefault(r["env"], {}).setdefault(recipe, []).append(r["mean"])
+        return {"what": "per env and recipe (run name without its seed): median over seeds of the greedy "
+                        "evaluation's mean return",
+                **{env: {k: round(statistics.median(v), 1) for k, v in sorted(rs.items())}
+                   for env, rs in sorted(per.items())}}
     if fam.headline == "table":
         s = read_json(folder / "summary.json") or {}
         return {"what": s.get("what", "the rows of the family's summary.json table"), "rows": s.get("table", [])}
