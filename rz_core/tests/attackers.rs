@@ -37,8 +37,7 @@ fn victim(seed: u64) -> (BurnModel, TrainConfig) {
     cfg.search.num_simulations = 4;
     let spec = net_spec(&cfg).expect("native");
     let device = Device::flex();
-    device.seed(seed);
-    let net = MuZeroNet::new(&spec, &device);
+    let net = rz_core::net::backend::seeded(&device, seed, || MuZeroNet::new(&spec, &device));
     (BurnModel::new(net, spec, device), cfg)
 }
 

@@ -18,9 +18,7 @@ use rz_core::space::ActionSpace;
 use rz_core::train::learner::decay_decoupled;
 
 fn device() -> Device {
-    let d = Device::flex();
-    d.seed(5);
-    d.autodiff()
+    Device::flex().autodiff()
 }
 
 fn net(device: &Device) -> RobustNet {
@@ -36,10 +34,11 @@ fn net(device: &Device) -> RobustNet {
         obs_dim: 3,
         action_space: ActionSpace::discrete(2),
     };
-    RobustNet {
+    // Seeded under the backend's init lock, so the tests beside this one cannot change it.
+    rz_core::net::backend::seeded(device, 5, || RobustNet {
         mu: MuZeroNet::new(&spec, device),
         ctr: Consistency::new(8, 6, 5, device),
-    }
+    })
 }
 
 fn obs(v: Vec<f32>, device: &Device) -> Tensor<2> {

@@ -308,11 +308,15 @@ impl DdpgTrainer {
         cfg.validate()?;
         let env = VictimEnv::new(&victim, cfg.num_envs, eps, seed)?;
         let device = Device::flex();
-        device.seed(splitmix64(seed ^ purpose::ADV_INIT));
         let ad_device = device.clone().autodiff();
         let d = env.obs_dim();
-        let actor = Mlp::new(d, cfg.hidden, d, &ad_device);
-        let critic = Mlp::new(2 * d, cfg.hidden, 1, &ad_device);
+        let (actor, critic) =
+            crate::net::backend::seeded(&device, splitmix64(seed ^ purpose::ADV_INIT), || {
+                (
+                    Mlp::new(d, cfg.hidden, d, &ad_device),
+                    Mlp::new(2 * d, cfg.hidden, 1, &ad_device),
+                )
+            });
         Ok(Self {
             target_actor: actor.valid(),
             target_critic: critic.valid(),

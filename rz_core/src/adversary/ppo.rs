@@ -270,10 +270,12 @@ impl PpoTrainer {
         cfg.validate()?;
         let env = VictimEnv::new(&victim, cfg.num_envs, eps, seed)?;
         let device = Device::flex();
-        device.seed(splitmix64(seed ^ purpose::ADV_INIT));
         let ad_device = device.clone().autodiff();
         let d = env.obs_dim();
-        let nets = PpoNets::new(d, &cfg, &ad_device);
+        let nets =
+            crate::net::backend::seeded(&device, splitmix64(seed ^ purpose::ADV_INIT), || {
+                PpoNets::new(d, &cfg, &ad_device)
+            });
         Ok(Self {
             optim: AdamConfig::new().init(),
             scaler: ReturnScaler::new(cfg.num_envs, cfg.gamma),

@@ -56,3 +56,14 @@ impl Backend {
         }
     }
 }
+
+/// Runs `init` right after seeding `device`'s random stream with `seed`, holding a process-wide
+/// lock. The backend's stream is global: without the lock, two initialisations on different
+/// threads (parallel trainers, tests) draw from each other's seeds, and their weights depend on
+/// the timing.
+pub fn seeded<T>(device: &Device, seed: u64, init: impl FnOnce() -> T) -> T {
+    static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _guard = INIT.lock().unwrap_or_else(|e| e.into_inner());
+    device.seed(seed);
+    init()
+}

@@ -117,10 +117,8 @@ mod tests {
     #[test]
     fn the_clean_branch_is_the_stopped_target() {
         let d = Device::flex().autodiff();
-        // Wide enough that no initialisation kills every unit: `seed` is global to the backend,
-        // so a test running beside this one can change which weights it draws.
-        d.seed(2);
-        let ctr = Consistency::new(2, 32, 32, &d);
+        // Wide enough that no initialisation kills every unit.
+        let ctr = crate::net::backend::seeded(&d, 2, || Consistency::new(2, 32, 32, &d));
         let (perturbed, clean) = (leaf([0.3, -0.8], &d), leaf([0.5, 0.1], &d));
         let g = ctr.loss(perturbed.clone(), clean.clone()).backward();
         let gp = read(perturbed.grad(&g)).expect("the perturbed branch is trained");

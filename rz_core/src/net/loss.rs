@@ -364,8 +364,7 @@ mod tests {
     }
 
     fn net(device: &Device) -> MuZeroNet {
-        device.seed(3);
-        let mut net = MuZeroNet::new(&spec(), device);
+        let mut net = crate::net::backend::seeded(device, 3, || MuZeroNet::new(&spec(), device));
         net.value_out = constant(4, &[0.0, LN2, 0.0], device);
         net.reward_out = constant(4, &[0.0, 0.0, LN2], device);
         net.policy_out = constant(4, &[LN3, 0.0], device);
@@ -524,11 +523,9 @@ mod tests {
         s
     }
 
-    /// Its heads' weights are whatever the backend draws (no `seed`: the seed is global, and
-    /// re-seeding here would change the weights of tests running beside this one); every
-    /// expectation below is computed from this very network.
     fn temporal_net(device: &Device) -> MuZeroNet {
-        let mut n = MuZeroNet::new(&temporal_spec(), device);
+        let mut n =
+            crate::net::backend::seeded(device, 7, || MuZeroNet::new(&temporal_spec(), device));
         let plain = net(device);
         (n.value_out, n.reward_out, n.policy_out) =
             (plain.value_out, plain.reward_out, plain.policy_out);

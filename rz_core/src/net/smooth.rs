@@ -140,8 +140,6 @@ mod tests {
     use crate::net::{NetConfig, NetSpec};
     use crate::space::ActionSpace;
 
-    /// Weights as the backend draws them (no global `seed`, which would disturb the tests
-    /// running beside these); the checks hold for any initialisation.
     fn net(device: &Device) -> MuZeroNet {
         let spec = NetSpec {
             config: NetConfig {
@@ -155,7 +153,7 @@ mod tests {
             obs_dim: 3,
             action_space: ActionSpace::discrete(2),
         };
-        MuZeroNet::new(&spec, device)
+        crate::net::backend::seeded(device, 4, || MuZeroNet::new(&spec, device))
     }
 
     const OBS: [f32; 6] = [0.2, -0.4, 0.1, -0.3, 0.5, 0.0];

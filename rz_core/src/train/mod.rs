@@ -918,12 +918,17 @@ fn fresh_networks(
 ) -> Result<(BurnModel, LearnerKind), CoreError> {
     let spec = spec.clone();
     let device = cfg.backend.device()?;
-    device.seed(splitmix64(cfg.seed ^ purpose::INIT));
     let train_device = device.clone().autodiff();
-    let mu = MuZeroNet::new(&spec, &train_device);
-    let actor = BurnModel::new(mu.valid(), spec.clone(), device);
-    let rng = stream(cfg.seed, purpose::LEARNER, 0);
-    let learner = build_learner(cfg, &spec, mu, train_device, rng);
+    let (mu, learner) =
+        crate::net::backend::seeded(&device, splitmix64(cfg.seed ^ purpose::INIT), || {
+            let mu = MuZeroNet::new(&spec, &train_device);
+            let rng = stream(cfg.seed, purpose::LEARNER, 0);
+            (
+                mu.valid(),
+                build_learner(cfg, &spec, mu, train_device.clone(), rng),
+            )
+        });
+    let actor = BurnModel::new(mu, spec.clone(), device);
     Ok((actor, learner))
 }
 

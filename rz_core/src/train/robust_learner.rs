@@ -484,12 +484,15 @@ mod tests {
         Device::flex().autodiff()
     }
 
+    /// Seeded under the backend's init lock: the checks below hold for almost every
+    /// initialisation, but a tiny φ can be born dead, and without the lock another test's
+    /// draws would pick this one's weights.
     fn fresh_net(device: &Device) -> RobustNet {
         let s = spec();
-        RobustNet {
+        crate::net::backend::seeded(device, 5, || RobustNet {
             mu: MuZeroNet::new(&s, device),
             ctr: Consistency::new(6, 5, 4, device),
-        }
+        })
     }
 
     fn learner(net: RobustNet, device: &Device) -> RobustLearner {

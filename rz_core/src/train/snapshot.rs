@@ -246,11 +246,10 @@ mod tests {
     /// An untrained learned adversary (the refresh's starting point).
     fn adversary() -> LearnedAttacker {
         let device = Device::flex();
-        device.seed(17);
         let eps = Epsilon::new(0.1).expect("eps");
         LearnedAttacker::new(
             AdvAlgo::Ppo,
-            Mlp::new(4, 8, 4, &device),
+            crate::net::backend::seeded(&device, 17, || Mlp::new(4, 8, 4, &device)),
             RunningNorm::new(4),
             eps,
             device,

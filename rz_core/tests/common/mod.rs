@@ -39,7 +39,10 @@ pub fn collected(
 ) -> (BurnModel, Vec<Episode>) {
     let spec = net_spec(cfg).expect("native");
     let device = cfg.backend.device().expect("flex");
-    let net = MuZeroNet::new(&spec, &device.clone().autodiff());
+    // Seeded: unseeded, the weights were whatever the tests run before left in the backend's
+    // global stream, so they changed with the test order.
+    let train = device.clone().autodiff();
+    let net = rz_core::net::backend::seeded(&device, 3, || MuZeroNet::new(&spec, &train));
     let mut model = BurnModel::new(net.valid(), spec, device);
     let k = cfg.search.num_sampled_actions as usize;
     let env = NativeEnvs
