@@ -18,6 +18,7 @@ pub mod replay;
 pub mod rng;
 pub mod robust;
 pub mod search;
+mod skip;
 pub mod space;
 pub mod support;
 pub mod train;

@@ -166,16 +166,13 @@ pub struct RobustConfig {
     /// of the ε-ball around each sampled observation (`eps` in `eps_unit`) that
     /// `sa_steps` PGD steps find ([`crate::net::smooth`]). Zhang et al.'s SA regulariser
     /// (NeurIPS 2020), on h instead of a policy.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "crate::skip::is_default")]
     pub sa_weight: f32,
     /// PGD steps of the regulariser's inner maximisation (default 3), from a uniform start.
     #[serde(default = "sa_steps", skip_serializing_if = "is_sa_steps_default")]
     pub sa_steps: usize,
 }
 
-fn is_zero(x: &f32) -> bool {
-    *x == 0.0
-}
 fn sa_steps() -> usize {
     3
 }

@@ -31,9 +31,6 @@ fn quarter() -> f32 {
 fn entropy_default() -> f32 {
     5e-3
 }
-fn is_zero(x: &f32) -> bool {
-    *x == 0.0
-}
 
 /// Loss weights (LightZero's sampled MuZero defaults).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -53,7 +50,7 @@ pub struct LossConfig {
     pub entropy_weight: f32,
     /// λ of the temporal consistency (module docs; EfficientZero uses 2). Default 0: off, and
     /// omitted from config files. Above 0 it needs the head (`net.temporal_dim` > 0).
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "crate::skip::is_default")]
     pub temporal_weight: f32,
 }
 

@@ -63,12 +63,8 @@ pub struct NetConfig {
     /// head, θ holds a projector and predictor (P1: latent → d → d, P2: d → d/2 → d) that
     /// `loss.temporal_weight` trains (EfficientZero's self-supervised consistency, see
     /// [`loss`]); omitted from config files while 0.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "crate::skip::is_default")]
     pub temporal_dim: usize,
-}
-
-fn is_zero(x: &usize) -> bool {
-    *x == 0
 }
 
 impl Default for NetConfig {

@@ -45,14 +45,16 @@ pub fn box_radius(
 }
 
 /// The offsets δ (|δ_bd| ≤ radius_d) of `steps` PGD steps maximising ‖h(o + δ) − h(o)‖² for
-/// each row, from δ₀ = `start` ⊙ radius.
+/// each row, from δ₀ = `start` ⊙ radius; `clean` is h(o) (the loss's own, detached here).
 ///
 /// # Shapes
-/// `obs`, `start` (in [−1, 1]): `[B, D]` row-major; `radius`: `[D]`; `-> [B·D]`
+/// `obs`, `start` (in [−1, 1]): `[B, D]` row-major; `clean`: `[B, latent_dim]`; `radius`:
+/// `[D]`; `-> [B·D]`
 pub fn pgd_offsets(
     net: &MuZeroNet,
     device: &Device,
     obs: &[f32],
+    clean: Tensor<2>,
     start: &[f32],
     radius: &[f32],
     steps: usize,
@@ -60,7 +62,7 @@ pub fn pgd_offsets(
     let d = radius.len();
     let b = obs.len() / d.max(1);
     let rows = |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [b, d]), device);
-    let clean = net.represent(rows(obs.to_vec())).detach();
+    let clean = clean.detach();
     let mut delta: Vec<f32> = (0..b * d).map(|i| start[i] * radius[i % d]).collect();
     let alpha = 2.5 / steps.max(1) as f32;
     for _ in 0..steps {
@@ -82,31 +84,34 @@ pub fn pgd_offsets(
     Ok(delta)
 }
 
-/// L_SA (module docs) for the rows `obs` with the offsets `delta` of [`pgd_offsets`].
+/// L_SA (module docs) for the rows `obs`, whose h(o) is `clean` (trained through), with the
+/// offsets `delta` of [`pgd_offsets`].
 ///
 /// # Shapes
-/// `obs`, `delta`: `[B, D]` row-major -> `[1]`
+/// `obs`, `delta`: `[B, D]` row-major; `clean`: `[B, latent_dim]` -> `[1]`
 pub fn penalty(
     net: &MuZeroNet,
     device: &Device,
     obs: &[f32],
+    clean: Tensor<2>,
     delta: &[f32],
     obs_dim: usize,
 ) -> Tensor<1> {
     let b = obs.len() / obs_dim.max(1);
-    let rows = |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [b, obs_dim]), device);
     let worst: Vec<f32> = obs.iter().zip(delta).map(|(o, x)| o + x).collect();
-    (net.represent(rows(worst)) - net.represent(rows(obs.to_vec())))
-        .square()
-        .mean()
+    let worst = Tensor::<2>::from_data(TensorData::new(worst, [b, obs_dim]), device);
+    (net.represent(worst) - clean).square().mean()
 }
 
 /// κ·L_SA for a training batch (its rows' observations and PGD starts, `batch.sa_start`), or
-/// `None` when the regulariser is off (`robust.sa_weight` 0).
+/// `None` when the regulariser is off (`robust.sa_weight` 0). `clean` is h of the batch's
+/// observations as the MuZero loss computed it ([`super::loss::LossOutput::latent0`]), so h(o)
+/// is evaluated once per update.
 pub fn batch_penalty(
     net: &MuZeroNet,
     device: &Device,
     batch: &TrainBatch,
+    clean: &Tensor<2>,
     robust: &RobustConfig,
 ) -> Result<Option<Tensor<1>>, CoreError> {
     if robust.sa_weight == 0.0 {
@@ -125,13 +130,13 @@ pub fn batch_penalty(
         net,
         device,
         &batch.obs,
+        clean.clone(),
         &batch.sa_start,
         &radius,
         robust.sa_steps,
     )?;
-    Ok(Some(
-        penalty(net, device, &batch.obs, &delta, d).mul_scalar(robust.sa_weight),
-    ))
+    let l = penalty(net, device, &batch.obs, clean.clone(), &delta, d);
+    Ok(Some(l.mul_scalar(robust.sa_weight)))
 }
 
 #[cfg(test)]
@@ -159,8 +164,13 @@ mod tests {
     const OBS: [f32; 6] = [0.2, -0.4, 0.1, -0.3, 0.5, 0.0];
     const START: [f32; 6] = [0.5, -0.5, 0.25, -1.0, 1.0, 0.0];
 
+    /// h(OBS).
+    fn h(n: &MuZeroNet, d: &Device) -> Tensor<2> {
+        n.represent(Tensor::from_data(TensorData::new(OBS.to_vec(), [2, 3]), d))
+    }
+
     fn distance(n: &MuZeroNet, d: &Device, delta: &[f32]) -> f32 {
-        penalty(n, d, &OBS, delta, 3)
+        penalty(n, d, &OBS, h(n, d), delta, 3)
             .into_data()
             .try_into_vec::<f32>()
             .expect("f32")[0]
@@ -189,14 +199,14 @@ mod tests {
         let d = Device::flex().autodiff();
         let n = net(&d);
         let radius = [0.1f32, 0.2, 0.05];
-        let start = pgd_offsets(&n, &d, &OBS, &START, &radius, 0).expect("no step");
+        let start = pgd_offsets(&n, &d, &OBS, h(&n, &d), &START, &radius, 0).expect("no step");
         let expect: Vec<f32> = START
             .iter()
             .enumerate()
             .map(|(i, s)| s * radius[i % 3])
             .collect();
         assert_eq!(start, expect, "0 steps: the start");
-        let found = pgd_offsets(&n, &d, &OBS, &START, &radius, 5).expect("pgd");
+        let found = pgd_offsets(&n, &d, &OBS, h(&n, &d), &START, &radius, 5).expect("pgd");
         assert!(
             found
                 .iter()
@@ -227,15 +237,15 @@ mod tests {
             ..RobustConfig::default()
         };
         assert!(
-            batch_penalty(&n, &d, &batch, &robust)
+            batch_penalty(&n, &d, &batch, &h(&n, &d), &robust)
                 .expect("off")
                 .is_none()
         );
         robust.sa_weight = 2.0;
-        let p = batch_penalty(&n, &d, &batch, &robust)
+        let p = batch_penalty(&n, &d, &batch, &h(&n, &d), &robust)
             .expect("runs")
             .expect("on");
-        let delta = pgd_offsets(&n, &d, &OBS, &START, &[0.1; 3], 3).expect("pgd");
+        let delta = pgd_offsets(&n, &d, &OBS, h(&n, &d), &START, &[0.1; 3], 3).expect("pgd");
         let v = p.clone().into_data().try_into_vec::<f32>().expect("f32")[0];
         assert!(
             (v - 2.0 * distance(&n, &d, &delta)).abs() < 1e-7,
@@ -256,6 +266,6 @@ mod tests {
             sa_start: vec![0.0; 2],
             ..batch
         };
-        assert!(batch_penalty(&n, &d, &short, &robust).is_err());
+        assert!(batch_penalty(&n, &d, &short, &h(&n, &d), &robust).is_err());
     }
 }

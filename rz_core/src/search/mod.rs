@@ -203,7 +203,7 @@ pub struct SearchConfig {
     /// Needs a space with a continuous part (a pure discrete space samples its children
     /// without replacement, which this does not describe). Omitted from config files while
     /// false.
-    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    #[serde(default, skip_serializing_if = "crate::skip::is_default")]
     pub root_uniform_correction: bool,
     /// The root rule: `puct` (default, and when absent) or `gumbel` (see [`RootRule`]).
     #[serde(default)]

@@ -55,16 +55,12 @@ pub struct UpdateStats {
     pub decay_per_step: f32,
     /// Temporal consistency Σ_k −cos ([`crate::net::loss`]); omitted from metrics lines while
     /// the term is off (`loss.temporal_weight` 0), where it is 0.
-    #[serde(skip_serializing_if = "is_zero")]
+    #[serde(skip_serializing_if = "crate::skip::is_default")]
     pub temporal: f32,
     /// κ·L_SA, the smoothness regulariser's weighted term ([`crate::net::smooth`]); omitted
     /// from metrics lines while it is off (`robust.sa_weight` 0).
-    #[serde(skip_serializing_if = "is_zero")]
+    #[serde(skip_serializing_if = "crate::skip::is_default")]
     pub smooth: f32,
-}
-
-fn is_zero(x: &f32) -> bool {
-    *x == 0.0
 }
 
 impl UpdateStats {
@@ -190,7 +186,7 @@ fn chunk_grads(
 ) -> Result<(GradientsParams, Vec<f32>), CoreError> {
     let tensors = BatchTensors::new(batch, device);
     let out = muzero_loss(net, spec, &tensors, &cfg.loss);
-    let smooth = batch_penalty(net, device, batch, &cfg.robust)?;
+    let smooth = batch_penalty(net, device, batch, &out.latent0, &cfg.robust)?;
     let zero = || Tensor::<1>::zeros([1], device);
     let total = match &smooth {
         Some(s) => out.total + s.clone(),

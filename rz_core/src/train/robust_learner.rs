@@ -261,7 +261,7 @@ impl RobustLearner {
     ) -> Result<Branch, CoreError> {
         let t = BatchTensors::new(batch, &self.device);
         let mut out = muzero_loss(&net.mu, &self.spec, &t, &cfg.loss);
-        if let Some(sa) = batch_penalty(&net.mu, &self.device, batch, &cfg.robust)? {
+        if let Some(sa) = batch_penalty(&net.mu, &self.device, batch, &out.latent0, &cfg.robust)? {
             out.total = out.total + sa;
         }
         if !cfg.robust.uses_consistency() {
