@@ -26,6 +26,8 @@ def recipe_of(config: dict) -> str:
     if loss.get("temporal_weight"):
         parts.append(f"temporal consistency λ {loss['temporal_weight']:g} (width {net.get('temporal_dim')})")
     parts.append(f"{config.get('updates_per_env_step')} updates/step")
+    if config.get("value_bootstrap") == "target-net":
+        parts.append(f"target-net bootstrap (copied every {config.get('target_net_interval')} updates)")
     if config.get("reanalyse_steps_per_iteration"):
         parts.append(f"Reanalyse {config.get('reanalyse_targets')}")
     return ", ".join(parts)

@@ -28,6 +28,32 @@ pub enum ReanalyseTargets {
     Values,
 }
 
+/// Where the n-step value target's bootstrap value comes from (`value_bootstrap`).
+///
+/// The target of position t is z_t = Σ_{j<n} γ^j r_{t+j} + γ^n v_{t+n}. With `search`, v_{t+n}
+/// is the root value stored when t+n was searched (at collection, or by the last Reanalyse):
+/// on old data it comes from a network many updates older, so values propagate only as fast
+/// as the data is replaced. With `target-net`, the learner recomputes v_{t+n} for every
+/// sampled batch as the value a target network (a copy of θ refreshed every
+/// `target_net_interval` updates, as in DQN and EfficientZero) predicts at the stored
+/// observation of t+n, with no search. A truncated episode's final bootstrap stays the stored
+/// one (the observation after its last step is not kept).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ValueBootstrap {
+    /// The stored search root values (MuZero's; the default).
+    #[default]
+    Search,
+    /// A target network's value prediction at sampling time.
+    TargetNet,
+}
+
+/// Updates between copies of θ into the value target network (default of
+/// `target_net_interval`; LightZero's `target_update_freq`).
+fn target_net_interval() -> u64 {
+    100
+}
+
 /// Which learner to train.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -131,6 +157,16 @@ pub struct TrainConfig {
     pub unroll_steps: usize,
     /// n of the n-step value target (default 5).
     pub td_steps: usize,
+    /// Where the n-step target's bootstrap value comes from: `"search"` (the stored root
+    /// values; the default, and the value when absent) or `"target-net"` (a target network's
+    /// prediction, recomputed for every batch; see [`ValueBootstrap`]).
+    #[serde(default)]
+    pub value_bootstrap: ValueBootstrap,
+    /// Learner updates between copies of θ into the target network of `value_bootstrap =
+    /// "target-net"` (default 100; unused with `"search"`). A resumed run restarts the target
+    /// from the restored θ.
+    #[serde(default = "target_net_interval")]
+    pub target_net_interval: u64,
     /// Replay capacity in steps (default 100,000).
     pub replay_capacity: usize,
     /// Learner updates per collected environment step (default 0.25).
@@ -380,6 +416,8 @@ impl TrainConfig {
             grad_clip_norm: 0.5,
             unroll_steps: 5,
             td_steps: 5,
+            value_bootstrap: ValueBootstrap::Search,
+            target_net_interval: target_net_interval(),
             replay_capacity: 100_000,
             updates_per_env_step: 0.25,
             min_replay_steps: 2_000,
@@ -467,6 +505,7 @@ impl TrainConfig {
             ("steps_per_iteration", self.steps_per_iteration as u64),
             ("env_steps", self.env_steps),
             ("log_interval", self.log_interval),
+            ("target_net_interval", self.target_net_interval),
         ];
         for (field, v) in positive {
             if v == 0 {

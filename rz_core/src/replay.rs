@@ -8,6 +8,7 @@
 use rand::RngExt;
 use std::collections::VecDeque;
 
+use crate::error::{CoreError, check_vector};
 use crate::rng::CoreRng;
 use crate::space::ActionSpace;
 use crate::support::Support;
@@ -108,14 +109,31 @@ impl Episode {
 
     /// The n-step value target at position `i` (0 ≤ i ≤ T), and whether it is trained.
     pub fn value_target(&self, i: usize, td_steps: usize, discount: f32) -> (f32, bool) {
+        match self.value_target_parts(i, td_steps, discount) {
+            None => (0.0, false),
+            Some((z, None)) => (z, true),
+            Some((z, Some((j, g)))) => (z + g * self.root_values[j], true),
+        }
+    }
+
+    /// [`Self::value_target`] split at its bootstrap: the discounted rewards (plus a truncated
+    /// episode's stored final value) and, when the target bootstraps from a stored position
+    /// j = i + n < T, `(j, γ^n)`: the target is then z + γ^n·v_j with v_j any value of
+    /// position j (the stored root value, or a network's). `None` when not trained.
+    pub fn value_target_parts(
+        &self,
+        i: usize,
+        td_steps: usize,
+        discount: f32,
+    ) -> Option<(f32, Option<(usize, f32)>)> {
         let t = self.len();
         if i >= t {
             return if self.terminated {
-                (0.0, true)
+                Some((0.0, None))
             } else if i == t {
-                (self.final_value, true)
+                Some((self.final_value, None))
             } else {
-                (0.0, false)
+                None
             };
         }
         let end = i + td_steps;
@@ -126,11 +144,12 @@ impl Episode {
             g *= discount;
         }
         if end < t {
-            z += g * self.root_values[end];
-        } else if !self.terminated {
+            return Some((z, Some((end, g))));
+        }
+        if !self.terminated {
             z += g * self.final_value;
         }
-        (z, true)
+        Some((z, None))
     }
 }
 
@@ -150,6 +169,10 @@ pub struct BatchShape {
     /// Whether rows carry the observations of the U positions after theirs
     /// ([`TrainBatch::next_obs`], for the temporal-consistency loss).
     pub next_obs: bool,
+    /// Whether value targets that bootstrap from a stored position are left for a network
+    /// to complete ([`TrainBatch::complete_bootstrap`], `value_bootstrap = "target-net"`)
+    /// instead of read from the stored root values.
+    pub net_bootstrap: bool,
 }
 
 /// A CPU training batch; layouts are documented per field (row-major).
@@ -211,13 +234,51 @@ pub struct TrainBatch {
     /// `[B, obs_dim]` in [−1, 1]: where the smoothness regulariser's PGD starts in each row's
     /// box ([`crate::net::smooth`]); empty while it is off. Drawn by the learner's sampler.
     pub sa_start: Vec<f32>,
+    /// Value-target slots of `[B, U+1]` whose bootstrap a network still has to supply, `[N]`
+    /// (their `value_scalar` holds the rest of the target, their `value_target` is still
+    /// zero); empty unless [`BatchShape::net_bootstrap`], and after
+    /// [`TrainBatch::complete_bootstrap`].
+    pub boot_slot: Vec<usize>,
+    /// `[N]` γ^n of each pending bootstrap.
+    pub boot_discount: Vec<f32>,
+    /// `[N, obs_dim]` the stored observation each pending bootstrap is valued at.
+    pub boot_obs: Vec<f32>,
 }
 
 impl TrainBatch {
+    /// Whether bootstrap values are still pending (the batch cannot be trained on yet).
+    pub fn bootstrap_pending(&self) -> bool {
+        !self.boot_slot.is_empty()
+    }
+
+    /// Completes the pending value targets with `values[i]`, a network's value of
+    /// `boot_obs` row i: z ← z + γ^n·v, encoded on `support`. Empties the pending lists.
+    pub fn complete_bootstrap(
+        &mut self,
+        values: &[f32],
+        support: Support,
+    ) -> Result<(), CoreError> {
+        check_vector("bootstrap values", values, self.boot_slot.len())?;
+        let vb = self.value_bins;
+        for ((&s, &g), &v) in self.boot_slot.iter().zip(&self.boot_discount).zip(values) {
+            let z = self.value_scalar[s] + g * v;
+            self.value_scalar[s] = z;
+            support.encode_into(f64::from(z), &mut self.value_target[s * vb..(s + 1) * vb]);
+        }
+        self.boot_slot.clear();
+        self.boot_discount.clear();
+        self.boot_obs.clear();
+        Ok(())
+    }
+
     /// Rows `range` of the batch, every per-row field sliced (the learner splits one batch
     /// over threads with it). `clean_missing` is not known per row: a part carries 0, so
     /// only callers that never read it (the S-MuZero learner) split batches.
     pub fn rows(&self, range: std::ops::Range<usize>) -> TrainBatch {
+        assert!(
+            !self.bootstrap_pending(),
+            "complete the bootstrap values before splitting a batch"
+        );
         let (u, k) = (self.unroll, self.k);
         // An empty field (`next_obs` of a batch without them) stays empty.
         fn cut<T: Clone>(v: &[T], row: usize, r: &std::ops::Range<usize>) -> Vec<T> {
@@ -244,6 +305,9 @@ impl TrainBatch {
             next_obs: cut(&self.next_obs, u * self.obs_dim, &range),
             next_obs_mask: cut(&self.next_obs_mask, u, &range),
             sa_start: cut(&self.sa_start, self.obs_dim, &range),
+            boot_slot: Vec::new(),
+            boot_discount: Vec::new(),
+            boot_obs: Vec::new(),
             ..*self
         }
     }
@@ -525,16 +589,31 @@ impl BatchWriter<'_> {
     }
 
     /// The n-step value target of position `p` of `ep` into slot `s` of `[B, U+1]`, when it
-    /// is trained.
+    /// is trained; with [`BatchShape::net_bootstrap`] a target that bootstraps from a stored
+    /// position is left pending (its rewards in `value_scalar`, the position's observation in
+    /// `boot_obs`).
     fn value(&mut self, s: usize, ep: &Episode, p: usize) {
-        let (vb, b) = (self.b.value_bins, &mut self.b);
-        let (z, trained) = ep.value_target(p, self.shape.td_steps, self.shape.discount);
-        if trained {
-            self.value_support
-                .encode_into(f64::from(z), &mut b.value_target[s * vb..(s + 1) * vb]);
-            b.value_mask[s] = 1.0;
-            b.value_scalar[s] = z;
+        let (vb, o, b) = (self.b.value_bins, self.shape.obs_dim, &mut self.b);
+        let Some((mut z, boot)) =
+            ep.value_target_parts(p, self.shape.td_steps, self.shape.discount)
+        else {
+            return;
+        };
+        b.value_mask[s] = 1.0;
+        match boot {
+            Some((j, g)) if self.shape.net_bootstrap => {
+                b.value_scalar[s] = z;
+                b.boot_slot.push(s);
+                b.boot_discount.push(g);
+                b.boot_obs.extend_from_slice(&ep.obs[j * o..(j + 1) * o]);
+                return;
+            }
+            Some((j, g)) => z += g * ep.root_values[j],
+            None => {}
         }
+        self.value_support
+            .encode_into(f64::from(z), &mut b.value_target[s * vb..(s + 1) * vb]);
+        b.value_scalar[s] = z;
     }
 
     /// The sampled children and visit distribution of step `p < T` of `ep` into slot `s` of
@@ -662,6 +741,7 @@ mod tests {
             td_steps: 2,
             discount: 0.9,
             next_obs: false,
+            net_bootstrap: false,
         };
         let mut rng = crate::rng::stream(0, 0, 0);
         let b = buf
@@ -701,6 +781,7 @@ mod tests {
             td_steps: 1,
             discount: 0.9,
             next_obs: true,
+            net_bootstrap: false,
         };
         let b = build_batch(
             &[(&with, 0), (&without, 1), (&with, 1)],
@@ -735,6 +816,7 @@ mod tests {
             td_steps: 1,
             discount: 0.9,
             next_obs: true,
+            net_bootstrap: false,
         };
         let batch = |shape| {
             build_batch(
@@ -758,5 +840,72 @@ mod tests {
         shape.next_obs = false;
         let b = batch(shape);
         assert!(b.next_obs.is_empty() && b.next_obs_mask.is_empty());
+    }
+
+    #[test]
+    fn network_bootstraps_left_pending_then_completed_by_hand() {
+        // Five steps, observations 0.0 .. 0.4, rewards 1, stored root values 100 (the stale
+        // search values a network bootstrap replaces); truncated with final value 7.
+        let ep = Episode {
+            obs: vec![0.0, 0.1, 0.2, 0.3, 0.4],
+            act_d: vec![0; 5],
+            rewards: vec![1.0; 5],
+            root_values: vec![100.0; 5],
+            child_d: vec![0; 5],
+            child_policy: vec![1.0; 5],
+            terminated: false,
+            final_value: 7.0,
+            ..Episode::default()
+        };
+        let shape = BatchShape {
+            obs_dim: 1,
+            unroll: 2,
+            k: 1,
+            td_steps: 2,
+            discount: 0.5,
+            next_obs: false,
+            net_bootstrap: true,
+        };
+        let support = Support { range: 300 };
+        let build = |shape| {
+            build_batch(
+                &[(&ep, 1)],
+                shape,
+                &ActionSpace::discrete(2),
+                support,
+                support,
+            )
+        };
+        let mut b = build(shape);
+        // Positions 1, 2 bootstrap from 3, 4 (γ² = 0.25); position 3 reaches the truncated
+        // end: 1 + 0.5·1 + 0.25·7, complete at once.
+        assert_eq!(b.boot_slot, vec![0, 1]);
+        assert_eq!(b.boot_discount, vec![0.25, 0.25]);
+        assert_eq!(b.boot_obs, vec![0.3, 0.4]);
+        assert_eq!(b.value_scalar, vec![1.5, 1.5, 3.25]);
+        assert!(b.bootstrap_pending());
+        assert_eq!(
+            &b.value_target[..2 * support.bins()],
+            &vec![0.0; 2 * support.bins()][..]
+        );
+        assert!(
+            b.complete_bootstrap(&[4.0], support).is_err(),
+            "one value for two slots"
+        );
+        b.complete_bootstrap(&[4.0, -2.0], support)
+            .expect("complete");
+        assert_eq!(b.value_scalar, vec![2.5, 1.0, 3.25]);
+        assert!(!b.bootstrap_pending() && b.boot_obs.is_empty());
+        // Completed with the stored values, the batch is the search-bootstrap one exactly.
+        let stored = build(BatchShape {
+            net_bootstrap: false,
+            ..shape
+        });
+        let mut same = build(shape);
+        same.complete_bootstrap(&[100.0, 100.0], support)
+            .expect("complete");
+        assert_eq!(same.value_scalar, stored.value_scalar);
+        assert_eq!(same.value_target, stored.value_target);
+        assert_eq!(stored.value_scalar, vec![26.5, 26.5, 3.25]);
     }
 }

@@ -98,6 +98,10 @@ pub struct BatchTensors {
 impl BatchTensors {
     /// Uploads a CPU batch.
     pub fn new(b: &TrainBatch, device: &Device) -> Self {
+        assert!(
+            !b.bootstrap_pending(),
+            "a batch's pending bootstrap values are completed before it is trained on"
+        );
         let (n, u, k) = (b.batch, b.unroll, b.k);
         let f3 = |v: &Vec<f32>, d1, d2| {
             Tensor::<3>::from_data(TensorData::new(v.clone(), [n, d1, d2]), device)
@@ -398,6 +402,7 @@ mod tests {
             next_obs: Vec::new(),
             next_obs_mask: Vec::new(),
             sa_start: Vec::new(),
+            ..TrainBatch::default()
         }
     }
 

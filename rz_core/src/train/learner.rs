@@ -24,7 +24,7 @@ use burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams, ModuleOptim
 use burn::tensor::{Bytes, Device, Tensor};
 use rand::RngExt;
 
-use crate::config::TrainConfig;
+use crate::config::{TrainConfig, ValueBootstrap};
 use crate::error::CoreError;
 use crate::net::grad::{clip_global_norm, param_norm};
 use crate::net::loss::{BatchTensors, muzero_loss};
@@ -32,6 +32,7 @@ use crate::net::smooth::batch_penalty;
 use crate::net::{MuZeroNet, NetSpec};
 use crate::replay::{BatchShape, ReplayBuffer, TrainBatch};
 use crate::rng::{CoreRng, RngState, rng_from_state, rng_state};
+use crate::train::target::{TargetNet, complete_bootstrap};
 
 /// Loss parts and gradient norm of one update (as logged in `metrics.jsonl`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
@@ -231,6 +232,7 @@ pub fn sample_batch(
         td_steps: cfg.td_steps,
         discount: cfg.search.discount,
         next_obs: cfg.loss.temporal_weight > 0.0,
+        net_bootstrap: cfg.value_bootstrap == ValueBootstrap::TargetNet,
     };
     let mut batch = buffer.sample(
         cfg.batch_size,
@@ -256,6 +258,8 @@ pub struct Learner {
     device: Device,
     rng: CoreRng,
     updates: u64,
+    /// The value target network (`value_bootstrap = "target-net"`), made at the first update.
+    target: Option<TargetNet>,
 }
 
 impl Learner {
@@ -276,6 +280,7 @@ impl Learner {
             device,
             rng,
             updates: 0,
+            target: None,
         }
     }
 
@@ -288,6 +293,9 @@ impl Learner {
 
     /// Sets the observation normaliser θ's representation reads through.
     pub fn set_obs_scale(&mut self, scale: Option<crate::norm::ObsScale>) {
+        if let Some(t) = self.target.as_mut() {
+            t.set_obs_scale(scale.clone());
+        }
         if let Some(n) = self.net.as_mut() {
             n.set_obs_scale(scale);
         }
@@ -315,6 +323,7 @@ impl Learner {
             .map_err(|e| CoreError::Backend(format!("optimizer state: {e:?}")))?;
         self.net = Some(net);
         self.updates = updates;
+        self.target = None;
         Ok(())
     }
 
@@ -341,9 +350,13 @@ impl Learner {
         buffer: &ReplayBuffer,
         cfg: &TrainConfig,
     ) -> Result<Option<UpdateStats>, CoreError> {
-        let Some(batch) = sample_batch(buffer, &self.spec, cfg, &mut self.rng) else {
+        let Some(mut batch) = sample_batch(buffer, &self.spec, cfg, &mut self.rng) else {
             return Ok(None);
         };
+        let counts = (self.updates, cfg.target_net_interval);
+        let theta = self.net.as_ref().expect("network present between updates");
+        let (spec, device) = (&self.spec, &self.device);
+        complete_bootstrap(&mut self.target, theta, spec, device, counts, &mut batch)?;
         let net = self.net.take().expect("network present between updates");
         let threads = cfg.learner_threads;
         let grads = batch_grads(&net, &self.spec, &batch, cfg, &self.device, threads);
@@ -371,6 +384,12 @@ impl Learner {
             temporal: v[5],
             smooth: v[6],
         }))
+    }
+
+    /// The update count at which θ was last copied into the value target network; `None`
+    /// without one (`value_bootstrap = "search"`, or no update yet).
+    pub fn target_copied_at(&self) -> Option<u64> {
+        self.target.as_ref().map(TargetNet::copied_at)
     }
 
     /// Number of float parameters.

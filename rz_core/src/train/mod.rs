@@ -15,6 +15,7 @@ pub mod reanalyse;
 pub mod refresh;
 pub mod robust_learner;
 pub mod snapshot;
+pub mod target;
 
 pub use collect::{Collector, EvalOutcome, EvalStep, evaluate, evaluate_observed, purpose};
 pub use learner::{Learner, UpdateStats};

@@ -36,6 +36,7 @@ use crate::replay::{ReplayBuffer, TrainBatch};
 use crate::rng::{CoreRng, RngState, rng_from_state, rng_state};
 use crate::robust::{AdaptiveWeights, CtrWindow};
 use crate::train::learner::{decay_decoupled, sample_batch};
+use crate::train::target::{TargetNet, complete_bootstrap};
 
 /// What one RobustZero update measured (logged every interval in `metrics.jsonl`, as the
 /// mean over the interval's updates unless a field says otherwise).
@@ -146,6 +147,8 @@ pub struct RobustLearner {
     weights: AdaptiveWeights,
     ctr_window: CtrWindow,
     updates: u64,
+    /// θ's value target network (`value_bootstrap = "target-net"`), made at the first update.
+    target: Option<TargetNet>,
 }
 
 fn scalar(t: Tensor<1>) -> Result<f32, CoreError> {
@@ -173,6 +176,7 @@ impl RobustLearner {
             weights: AdaptiveWeights::default(),
             ctr_window: CtrWindow::default(),
             updates: 0,
+            target: None,
         }
     }
 
@@ -185,6 +189,9 @@ impl RobustLearner {
 
     /// Sets the observation normaliser θ's representation reads through (φ reads latents).
     pub fn set_obs_scale(&mut self, scale: Option<crate::norm::ObsScale>) {
+        if let Some(t) = self.target.as_mut() {
+            t.set_obs_scale(scale.clone());
+        }
         if let Some(n) = self.net.as_mut() {
             n.mu.set_obs_scale(scale);
         }
@@ -244,6 +251,7 @@ impl RobustLearner {
         self.net = Some(net);
         self.weights = weights;
         self.updates = updates;
+        self.target = None;
         Ok(())
     }
 
@@ -357,10 +365,18 @@ impl RobustLearner {
             .zip([(r.uses_wc(), wc), (r.uses_rc(), rc)])
         {
             if used {
-                match sample_batch(buffer, &self.spec, cfg, &mut self.rng) {
-                    Some(b) => *slot = Some(b),
-                    None => return Ok(None),
-                }
+                let Some(mut b) = sample_batch(buffer, &self.spec, cfg, &mut self.rng) else {
+                    return Ok(None);
+                };
+                let theta = &self
+                    .net
+                    .as_ref()
+                    .expect("network present between updates")
+                    .mu;
+                let counts = (self.updates, cfg.target_net_interval);
+                let (spec, device) = (&self.spec, &self.device);
+                complete_bootstrap(&mut self.target, theta, spec, device, counts, &mut b)?;
+                *slot = Some(b);
             }
         }
         let net = self.net.take().expect("network present between updates");
