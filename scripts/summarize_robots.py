@@ -72,7 +72,11 @@ def main() -> None:
     (folder / "summary.json").write_text(json.dumps({"producer": producer, "runs": runs}, indent=1) + "\n")
     out = [f"# Robots: S-MuZero on gymnasium environments (issue 27)\n",
            f"Produced by `{producer}` (figures read from the JSON files; `summary.json` holds them).",
-           "Greedy evaluation: 10 episodes, seed 12345, the run's own 50 simulations.\n",
+           "Greedy evaluation: 10 episodes, seed 12345, the run's own 50 simulations.",
+           "Each run's command: `CONFIG=scripts/configs/robots_<tag>.json TAG=_<tag> SEEDS=<seed> ENVS=<env>",
+           "STEPS=<env steps> bash scripts/reproduce_robot_results.sh`, the tag being the part of its name between env",
+           "and seed (`targetnet100k`: `robots_targetnet.json`, STEPS=100000). The untagged run was made with",
+           "`robots.json` before the gymnasium default became the target-net bootstrap: `robots_search.json` reruns it.\n",
            "| run | env steps | train wall (min) | natural return (mean ± std) | target | median vs target "
            "| policy entropy, first → last update |",
            "|---|---|---|---|---|---|---|"]

@@ -158,8 +158,9 @@ pub struct TrainConfig {
     /// n of the n-step value target (default 5).
     pub td_steps: usize,
     /// Where the n-step target's bootstrap value comes from: `"search"` (the stored root
-    /// values; the default, and the value when absent) or `"target-net"` (a target network's
-    /// prediction, recomputed for every batch; see [`ValueBootstrap`]).
+    /// values; the native tasks' default, and the value when absent from a config file) or
+    /// `"target-net"` (a target network's prediction, recomputed for every batch, see
+    /// [`ValueBootstrap`]; the gymnasium environments' default since issue 27's Hopper study).
     #[serde(default)]
     pub value_bootstrap: ValueBootstrap,
     /// Learner updates between copies of θ into the target network of `value_bootstrap =
@@ -364,16 +365,21 @@ impl TrainConfig {
     }
 
     /// The defaults for any environment. A gymnasium one gets the continuous-control recipe
-    /// (K = 20 sampled actions, 50 simulations, 5 uniform root children while exploring, no
-    /// online Reanalyse), observation normalisation and a value support for returns in the
-    /// thousands.
+    /// (K = 20 sampled actions, 50 simulations, 5 uniform root children while exploring, value
+    /// targets bootstrapped by a target network, no online Reanalyse), observation
+    /// normalisation and a value support for returns in the thousands.
     pub fn for_spec(spec: EnvSpec, seed: u64, env_steps: u64) -> Self {
         let mut search = SearchConfig::default();
         let mut net = NetConfig::default();
         let mut reanalyse_steps_per_iteration = 0;
         let mut reanalyse_targets = ReanalyseTargets::All;
+        let mut value_bootstrap = ValueBootstrap::Search;
         match spec.native() {
             None => {
+                // Hopper-v5, seed 0, 100k env steps: greedy 2,120 at 90k with the target
+                // network's bootstrap against 375 with the stored search values
+                // (results/robots/).
+                value_bootstrap = ValueBootstrap::TargetNet;
                 search.num_sampled_actions = 20;
                 search.num_simulations = 50;
                 search.root_uniform_samples = 5;
@@ -416,7 +422,7 @@ impl TrainConfig {
             grad_clip_norm: 0.5,
             unroll_steps: 5,
             td_steps: 5,
-            value_bootstrap: ValueBootstrap::Search,
+            value_bootstrap,
             target_net_interval: target_net_interval(),
             replay_capacity: 100_000,
             updates_per_env_step: 0.25,

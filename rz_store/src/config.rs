@@ -62,7 +62,7 @@ pub fn load_full(path: &Path) -> Result<TrainConfig, StoreError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rz_core::config::ReanalyseTargets;
+    use rz_core::config::{ReanalyseTargets, ValueBootstrap};
     use rz_core::env::EnvKind;
 
     fn defaults() -> TrainConfig {
@@ -131,6 +131,24 @@ mod tests {
         assert_eq!(new.search.root_uniform_samples, 5);
         assert_eq!(new.reanalyse_steps_per_iteration, 256);
         assert_eq!(new.reanalyse_targets, ReanalyseTargets::Values);
+    }
+
+    #[test]
+    fn a_former_default_hopper_config_keeps_the_search_bootstrap() {
+        // The gymnasium default became the target network's bootstrap (issue 27); a Hopper
+        // run's config.json from before predates the key and was trained with the stored
+        // search values, which it must still say, while new gymnasium runs get the target
+        // network.
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../results/robots/smuzero_Hopper-v5_gumbel_seed0_config.json");
+        let text = std::fs::read_to_string(&path).expect("committed checkpoint config");
+        assert!(!text.contains("value_bootstrap"));
+        let old = load_full(&path).expect("loads");
+        assert_eq!(old.value_bootstrap, ValueBootstrap::Search);
+        let new = TrainConfig::for_spec(old.env.clone(), 0, 1000);
+        assert_eq!(new.value_bootstrap, ValueBootstrap::TargetNet);
+        assert_eq!(new.target_net_interval, 100);
+        assert_eq!(defaults().value_bootstrap, ValueBootstrap::Search);
     }
 
     #[test]
