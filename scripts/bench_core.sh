@@ -15,11 +15,15 @@ if [ "${SKIP_NDARRAY:-0}" != 1 ]; then
 fi
 python3 - <<'PY'
 import json, pathlib
-rows = sorted(pathlib.Path("results/bench").glob("*.json"))
-print("| backend | latent/hidden | sims/s batch 1 | sims/s batch 16 | self-play steps/s | learner updates/s | recurrent fwd µs b1 | b16 |")
-print("|---|---|---|---|---|---|---|---|")
+rows = sorted(pathlib.Path("results/bench").glob("*_latent*.json"))  # this script's reports only
+print("| backend | latent/hidden | sims/s batch 1 | sims/s batch 16 | self-play steps/s | learner updates/s "
+      "| with target-net bootstrap | recurrent fwd µs b1 | b16 |")
+print("|---|---|---|---|---|---|---|---|---|")
 for p in rows:
     r = json.loads(p.read_text())
+    tn = r.get("learner_updates_per_s_target_net")  # absent from reports before issue 27's option
+    tn = "–" if tn is None else f"{tn:.1f}"
     print(f"| {r['backend']} | {r['latent']}/{r['hidden']} | {r['mcts_sims_per_s_batch1']:,.0f} | {r['mcts_sims_per_s_batch16']:,.0f} | "
-          f"{r['selfplay_env_steps_per_s']:,.0f} | {r['learner_updates_per_s']:.1f} | {r['net_forward_us_batch1']:.1f} | {r['net_forward_us_batch16']:.1f} |")
+          f"{r['selfplay_env_steps_per_s']:,.0f} | {r['learner_updates_per_s']:.1f} | {tn} | "
+          f"{r['net_forward_us_batch1']:.1f} | {r['net_forward_us_batch16']:.1f} |")
 PY

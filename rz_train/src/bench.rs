@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use crate::bench_sweep::timed;
 use crate::error::TrainError;
-use rz_core::config::TrainConfig;
+use rz_core::config::{TrainConfig, ValueBootstrap};
 use rz_core::env::{EnvKind, EnvSpec, NativeVecEnv};
 use rz_core::net::MuZeroNet;
 use rz_core::net::backend::Backend;
@@ -32,6 +32,9 @@ pub struct BenchReport {
     pub selfplay_env_steps_per_s: f64,
     /// Learner updates per second at batch 256, unroll 5.
     pub learner_updates_per_s: f64,
+    /// The same with the value targets bootstrapped by a target network (`value_bootstrap =
+    /// "target-net"`, the gymnasium default): one more batched initial inference per update.
+    pub learner_updates_per_s_target_net: f64,
     /// Median µs of one recurrent inference (dynamics + prediction) at batch 1.
     pub net_forward_us_batch1: f64,
     /// Median µs of one recurrent inference at batch 16.
@@ -139,9 +142,30 @@ pub fn run(backend: Backend, latent: usize, slice: Duration) -> Result<BenchRepo
     let fwd1 = forward_us(&mut model, 1, slice / 2)?;
     let fwd16 = forward_us(&mut model, 16, slice / 2)?;
     let (selfplay, buffer) = selfplay(&mut model, &search_cfg, slice)?;
-    let mut learner = Learner::new(net, spec.clone(), train_device, &cfg, stream(2, 0, 0));
+    let mut learner = Learner::new(
+        net.clone(),
+        spec.clone(),
+        train_device.clone(),
+        &cfg,
+        stream(2, 0, 0),
+    );
     let updates = timed(slice * 2, || {
         learner.update(&buffer, &cfg)?;
+        Ok(1)
+    })?;
+    let target_cfg = TrainConfig {
+        value_bootstrap: ValueBootstrap::TargetNet,
+        ..cfg.clone()
+    };
+    let mut learner = Learner::new(
+        net,
+        spec.clone(),
+        train_device,
+        &target_cfg,
+        stream(2, 0, 0),
+    );
+    let updates_target = timed(slice * 2, || {
+        learner.update(&buffer, &target_cfg)?;
         Ok(1)
     })?;
     Ok(BenchReport {
@@ -149,6 +173,7 @@ pub fn run(backend: Backend, latent: usize, slice: Duration) -> Result<BenchRepo
         mcts_sims_per_s_batch16: b16,
         selfplay_env_steps_per_s: selfplay,
         learner_updates_per_s: updates,
+        learner_updates_per_s_target_net: updates_target,
         net_forward_us_batch1: fwd1,
         net_forward_us_batch16: fwd16,
         backend: backend.name().into(),
