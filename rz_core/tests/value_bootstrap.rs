@@ -4,11 +4,13 @@
 //! ignored). The targets themselves are checked by hand in `replay` and `train::target`.
 
 use burn::module::Module;
+use rz_core::config::Algo;
 use rz_core::config::{TrainConfig, ValueBootstrap};
 use rz_core::env::EnvKind;
 use rz_core::net::infer::BurnModel;
+use rz_core::perturb::{Epsilon, noise_attacker};
 use rz_core::search::{Inference, Model};
-use rz_core::train::{LearnerKind, Trainer};
+use rz_core::train::{AttackerFactory, LearnerKind, Trainer};
 
 fn cfg(bootstrap: ValueBootstrap) -> TrainConfig {
     let mut cfg = TrainConfig::for_env(EnvKind::Cartpole, 0, 600);
@@ -52,4 +54,24 @@ fn target_net_runs_copy_theta_on_schedule_reproducibly_and_differ_from_search() 
     let (search, _, none) = train(ValueBootstrap::Search);
     assert_eq!(none, None, "no target network with the stored bootstrap");
     assert_ne!(a, search, "the bootstrap changes what is learned");
+}
+
+#[test]
+fn robustzero_bootstraps_both_buffers_from_its_target_network() {
+    let mut cfg = cfg(ValueBootstrap::TargetNet);
+    cfg.algo = Algo::Robustzero;
+    cfg.robust.eps = 0.05;
+    let eps = Epsilon::new(0.05).expect("valid");
+    let worst: AttackerFactory =
+        Box::new(move |_| noise_attacker("uniform", eps).expect("known mode"));
+    let mut t = Trainer::new(cfg, Some(worst)).expect("trainer");
+    while !t.finished() {
+        t.iterate().expect("iterate");
+    }
+    let LearnerKind::Robust(l) = t.learner() else {
+        panic!("robustzero trains the robust learner");
+    };
+    let updates = l.updates();
+    assert!(updates > 20, "the run updates ({updates})");
+    assert_eq!(l.target_copied_at(), Some((updates - 1) / 7 * 7));
 }

@@ -207,6 +207,12 @@ impl RobustLearner {
         self.updates
     }
 
+    /// The update count at which θ was last copied into the value target network; `None`
+    /// without one (`value_bootstrap = "search"`, or no update yet).
+    pub fn target_copied_at(&self) -> Option<u64> {
+        self.target.as_ref().map(TargetNet::copied_at)
+    }
+
     /// Current adaptive weights.
     pub fn weights(&self) -> AdaptiveWeights {
         self.weights
