@@ -518,6 +518,15 @@ class CommittedManifestsTest(unittest.TestCase):
         self.fams = [self.cat.load_path(p) for p in self.cat.manifests()]
         self.cat.check(self.fams)
 
+    def test_the_committed_results_fit_issue_30s_budget(self) -> None:
+        # Issue 30: the checked-out results/ is at most 25 MB. A new committed result that
+        # passes it retires what it supersedes (git keeps history) instead of stacking.
+        listed = subprocess.run(["git", "ls-files", "-z", "results"], cwd=ROOT, check=True,
+                                capture_output=True).stdout.split(b"\0")
+        size = sum((ROOT / f.decode()).stat().st_size for f in listed if f and (ROOT / f.decode()).is_file())
+        self.assertGreater(size, 0)
+        self.assertLessEqual(size, 25_000_000, f"tracked results/ is {size / 1e6:.2f} MB")
+
     def test_every_results_folder_has_a_manifest(self) -> None:
         folders = sorted(p.name for p in (ROOT / "results").iterdir() if p.is_dir())
         self.assertEqual(sorted(f.name for f in self.fams), folders)
