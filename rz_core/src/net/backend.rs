@@ -67,3 +67,29 @@ pub fn seeded<T>(device: &Device, seed: u64, init: impl FnOnce() -> T) -> T {
     device.seed(seed);
     init()
 }
+
+/// [`seeded`] for a module, with every parameter drawn before the lock is released: burn
+/// initialises parameters lazily, at their first use, so a module merely built under the lock
+/// still draws from whatever the global stream holds when it is first used. The draws happen in
+/// the module's visiting order, not in the order of first use, so weights differ from
+/// [`seeded`]'s for the same seed: tests use it; training keeps [`seeded`], whose draw order
+/// every committed run was made with.
+pub fn seeded_module<M: burn::module::Module>(
+    device: &Device,
+    seed: u64,
+    init: impl FnOnce() -> M,
+) -> M {
+    use burn::module::{ModuleVisitor, Param};
+    use burn::tensor::Tensor;
+    struct Draw;
+    impl ModuleVisitor for Draw {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            let _ = param.val();
+        }
+    }
+    seeded(device, seed, || {
+        let m = init();
+        m.visit(&mut Draw);
+        m
+    })
+}

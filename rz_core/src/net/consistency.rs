@@ -118,7 +118,7 @@ mod tests {
     fn the_clean_branch_is_the_stopped_target() {
         let d = Device::flex().autodiff();
         // Wide enough that no initialisation kills every unit.
-        let ctr = crate::net::backend::seeded(&d, 2, || Consistency::new(2, 32, 32, &d));
+        let ctr = crate::net::backend::seeded_module(&d, 2, || Consistency::new(2, 32, 32, &d));
         let (perturbed, clean) = (leaf([0.3, -0.8], &d), leaf([0.5, 0.1], &d));
         let g = ctr.loss(perturbed.clone(), clean.clone()).backward();
         let gp = read(perturbed.grad(&g)).expect("the perturbed branch is trained");

@@ -365,7 +365,8 @@ mod tests {
     }
 
     fn net(device: &Device) -> MuZeroNet {
-        let mut net = crate::net::backend::seeded(device, 3, || MuZeroNet::new(&spec(), device));
+        let mut net =
+            crate::net::backend::seeded_module(device, 3, || MuZeroNet::new(&spec(), device));
         net.value_out = constant(4, &[0.0, LN2, 0.0], device);
         net.reward_out = constant(4, &[0.0, 0.0, LN2], device);
         net.policy_out = constant(4, &[LN3, 0.0], device);
@@ -526,8 +527,9 @@ mod tests {
     }
 
     fn temporal_net(device: &Device) -> MuZeroNet {
-        let mut n =
-            crate::net::backend::seeded(device, 7, || MuZeroNet::new(&temporal_spec(), device));
+        let mut n = crate::net::backend::seeded_module(device, 7, || {
+            MuZeroNet::new(&temporal_spec(), device)
+        });
         let plain = net(device);
         (n.value_out, n.reward_out, n.policy_out) =
             (plain.value_out, plain.reward_out, plain.policy_out);

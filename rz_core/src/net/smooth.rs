@@ -158,7 +158,7 @@ mod tests {
             obs_dim: 3,
             action_space: ActionSpace::discrete(2),
         };
-        crate::net::backend::seeded(device, 4, || MuZeroNet::new(&spec, device))
+        crate::net::backend::seeded_module(device, 4, || MuZeroNet::new(&spec, device))
     }
 
     const OBS: [f32; 6] = [0.2, -0.4, 0.1, -0.3, 0.5, 0.0];

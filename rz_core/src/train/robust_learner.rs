@@ -511,7 +511,7 @@ mod tests {
     /// draws would pick this one's weights.
     fn fresh_net(device: &Device) -> RobustNet {
         let s = spec();
-        crate::net::backend::seeded(device, 5, || RobustNet {
+        crate::net::backend::seeded_module(device, 5, || RobustNet {
             mu: MuZeroNet::new(&s, device),
             ctr: Consistency::new(6, 5, 4, device),
         })

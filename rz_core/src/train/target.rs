@@ -170,7 +170,9 @@ mod tests {
     fn targets_are_the_target_nets_values_and_follow_theta_every_interval() {
         let device = Device::flex().autodiff();
         let s = spec();
-        let net = |seed| crate::net::backend::seeded(&device, seed, || MuZeroNet::new(&s, &device));
+        let net = |seed| {
+            crate::net::backend::seeded_module(&device, seed, || MuZeroNet::new(&s, &device))
+        };
         let (a, b) = (net(1), net(2));
         let (va, vb) = (values_of(&a), values_of(&b));
         assert!(
