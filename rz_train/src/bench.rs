@@ -142,31 +142,24 @@ pub fn run(backend: Backend, latent: usize, slice: Duration) -> Result<BenchRepo
     let fwd1 = forward_us(&mut model, 1, slice / 2)?;
     let fwd16 = forward_us(&mut model, 16, slice / 2)?;
     let (selfplay, buffer) = selfplay(&mut model, &search_cfg, slice)?;
-    let mut learner = Learner::new(
-        net.clone(),
-        spec.clone(),
-        train_device.clone(),
-        &cfg,
-        stream(2, 0, 0),
-    );
-    let updates = timed(slice * 2, || {
-        learner.update(&buffer, &cfg)?;
-        Ok(1)
-    })?;
-    let target_cfg = TrainConfig {
+    // Each learner starts from the same weights on the same buffer.
+    let learner_rate = |cfg: &TrainConfig| {
+        let mut learner = Learner::new(
+            net.clone(),
+            spec.clone(),
+            train_device.clone(),
+            cfg,
+            stream(2, 0, 0),
+        );
+        timed(slice * 2, || {
+            learner.update(&buffer, cfg)?;
+            Ok(1)
+        })
+    };
+    let updates = learner_rate(&cfg)?;
+    let updates_target = learner_rate(&TrainConfig {
         value_bootstrap: ValueBootstrap::TargetNet,
         ..cfg.clone()
-    };
-    let mut learner = Learner::new(
-        net,
-        spec.clone(),
-        train_device,
-        &target_cfg,
-        stream(2, 0, 0),
-    );
-    let updates_target = timed(slice * 2, || {
-        learner.update(&buffer, &target_cfg)?;
-        Ok(1)
     })?;
     Ok(BenchReport {
         mcts_sims_per_s_batch1: b1,
