@@ -124,6 +124,26 @@ pub struct NetSpec {
     pub action_space: ActionSpace,
 }
 
+#[cfg(test)]
+impl NetSpec {
+    /// A width-6 network over two discrete actions, reward support ±1, no temporal head: the
+    /// unit tests' fixture, varied by observation width and value support.
+    pub(crate) fn tiny(obs_dim: usize, value_support_range: u32) -> Self {
+        NetSpec {
+            config: NetConfig {
+                latent_dim: 6,
+                hidden: 6,
+                head_hidden: 6,
+                value_support_range,
+                reward_support_range: 1,
+                temporal_dim: 0,
+            },
+            obs_dim,
+            action_space: ActionSpace::discrete(2),
+        }
+    }
+}
+
 /// A linear layer followed by LayerNorm.
 #[derive(Module, Debug)]
 pub struct LinearNorm {

@@ -442,12 +442,10 @@ mod tests {
     use super::*;
     use crate::config::{OfflineConfig, TrainConfig};
     use crate::env::EnvKind;
-    use crate::net::NetConfig;
     use crate::net::consistency::Consistency;
     use crate::replay::Episode;
     use crate::rng::stream;
     use crate::robust::{Ablation, w1_raw};
-    use crate::space::ActionSpace;
 
     const O_WC: [f32; 3] = [0.4, -0.3, 0.2];
     const SEEN_WC: [f32; 3] = [0.6, -0.1, 0.0];
@@ -456,18 +454,7 @@ mod tests {
     const B: usize = 4;
 
     fn spec() -> NetSpec {
-        NetSpec {
-            config: NetConfig {
-                latent_dim: 6,
-                hidden: 6,
-                head_hidden: 6,
-                value_support_range: 2,
-                reward_support_range: 1,
-                temporal_dim: 0,
-            },
-            obs_dim: 3,
-            action_space: ActionSpace::discrete(2),
-        }
+        NetSpec::tiny(3, 2)
     }
 
     fn cfg() -> TrainConfig {

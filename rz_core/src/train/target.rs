@@ -101,23 +101,11 @@ pub fn complete_bootstrap(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::net::NetConfig;
     use crate::replay::{BatchShape, Episode, build_batch};
     use crate::space::ActionSpace;
 
     fn spec() -> NetSpec {
-        NetSpec {
-            config: NetConfig {
-                latent_dim: 6,
-                hidden: 6,
-                head_hidden: 6,
-                value_support_range: 5,
-                reward_support_range: 1,
-                temporal_dim: 0,
-            },
-            obs_dim: 2,
-            action_space: ActionSpace::discrete(2),
-        }
+        NetSpec::tiny(2, 5)
     }
 
     /// Three steps, rewards 1, stored root values 50 (none of them a network's), terminated.
