@@ -87,10 +87,11 @@ rz_start observer env ROS_DOMAIN_ID="$D" timeout --kill-after=5 "$LIMIT" "$RZ_PY
   "$NS" "$RZ_LOG/observer.json" 13
 sleep 2
 # Discovery is encrypted too: a plain `rz topic list` sees none of the agent's topics, one with
-# credentials does.
+# credentials does (its handshakes with four participants can take several seconds under load:
+# it waits up to 25 s, returning once the agent's diagnostics are discovered).
 rz_start list_plain env ROS_DOMAIN_ID="$D" timeout --kill-after=5 30 "$PLAIN/rz" topic list --wait-s 4
 rz_start list_secure rz_secured "$KS" "$D" env ROS_SECURITY_ENCLAVE_OVERRIDE=/ci/bench \
-  timeout --kill-after=5 30 "$S/rz" topic list --wait-s 4
+  timeout --kill-after=5 40 "$S/rz" topic list --wait-s 25 --until "$NS/diagnostics"
 probe=(--ns "$NS" --rate-hz 40 --duration-s 6 --window-s 6 --wait-s 0)
 rz_start plain env ROS_DOMAIN_ID="$D" timeout --kill-after=5 "$LIMIT" "$PLAIN/rz_bench_node" "${probe[@]}"
 rz_start rogue rz_secured "$ROGUE" "$D" env ROS_SECURITY_ENCLAVE_OVERRIDE=/ci/bench \

@@ -37,9 +37,13 @@ enum Top {
 enum TopicCmd {
     /// Topics discovered within --wait-s, with their types.
     List {
-        /// Discovery time.
+        /// Discovery time (at most 60 s).
         #[arg(long, default_value_t = 2.0)]
         wait_s: f64,
+        /// Stop waiting as soon as every one of these topics is discovered (repeatable).
+        /// Secured discovery takes longer under load: name what you expect, give a long --wait-s.
+        #[arg(long)]
+        until: Vec<String>,
     },
     /// Prints messages as JSON lines.
     Echo {
@@ -157,23 +161,37 @@ async fn find_type(ros: &RosNode, t: &TopicName, wait_s: f64) -> Result<String> 
     }
 }
 
+/// The discovered topics (ROS name, ROS type), sorted, after `wait_s` or as soon as every
+/// topic of `until` is among them.
+async fn list_topics(ros: &RosNode, wait_s: f64, until: &[String]) -> Vec<(String, String)> {
+    let start = Instant::now();
+    let wait = Duration::from_secs_f64(wait_s.clamp(0.0, 60.0));
+    loop {
+        let mut topics: Vec<(String, String)> = ros
+            .context
+            .discovered_topics()
+            .into_iter()
+            .filter_map(|d| Some((ros_topic(&d.name)?, ros_type(&d.type_name))))
+            .collect();
+        topics.sort();
+        topics.dedup();
+        let found = |u: &String| topics.iter().any(|(n, _)| n == u);
+        let done = !until.is_empty() && until.iter().all(found);
+        if done || start.elapsed() >= wait {
+            return topics;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
 async fn run(cli: Cli) -> Result<()> {
     let domain = domain_id_from_env()?;
     let name = format!("rz_topic_{}", std::process::id());
     let mut ros = RosNode::start(&name, "/", domain)?;
     let Top::Topic { cmd } = cli.cmd;
     let (topic, mode, limit_s, wait_s) = match cmd {
-        TopicCmd::List { wait_s } => {
-            tokio::time::sleep(Duration::from_secs_f64(wait_s.clamp(0.0, 60.0))).await;
-            let mut topics: Vec<(String, String)> = ros
-                .context
-                .discovered_topics()
-                .into_iter()
-                .filter_map(|d| Some((ros_topic(&d.name)?, ros_type(&d.type_name))))
-                .collect();
-            topics.sort();
-            topics.dedup();
-            for (n, ty) in topics {
+        TopicCmd::List { wait_s, until } => {
+            for (n, ty) in list_topics(&ros, wait_s, &until).await {
                 println!("{n} [{ty}]");
             }
             ros.shutdown().await;
