@@ -149,8 +149,10 @@ pub(crate) fn box_radius(
         value: label.to_string(),
         reason,
     };
-    let r =
-        (radius.or(eps)).ok_or_else(|| err("needs radius=R where no attack budget is known"))?;
+    // A zero budget (no attack) is no budget to take a radius from.
+    let eps = eps.filter(|e| e.get() > 0.0);
+    let r = (radius.or(eps))
+        .ok_or_else(|| err("needs radius=R where no attack budget is known (none, or 0)"))?;
     let unit = spec_unit.unwrap_or(unit);
     let per_dim = match unit {
         EpsUnit::Raw => vec![r.get(); obs_dim],

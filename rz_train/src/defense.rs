@@ -68,6 +68,19 @@ impl DefensePlan {
         Ok(self.dynamics.as_ref().expect("fitted above"))
     }
 
+    /// Checks that every defense has a radius at budget `eps` in `unit`, before the slow fit.
+    pub fn check(&self, agent: &Agent, eps: Epsilon, unit: EpsUnit) -> Result<(), TrainError> {
+        let scale = agent.obs_norm.as_ref().map(|n| n.std_scale());
+        let d = agent.state.spec.obs_dim;
+        if let Some(b) = &self.ball {
+            b.prepare(d, Some(eps), unit, scale.as_ref())?;
+        }
+        if let Some(f) = &self.filter {
+            f.radius_for(d, Some(eps), unit, scale.as_ref())?;
+        }
+        Ok(())
+    }
+
     /// The defenses for `agent` at budget `eps` in `unit` (radii default to it); the filter
     /// must have been fitted.
     pub fn at(&self, agent: &Agent, eps: Epsilon, unit: EpsUnit) -> Result<Defense, TrainError> {

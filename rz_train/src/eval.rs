@@ -564,6 +564,7 @@ pub fn run(
         agent.config.search.root = root;
     }
     let prepared = PreparedAttack::new(spec, eps, unit, &agent)?;
+    defense.check(&agent, prepared.eps, unit)?;
     defense.fit(&agent)?;
     let mut prepared = prepared;
     if prepared.needs_dynamics() {
