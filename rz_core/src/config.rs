@@ -164,8 +164,8 @@ pub struct TrainConfig {
     #[serde(default)]
     pub value_bootstrap: ValueBootstrap,
     /// Learner updates between copies of θ into the target network of `value_bootstrap =
-    /// "target-net"` (default 100; unused with `"search"`). A resumed run restarts the target
-    /// from the restored θ.
+    /// "target-net"` (default 100; unused with `"search"`). Checkpoints keep the target, so a
+    /// resumed run continues from the same one.
     #[serde(default = "target_net_interval")]
     pub target_net_interval: u64,
     /// Replay capacity in steps (default 100,000).

@@ -381,14 +381,22 @@ fn specs_parse_and_prepare() {
 fn a_spec_without_a_radius_takes_a_nonzero_budget_or_refuses() {
     let spec = DefenseSpec::parse("ball").expect("valid").expect("on");
     let eps = |e: f64| Some(Epsilon::new(e).expect("valid"));
-    let def = spec.prepare(2, eps(0.25), EpsUnit::Raw, None).expect("a budget");
+    let def = spec
+        .prepare(2, eps(0.25), EpsUnit::Raw, None)
+        .expect("a budget");
     assert_eq!(def.radius(), [0.25, 0.25]);
     // No attack (ε 0) or no budget at all: the radius must be given, not taken as 0.
     for e in [eps(0.0), None] {
-        let err = spec.prepare(2, e, EpsUnit::Raw, None).expect_err("no radius");
+        let err = spec
+            .prepare(2, e, EpsUnit::Raw, None)
+            .expect_err("no radius");
         assert!(err.to_string().contains("needs radius=R"), "{err}");
     }
-    let given = DefenseSpec::parse("ball,radius=0.1").expect("valid").expect("on");
-    let def = given.prepare(2, eps(0.0), EpsUnit::Raw, None).expect("its own radius");
+    let given = DefenseSpec::parse("ball,radius=0.1")
+        .expect("valid")
+        .expect("on");
+    let def = given
+        .prepare(2, eps(0.0), EpsUnit::Raw, None)
+        .expect("its own radius");
     assert_eq!(def.radius(), [0.1, 0.1]);
 }

@@ -3,6 +3,9 @@
 //! - `checkpoint/model.bpk`: the network weights (burnpack),
 //! - `checkpoint/consistency.bpk`: RobustZero's projector/predictor (robustzero runs),
 //! - `checkpoint/optimizer.bpk`: Adam's state (for `--resume`),
+//! - `checkpoint/target.bpk`: the value target network of a `value_bootstrap = "target-net"`
+//!   run once it has one (for `--resume`; [`CheckpointState::target_copied_at`] says when it
+//!   was copied from θ),
 //! - `checkpoint/state.json`: counters and the network spec ([`CheckpointState`]),
 //! - `checkpoint/obs_norm.json`: the observation normaliser's statistics, in a run that
 //!   normalises (`obs_norm`); [`load_agent`] puts its frozen map into the network,
@@ -44,6 +47,8 @@ pub const TRAINER_STATE: &str = "trainer_state.bin";
 /// The observation normaliser's statistics (count, mean and variance per dimension), in a
 /// checkpoint of a run that normalises.
 pub const OBS_NORM: &str = "obs_norm.json";
+/// The value target network's weights inside a checkpoint folder (`target-net` runs).
+pub const TARGET: &str = "target.bpk";
 
 /// Counters and shapes saved with the weights (`checkpoint/state.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -67,6 +72,11 @@ pub struct CheckpointState {
     /// written after it (lines the resumed run writes again).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub metrics_bytes: Option<u64>,
+    /// The update count at which the saved value target network (`target.bpk`) was copied
+    /// from θ; absent when there is none (a `search` bootstrap, no update yet, or a checkpoint
+    /// written before targets were saved: the resumed run then makes it afresh from θ).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_copied_at: Option<u64>,
 }
 
 /// A loaded agent.
@@ -133,6 +143,7 @@ pub fn save(dir: &Path, trainer: &Trainer, metrics_bytes: Option<u64>) -> Result
             weights: learner.weights(),
             adversary_refreshes: trainer.adversary_refresh().map(|r| r.refreshes()),
             metrics_bytes,
+            target_copied_at: learner.target().map(|(_, at)| at),
         },
     )?;
     write_manifest(&tmp)?;
@@ -153,6 +164,13 @@ fn write_networks(folder: &Path, trainer: &Trainer) -> Result<(), StoreError> {
         ctr.clone()
             .save_file(&path)
             .map_err(|e| ckpt_err(&path, format!("writing projector/predictor: {e:?}")))?;
+    }
+    if let Some((target, _)) = learner.target() {
+        let path = folder.join(TARGET);
+        target
+            .clone()
+            .save_file(&path)
+            .map_err(|e| ckpt_err(&path, format!("writing the value target network: {e:?}")))?;
     }
     let optim_path = folder.join("optimizer.bpk");
     let optim = learner.optimizer_bytes().map_err(core(&optim_path))?;
@@ -278,6 +296,31 @@ pub fn load_consistency(agent: &Agent, device: &Device) -> Result<Option<Consist
             format!("unreadable or mismatched projector/predictor: {e:?}"),
         )
     })
+}
+
+/// The saved value target network of an agent's checkpoint and the update it was copied at,
+/// on `device` (`None` when the checkpoint has none); missing or unreadable when
+/// `state.json` says there is one is an error.
+pub fn load_target(agent: &Agent, device: &Device) -> Result<Option<(MuZeroNet, u64)>, StoreError> {
+    let Some(at) = agent.state.target_copied_at else {
+        return Ok(None);
+    };
+    let path = agent.checkpoint.join(TARGET);
+    if !path.is_file() {
+        return Err(ckpt_err(
+            &path,
+            "missing, but state.json records a target network",
+        ));
+    }
+    let net = MuZeroNet::new(&agent.state.spec, device)
+        .try_load_file(&path)
+        .map_err(|e| {
+            ckpt_err(
+                &path,
+                format!("unreadable or mismatched target weights: {e:?}"),
+            )
+        })?;
+    Ok(Some((net, at)))
 }
 
 /// The saved optimiser state of an agent's checkpoint.
@@ -462,6 +505,41 @@ mod tests {
         assert!(!dir.join("checkpoint.tmp").exists() && !dir.join("checkpoint.old").exists());
         assert_eq!(load_state(&dir).expect("state").metrics_bytes, None);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_target_net_run_saves_its_target_and_misses_it_clearly() {
+        let dir = crate::test_util::scratch("target");
+        let t = crate::test_util::tiny_trainer_with(6, |c| {
+            c.value_bootstrap = rz_core::config::ValueBootstrap::TargetNet;
+            c.td_steps = 2;
+            c.target_net_interval = 1_000_000;
+        });
+        let (_, at) = t.learner().target().expect("made at the first update");
+        assert!(at < t.updates(), "copied once, at the first update: {at}");
+        save(&dir, &t, None).expect("saves");
+        let device = Device::flex().autodiff();
+        let agent = load_agent(&dir, &device).expect("loads");
+        assert_eq!(agent.state.target_copied_at, Some(at));
+        let (net, copied) = load_target(&agent, &device)
+            .expect("reads")
+            .expect("present");
+        assert_eq!(copied, at);
+        assert_eq!(net.num_params(), t.learner().muzero().num_params());
+        // A checkpoint without one (S-MuZero's search bootstrap) has none to load.
+        let (_, plain) = saved("target_none", 3);
+        let none = load_agent(&plain, &device).expect("loads");
+        assert!(load_target(&none, &device).expect("reads").is_none());
+        // state.json says there is one, the file is gone: an error naming it.
+        std::fs::remove_file(agent.checkpoint.join(TARGET)).expect("remove");
+        let err = load_target(&agent, &device).expect_err("missing");
+        assert_eq!(err.path(), agent.checkpoint.join(TARGET));
+        assert!(
+            err.to_string().contains("records a target network"),
+            "{err}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+        let _ = std::fs::remove_dir_all(&plain);
     }
 
     #[test]

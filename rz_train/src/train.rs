@@ -23,7 +23,8 @@ use rz_core::config::TrainConfig;
 use rz_core::perturb::Attacker;
 use rz_core::train::{AttackerFactory, RobustStats, Trainer, TrainerSnapshot, UpdateStats};
 use rz_store::checkpoint::{
-    load_agent, load_consistency, load_optimizer, load_trainer_state, save, save_config,
+    load_agent, load_consistency, load_optimizer, load_target, load_trainer_state, save,
+    save_config,
 };
 
 /// The learned adversary a run's worst-case attacker refresh starts from, and the PPO
@@ -195,7 +196,11 @@ fn restore(trainer: &mut Trainer, out: &Path) -> Result<Resumed, TrainError> {
     };
     let (steps, updates, weights) = (st.env_steps, st.updates, st.weights);
     let obs_norm = agent.obs_norm.clone();
+    let target = load_target(&agent, &device)?;
     trainer.restore(agent.net, ctr, optim, weights, steps, updates)?;
+    if let Some((net, copied_at)) = target {
+        trainer.restore_target(net, copied_at)?;
+    }
     if let Some(norm) = obs_norm {
         trainer.set_obs_norm(norm)?;
     }

@@ -73,6 +73,52 @@ fn a_run_stopped_at_a_checkpoint_resumes_exactly() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+#[test]
+fn a_target_net_run_resumes_exactly_mid_interval() {
+    // The value target network is saved with the checkpoint: made afresh from θ on resume,
+    // it would bootstrap from other values until its next refresh.
+    let dir = tmp("target");
+    let mut cfg: serde_json::Value = serde_json::from_str(TINY).expect("json");
+    cfg["value_bootstrap"] = "target-net".into();
+    cfg["target_net_interval"] = 7.into();
+    let path = dir.join("target.json");
+    std::fs::create_dir_all(&dir).expect("mkdir");
+    std::fs::write(&path, cfg.to_string()).expect("write config");
+    let train = |run: &Path| {
+        let mut c = bin();
+        c.args(["train", "--env", "cartpole", "--algo", "smuzero"])
+            .args(["--env-steps", "900", "--seed", "5", "--config"])
+            .arg(&path)
+            .arg("--out")
+            .arg(run);
+        c
+    };
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    assert_ok(&run(train(&a)));
+    let mut first = train(&b);
+    first.args(["--stop-at", "300"]);
+    assert_ok(&run(first));
+    let state: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(b.join("checkpoint/state.json")).expect("state.json"),
+    )
+    .expect("json");
+    let (updates, at) = (
+        state["updates"].as_u64(),
+        state["target_copied_at"].as_u64(),
+    );
+    let (updates, at) = (updates.expect("updates"), at.expect("a saved target"));
+    assert!(
+        at < updates,
+        "the stop must fall between two copies: {at} vs {updates}"
+    );
+    assert!(b.join("checkpoint/target.bpk").is_file());
+    assert_ok(&run(resume(&b)));
+    assert_eq!(metrics(&b), metrics(&a));
+    let read = |r: &Path| std::fs::read(r.join("checkpoint/trainer_state.bin")).expect("read");
+    assert!(read(&a) == read(&b), "trainer_state.bin differs");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// The returns of a short greedy evaluation of `run` under uniform noise.
 fn eval(dir: &Path, run: &Path) -> serde_json::Value {
     let json = dir.join("eval.json");

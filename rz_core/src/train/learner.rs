@@ -392,6 +392,25 @@ impl Learner {
         self.target.as_ref().map(TargetNet::copied_at)
     }
 
+    /// The value target network's weights and the update count they were copied at (`None`
+    /// until the first update of a `target-net` run), for checkpoints.
+    pub fn target(&self) -> Option<(&MuZeroNet, u64)> {
+        self.target.as_ref().map(|t| (t.net(), t.copied_at()))
+    }
+
+    /// Puts back a saved target (`net` an inference copy, copied at update `copied_at`); call
+    /// it after [`Self::restore`], which drops the target. It reads observations through θ's
+    /// normaliser, as a fresh one would.
+    pub fn restore_target(&mut self, mut net: MuZeroNet, copied_at: u64) {
+        net.set_obs_scale(self.net().obs_scale().cloned());
+        self.target = Some(TargetNet::new(
+            net,
+            self.spec.clone(),
+            &self.device,
+            copied_at,
+        ));
+    }
+
     /// Number of float parameters.
     pub fn num_params(&self) -> usize {
         self.net().num_params()

@@ -201,6 +201,15 @@ impl LearnerKind {
         }
     }
 
+    /// The value target network and the update it was copied at (`target-net` runs, after
+    /// their first update).
+    pub fn target(&self) -> Option<(&MuZeroNet, u64)> {
+        match self {
+            Self::Plain(l) => l.target(),
+            Self::Robust(l) => l.target(),
+        }
+    }
+
     /// The adaptive weights (RobustZero only).
     pub fn weights(&self) -> Option<AdaptiveWeights> {
         match self {
@@ -496,6 +505,25 @@ impl Trainer {
         self.actor.set_net(self.learner.inference_net());
         if !self.is_offline() {
             self.env_steps = env_steps;
+        }
+        Ok(())
+    }
+
+    /// Puts back the value target network saved with the checkpoint [`Self::restore`] read
+    /// (`net` on any device, copied at update `copied_at`), so that the bootstraps continue
+    /// exactly; without it the target is made afresh from θ at the next update.
+    pub fn restore_target(&mut self, net: MuZeroNet, copied_at: u64) -> Result<(), CoreError> {
+        if copied_at > self.learner.updates() {
+            return Err(CoreError::InvalidConfig {
+                field: "checkpoint",
+                value: format!("target copied at update {copied_at}"),
+                reason: "later than the checkpoint's own update count",
+            });
+        }
+        let net = net.valid();
+        match &mut self.learner {
+            LearnerKind::Plain(l) => l.restore_target(net, copied_at),
+            LearnerKind::Robust(l) => l.restore_target(net, copied_at),
         }
         Ok(())
     }

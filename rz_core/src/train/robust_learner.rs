@@ -213,6 +213,25 @@ impl RobustLearner {
         self.target.as_ref().map(TargetNet::copied_at)
     }
 
+    /// The value target network's weights and the update count they were copied at (`None`
+    /// until the first update of a `target-net` run), for checkpoints.
+    pub fn target(&self) -> Option<(&MuZeroNet, u64)> {
+        self.target.as_ref().map(|t| (t.net(), t.copied_at()))
+    }
+
+    /// Puts back a saved target (`net` an inference copy, copied at update `copied_at`); call
+    /// it after [`Self::restore`], which drops the target. It reads observations through θ's
+    /// normaliser, as a fresh one would.
+    pub fn restore_target(&mut self, mut net: MuZeroNet, copied_at: u64) {
+        net.set_obs_scale(self.net().mu.obs_scale().cloned());
+        self.target = Some(TargetNet::new(
+            net,
+            self.spec.clone(),
+            &self.device,
+            copied_at,
+        ));
+    }
+
     /// Current adaptive weights.
     pub fn weights(&self) -> AdaptiveWeights {
         self.weights

@@ -44,6 +44,13 @@ impl TargetNet {
         self.copied_at
     }
 
+    /// The target's weights (an inference copy of θ as it was at [`Self::copied_at`]), for
+    /// checkpoints: a resumed run that made its target afresh from the current θ would
+    /// bootstrap from other values until the next refresh.
+    pub fn net(&self) -> &MuZeroNet {
+        self.model.net()
+    }
+
     /// Copies θ in (from `theta()`, an inference copy) when `interval` updates have passed
     /// since the last copy; `updates` is the learner's count before its next update.
     pub fn refresh(&mut self, updates: u64, interval: u64, theta: impl FnOnce() -> MuZeroNet) {
@@ -78,7 +85,8 @@ impl TargetNet {
 }
 
 /// What both learners do with a sampled batch before their update: with bootstraps pending,
-/// creates the target from θ on first use (`slot` empty: a fresh or resumed learner),
+/// creates the target from θ on first use (`slot` empty: a fresh learner, or one resumed from
+/// a checkpoint that saved none),
 /// refreshes it when `interval` updates have passed, and completes the batch. `theta` is the
 /// training network, `updates` the learner's count before this update.
 pub fn complete_bootstrap(
