@@ -19,7 +19,7 @@ use crate::error::{TrainError, io};
 use crate::record::EvalRecorder;
 use crate::stats::mean_std;
 use rz_core::adversary::AdvAlgo;
-use rz_core::adversary::mad::{MadAttacker, MadConfig};
+use rz_core::adversary::mad::{MadAttacker, MadConfig, Objective};
 use rz_core::defense::{Defense, DefenseStats};
 use rz_core::filter::{LinearDynamics, StealthOffset};
 use rz_core::net::infer::BurnModel;
@@ -38,6 +38,8 @@ pub enum AttackSpec {
     Noise(String),
     /// The white-box KL attack.
     Mad,
+    /// The white-box critic attack on the victim's own model (`rz_core::adversary::mad`).
+    Critic,
     /// A learned adversary folder, with the algorithm the user named.
     Learned(AdvAlgo, PathBuf),
     /// A constant offset to one corner of the ε-box (`corner:+-+-`, one sign per dimension).
@@ -92,11 +94,12 @@ impl AttackSpec {
         }
         match s {
             "mad" => Ok(Self::Mad),
+            "critic" => Ok(Self::Critic),
             "none" | "uniform" | "gaussian" => Ok(Self::Noise(s.to_string())),
             other => Err(rz_core::CoreError::InvalidConfig {
                 field: "attack",
                 value: other.to_string(),
-                reason: "expected none, uniform, gaussian, mad, ppo:ADV_DIR, ddpg:ADV_DIR, corner:SIGNS, switch:SIGNS@P or stealth:SIGNS@S",
+                reason: "expected none, uniform, gaussian, mad, critic, ppo:ADV_DIR, ddpg:ADV_DIR, corner:SIGNS, switch:SIGNS@P or stealth:SIGNS@S",
             }
             .into()),
         }
@@ -107,6 +110,7 @@ impl AttackSpec {
         match self {
             Self::Noise(n) => n.clone(),
             Self::Mad => "mad".into(),
+            Self::Critic => "critic".into(),
             Self::Learned(a, _) => a.name().into(),
             Self::Corner(signs) => format!("corner:{}", rz_core::perturb::corner_label(signs)),
             Self::Switch(signs, period) => {
@@ -120,7 +124,7 @@ impl AttackSpec {
 
     /// Whether the attack reads the victim's networks or its defense's model.
     pub fn white_box(&self) -> bool {
-        matches!(self, Self::Mad | Self::Stealth(..))
+        matches!(self, Self::Mad | Self::Critic | Self::Stealth(..))
     }
 }
 
@@ -361,7 +365,8 @@ pub fn run_agent(
     if let Some(r) = recorder {
         r.finish()?;
     }
-    let queries = matches!(attack.spec, AttackSpec::Mad).then(|| queries.load(Ordering::Relaxed));
+    let model_queries = matches!(attack.spec, AttackSpec::Mad | AttackSpec::Critic);
+    let queries = model_queries.then(|| queries.load(Ordering::Relaxed));
     Ok(report_of(
         agent,
         dir,
@@ -452,7 +457,7 @@ fn attacker_factory<'a>(
             let corner = rz_core::perturb::CornerOffset::new(eps, signs.clone())?;
             Box::new(move |_| Box::new(corner.clone()) as Box<dyn Attacker>)
         }
-        AttackSpec::Mad => Box::new(move |_| {
+        AttackSpec::Mad | AttackSpec::Critic => Box::new(move |_| {
             let copy = BurnModel::new(agent.net.clone(), agent.state.spec.clone(), device.clone());
             // In std units the search runs on z; the model is handed o = μ + σ·z.
             let model: Box<dyn rz_core::search::Model + Send> = match &attack.scale {
@@ -462,12 +467,15 @@ fn attacker_factory<'a>(
                 )),
                 None => Box::new(copy),
             };
-            Box::new(MadAttacker::new(
-                model,
-                eps,
-                MadConfig::default(),
-                queries.clone(),
-            )) as Box<dyn Attacker>
+            let objective = match attack.spec {
+                AttackSpec::Critic => Objective::Critic {
+                    discount: agent.config.search.discount,
+                },
+                _ => Objective::PolicyKl,
+            };
+            let cfg = MadConfig::default();
+            Box::new(MadAttacker::new(model, eps, cfg, queries.clone()).with_objective(objective))
+                as Box<dyn Attacker>
         }),
         AttackSpec::Switch(signs, period) => {
             let att = rz_core::perturb::SwitchingCorner::new(eps, signs.clone(), *period)?;

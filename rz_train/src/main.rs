@@ -409,7 +409,8 @@ struct EvalCli {
     episodes: i64,
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// none | uniform | gaussian | mad (white-box) | ppo:ADV_DIR | ddpg:ADV_DIR | corner:SIGNS
+    /// none | uniform | gaussian | mad (white-box) | critic (white-box: the preferred action of
+    /// lowest one-step value in the agent's own model) | ppo:ADV_DIR | ddpg:ADV_DIR | corner:SIGNS
     /// (a constant corner of the box, e.g. +-+-) | switch:SIGNS@P (the corner flipped every P
     /// steps) | stealth:SIGNS[@S] (white-box on the bias filter: an offset that follows the
     /// agent's fitted dynamics)
@@ -546,6 +547,10 @@ struct RobustnessCli {
     /// Leave the white-box mad out of the portfolio.
     #[arg(long)]
     no_mad: bool,
+    /// Add the white-box critic attack to the portfolio (the perturbation whose preferred
+    /// action has the lowest one-step value in the agent's own model).
+    #[arg(long)]
+    critic: bool,
     /// Random corners of the eps-box screened when the observation has more than 8
     /// dimensions (up to 8 all 2^d are); 0: no corner search.
     #[arg(long, default_value_t = 64)]
@@ -812,6 +817,7 @@ fn robustness_cmd(c: RobustnessCli) -> Result<()> {
             ppo_settings,
             ddpg: !c.no_ddpg,
             mad: !c.no_mad,
+            critic: c.critic,
             corners: c.corners,
             corner_episodes: c.corner_episodes,
             given,

@@ -545,7 +545,7 @@ pub fn worst_case_factory(
             let corner = rz_core::perturb::CornerOffset::new(eps, signs)?;
             Ok(Box::new(move |_| Box::new(corner.clone())))
         }
-        AttackSpec::Mad | AttackSpec::Stealth(..) | AttackSpec::Switch(..) => Err(rz_core::CoreError::InvalidConfig {
+        AttackSpec::Mad | AttackSpec::Critic | AttackSpec::Stealth(..) | AttackSpec::Switch(..) => Err(rz_core::CoreError::InvalidConfig {
             field: "adversary",
             value: spec.to_string(),
             reason: "the white-box and temporal attacks do not collect training data: expected ppo:DIR, ddpg:DIR, uniform, gaussian or corner:SIGNS",

@@ -140,29 +140,25 @@ fn adversary_training_eval_and_robustness_smoke() {
         assert_eq!(ra["white_box"], false);
         assert!(ra["max_linf_observed"].as_f64().expect("linf") <= 0.1 + 1e-7);
     }
-    // mad reports its queries and is marked white-box.
-    let m = dir.join("mad.json");
-    assert_ok(
-        &bin()
-            .args(["eval", "--checkpoint"])
-            .arg(&victim)
-            .args([
-                "--episodes",
-                "2",
-                "--attack",
-                "mad",
-                "--eps",
-                "0.05",
-                "--json",
-            ])
-            .arg(&m)
-            .output()
-            .expect("runs"),
-    );
-    let m = json(&m);
-    assert!(m["queries"].as_u64().expect("queries") > 0);
-    assert_eq!(m["white_box"], true);
-    assert!(m["max_linf_observed"].as_f64().expect("linf") <= 0.05 + 1e-7);
+    // mad and critic report their queries and are marked white-box.
+    for attack in ["mad", "critic"] {
+        let m = dir.join(format!("{attack}.json"));
+        assert_ok(
+            &bin()
+                .args(["eval", "--checkpoint"])
+                .arg(&victim)
+                .args(["--episodes", "2", "--attack", attack, "--eps", "0.05"])
+                .arg("--json")
+                .arg(&m)
+                .output()
+                .expect("runs"),
+        );
+        let m = json(&m);
+        assert_eq!(m["attack"], attack);
+        assert!(m["queries"].as_u64().expect("queries") > 0);
+        assert_eq!(m["white_box"], true);
+        assert!(m["max_linf_observed"].as_f64().expect("linf") <= 0.05 + 1e-7);
+    }
 
     // The whole protocol at two budgets, with the learned adversaries given so it stays
     // fast: they play seen and transfer, and join the portfolio at their own eps (0.1) only.
@@ -178,6 +174,7 @@ fn adversary_training_eval_and_robustness_smoke() {
             "--ppo-seeds",
             "0",
             "--no-ddpg",
+            "--critic",
         ])
         .args(["--corner-episodes", "1", "--seen"])
         .arg(dir.join("ppo"))
@@ -215,14 +212,14 @@ fn adversary_training_eval_and_robustness_smoke() {
     assert_eq!(attacks(&at[0], "transfer"), ["transfer-1"]);
     assert_eq!(attacks(&at[0], "random"), ["uniform", "gaussian"]);
     let adaptive = attacks(&at[0], "adaptive");
-    assert_eq!(adaptive[..3], ["given-1-ppo", "given-2-ddpg", "mad"]);
-    assert!(adaptive[3].starts_with("corner:"), "{adaptive:?}");
+    assert_eq!(adaptive[..4], ["given-1-ppo", "given-2-ddpg", "mad", "critic"]);
+    assert!(adaptive[4].starts_with("corner:"), "{adaptive:?}");
     assert_eq!(
         at[0]["corner_search"]["tried"], 16,
         "all 2^4 corners of CartPole"
     );
     // At 0.05 the given adversaries (trained at 0.1) are left out, and say so.
-    assert_eq!(attacks(&at[1], "adaptive").len(), 2);
+    assert_eq!(attacks(&at[1], "adaptive").len(), 3);
     assert_eq!(at[1]["skipped"].as_array().expect("skipped").len(), 2);
     for a in at {
         let eps = a["eps"].as_f64().expect("eps");

@@ -6,7 +6,8 @@
 //!   protocol, which evaluates with the adversary it collected D_WC with);
 //! - **transfer**: fixed attackers trained against other agents (`--transfer`);
 //! - **adaptive**: a portfolio searched or trained against this very agent *at this ε* — PPO
-//!   at several seeds and hyperparameter settings, DDPG, the white-box `mad`, and the best
+//!   at several seeds and hyperparameter settings, DDPG, the white-box `mad` (and with
+//!   `--critic` the white-box `critic`), and the best
 //!   constant corner of the ε-box (all 2^d for d ≤ 8, a random sample beyond) — and its
 //!   minimum, the adaptive worst case; each learned member's curve says whether it was still
 //!   improving when its training stopped;
@@ -90,6 +91,8 @@ pub struct Portfolio {
     pub ddpg: bool,
     /// The white-box `mad`.
     pub mad: bool,
+    /// The white-box `critic` (off unless asked for: the reports before it lack it).
+    pub critic: bool,
     /// Random corners tried when the observation has more than [`EXHAUSTIVE_CORNERS`]
     /// dimensions (all 2^d are tried up to that); 0: no corner search.
     pub corners: usize,

@@ -198,6 +198,11 @@ pub(super) fn adaptive(judge: &Judge, eps: Epsilon, at: &mut AtEps) -> Result<()
         at.adaptive
             .push(judge.row(Protocol::Adaptive, "mad", AttackSpec::Mad, eps, None)?);
     }
+    if p.critic {
+        let critic = AttackSpec::Critic;
+        at.adaptive
+            .push(judge.row(Protocol::Adaptive, "critic", critic, eps, None)?);
+    }
     if p.corners > 0 {
         corner_search(judge, eps, at)?;
     }

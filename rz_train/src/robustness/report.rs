@@ -351,7 +351,8 @@ fn header(r: &Report) -> String {
          rescaled when its ε differs;\n\
          - **transfer**: fixed attackers trained against other agents;\n\
          - **adaptive**: the minimum over a portfolio trained or searched against this agent at \
-         each ε (PPO seeds × settings, DDPG, the white-box `mad`, the best corner of the ε-box);\n\
+         each ε (PPO seeds × settings, DDPG, the white-box `mad` and, when listed, `critic`, the \
+         best corner of the ε-box);\n\
          - **random**: the worse of uniform and Gaussian noise.\n\n\
          | ε | seen | transfer | adaptive (worst of portfolio) | random (worse) |\n\
          |---|---|---|---|---|\n",
