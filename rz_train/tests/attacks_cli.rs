@@ -579,7 +579,7 @@ fn a_defended_agent_is_judged_and_attacked_with_its_defense_in_the_loop() {
     }
 
     // The bias filter: fitted on the agent's clean episodes, named in the JSON with its box,
-    // before the ball defense when both are on; its box must not be empty.
+    // before the ball defense when both are on; its box needs a radius (an attack budget, or radius=R).
     let mut both = bin();
     both.args(["eval", "--checkpoint"])
         .arg(&victim)
@@ -598,7 +598,7 @@ fn a_defended_agent_is_judged_and_attacked_with_its_defense_in_the_loop() {
         .args(["--episodes", "1", "--filter", "bias"])
         .output()
         .expect("runs");
-    assert_one_line_error(&out, "box radius must be > 0");
+    assert_one_line_error(&out, "needs radius=R where no attack budget is known");
     // The white-box attack on the filter follows the fitted dynamics, filter on or off.
     let out = bin()
         .args(["eval", "--checkpoint"])
