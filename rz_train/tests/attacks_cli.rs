@@ -579,7 +579,7 @@ fn a_defended_agent_is_judged_and_attacked_with_its_defense_in_the_loop() {
     }
 
     // The bias filter: fitted on the agent's clean episodes, named in the JSON with its box,
-    // before the ball defense when both are on; its box needs a radius (an attack budget, or radius=R).
+    // before the ball defense when both are on; its box needs a radius (a budget, or radius=R).
     let mut both = bin();
     both.args(["eval", "--checkpoint"])
         .arg(&victim)
