@@ -3,7 +3,9 @@
 # the gymnasium recipe of TrainConfig::for_spec (K 20, 50 simulations, running observation
 # normalisation) with scripts/configs/robots.json (a metrics line and a 5-episode greedy eval
 # every 10,000 env steps). ENVS="Hopper-v5 HalfCheetah-v5" SEEDS="0 1 2" STEPS=300000 by default;
-# a recipe variant: CONFIG=scripts/configs/robots_upd05.json TAG=_upd05 (run names get the tag).
+# a recipe variant: CONFIG=scripts/configs/robots_upd05.json TAG=_upd05 (run names get the tag);
+# another algorithm: ALGO=robustzero ALGO_ARGS="--adversary ppo:DIR --eps 0.075 --eps-unit std"
+# (run names start with the algorithm).
 # A run folder that exists is continued with --resume (a session that ends mid-run loses at
 # most the last 10,000 steps; the gymnasium episodes in progress restart). Each finished run is
 # evaluated greedily over 10 episodes (seed 12345); results/robots/README.md is rebuilt.
@@ -22,10 +24,12 @@ ENVS="${ENVS:-Hopper-v5 HalfCheetah-v5}"
 STEPS="${STEPS:-300000}"
 CONFIG="${CONFIG:-scripts/configs/robots.json}"   # a recipe variant: CONFIG=... TAG=_name
 TAG="${TAG:-}"
+ALGO="${ALGO:-smuzero}"
+read -r -a algo_args <<< "${ALGO_ARGS:-}"
 mkdir -p "$RUNS" "$OUT"
 for env in $ENVS; do
   for seed in $SEEDS; do
-    name="smuzero_${env}${TAG}_seed${seed}"
+    name="${ALGO}_${env}${TAG}_seed${seed}"
     run="$RUNS/$name"
     if [ -f "$run/checkpoint/state.json" ]; then
       echo "== continue $env seed $seed"
@@ -33,8 +37,8 @@ for env in $ENVS; do
     else
       rm -rf "$run"
       echo "== train $env seed $seed ($STEPS steps)"
-      /usr/bin/time -f "%e s wall" "$BIN" train --env "gym:$env" --algo smuzero --env-steps "$STEPS" \
-        --seed "$seed" --config "$CONFIG" --out "$run"
+      /usr/bin/time -f "%e s wall" "$BIN" train --env "gym:$env" --algo "$ALGO" --env-steps "$STEPS" \
+        --seed "$seed" --config "$CONFIG" --out "$run" ${algo_args[@]+"${algo_args[@]}"}
     fi
     echo "== eval $env seed $seed"
     "$BIN" eval --checkpoint "$run" --episodes 10 --seed 12345 --json "$OUT/${name}_eval.json"
