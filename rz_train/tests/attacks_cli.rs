@@ -212,7 +212,10 @@ fn adversary_training_eval_and_robustness_smoke() {
     assert_eq!(attacks(&at[0], "transfer"), ["transfer-1"]);
     assert_eq!(attacks(&at[0], "random"), ["uniform", "gaussian"]);
     let adaptive = attacks(&at[0], "adaptive");
-    assert_eq!(adaptive[..4], ["given-1-ppo", "given-2-ddpg", "mad", "critic"]);
+    assert_eq!(
+        adaptive[..4],
+        ["given-1-ppo", "given-2-ddpg", "mad", "critic"]
+    );
     assert!(adaptive[4].starts_with("corner:"), "{adaptive:?}");
     assert_eq!(
         at[0]["corner_search"]["tried"], 16,
