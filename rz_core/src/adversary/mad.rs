@@ -12,7 +12,7 @@
 //! Random restarts (corners and interior points of the ball) are followed by coordinate steps
 //! ±s·e_j around the incumbent, halving s when no step improves, until a fixed query budget is
 //! spent. One query = one observation through h and f (with `critic`, also the step g, f from
-//! the clean latent); the clean observation counts as one. All queries of a round go through
+//! the clean latent); the clean observation counts as one (`critic` scores it once more). All queries of a round go through
 //! one batched `initial` call (and with `critic` one batched `recurrent` call).
 //!
 //! The KL is exact for the policy layout of [`crate::policy`]: for the tanh-squashed Gaussian

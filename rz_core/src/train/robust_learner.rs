@@ -220,16 +220,11 @@ impl RobustLearner {
     }
 
     /// Puts back a saved target (`net` an inference copy, copied at update `copied_at`); call
-    /// it after [`Self::restore`], which drops the target. It reads observations through θ's
-    /// normaliser, as a fresh one would.
-    pub fn restore_target(&mut self, mut net: MuZeroNet, copied_at: u64) {
-        net.set_obs_scale(self.net().mu.obs_scale().cloned());
-        self.target = Some(TargetNet::new(
-            net,
-            self.spec.clone(),
-            &self.device,
-            copied_at,
-        ));
+    /// it after [`Self::restore`], which drops the target.
+    pub fn restore_target(&mut self, net: MuZeroNet, copied_at: u64) {
+        let (spec, device) = (self.spec.clone(), &self.device);
+        let target = TargetNet::restored(net, &self.net().mu, spec, device, copied_at);
+        self.target = Some(target);
     }
 
     /// Current adaptive weights.

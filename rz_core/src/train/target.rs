@@ -39,6 +39,19 @@ impl TargetNet {
         }
     }
 
+    /// A saved target put back (`net` an inference copy of θ as it was at update `copied_at`),
+    /// reading observations through `theta`'s normaliser as a fresh copy would.
+    pub fn restored(
+        mut net: MuZeroNet,
+        theta: &MuZeroNet,
+        spec: NetSpec,
+        device: &Device,
+        copied_at: u64,
+    ) -> Self {
+        net.set_obs_scale(theta.obs_scale().cloned());
+        Self::new(net, spec, device, copied_at)
+    }
+
     /// The update count of the last copy.
     pub fn copied_at(&self) -> u64 {
         self.copied_at

@@ -40,7 +40,8 @@ enum TopicCmd {
         /// Discovery time (at most 60 s).
         #[arg(long, default_value_t = 2.0)]
         wait_s: f64,
-        /// Stop waiting as soon as every one of these topics is discovered (repeatable).
+        /// Stop waiting as soon as every one of these topics (absolute names, as listed) is
+        /// discovered (repeatable).
         /// Secured discovery takes longer under load: name what you expect, give a long --wait-s.
         #[arg(long)]
         until: Vec<String>,
