@@ -5,7 +5,8 @@
 # every 10,000 env steps). ENVS="Hopper-v5 HalfCheetah-v5" SEEDS="0 1 2" STEPS=300000 by default;
 # a recipe variant: CONFIG=scripts/configs/robots_upd05.json TAG=_upd05 (run names get the tag);
 # another algorithm: ALGO=robustzero ALGO_ARGS="--adversary ppo:DIR --eps 0.075 --eps-unit std"
-# (run names start with the algorithm).
+# (run names start with the algorithm); an env id with a module or namespace
+# (ENVS=rz_voltvar:rz/IEEE34-v0) names its runs by the part after the last ':' or '/'.
 # A run folder that exists is continued with --resume (a session that ends mid-run loses at
 # most the last 10,000 steps; the gymnasium episodes in progress restart). Each finished run is
 # evaluated greedily over 10 episodes (seed 12345); results/robots/README.md is rebuilt.
@@ -29,7 +30,8 @@ read -r -a algo_args <<< "${ALGO_ARGS:-}"
 mkdir -p "$RUNS" "$OUT"
 for env in $ENVS; do
   for seed in $SEEDS; do
-    name="${ALGO}_${env}${TAG}_seed${seed}"
+    short="${env##*[:/]}"  # rz_voltvar:rz/IEEE34-v0 -> IEEE34-v0
+    name="${ALGO}_${short}${TAG}_seed${seed}"
     run="$RUNS/$name"
     if [ -f "$run/checkpoint/state.json" ]; then
       echo "== continue $env seed $seed"

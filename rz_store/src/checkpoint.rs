@@ -1,5 +1,7 @@
 //! Run folders. A run directory holds:
 //! - `config.json`: the full typed [`TrainConfig`] (evaluation rebuilds everything from it),
+//! - `worst_case.json`: the `--adversary` a run that collects a worst-case buffer was started
+//!   with ([`WorstCase`]; `--resume` reuses it, and it names the run's seen attacker),
 //! - `checkpoint/model.bpk`: the network weights (burnpack),
 //! - `checkpoint/consistency.bpk`: RobustZero's projector/predictor (robustzero runs),
 //! - `checkpoint/optimizer.bpk`: Adam's state (for `--resume`),
@@ -102,6 +104,38 @@ fn ckpt_err(path: &Path, reason: impl Into<String>) -> StoreError {
         path: path.to_path_buf(),
         reason: reason.into(),
     }
+}
+
+/// The worst-case attacker a run collected under, as its `--adversary` gave it
+/// (`RUN/worst_case.json`): `--resume` continues under the same one without being told again.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorstCase {
+    /// The attack spec (`ppo:DIR`, `ddpg:DIR`, `uniform`, ...), paths as given: relative ones
+    /// are relative to the directory the run was started from.
+    pub adversary: String,
+}
+
+/// The worst-case record's file name inside a run folder.
+pub const WORST_CASE: &str = "worst_case.json";
+
+/// Writes `dir/worst_case.json` (`dir` created if needed), atomically.
+pub fn save_worst_case(dir: &Path, record: &WorstCase) -> Result<(), StoreError> {
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let tmp = dir.join("worst_case.json.tmp");
+    write_json(&tmp, record)?;
+    let path = dir.join(WORST_CASE);
+    std::fs::rename(&tmp, &path).map_err(io(&path))
+}
+
+/// Reads `dir/worst_case.json`; `None` when the run has none (no worst-case buffer, or a run
+/// started before the record existed). A file that does not parse is an error naming it.
+pub fn load_worst_case(dir: &Path) -> Result<Option<WorstCase>, StoreError> {
+    let path = dir.join(WORST_CASE);
+    if !path.is_file() {
+        return Ok(None);
+    }
+    read_json(&path).map(Some)
 }
 
 /// Writes `config.json` into `dir` (created if needed), atomically (temp file + rename).

@@ -574,6 +574,42 @@ struct RobustnessCli {
     adv_config: Option<PathBuf>,
 }
 
+/// Keeps a worst-case run's `--adversary` in its folder (`worst_case.json`), for `--resume`
+/// and for the seen-attacker protocol.
+fn record_adversary(spec: Option<&str>, cfg: &TrainConfig, out: &std::path::Path) -> Result<()> {
+    if let (Some(s), true) = (spec, cfg.collects_worst_case()) {
+        let record = rz_store::checkpoint::WorstCase {
+            adversary: s.to_string(),
+        };
+        rz_store::checkpoint::save_worst_case(out, &record)?;
+    }
+    Ok(())
+}
+
+/// The `--adversary` a resumed run continues under: the one its folder recorded
+/// (`worst_case.json`). Given again it must be the same; a run started before the record
+/// existed needs it given, and records it then.
+fn resumed_adversary(
+    given: Option<&str>,
+    cfg: &TrainConfig,
+    dir: &std::path::Path,
+) -> Result<Option<String>> {
+    let recorded = rz_store::checkpoint::load_worst_case(dir)?.map(|w| w.adversary);
+    match (recorded, given) {
+        (Some(r), Some(g)) if r != g => bail!(
+            "{} was trained under --adversary '{r}' ({}); --resume continues the same run, so \
+             --adversary '{g}' cannot replace it (leave it out)",
+            dir.display(),
+            rz_store::checkpoint::WORST_CASE
+        ),
+        (Some(r), _) => Ok(Some(r)),
+        (None, g) => {
+            record_adversary(g, cfg, dir)?;
+            Ok(g.map(str::to_string))
+        }
+    }
+}
+
 /// `rz_train train`: resume a run, retrain from bags, or start a new run.
 fn train_cmd(t: TrainCli) -> Result<()> {
     if let Some(dir) = &t.resume {
@@ -583,7 +619,8 @@ fn train_cmd(t: TrainCli) -> Result<()> {
                 .context("resuming offline training")?;
             return Ok(());
         }
-        let (wc, refresh_from) = worst_case_setup(t.adversary.as_deref(), &cfg, Some(dir))?;
+        let adversary = resumed_adversary(t.adversary.as_deref(), &cfg, dir)?;
+        let (wc, refresh_from) = worst_case_setup(adversary.as_deref(), &cfg, Some(dir))?;
         train::run(cfg, wc, refresh_from, dir, true, t.stop_at).context("resuming training")?;
         return Ok(());
     }
@@ -607,6 +644,7 @@ fn train_cmd(t: TrainCli) -> Result<()> {
     let cfg = new_run_config(&t)?;
     let out = t.out.context("--out is required")?;
     let (wc, refresh_from) = worst_case_setup(t.adversary.as_deref(), &cfg, None)?;
+    record_adversary(t.adversary.as_deref(), &cfg, &out)?;
     if train::run(cfg, wc, refresh_from, &out, false, t.stop_at)? {
         eprintln!("trained: {}", out.display());
     }

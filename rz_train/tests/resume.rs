@@ -1,7 +1,8 @@
 //! Lossless resume, end to end: a run stopped at a checkpoint (`--stop-at`) or killed with
 //! SIGKILL at random moments and resumed (`--resume`) writes the same metrics lines as one
 //! never interrupted (all fields but the wall clock), for S-MuZero, for RobustZero with a
-//! refreshing PPO adversary and Reanalyse, and for an offline run from bags; a damaged
+//! refreshing PPO adversary and Reanalyse, and for an offline run from bags; a worst-case run
+//! resumes under the `--adversary` it recorded without being told again; a damaged
 //! checkpoint resumes from the previous one, or fails clearly when there is none.
 
 use std::path::{Path, PathBuf};
@@ -287,6 +288,50 @@ fn robustzero_with_a_refreshing_adversary_resumes_exactly() {
     assert_eq!(metrics(&b), lines);
     assert_eq!(adv_json(&b), adv_json(&a));
     assert_eq!(eval(&dir, &a), eval(&dir, &b));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_worst_case_run_resumes_under_its_recorded_adversary() {
+    let dir = tmp("recorded");
+    let adv = adversary(&dir);
+    let cfg = dir.join("tiny.json");
+    std::fs::write(&cfg, TINY).expect("write config");
+    let spec = format!("ppo:{}", adv.display());
+    let train = |run: &Path, stop_at: Option<&str>| {
+        let mut c = bin();
+        c.args(["train", "--env", "cartpole", "--algo", "robustzero"])
+            .args(["--eps", "0.1", "--env-steps", "900", "--seed", "7"])
+            .args(["--adversary", &spec])
+            .arg("--out")
+            .arg(run)
+            .arg("--config")
+            .arg(&cfg);
+        if let Some(s) = stop_at {
+            c.args(["--stop-at", s]);
+        }
+        run_ok(c)
+    };
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    train(&a, None);
+    train(&b, Some("300"));
+    let record = std::fs::read_to_string(b.join("worst_case.json")).expect("worst_case.json");
+    let record: serde_json::Value = serde_json::from_str(&record).expect("json");
+    assert_eq!(record["adversary"], spec.as_str());
+    let mut other = resume(&b);
+    other.args(["--adversary", "uniform"]);
+    let out = run(other);
+    assert!(
+        !out.status.success(),
+        "a different --adversary was accepted"
+    );
+    let err = stderr(&out);
+    assert!(
+        err.contains("worst_case.json") && err.contains("uniform"),
+        "{err}"
+    );
+    run_ok(resume(&b));
+    assert_eq!(metrics(&b), metrics(&a));
     let _ = std::fs::remove_dir_all(&dir);
 }
 
