@@ -5,6 +5,7 @@
 //! runtimes; the `rz_train` CLI, the ROS nodes and the bag tools sit on top.
 
 pub mod adversary;
+pub mod atla;
 pub mod config;
 pub mod defense;
 pub mod env;

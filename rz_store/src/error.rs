@@ -50,6 +50,15 @@ pub enum StoreError {
         /// What is wrong.
         reason: String,
     },
+    /// A baseline agent folder (`rz_train baseline`) is missing, incomplete or of another
+    /// format.
+    #[error("baseline agent {path}: {reason}")]
+    Baseline {
+        /// The folder or file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
 }
 
 impl StoreError {
@@ -60,7 +69,8 @@ impl StoreError {
             | Self::Json { path, .. }
             | Self::Core { path, .. }
             | Self::Checkpoint { path, .. }
-            | Self::Adversary { path, .. } => path,
+            | Self::Adversary { path, .. }
+            | Self::Baseline { path, .. } => path,
         }
     }
 }

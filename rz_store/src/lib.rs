@@ -7,6 +7,8 @@
 //!   counters, trainer state), saved from a [`rz_core::train::Trainer`] and loaded back as an [`Agent`];
 //! - [`adversary`]: adversary folders (`adversary.json` + `actor.bpk`), the learned
 //!   observation attackers;
+//! - [`baseline`]: baseline agent folders (`baseline.json` + `actor.bpk`), the model-free
+//!   PPO and ATLA-PPO agents;
 //! - [`trainer_state`]: the binary layout of a checkpoint's trainer state (replay, random
 //!   streams, episodes in progress...), and [`manifest`]: the checkpoint's file manifest, the
 //!   atomic commit and the fallback to the previous checkpoint.
@@ -21,6 +23,7 @@
 //! start.
 
 pub mod adversary;
+pub mod baseline;
 pub mod checkpoint;
 pub mod config;
 pub mod error;

@@ -12,6 +12,7 @@
 
 pub mod adversary;
 pub mod bagdata;
+pub mod baseline;
 pub mod bench;
 pub mod bench_sweep;
 pub mod defense;

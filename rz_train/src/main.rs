@@ -35,6 +35,10 @@ enum Command {
     Eval(EvalCli),
     /// Train a black-box observation adversary (PPO or DDPG) against a frozen victim.
     Adversary(AdversaryCli),
+    /// Train a model-free baseline agent (ppo, or atla-ppo: PPO alternating with a PPO
+    /// observation adversary); writes OUT/baseline.json, OUT/actor.bpk, OUT/metrics.jsonl,
+    /// OUT/eval.json and, for atla-ppo, OUT/adversary/.
+    Baseline(BaselineCli),
     /// Judge one agent under every protocol (seen, transfer, adaptive portfolio, random) at
     /// one or more budgets; writes OUT/report.json, OUT/report.md, OUT/return_vs_eps.png.
     Robustness(RobustnessCli),
@@ -199,6 +203,7 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Eval(e) => eval_cmd(e),
         Command::Adversary(a) => adversary_cmd(a),
         Command::Robustness(cli) => robustness_cmd(cli),
+        Command::Baseline(b) => baseline_cmd(b),
         Command::Dynamics {
             checkpoint,
             out,
@@ -488,6 +493,44 @@ struct AdversaryCli {
     /// episodes; radius: --eps).
     #[arg(long)]
     filter: Option<String>,
+}
+
+/// `rz_train baseline` (see `rz_train::baseline`).
+#[derive(Args)]
+struct BaselineCli {
+    /// The task: pendulum | gym:ID (continuous actions).
+    #[arg(long)]
+    env: String,
+    /// JSON keyword arguments of a gymnasium env.
+    #[arg(long)]
+    env_kwargs: Option<String>,
+    /// ppo | atla-ppo
+    #[arg(long)]
+    algo: String,
+    /// The ATLA adversary's l_inf budget, raw observation units (atla-ppo).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
+    eps: f64,
+    /// Agent env steps to train for.
+    #[arg(long, allow_negative_numbers = true)]
+    env_steps: i64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The baseline folder written.
+    #[arg(long)]
+    out: PathBuf,
+    /// JSON of settings ({"agent": {PPO}, "adversary": {PPO}, "agent_iterations": 1,
+    /// "adversary_iterations": 1}; unknown keys are errors).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Agent env steps between two metrics lines, each with a greedy evaluation.
+    #[arg(long, default_value_t = 10_000)]
+    eval_every: u64,
+    /// Episodes of each of those evaluations.
+    #[arg(long, default_value_t = 5)]
+    eval_episodes: usize,
+    /// Episodes of the final evaluation (OUT/eval.json).
+    #[arg(long, default_value_t = 10)]
+    final_episodes: usize,
 }
 
 /// `rz_train robustness` (see `rz_train::robustness`).
@@ -870,6 +913,38 @@ fn robustness_cmd(c: RobustnessCli) -> Result<()> {
     let report = robustness::run(&args)?;
     println!("{}", robustness::markdown(&report));
     eprintln!("wrote {}", args.out.join("report.md").display());
+    Ok(())
+}
+
+fn baseline_cmd(b: BaselineCli) -> Result<()> {
+    if b.env_steps <= 0 {
+        bail!("--env-steps must be positive, got {}", b.env_steps);
+    }
+    if b.eval_every == 0 || b.eval_episodes == 0 || b.final_episodes == 0 {
+        bail!("--eval-every, --eval-episodes and --final-episodes must be positive");
+    }
+    let config = match &b.config {
+        None => rz_core::atla::AtlaConfig::default(),
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            serde_json::from_str(&text).with_context(|| format!("{}", path.display()))?
+        }
+    };
+    let args = rz_train::baseline::BaselineArgs {
+        env: EnvSpec::parse(&b.env, b.env_kwargs.as_deref())?,
+        algo: rz_train::baseline::BaselineAlgo::parse(&b.algo)?,
+        eps: Epsilon::new(b.eps)?,
+        env_steps: b.env_steps as u64,
+        seed: b.seed,
+        out: b.out,
+        config,
+        eval_every: b.eval_every,
+        eval_episodes: b.eval_episodes,
+        final_episodes: b.final_episodes,
+    };
+    rz_train::baseline::run(&args)?;
+    eprintln!("trained: {}", args.out.display());
     Ok(())
 }
 

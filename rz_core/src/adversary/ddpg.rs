@@ -12,14 +12,13 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use super::{
-    AdvAlgo, AdvIterStats, LearnedAttacker, Mlp, ReturnScaler, RunningNorm, VictimEnv, VictimSpec,
-    matrix, purpose, readback,
+    AdvAlgo, AdvIterStats, LearnedAttacker, Mlp, ReturnScaler, RunningNorm, Victim, VictimEnv,
+    VictimSpec, matrix, purpose, readback,
 };
 use crate::error::CoreError;
 use crate::net::grad::clip_global_norm;
 use crate::perturb::Epsilon;
 use crate::rng::{CoreRng, splitmix64, stream};
-use crate::search::Model;
 
 /// The exploration noise process.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -422,9 +421,9 @@ impl DdpgTrainer {
     /// `chunk_steps` batched steps with exploration, each followed by its updates once the
     /// replay holds `warmup_steps` transitions.
     #[allow(clippy::needless_range_loop)]
-    pub fn iterate<M: Model + ?Sized>(
+    pub fn iterate<V: Victim + ?Sized>(
         &mut self,
-        victim: &mut M,
+        victim: &mut V,
     ) -> Result<AdvIterStats, CoreError> {
         let (n, d) = (self.env.num_envs(), self.env.obs_dim());
         let (mut cl, mut al, mut count) = (0.0f32, 0.0f32, 0usize);

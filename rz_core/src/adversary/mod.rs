@@ -232,22 +232,53 @@ pub struct VictimEnv {
     seen: Vec<f32>,
     eps: Epsilon,
     obs_dim: usize,
-    space: ActionSpace,
-    search_cfg: SearchConfig,
-    search_rng: CoreRng,
-    arena: SearchArena,
-    results: Vec<RootResult>,
+    search: VictimSearch,
     victim_returns: Vec<f64>,
     finished: Vec<f64>,
     steps: u64,
     max_linf: f32,
     /// With ε in std units: the scale, and the adversary's view of the observations, z.
     units: Option<(StdScale, Vec<f32>)>,
+}
+
+/// What a [`VictimEnv`] keeps for a victim that plans: its search settings, random stream and
+/// arena, and its run-time defenses. A [`Victim`] that does not search leaves it untouched.
+pub struct VictimSearch {
+    space: ActionSpace,
+    cfg: SearchConfig,
+    rng: CoreRng,
+    arena: SearchArena,
+    results: Vec<RootResult>,
     /// The victim's defenses at work (`None`: undefended), and each environment's episode
     /// count (a filter restarts with every episode).
     defender: Option<(Defender, Vec<u64>)>,
     /// What the victim searched from (the filtered observations; `seen` without a filter).
     acted_on: Vec<f32>,
+}
+
+/// Who an adversary attacks: one action per environment from the observations the victim is
+/// shown. Every [`Model`] is one, planning with the environment's [`VictimSearch`] (greedy,
+/// no root noise, its defenses in the loop); a policy network that acts directly (the
+/// ATLA-PPO agent) is another.
+pub trait Victim {
+    /// The actions on `seen` (`n × obs_dim`, the perturbed observations).
+    fn act(
+        &mut self,
+        seen: &[f32],
+        n: usize,
+        search: &mut VictimSearch,
+    ) -> Result<Vec<Action>, CoreError>;
+}
+
+impl<M: Model + ?Sized> Victim for M {
+    fn act(
+        &mut self,
+        seen: &[f32],
+        n: usize,
+        search: &mut VictimSearch,
+    ) -> Result<Vec<Action>, CoreError> {
+        search.searched(self, seen, n)
+    }
 }
 
 /// What one batched step of a [`VictimEnv`] returns (one entry per environment).
@@ -306,8 +337,7 @@ impl VictimEnv {
                 got: f.model().obs_dim,
             });
         }
-        Ok(Self {
-            units,
+        let search = VictimSearch {
             defender: victim.defense.is_on().then(|| {
                 let rng = stream(seed, purpose::ADV_DEFENSE, 0);
                 let enc = env.action_space().encoding_dim();
@@ -317,16 +347,20 @@ impl VictimEnv {
                 )
             }),
             acted_on: Vec::with_capacity(clean.len()),
-            obs_dim: env.observation_dim(),
             space: env.action_space().clone(),
+            cfg: victim.search.clone(),
+            rng: stream(seed, purpose::ADV_SEARCH, 0),
+            arena: SearchArena::default(),
+            results: Vec::new(),
+        };
+        Ok(Self {
+            units,
+            search,
+            obs_dim: env.observation_dim(),
             env,
             seen: clean.clone(),
             clean,
             eps,
-            search_cfg: victim.search.clone(),
-            search_rng: stream(seed, purpose::ADV_SEARCH, 0),
-            arena: SearchArena::default(),
-            results: Vec::new(),
             victim_returns: vec![0.0; num_envs],
             finished: Vec::new(),
             steps: 0,
@@ -379,7 +413,7 @@ impl VictimEnv {
     /// A defended victim is not saved (its defense's stream is not part of the format): the
     /// adversaries trained against one (`rz_train adversary/robustness --defense`) run whole.
     pub fn export_state(&self) -> Result<VictimEnvSnapshot, CoreError> {
-        if self.defender.is_some() {
+        if self.search.defender.is_some() {
             return Err(CoreError::Snapshot {
                 what: "adversary environment",
                 reason: "a defended victim's state is not saved; train its adversary in one go"
@@ -396,7 +430,7 @@ impl VictimEnv {
             env_rngs,
             clean: self.clean.clone(),
             seen: self.seen.clone(),
-            search_rng: rng_state(&self.search_rng)?,
+            search_rng: rng_state(&self.search.rng)?,
             victim_returns: self.victim_returns.clone(),
             finished: self.finished.clone(),
             steps: self.steps,
@@ -440,7 +474,7 @@ impl VictimEnv {
         self.env.import_state(&saved, &s.clean)?;
         self.clean = s.clean;
         self.seen = s.seen;
-        self.search_rng = rng_from_state(s.search_rng)?;
+        self.search.rng = rng_from_state(s.search_rng)?;
         self.victim_returns = s.victim_returns;
         self.finished = s.finished;
         self.steps = s.steps;
@@ -473,58 +507,11 @@ impl VictimEnv {
         }
     }
 
-    /// The victim's greedy actions on `seen`: searched from the filter's estimates when it has
-    /// one, the child its ball defense picks (else the most visited).
-    fn victim_actions<M: Model + ?Sized>(
-        &mut self,
-        victim: &mut M,
-    ) -> Result<Vec<Action>, CoreError> {
-        let (n, d) = (self.num_envs(), self.obs_dim);
-        self.acted_on.clear();
-        match &mut self.defender {
-            Some((def, episodes)) => {
-                for (i, seen) in self.seen.chunks_exact(d).enumerate() {
-                    def.observe(i, episodes[i], seen, &mut self.acted_on);
-                }
-            }
-            None => self.acted_on.extend_from_slice(&self.seen),
-        }
-        let options = SearchOptions {
-            add_exploration_noise: false,
-        };
-        let (rng, arena) = (&mut self.search_rng, &mut self.arena);
-        let obs = &self.acted_on;
-        search(
-            victim,
-            obs,
-            n,
-            &self.search_cfg,
-            options,
-            rng,
-            arena,
-            &mut self.results,
-        )?;
-        let Some((def, _)) = &mut self.defender else {
-            return Ok((self.results.iter())
-                .map(|res| child_action(res, res.recommended(), &self.space))
-                .collect());
-        };
-        let discount = self.search_cfg.discount;
-        let choice = def.choose(victim, obs, n, &self.results, discount)?;
-        let actions: Vec<Action> = (self.results.iter().zip(choice))
-            .map(|(res, &i)| child_action(res, i, &self.space))
-            .collect();
-        for (i, a) in actions.iter().enumerate() {
-            def.played(i, a, &self.space);
-        }
-        Ok(actions)
-    }
-
     /// One batched step. `actions` is `num_envs × obs_dim`, each component in [-1, 1]
     /// (clamped; non-finite components count as 0).
-    pub fn step<M: Model + ?Sized>(
+    pub fn step<V: Victim + ?Sized>(
         &mut self,
-        victim: &mut M,
+        victim: &mut V,
         actions: &[f32],
     ) -> Result<VictimStep, CoreError> {
         let (n, d) = (self.num_envs(), self.obs_dim);
@@ -536,7 +523,7 @@ impl VictimEnv {
             });
         }
         self.apply(actions);
-        let actions = self.victim_actions(victim)?;
+        let actions = victim.act(&self.seen, n, &mut self.search)?;
         let step = self.env.step(&actions)?;
         let mut out = VictimStep {
             reward: Vec::with_capacity(n),
@@ -551,7 +538,7 @@ impl VictimEnv {
             out.terminated.push(step.terminated[i]);
             out.truncated.push(step.truncated[i]);
             if step.done(i) {
-                if let Some((_, episodes)) = &mut self.defender {
+                if let Some((_, episodes)) = &mut self.search.defender {
                     episodes[i] += 1;
                 }
                 self.finished.push(self.victim_returns[i]);
@@ -569,6 +556,62 @@ impl VictimEnv {
         self.clean.copy_from_slice(&step.obs);
         self.refresh_view();
         Ok(out)
+    }
+}
+
+impl VictimSearch {
+    /// Whether the victim's run-time defenses are on.
+    pub fn is_defended(&self) -> bool {
+        self.defender.is_some()
+    }
+
+    /// The searching victim's greedy actions on `seen`: searched from the filter's estimates
+    /// when it has one, the child its ball defense picks (else the most visited).
+    fn searched<M: Model + ?Sized>(
+        &mut self,
+        victim: &mut M,
+        seen: &[f32],
+        n: usize,
+    ) -> Result<Vec<Action>, CoreError> {
+        let d = seen.len() / n.max(1);
+        self.acted_on.clear();
+        match &mut self.defender {
+            Some((def, episodes)) => {
+                for (i, row) in seen.chunks_exact(d).enumerate() {
+                    def.observe(i, episodes[i], row, &mut self.acted_on);
+                }
+            }
+            None => self.acted_on.extend_from_slice(seen),
+        }
+        let options = SearchOptions {
+            add_exploration_noise: false,
+        };
+        let (rng, arena) = (&mut self.rng, &mut self.arena);
+        let obs = &self.acted_on;
+        search(
+            victim,
+            obs,
+            n,
+            &self.cfg,
+            options,
+            rng,
+            arena,
+            &mut self.results,
+        )?;
+        let Some((def, _)) = &mut self.defender else {
+            return Ok((self.results.iter())
+                .map(|res| child_action(res, res.recommended(), &self.space))
+                .collect());
+        };
+        let discount = self.cfg.discount;
+        let choice = def.choose(victim, obs, n, &self.results, discount)?;
+        let actions: Vec<Action> = (self.results.iter().zip(choice))
+            .map(|(res, &i)| child_action(res, i, &self.space))
+            .collect();
+        for (i, a) in actions.iter().enumerate() {
+            def.played(i, a, &self.space);
+        }
+        Ok(actions)
     }
 }
 
@@ -639,9 +682,17 @@ impl LearnedAttacker {
     }
 
     /// tanh(μ) for a batch of clean observations (`rows × obs_dim`), in [-1, 1].
+    /// Observations that are not whole rows are an error.
     pub fn mean_actions(&mut self, clean: &[f32]) -> Result<Vec<f32>, CoreError> {
         let d = self.norm.dim();
         let rows = clean.len() / d.max(1);
+        if rows * d != clean.len() {
+            return Err(CoreError::DimensionMismatch {
+                what: "observations given to the learned attacker (whole rows of its normaliser's width)",
+                expected: (rows + 1) * d,
+                got: clean.len(),
+            });
+        }
         self.norm.normalize_into(clean, &mut self.buf);
         let x = matrix(self.buf.clone(), rows, d, &self.device);
         readback(self.actor.forward(x).tanh())
@@ -730,9 +781,9 @@ pub enum AdversaryTrainer {
 
 impl AdversaryTrainer {
     /// Runs one iteration (a PPO rollout + update, or a DDPG chunk of steps with its updates).
-    pub fn iterate<M: Model + ?Sized>(
+    pub fn iterate<V: Victim + ?Sized>(
         &mut self,
-        victim: &mut M,
+        victim: &mut V,
     ) -> Result<AdvIterStats, CoreError> {
         match self {
             Self::Ppo(t) => t.iterate(victim),

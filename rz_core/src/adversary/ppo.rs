@@ -17,13 +17,12 @@ use serde::{Deserialize, Serialize};
 
 use super::{
     AdvAlgo, AdvIterStats, LearnedAttacker, Mlp, ReturnScaler, ReturnScalerSnapshot, RunningNorm,
-    VictimEnv, VictimEnvSnapshot, VictimSpec, VictimStep, matrix, purpose, readback,
+    Victim, VictimEnv, VictimEnvSnapshot, VictimSpec, VictimStep, matrix, purpose, readback,
 };
 use crate::error::CoreError;
 use crate::net::grad::clip_global_norm;
 use crate::perturb::Epsilon;
 use crate::rng::{CoreRng, RngState, rng_from_state, rng_state, splitmix64, stream};
-use crate::search::Model;
 
 fn d_envs() -> usize {
     16
@@ -178,7 +177,7 @@ impl PpoConfig {
 /// Actor, critic and log σ, optimised together.
 #[derive(Module, Debug)]
 pub struct PpoNets {
-    /// μ(ô): `obs_dim → obs_dim`.
+    /// μ(ô): `obs_dim → act_dim` (the adversary's action is a perturbation: `act_dim = obs_dim`).
     pub actor: Mlp,
     /// V(ô): `obs_dim → 1`.
     pub critic: Mlp,
@@ -187,18 +186,18 @@ pub struct PpoNets {
 }
 
 impl PpoNets {
-    fn new(obs_dim: usize, cfg: &PpoConfig, device: &Device) -> Self {
+    fn new(obs_dim: usize, act_dim: usize, cfg: &PpoConfig, device: &Device) -> Self {
         Self {
-            actor: Mlp::new(obs_dim, cfg.hidden, obs_dim, device),
+            actor: Mlp::new(obs_dim, cfg.hidden, act_dim, device),
             critic: Mlp::new(obs_dim, cfg.hidden, 1, device),
-            log_std: Param::from_tensor(Tensor::full([obs_dim], cfg.init_log_std, device)),
+            log_std: Param::from_tensor(Tensor::full([act_dim], cfg.init_log_std, device)),
         }
     }
 
     /// Log-density of pre-squash actions `u` under N(μ(ô), σ), summed over dimensions.
     ///
     /// # Shapes
-    /// `obs: [B, d]`, `u: [B, d]` -> `[B, 1]`
+    /// `obs: [B, obs_dim]`, `u: [B, act_dim]` -> `[B, 1]`
     pub fn log_prob(&self, obs: Tensor<2>, u: Tensor<2>) -> Tensor<2> {
         let d = u.dims()[1];
         let mu = self.actor.forward(obs);
@@ -244,10 +243,59 @@ fn record_err(what: &'static str) -> impl FnOnce(burn::store::RecordError) -> Co
     }
 }
 
-/// The PPO adversary learner.
-pub struct PpoTrainer {
+/// The environment a [`PpoLearner`] plays in: `num_envs` copies stepped together, one action
+/// in [-1, 1]^action_dim per copy (the adversary's perturbation direction, or the ATLA agent's
+/// control), the learner's reward per copy.
+pub(crate) trait PpoEnv {
+    /// Copies stepped together.
+    fn num_envs(&self) -> usize;
+    /// Width of the learner's observations.
+    fn obs_dim(&self) -> usize;
+    /// Width of its actions.
+    fn action_dim(&self) -> usize;
+    /// The learner's current observations, `num_envs × obs_dim`.
+    fn obs(&self) -> &[f32];
+    /// One batched step (`actions`: `num_envs × action_dim`); rewards are the learner's.
+    fn step(&mut self, actions: &[f32]) -> Result<VictimStep, CoreError>;
+    /// Undiscounted returns, in the task's reward, of the episodes finished since the last
+    /// call (the victim's for an adversary, the agent's own for an agent).
+    fn take_returns(&mut self) -> Vec<f64>;
+}
+
+/// A [`VictimEnv`] with its victim: the adversary's environment.
+struct Against<'a, V: ?Sized> {
+    env: &'a mut VictimEnv,
+    victim: &'a mut V,
+}
+
+impl<V: Victim + ?Sized> PpoEnv for Against<'_, V> {
+    fn num_envs(&self) -> usize {
+        self.env.num_envs()
+    }
+    fn obs_dim(&self) -> usize {
+        self.env.obs_dim()
+    }
+    fn action_dim(&self) -> usize {
+        self.env.obs_dim()
+    }
+    fn obs(&self) -> &[f32] {
+        self.env.obs()
+    }
+    fn step(&mut self, actions: &[f32]) -> Result<VictimStep, CoreError> {
+        self.env.step(self.victim, actions)
+    }
+    fn take_returns(&mut self) -> Vec<f64> {
+        self.env.take_returns()
+    }
+}
+
+/// PPO itself — networks, optimiser, observation normaliser, reward scaler and random
+/// streams — apart from the environment it plays in ([`PpoEnv`]): the adversary's learner
+/// ([`PpoTrainer`]) and the ATLA-PPO agent ([`crate::atla`]) are both one.
+pub(crate) struct PpoLearner {
     cfg: PpoConfig,
-    env: VictimEnv,
+    obs_dim: usize,
+    act_dim: usize,
     nets: Option<PpoNets>,
     optim: ModuleOptimizer,
     device: Device,
@@ -257,6 +305,24 @@ pub struct PpoTrainer {
     explore_rng: CoreRng,
     sample_rng: CoreRng,
     updates: u64,
+}
+
+/// One PPO iteration's figures (see [`PpoLearner::iterate`]).
+pub(crate) struct PpoIter {
+    /// The task returns of the episodes that ended in the rollout.
+    pub returns: Vec<f64>,
+    /// Mean clipped-surrogate loss.
+    pub policy_loss: f32,
+    /// Mean value loss.
+    pub value_loss: f32,
+    /// Mean approximate KL between the rollout's policy and the updated one.
+    pub approx_kl: f32,
+}
+
+/// The PPO adversary learner.
+pub struct PpoTrainer {
+    learner: PpoLearner,
+    env: VictimEnv,
 }
 
 impl PpoTrainer {
@@ -269,26 +335,15 @@ impl PpoTrainer {
     ) -> Result<Self, CoreError> {
         cfg.validate()?;
         let env = VictimEnv::new(&victim, cfg.num_envs, eps, seed)?;
-        let device = Device::flex();
-        let ad_device = device.clone().autodiff();
         let d = env.obs_dim();
-        let nets =
-            crate::net::backend::seeded(&device, splitmix64(seed ^ purpose::ADV_INIT), || {
-                PpoNets::new(d, &cfg, &ad_device)
-            });
-        Ok(Self {
-            optim: AdamConfig::new().init(),
-            scaler: ReturnScaler::new(cfg.num_envs, cfg.gamma),
-            norm: RunningNorm::new(d),
-            env,
-            nets: Some(nets),
-            device,
-            ad_device,
-            explore_rng: stream(seed, purpose::ADV_EXPLORE, 0),
-            sample_rng: stream(seed, purpose::ADV_SAMPLE, 0),
-            updates: 0,
+        let learner = PpoLearner::new(
             cfg,
-        })
+            (d, d, env.num_envs()),
+            splitmix64(seed ^ purpose::ADV_INIT),
+            stream(seed, purpose::ADV_EXPLORE, 0),
+            stream(seed, purpose::ADV_SAMPLE, 0),
+        )?;
+        Ok(Self { learner, env })
     }
 
     /// Continues from a trained actor (ATLA-style alternation, where the adversary keeps
@@ -296,9 +351,9 @@ impl PpoTrainer {
     /// copied; the critic, log σ and the optimiser start fresh. `from` may be a PPO or a DDPG
     /// actor as long as its observation size and hidden width match this learner's.
     pub fn warm_start(mut self, from: &LearnedAttacker) -> Result<Self, CoreError> {
-        let d = self.env.obs_dim();
-        from.normalizer().validate(d)?;
-        let nets = self.nets.take().expect("networks present between updates");
+        let l = &mut self.learner;
+        from.normalizer().validate(l.obs_dim)?;
+        let nets = l.nets.take().expect("networks present between updates");
         let actor = nets
             .actor
             .try_load_record(from.actor().clone().into_record())
@@ -307,20 +362,14 @@ impl PpoTrainer {
                 value: format!("{e:?}"),
                 reason: "its actor does not fit this PPO learner (observation size or hidden width differ)",
             })?;
-        self.nets = Some(PpoNets { actor, ..nets });
-        self.norm = from.normalizer().clone();
+        l.nets = Some(PpoNets { actor, ..nets });
+        l.norm = from.normalizer().clone();
         Ok(self)
-    }
-
-    fn nets(&self) -> &PpoNets {
-        self.nets
-            .as_ref()
-            .expect("networks present between updates")
     }
 
     /// The settings it trains with.
     pub fn config(&self) -> &PpoConfig {
-        &self.cfg
+        self.learner.config()
     }
 
     /// Environment steps so far.
@@ -333,19 +382,120 @@ impl PpoTrainer {
         self.env.max_linf()
     }
 
+    /// The victim environments (ATLA-PPO re-reads the victim's normaliser between phases).
+    pub fn env_mut(&mut self) -> &mut VictimEnv {
+        &mut self.env
+    }
+
     /// The current mean policy as an attacker with budget `eps`.
     pub fn attacker(&self, eps: Epsilon) -> LearnedAttacker {
         LearnedAttacker::new(
             AdvAlgo::Ppo,
-            self.nets().actor.valid(),
-            self.norm.clone(),
+            self.learner.actor(),
+            self.learner.normalizer().clone(),
             eps,
-            self.device.clone(),
+            self.learner.device().clone(),
         )
     }
 
     /// The state a checkpoint needs to continue exactly (see [`PpoSnapshot`]).
     pub fn export_state(&self) -> Result<PpoSnapshot, CoreError> {
+        self.learner.export(self.env.export_state()?)
+    }
+
+    /// Continues from `s`, taken from a learner with the same settings against the same
+    /// environment.
+    pub fn import_state(&mut self, s: PpoSnapshot) -> Result<(), CoreError> {
+        s.norm.validate(self.env.obs_dim())?;
+        let env = self.learner.import(s)?;
+        self.env.import_state(env)
+    }
+
+    /// One rollout of `num_envs × rollout_steps` steps and the PPO update on it.
+    pub fn iterate<V: Victim + ?Sized>(
+        &mut self,
+        victim: &mut V,
+    ) -> Result<AdvIterStats, CoreError> {
+        let it = self.learner.iterate(&mut Against {
+            env: &mut self.env,
+            victim,
+        })?;
+        Ok(AdvIterStats {
+            env_steps: self.env.steps(),
+            victim_returns: it.returns,
+            policy_loss: it.policy_loss,
+            value_loss: it.value_loss,
+            aux: it.approx_kl,
+            updates: self.learner.updates(),
+        })
+    }
+}
+
+impl PpoLearner {
+    /// A fresh learner for `obs_dim`-wide observations and `act_dim`-wide actions in
+    /// `num_envs` copies; the networks are initialised from `init_seed`.
+    pub(crate) fn new(
+        cfg: PpoConfig,
+        (obs_dim, act_dim, num_envs): (usize, usize, usize),
+        init_seed: u64,
+        explore_rng: CoreRng,
+        sample_rng: CoreRng,
+    ) -> Result<Self, CoreError> {
+        cfg.validate()?;
+        let device = Device::flex();
+        let ad_device = device.clone().autodiff();
+        let nets = crate::net::backend::seeded(&device, init_seed, || {
+            PpoNets::new(obs_dim, act_dim, &cfg, &ad_device)
+        });
+        Ok(Self {
+            optim: AdamConfig::new().init(),
+            scaler: ReturnScaler::new(num_envs, cfg.gamma),
+            norm: RunningNorm::new(obs_dim),
+            obs_dim,
+            act_dim,
+            nets: Some(nets),
+            device,
+            ad_device,
+            explore_rng,
+            sample_rng,
+            updates: 0,
+            cfg,
+        })
+    }
+
+    fn nets(&self) -> &PpoNets {
+        self.nets
+            .as_ref()
+            .expect("networks present between updates")
+    }
+
+    /// The settings it trains with.
+    pub(crate) fn config(&self) -> &PpoConfig {
+        &self.cfg
+    }
+
+    /// The observation normaliser (updated after every rollout).
+    pub(crate) fn normalizer(&self) -> &RunningNorm {
+        &self.norm
+    }
+
+    /// The inference copy of the mean policy's network, `obs_dim → act_dim`.
+    pub(crate) fn actor(&self) -> Mlp {
+        self.nets().actor.valid()
+    }
+
+    /// The inference device.
+    pub(crate) fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Gradient updates taken.
+    pub(crate) fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// The state of everything but the environment, in [`PpoSnapshot`]'s fields.
+    fn export(&self, env: VictimEnvSnapshot) -> Result<PpoSnapshot, CoreError> {
         let nets = self.nets().clone().into_record().into_bytes();
         let nets = nets.map_err(record_err("adversary networks"))?;
         let optimizer = self.optim.into_bytes();
@@ -358,14 +508,13 @@ impl PpoTrainer {
             explore_rng: rng_state(&self.explore_rng)?,
             sample_rng: rng_state(&self.sample_rng)?,
             updates: self.updates,
-            env: self.env.export_state()?,
+            env,
         })
     }
 
-    /// Continues from `s`, taken from a learner with the same settings against the same
-    /// environment.
-    pub fn import_state(&mut self, s: PpoSnapshot) -> Result<(), CoreError> {
-        s.norm.validate(self.env.obs_dim())?;
+    /// Continues from `s` (its environment part is the caller's); returns that part.
+    fn import(&mut self, s: PpoSnapshot) -> Result<VictimEnvSnapshot, CoreError> {
+        s.norm.validate(self.obs_dim)?;
         let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(s.nets))
             .map_err(record_err("adversary networks"))?;
         let nets = self
@@ -379,76 +528,88 @@ impl PpoTrainer {
             .from_bytes(Bytes::from_bytes_vec(s.optimizer))
             .map_err(record_err("adversary optimiser"))?;
         self.scaler.import_state(s.scaler)?;
-        self.env.import_state(s.env)?;
         self.nets = Some(nets);
         self.optim = optim;
         self.norm = s.norm;
         self.explore_rng = rng_from_state(s.explore_rng)?;
         self.sample_rng = rng_from_state(s.sample_rng)?;
         self.updates = s.updates;
-        Ok(())
+        Ok(s.env)
     }
 
     fn values(&self, critic: &Mlp, norm_obs: Vec<f32>, rows: usize) -> Result<Vec<f32>, CoreError> {
-        let d = self.env.obs_dim();
-        readback(critic.forward(matrix(norm_obs, rows, d, &self.device)))
+        readback(critic.forward(matrix(norm_obs, rows, self.obs_dim, &self.device)))
     }
 
-    /// One rollout of `num_envs × rollout_steps` steps and the PPO update on it.
-    pub fn iterate<M: Model + ?Sized>(
-        &mut self,
-        victim: &mut M,
-    ) -> Result<AdvIterStats, CoreError> {
-        let ro = self.rollout(victim)?;
+    /// One rollout of `num_envs × rollout_steps` steps in `env` and the PPO update on it.
+    pub(crate) fn iterate(&mut self, env: &mut impl PpoEnv) -> Result<PpoIter, CoreError> {
+        self.check_fits(env)?;
+        let ro = self.rollout(env)?;
         let (adv, rets) = gae(
             &ro,
-            self.env.num_envs(),
+            env.num_envs(),
             self.cfg.rollout_steps,
             self.cfg.gamma,
             self.cfg.gae_lambda,
         );
         self.norm.update(&ro.raw);
-        let (pl, vl, kl) = self.update(&ro, &adv, &rets)?;
-        Ok(AdvIterStats {
-            env_steps: self.env.steps(),
-            victim_returns: ro.victim_returns,
-            policy_loss: pl,
-            value_loss: vl,
-            aux: kl,
-            updates: self.updates,
+        let (policy_loss, value_loss, approx_kl) = self.update(&ro, &adv, &rets)?;
+        Ok(PpoIter {
+            returns: ro.victim_returns,
+            policy_loss,
+            value_loss,
+            approx_kl,
         })
     }
 
+    fn check_fits(&self, env: &impl PpoEnv) -> Result<(), CoreError> {
+        let dims = [
+            ("PPO observations", self.obs_dim, env.obs_dim()),
+            ("PPO actions", self.act_dim, env.action_dim()),
+        ];
+        for (what, expected, got) in dims {
+            if expected != got {
+                return Err(CoreError::DimensionMismatch {
+                    what,
+                    expected,
+                    got,
+                });
+            }
+        }
+        Ok(())
+    }
+
     /// One rollout of `rollout_steps` steps in every environment with the exploring policy.
-    fn rollout<M: Model + ?Sized>(&mut self, victim: &mut M) -> Result<Rollout, CoreError> {
-        let (n, d, t_max) = (
-            self.env.num_envs(),
-            self.env.obs_dim(),
+    fn rollout(&mut self, env: &mut impl PpoEnv) -> Result<Rollout, CoreError> {
+        let (n, d, a, t_max) = (
+            env.num_envs(),
+            self.obs_dim,
+            self.act_dim,
             self.cfg.rollout_steps,
         );
         let valid = self.nets().valid();
         let log_std: Vec<f32> = readback(valid.log_std.val().clamp(-5.0, 2.0))?;
         let std: Vec<f32> = log_std.iter().map(|l| l.exp()).collect();
-        let mut ro = Rollout::with_capacity(n * t_max, d);
+        let mut ro = Rollout::with_capacity(n * t_max, d, a);
         for _ in 0..t_max {
-            let clean = self.env.obs().to_vec();
+            let clean = env.obs().to_vec();
             let on = self.norm.normalize(&clean);
             let x = matrix(on.clone(), n, d, &self.device);
             let mu = readback(valid.actor.forward(x.clone()))?;
             let v = readback(valid.critic.forward(x))?;
-            let mut actions = Vec::with_capacity(n * d);
+            let mut actions = Vec::with_capacity(n * a);
             for i in 0..n {
                 let mut lp = 0.0;
-                for j in 0..d {
+                for j in 0..a {
                     let z: f32 = StandardNormal.sample(&mut self.explore_rng);
-                    let u = mu[i * d + j] + std[j] * z;
+                    let u = mu[i * a + j] + std[j] * z;
                     ro.us.push(u);
                     actions.push(u.tanh());
                     lp += -0.5 * z * z - log_std[j] - HALF_LN_2PI;
                 }
                 ro.logps.push(lp);
             }
-            let step = self.env.step(victim, &actions)?;
+            let step = env.step(&actions)?;
             let done: Vec<bool> = step
                 .terminated
                 .iter()
@@ -464,9 +625,9 @@ impl PpoTrainer {
             ro.vals.extend(v);
             ro.rews.extend(r);
             ro.dones.extend(done);
-            ro.victim_returns.extend(self.env.take_returns());
+            ro.victim_returns.extend(env.take_returns());
         }
-        ro.last = self.values(&valid.critic, self.norm.normalize(self.env.obs()), n)?;
+        ro.last = self.values(&valid.critic, self.norm.normalize(env.obs()), n)?;
         Ok(ro)
     }
 
@@ -478,7 +639,7 @@ impl PpoTrainer {
         step: &VictimStep,
         r: &mut [f32],
     ) -> Result<(), CoreError> {
-        let d = self.env.obs_dim();
+        let d = self.obs_dim;
         let trunc: Vec<usize> = (0..r.len()).filter(|&i| step.truncated[i]).collect();
         if trunc.is_empty() {
             return Ok(());
@@ -532,7 +693,7 @@ impl PpoTrainer {
         rets: &[f32],
         chunk: &[usize],
     ) -> Result<Vec<f32>, CoreError> {
-        let (m, d) = (chunk.len(), self.env.obs_dim());
+        let (m, d, a) = (chunk.len(), self.obs_dim, self.act_dim);
         let gather = |src: &[f32], w: usize| -> Vec<f32> {
             let mut out = Vec::with_capacity(m * w);
             for &k in chunk {
@@ -548,7 +709,7 @@ impl PpoTrainer {
         }
         let dev = &self.ad_device;
         let obs_t = matrix(gather(&ro.obs_n, d), m, d, dev);
-        let u_t = matrix(gather(&ro.us, d), m, d, dev);
+        let u_t = matrix(gather(&ro.us, a), m, a, dev);
         let old_t = matrix(gather(&ro.logps, 1), m, 1, dev);
         let adv_t = matrix(a_mb, m, 1, dev);
         let ret_t = matrix(gather(rets, 1), m, 1, dev);
@@ -586,7 +747,7 @@ struct Rollout {
     obs_n: Vec<f32>,
     /// Raw observations, `[n·T, d]` (the normaliser's update).
     raw: Vec<f32>,
-    /// Pre-squash actions, `[n·T, d]`.
+    /// Pre-squash actions, `[n·T, a]`.
     us: Vec<f32>,
     /// Their log-probabilities, `[n·T]`.
     logps: Vec<f32>,
@@ -603,11 +764,11 @@ struct Rollout {
 }
 
 impl Rollout {
-    fn with_capacity(total: usize, d: usize) -> Self {
+    fn with_capacity(total: usize, d: usize, a: usize) -> Self {
         Self {
             obs_n: Vec::with_capacity(total * d),
             raw: Vec::with_capacity(total * d),
-            us: Vec::with_capacity(total * d),
+            us: Vec::with_capacity(total * a),
             logps: Vec::with_capacity(total),
             vals: Vec::with_capacity(total),
             rews: Vec::with_capacity(total),

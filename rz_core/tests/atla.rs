@@ -1,0 +1,135 @@
+//! The model-free baseline (`rz_core::atla`): a discrete task is refused with the reason; the
+//! learned attacker's offsets stay in the ball and are not zero; the same seed gives the same
+//! rounds; the ATLA adversary really perturbs what the agent is shown (its attacked returns
+//! differ from the natural ones of the same agent); vanilla PPO has no adversary.
+
+use std::sync::Arc;
+
+use burn::tensor::Device;
+use rz_core::adversary::ppo::PpoConfig;
+use rz_core::adversary::{AdvAlgo, LearnedAttacker, Mlp};
+use rz_core::atla::{AtlaConfig, AtlaTrainer, evaluate, perturb_rows};
+use rz_core::env::{EnvFactory, EnvKind, NativeEnvs};
+use rz_core::norm::RunningNorm;
+use rz_core::perturb::Epsilon;
+
+fn tiny_ppo() -> PpoConfig {
+    PpoConfig {
+        num_envs: 4,
+        rollout_steps: 32,
+        epochs: 2,
+        minibatch: 64,
+        hidden: 8,
+        ..PpoConfig::default()
+    }
+}
+
+fn tiny() -> AtlaConfig {
+    AtlaConfig {
+        agent: tiny_ppo(),
+        adversary: tiny_ppo(),
+        ..AtlaConfig::default()
+    }
+}
+
+fn eps(e: f64) -> Epsilon {
+    Epsilon::new(e).expect("eps")
+}
+
+fn trainer(cfg: AtlaConfig, e: f64, seed: u64) -> AtlaTrainer {
+    AtlaTrainer::new(
+        cfg,
+        &EnvKind::Pendulum.into(),
+        Arc::new(NativeEnvs),
+        eps(e),
+        seed,
+    )
+    .expect("trainer")
+}
+
+#[test]
+fn a_discrete_task_is_refused_with_the_reason() {
+    let err = AtlaTrainer::new(
+        tiny(),
+        &EnvKind::Cartpole.into(),
+        Arc::new(NativeEnvs),
+        eps(0.1),
+        0,
+    )
+    .err()
+    .expect("CartPole refused")
+    .to_string();
+    assert!(err.contains("continuous action spaces only"), "{err}");
+}
+
+#[test]
+fn learned_offsets_stay_in_the_ball_and_are_not_zero() {
+    let device = Device::flex();
+    let actor = Mlp::new(3, 8, 3, &device);
+    let mut att = LearnedAttacker::new(AdvAlgo::Ppo, actor, RunningNorm::new(3), eps(0.1), device);
+    let clean: Vec<f32> = (0..12).map(|i| (i as f32 * 0.37).sin()).collect();
+    let mut seen = vec![0.0; 12];
+    perturb_rows(&mut att, &clean, &mut seen).expect("perturbs");
+    let linf = seen
+        .iter()
+        .zip(&clean)
+        .map(|(s, c)| (s - c).abs())
+        .fold(0.0f32, f32::max);
+    assert!(linf > 1e-4 && linf <= 0.1 + 1e-6, "linf {linf}");
+    let mut none = att.with_eps(Epsilon::ZERO);
+    perturb_rows(&mut none, &clean, &mut seen).expect("perturbs");
+    assert_eq!(seen, clean);
+    let mut wrong = vec![0.0; 8];
+    assert!(
+        perturb_rows(&mut att, &clean[..8], &mut wrong).is_err(),
+        "width 4 rows accepted"
+    );
+}
+
+#[test]
+fn the_same_seed_gives_the_same_rounds() {
+    let rounds = |seed| {
+        let mut t = trainer(tiny(), 0.1, seed);
+        (0..2)
+            .map(|_| t.round().expect("round"))
+            .collect::<Vec<_>>()
+    };
+    let (a, b, c) = (rounds(3), rounds(3), rounds(4));
+    assert_eq!(a, b);
+    assert_ne!(a, c);
+    assert_eq!(a[1].agent_steps, 2 * 4 * 32);
+    assert_eq!(a[1].adversary_steps, 2 * 4 * 32);
+}
+
+#[test]
+fn the_adversary_perturbs_what_the_agent_is_shown() {
+    let mut t = trainer(tiny(), 0.5, 1);
+    for _ in 0..3 {
+        t.round().expect("round");
+    }
+    let policy = t.policy().expect("policy");
+    let envs = |n| {
+        NativeEnvs
+            .make(&EnvKind::Pendulum.into(), n, 9, 7)
+            .expect("envs")
+    };
+    let natural = evaluate(&policy, envs(4), None).expect("natural");
+    let mut att = t.attacker().expect("an ATLA run has an adversary");
+    let attacked = evaluate(&policy, envs(4), Some(&mut att)).expect("attacked");
+    assert_eq!(natural.len(), 4);
+    assert_eq!(attacked.len(), 4);
+    assert_ne!(natural, attacked, "the adversary changed nothing");
+}
+
+#[test]
+fn vanilla_ppo_has_no_adversary() {
+    let cfg = AtlaConfig {
+        adversary_iterations: 0,
+        ..tiny()
+    };
+    let mut t = trainer(cfg, 0.1, 0);
+    let r = t.round().expect("round");
+    assert!(t.attacker().is_none());
+    assert_eq!(r.adversary_steps, 0);
+    assert!(r.attacked_returns.is_empty());
+}
