@@ -15,9 +15,8 @@
 //!   With `adversary_iterations = 0` (or ε = 0) it is vanilla PPO.
 //!
 //! What is not the published method: the agent is an MLP (ATLA's best agents are LSTMs, with
-//! the SA regulariser on top), continuous action spaces only (a discrete task such as CartPole
-//! is refused), and ε is in raw observation units. No files here: `rz_train baseline` saves
-//! the agent.
+//! the SA regulariser on top), and continuous action spaces only (a discrete task such as
+//! CartPole is refused). No files here: `rz_train baseline` saves the agent.
 
 use std::sync::Arc;
 
@@ -31,7 +30,7 @@ use crate::defense::Defense;
 use crate::env::{BatchStep, EnvFactory, EnvSpec, VectorEnv};
 use crate::error::CoreError;
 use crate::norm::RunningNorm;
-use crate::perturb::{Attacker, Epsilon, project_dim};
+use crate::perturb::{Attacker, EpsUnit, Epsilon, StdScale, project_dim};
 use crate::rng::{splitmix64, stream};
 use crate::search::SearchConfig;
 use crate::space::{Action, ActionSpace};
@@ -225,6 +224,8 @@ pub struct AgentEnv {
     steps: u64,
     /// The adversary's current mean policy and its budget; `None`: clean observations.
     attacker: Option<LearnedAttacker>,
+    /// In std units: the agent's normaliser scale the round's ε is measured with.
+    scale: Option<StdScale>,
 }
 
 impl AgentEnv {
@@ -240,19 +241,26 @@ impl AgentEnv {
             finished: Vec::new(),
             steps: 0,
             attacker: None,
+            scale: None,
         })
     }
 
-    /// Perturbs every observation from now on with `attacker` (`None`: none).
-    fn set_attacker(&mut self, attacker: Option<LearnedAttacker>) -> Result<(), CoreError> {
+    /// Perturbs every observation from now on with `attacker` (`None`: none), its ε measured
+    /// with `scale` (std units) or raw.
+    fn set_attacker(
+        &mut self,
+        attacker: Option<LearnedAttacker>,
+        scale: Option<StdScale>,
+    ) -> Result<(), CoreError> {
         self.attacker = attacker;
+        self.scale = scale;
         self.refresh_seen()
     }
 
     /// `seen` = `clean` perturbed by the attacker (see [`perturb_rows`]).
     fn refresh_seen(&mut self) -> Result<(), CoreError> {
         match &mut self.attacker {
-            Some(att) => perturb_rows(att, &self.clean, &mut self.seen),
+            Some(att) => perturb_rows(att, self.scale.as_ref(), &self.clean, &mut self.seen),
             None => {
                 self.seen.copy_from_slice(&self.clean);
                 Ok(())
@@ -333,17 +341,21 @@ pub struct AtlaTrainer {
     env: AgentEnv,
     adversary: Option<PpoTrainer>,
     eps: Epsilon,
+    unit: EpsUnit,
     space: ActionSpace,
 }
 
 impl AtlaTrainer {
     /// A fresh agent on `spec` (copies made by `envs`) and, when `eps > 0` and
-    /// `adversary_iterations > 0`, its adversary with budget `eps` (raw units).
+    /// `adversary_iterations > 0`, its adversary with budget `eps` in `unit`. In std units the
+    /// budget is measured with the agent's observation normaliser as it stands at the start of
+    /// each round (it moves as the agent learns): the adversary sees standardised observations
+    /// and moves dimension d by up to ε·σ_d, as in SA-PPO/ATLA.
     pub fn new(
         cfg: AtlaConfig,
         spec: &EnvSpec,
         envs: Arc<dyn EnvFactory>,
-        eps: Epsilon,
+        (eps, unit): (Epsilon, EpsUnit),
         seed: u64,
     ) -> Result<Self, CoreError> {
         cfg.validate()?;
@@ -364,7 +376,7 @@ impl AtlaTrainer {
                     env: spec.clone(),
                     envs,
                     search: SearchConfig::default(),
-                    std_units: None,
+                    std_units: (unit == EpsUnit::Std).then(|| agent.normalizer().std_scale()),
                     defense: Defense::NONE,
                 };
                 let adv_seed = splitmix64(seed ^ purpose::ADVERSARY);
@@ -377,6 +389,7 @@ impl AtlaTrainer {
             env,
             adversary,
             eps,
+            unit,
             space,
         })
     }
@@ -389,6 +402,16 @@ impl AtlaTrainer {
     /// The budget the adversary plays with.
     pub fn eps(&self) -> Epsilon {
         self.eps
+    }
+
+    /// Its unit.
+    pub fn eps_unit(&self) -> EpsUnit {
+        self.unit
+    }
+
+    /// In std units: the scale the budget is measured with now (the agent's normaliser).
+    fn scale(&self) -> Option<StdScale> {
+        (self.unit == EpsUnit::Std).then(|| self.agent.normalizer().std_scale())
     }
 
     /// Agent steps so far (the run's budget counts these).
@@ -415,14 +438,19 @@ impl AtlaTrainer {
     /// adversary's iterations against the agent as it now is.
     pub fn round(&mut self) -> Result<AtlaRound, CoreError> {
         let mut out = AtlaRound::default();
-        self.env.set_attacker(self.attacker())?;
+        let scale = self.scale();
+        self.env.set_attacker(self.attacker(), scale.clone())?;
         for _ in 0..self.cfg.agent_iterations {
             let it = self.agent.iterate(&mut self.env)?;
             out.agent_returns.extend(it.returns);
             out.policy_loss = it.policy_loss;
             out.approx_kl = it.approx_kl;
         }
+        let scale = self.scale();
         if let Some(adv) = &mut self.adversary {
+            if let Some(sc) = scale {
+                adv.env_mut().set_std_scale(sc)?;
+            }
             let mut victim = PolicyAgent::new(
                 self.agent.actor(),
                 self.agent.normalizer().clone(),
@@ -440,10 +468,13 @@ impl AtlaTrainer {
     }
 }
 
-/// `seen` = `clean` + ε·tanh(μ(clean)) for every row, projected per dimension onto the ball
-/// (`seen` = `clean` at ε = 0). A failing attacker is an error, never a clean observation.
+/// `seen` = `clean` + ε·s·tanh(μ(x)) for every row, projected per dimension onto the ball of
+/// radius ε·s: in raw units s = 1 and x the clean row; in std units (`scale` given) s = σ_d and
+/// x the standardised row (o − m)/σ, the view the adversary was trained on. `seen` = `clean`
+/// at ε = 0. A failing attacker is an error, never a clean observation.
 pub fn perturb_rows(
     att: &mut LearnedAttacker,
+    scale: Option<&StdScale>,
     clean: &[f32],
     seen: &mut [f32],
 ) -> Result<(), CoreError> {
@@ -459,7 +490,14 @@ pub fn perturb_rows(
     if e == 0.0 {
         return Ok(());
     }
-    let a = att.mean_actions(clean)?;
+    let a = match scale {
+        Some(sc) => {
+            let mut z = vec![0.0; clean.len()];
+            sc.standardise(clean, &mut z);
+            att.mean_actions(&z)?
+        }
+        None => att.mean_actions(clean)?,
+    };
     if a.len() != clean.len() {
         return Err(CoreError::DimensionMismatch {
             what: "learned attacker's offsets (one per observation dimension)",
@@ -467,20 +505,23 @@ pub fn perturb_rows(
             got: a.len(),
         });
     }
-    for ((s, &c), &a) in seen.iter_mut().zip(clean).zip(&a) {
-        *s = c + e * a;
-        project_dim(c, s, e);
+    let d = att.normalizer().dim();
+    for (j, ((s, &c), &a)) in seen.iter_mut().zip(clean).zip(&a).enumerate() {
+        let r = e * scale.map_or(1.0, |sc| sc.std[j % d]);
+        *s = c + r * a;
+        project_dim(c, s, r);
     }
     Ok(())
 }
 
 /// The greedy return of `policy` in the first episode of every copy of `env` (one episode
 /// per copy, so short episodes are not favoured), one entry per copy: the natural return with
-/// no attacker, else the return under `attacker` (applied as in training, [`perturb_rows`]).
+/// no attacker, else the return under `attacker` (applied as in training, [`perturb_rows`],
+/// its ε measured with the scale given, or raw).
 pub fn evaluate(
     policy: &PolicyAgent,
     mut env: Box<dyn VectorEnv>,
-    mut attacker: Option<&mut LearnedAttacker>,
+    mut attacker: Option<(&mut LearnedAttacker, Option<&StdScale>)>,
 ) -> Result<Vec<f64>, CoreError> {
     let n = env.num_envs();
     let mut seen = Vec::new();
@@ -489,8 +530,8 @@ pub fn evaluate(
     while first.iter().any(Option::is_none) {
         let obs = env.observations();
         seen.resize(obs.len(), 0.0);
-        match attacker.as_deref_mut() {
-            Some(att) => perturb_rows(att, obs, &mut seen)?,
+        match &mut attacker {
+            Some((att, scale)) => perturb_rows(att, *scale, obs, &mut seen)?,
             None => seen.copy_from_slice(obs),
         }
         let actions = policy.act(&seen, n)?;

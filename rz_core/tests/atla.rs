@@ -11,7 +11,7 @@ use rz_core::adversary::{AdvAlgo, LearnedAttacker, Mlp};
 use rz_core::atla::{AtlaConfig, AtlaTrainer, evaluate, perturb_rows};
 use rz_core::env::{EnvFactory, EnvKind, NativeEnvs};
 use rz_core::norm::RunningNorm;
-use rz_core::perturb::Epsilon;
+use rz_core::perturb::{EpsUnit, Epsilon, StdScale};
 
 fn tiny_ppo() -> PpoConfig {
     PpoConfig {
@@ -41,7 +41,7 @@ fn trainer(cfg: AtlaConfig, e: f64, seed: u64) -> AtlaTrainer {
         cfg,
         &EnvKind::Pendulum.into(),
         Arc::new(NativeEnvs),
-        eps(e),
+        (eps(e), EpsUnit::Raw),
         seed,
     )
     .expect("trainer")
@@ -53,7 +53,7 @@ fn a_discrete_task_is_refused_with_the_reason() {
         tiny(),
         &EnvKind::Cartpole.into(),
         Arc::new(NativeEnvs),
-        eps(0.1),
+        (eps(0.1), EpsUnit::Raw),
         0,
     )
     .err()
@@ -69,7 +69,7 @@ fn learned_offsets_stay_in_the_ball_and_are_not_zero() {
     let mut att = LearnedAttacker::new(AdvAlgo::Ppo, actor, RunningNorm::new(3), eps(0.1), device);
     let clean: Vec<f32> = (0..12).map(|i| (i as f32 * 0.37).sin()).collect();
     let mut seen = vec![0.0; 12];
-    perturb_rows(&mut att, &clean, &mut seen).expect("perturbs");
+    perturb_rows(&mut att, None, &clean, &mut seen).expect("perturbs");
     let linf = seen
         .iter()
         .zip(&clean)
@@ -77,13 +77,27 @@ fn learned_offsets_stay_in_the_ball_and_are_not_zero() {
         .fold(0.0f32, f32::max);
     assert!(linf > 1e-4 && linf <= 0.1 + 1e-6, "linf {linf}");
     let mut none = att.with_eps(Epsilon::ZERO);
-    perturb_rows(&mut none, &clean, &mut seen).expect("perturbs");
+    perturb_rows(&mut none, None, &clean, &mut seen).expect("perturbs");
     assert_eq!(seen, clean);
     let mut wrong = vec![0.0; 8];
     assert!(
-        perturb_rows(&mut att, &clean[..8], &mut wrong).is_err(),
+        perturb_rows(&mut att, None, &clean[..8], &mut wrong).is_err(),
         "width 4 rows accepted"
     );
+    // In std units dimension d moves by up to eps * sigma_d, and by more than eps where sigma_d
+    // is large.
+    let scale = StdScale::new(vec![0.0; 3], vec![10.0, 1.0, 0.01]).expect("scale");
+    perturb_rows(&mut att, Some(&scale), &clean, &mut seen).expect("perturbs");
+    for (j, (s, c)) in seen.iter().zip(&clean).enumerate() {
+        assert!(
+            (s - c).abs() <= 0.1 * scale.std[j % 3] + 1e-6,
+            "dim {j}: {s} vs {c}"
+        );
+    }
+    let wide = (0..4)
+        .map(|r| (seen[3 * r] - clean[3 * r]).abs())
+        .fold(0.0f32, f32::max);
+    assert!(wide > 0.1, "sigma 10 moved at most {wide}");
 }
 
 #[test]
@@ -115,10 +129,31 @@ fn the_adversary_perturbs_what_the_agent_is_shown() {
     };
     let natural = evaluate(&policy, envs(4), None).expect("natural");
     let mut att = t.attacker().expect("an ATLA run has an adversary");
-    let attacked = evaluate(&policy, envs(4), Some(&mut att)).expect("attacked");
+    let attacked = evaluate(&policy, envs(4), Some((&mut att, None))).expect("attacked");
     assert_eq!(natural.len(), 4);
     assert_eq!(attacked.len(), 4);
     assert_ne!(natural, attacked, "the adversary changed nothing");
+}
+
+#[test]
+fn an_atla_run_in_std_units_trains_its_adversary_on_the_agents_scale() {
+    let budget = (eps(0.2), EpsUnit::Std);
+    let env = EnvKind::Pendulum.into();
+    let mut t = AtlaTrainer::new(tiny(), &env, Arc::new(NativeEnvs), budget, 5).expect("trainer");
+    for _ in 0..2 {
+        t.round().expect("round");
+    }
+    assert_eq!(t.eps_unit(), EpsUnit::Std);
+    let policy = t.policy().expect("policy");
+    let scale = policy.normalizer().std_scale();
+    let mut att = t.attacker().expect("adversary");
+    let envs = NativeEnvs.make(&env, 2, 9, 7).expect("envs");
+    assert_eq!(
+        evaluate(&policy, envs, Some((&mut att, Some(&scale))))
+            .expect("eval")
+            .len(),
+        2
+    );
 }
 
 #[test]

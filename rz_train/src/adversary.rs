@@ -95,19 +95,7 @@ pub struct AdversaryJob<'a> {
 /// thread's float mode (the `rz_train` binary sets the victim run's own, see
 /// `flush_denormals`).
 pub fn train(job: AdversaryJob) -> Result<TrainedAdversary, TrainError> {
-    let AdversaryJob {
-        victim: victim_dir,
-        algo,
-        eps,
-        unit,
-        env_steps,
-        seed,
-        out,
-        config,
-        defense,
-        quiet,
-    } = job;
-    if env_steps == 0 {
+    if job.env_steps == 0 {
         return Err(rz_core::CoreError::InvalidConfig {
             field: "env_steps",
             value: "0".into(),
@@ -115,20 +103,23 @@ pub fn train(job: AdversaryJob) -> Result<TrainedAdversary, TrainError> {
         }
         .into());
     }
+    if rz_store::baseline::is_baseline(job.victim) {
+        return train_against_baseline(job);
+    }
     let device = Device::flex();
-    let agent = load_agent(victim_dir, &device)?;
+    let agent = load_agent(job.victim, &device)?;
     let obs_dim = agent.state.spec.obs_dim;
     let env = agent.config.env.clone();
     // In std units the adversary sees the standardised observation and moves each dimension by
     // up to ε·σ_d of the victim's normaliser; it plays wrapped in the same scale.
-    let std_units = crate::eval::std_scale(unit, &agent)?;
-    let mut plan = defense.clone();
+    let std_units = crate::eval::std_scale(job.unit, &agent)?;
+    let mut plan = job.defense.clone();
     plan.fit(&agent)?;
-    let defense = plan.at(&agent, eps, unit)?;
+    let defense = plan.at(&agent, job.eps, job.unit)?;
     let victim_defense = defense.label();
     let mut victim = inference_model(agent.net, agent.state.spec.clone(), agent.config.backend)?;
-    let mut trainer = config.trainer(
-        algo,
+    let mut trainer = job.config.trainer(
+        job.algo,
         VictimSpec {
             env: env.clone(),
             envs: crate::envs::factory(),
@@ -136,40 +127,93 @@ pub fn train(job: AdversaryJob) -> Result<TrainedAdversary, TrainError> {
             std_units,
             defense,
         },
-        eps,
-        seed,
+        job.eps,
+        job.seed,
     )?;
-    std::fs::create_dir_all(out).map_err(io(out))?;
+    std::fs::create_dir_all(job.out).map_err(io(job.out))?;
     let start = Instant::now();
-    let (curve, all_returns) = train_loop(&mut trainer, &mut victim, env_steps, out, quiet)?;
+    let trained = train_loop(&mut trainer, &mut victim, job.env_steps, job.out, job.quiet)?;
+    let target = (env, obs_dim, agent.state.env_steps);
+    finish(job, &trainer, trained, start, target, victim_defense)
+}
+
+/// [`train`] against a baseline agent (`rz_train baseline`): the PPO or ATLA-PPO policy acts
+/// in the loop directly (no search, so no run-time defense); in std units it is measured with
+/// the agent's frozen normaliser.
+fn train_against_baseline(job: AdversaryJob) -> Result<TrainedAdversary, TrainError> {
+    let (meta, mut victim) = rz_store::baseline::load(job.victim)?;
+    if job.defense.label().is_some() {
+        return Err(rz_core::CoreError::InvalidConfig {
+            field: "defense",
+            value: job.defense.label().unwrap_or_default(),
+            reason: "the run-time defenses act on a searching agent's root; a baseline agent has none",
+        }
+        .into());
+    }
+    let mut trainer = job.config.trainer(
+        job.algo,
+        VictimSpec {
+            env: meta.env.clone(),
+            envs: crate::envs::factory(),
+            search: rz_core::search::SearchConfig::default(),
+            std_units: crate::eval::baseline_scale(job.unit, &meta),
+            defense: rz_core::defense::Defense::NONE,
+        },
+        job.eps,
+        job.seed,
+    )?;
+    std::fs::create_dir_all(job.out).map_err(io(job.out))?;
+    let start = Instant::now();
+    let (curve, all_returns) =
+        train_loop(&mut trainer, &mut victim, job.env_steps, job.out, job.quiet)?;
+    let victim_env_steps = meta.env_steps;
+    finish(
+        job,
+        &trainer,
+        (curve, all_returns),
+        start,
+        (meta.env, meta.obs_dim, victim_env_steps),
+        None,
+    )
+}
+
+/// Saves what [`train_loop`] trained (the adversary folder and its learning curve).
+fn finish(
+    job: AdversaryJob,
+    trainer: &rz_core::adversary::AdversaryTrainer,
+    (curve, all_returns): (Curve, Vec<(u64, f64)>),
+    start: Instant,
+    (env, obs_dim, victim_env_steps): (rz_core::env::EnvSpec, usize, u64),
+    victim_defense: Option<String>,
+) -> Result<TrainedAdversary, TrainError> {
     let wall_s = start.elapsed().as_secs_f64();
-    let cutoff = env_steps - env_steps / 10;
+    let cutoff = job.env_steps - job.env_steps / 10;
     let tail: Vec<f64> = all_returns
         .iter()
         .filter(|(s, _)| *s >= cutoff)
         .map(|(_, r)| *r)
         .collect();
-    let attacker = trainer.attacker(eps);
+    let attacker = trainer.attacker(job.eps);
     let meta = AdversaryMeta {
         format: FORMAT,
-        algo,
-        eps,
-        eps_unit: unit,
-        victim: victim_dir.display().to_string(),
-        victim_env_steps: agent.state.env_steps,
-        env: env.clone(),
+        algo: job.algo,
+        eps: job.eps,
+        eps_unit: job.unit,
+        victim: job.victim.display().to_string(),
+        victim_env_steps,
+        env,
         obs_dim,
-        hidden: config.hidden(algo),
-        seed,
+        hidden: job.config.hidden(job.algo),
+        seed: job.seed,
         env_steps: trainer.env_steps(),
         wall_s,
         final_victim_return: (!tail.is_empty()).then(|| mean_std(&tail).0),
         normalizer: attacker.normalizer().clone(),
-        config,
+        config: job.config,
         victim_defense,
     };
-    save(out, &meta, &attacker)?;
-    plot_curve(out, &meta, curve)?;
+    save(job.out, &meta, &attacker)?;
+    plot_curve(job.out, &meta, curve)?;
     Ok(TrainedAdversary { meta, attacker })
 }
 
@@ -179,9 +223,9 @@ type Curve = Vec<(f64, f64)>;
 /// Iterates `trainer` against `victim` until `env_steps`, writing `out/metrics.jsonl` and a
 /// progress bar; returns the learning curve (env steps, mean victim return per iteration) and
 /// every finished episode's (env steps, return).
-fn train_loop(
+fn train_loop<V: rz_core::adversary::Victim>(
     trainer: &mut rz_core::adversary::AdversaryTrainer,
-    victim: &mut rz_core::net::infer::BurnModel,
+    victim: &mut V,
     env_steps: u64,
     out: &Path,
     quiet: bool,

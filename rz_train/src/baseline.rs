@@ -14,7 +14,7 @@ use crate::stats::mean_std;
 use rz_core::adversary::LearnedAttacker;
 use rz_core::atla::{AtlaConfig, AtlaTrainer, PolicyAgent, evaluate};
 use rz_core::env::EnvSpec;
-use rz_core::perturb::{EpsUnit, Epsilon};
+use rz_core::perturb::{EpsUnit, Epsilon, StdScale};
 use rz_core::train::purpose;
 use rz_store::baseline::{self, BaselineMeta};
 
@@ -57,8 +57,10 @@ pub struct BaselineArgs {
     pub env: EnvSpec,
     /// PPO or ATLA-PPO.
     pub algo: BaselineAlgo,
-    /// The adversary's budget (raw units; ATLA-PPO only, > 0).
+    /// The adversary's budget (ATLA-PPO only, > 0).
     pub eps: Epsilon,
+    /// Its unit: raw, or std (standard deviations of the agent's running normaliser).
+    pub eps_unit: EpsUnit,
     /// Agent env steps to train for.
     pub env_steps: u64,
     /// Seed of every stream.
@@ -86,8 +88,10 @@ pub struct FinalEval {
     pub algo: String,
     /// The task.
     pub env: String,
-    /// The training adversary's budget (raw units).
+    /// The training adversary's budget.
     pub eps: f64,
+    /// Its unit.
+    pub eps_unit: EpsUnit,
     /// Episodes per figure.
     pub episodes: usize,
     /// Their seed.
@@ -120,13 +124,14 @@ fn mean(xs: &[f64]) -> Option<f64> {
 }
 
 /// The greedy return of `policy` over `episodes` episodes (one per copy, seed `seed`, the
-/// evaluation purpose's streams), natural or under `attacker`.
+/// evaluation purpose's streams), natural or under `attacker` (its ε measured with the scale
+/// given, or raw).
 pub fn greedy_returns(
     policy: &PolicyAgent,
     env: &EnvSpec,
     episodes: usize,
     seed: u64,
-    attacker: Option<&mut LearnedAttacker>,
+    attacker: Option<(&mut LearnedAttacker, Option<&StdScale>)>,
 ) -> Result<Vec<f64>, TrainError> {
     let envs = crate::envs::factory().make(env, episodes, seed, purpose::EVAL_ENV)?;
     Ok(evaluate(policy, envs, attacker)?)
@@ -150,7 +155,8 @@ pub fn run(args: &BaselineArgs) -> Result<(), TrainError> {
         config.adversary_iterations = 0;
     }
     let start = Instant::now();
-    let mut t = AtlaTrainer::new(config, &args.env, crate::envs::factory(), eps, args.seed)?;
+    let budget = (eps, args.eps_unit);
+    let mut t = AtlaTrainer::new(config, &args.env, crate::envs::factory(), budget, args.seed)?;
     std::fs::create_dir_all(&args.out).map_err(io(&args.out))?;
     let metrics = args.out.join("metrics.jsonl");
     let mut file = std::fs::File::create(&metrics).map_err(io(&metrics))?;
@@ -195,20 +201,21 @@ fn final_eval(args: &BaselineArgs, t: &AtlaTrainer) -> Result<(), TrainError> {
     let policy = t.policy()?;
     let (n, seed) = (args.final_episodes, FINAL_SEED);
     let natural = mean_std(&greedy_returns(&policy, &args.env, n, seed, None)?);
+    let scale = (t.eps_unit() == EpsUnit::Std).then(|| policy.normalizer().std_scale());
     let own_adversary = match t.attacker() {
-        Some(mut att) => Some(mean_std(&greedy_returns(
-            &policy,
-            &args.env,
-            n,
-            seed,
-            Some(&mut att),
-        )?)),
+        Some(mut att) => {
+            let attack = Some((&mut att, scale.as_ref()));
+            Some(mean_std(&greedy_returns(
+                &policy, &args.env, n, seed, attack,
+            )?))
+        }
         None => None,
     };
     let report = FinalEval {
         algo: args.algo.name().to_string(),
         env: args.env.name(),
         eps: t.eps().get(),
+        eps_unit: t.eps_unit(),
         episodes: n,
         seed,
         natural,
@@ -221,8 +228,9 @@ fn final_eval(args: &BaselineArgs, t: &AtlaTrainer) -> Result<(), TrainError> {
         natural.0,
         natural.1,
         own_adversary.map_or(String::new(), |(m, s)| format!(
-            ", under its own adversary (eps {}) {m:.1} ± {s:.1}",
-            report.eps
+            ", under its own adversary (eps {} {}) {m:.1} ± {s:.1}",
+            report.eps,
+            report.eps_unit.name()
         ))
     );
     crate::eval::write(&report, &args.out.join("eval.json"))
@@ -241,7 +249,7 @@ fn save(
         env: args.env.clone(),
         action_space: policy.space().clone(),
         eps: t.eps(),
-        eps_unit: EpsUnit::Raw,
+        eps_unit: t.eps_unit(),
         seed: args.seed,
         env_steps: t.agent_steps(),
         adversary_env_steps: adv_steps,
@@ -273,7 +281,7 @@ fn save_adversary(
         format: rz_store::adversary::FORMAT,
         algo: AdvAlgo::Ppo,
         eps: meta.eps,
-        eps_unit: EpsUnit::Raw,
+        eps_unit: meta.eps_unit,
         victim: out.display().to_string(),
         victim_env_steps: meta.env_steps,
         env: meta.env.clone(),

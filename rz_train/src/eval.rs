@@ -20,7 +20,9 @@ use crate::record::EvalRecorder;
 use crate::stats::mean_std;
 use rz_core::adversary::AdvAlgo;
 use rz_core::adversary::mad::{MadAttacker, MadConfig, Objective};
+use rz_core::atla::PolicyAgent;
 use rz_core::defense::{Defense, DefenseStats};
+use rz_core::env::EnvSpec;
 use rz_core::filter::{LinearDynamics, StealthOffset};
 use rz_core::net::infer::BurnModel;
 use rz_core::perturb::{
@@ -29,6 +31,7 @@ use rz_core::perturb::{
 use rz_core::search::RootRule;
 use rz_core::train::{EvalOutcome, EvalStep, evaluate_observed, inference_model};
 use rz_store::adversary::{self, AdversaryMeta};
+use rz_store::baseline::BaselineMeta;
 use rz_store::checkpoint::{Agent, load_agent};
 
 /// A parsed `--attack` value.
@@ -164,10 +167,13 @@ pub struct EvalReport {
     pub adversary_trained_eps: Option<f64>,
     /// Evaluation seed.
     pub seed: u64,
-    /// Simulations per search used here (the agent's own unless `--simulations` overrode it).
-    pub simulations: u32,
+    /// Simulations per search used here (the agent's own unless `--simulations` overrode it;
+    /// absent for a baseline agent, which does not search).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub simulations: Option<u32>,
     /// The search's root rule used here (the agent's own unless `--search-root` overrode it).
-    pub search_root: RootRule,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub search_root: Option<RootRule>,
     /// Environment steps played.
     pub env_steps: u64,
     /// Checkpoint folder.
@@ -216,25 +222,33 @@ impl PreparedAttack {
         agent: &Agent,
     ) -> Result<Self, TrainError> {
         let scale = std_scale(unit, agent)?;
+        let target = (&agent.config.env, agent.state.spec.obs_dim);
+        Self::prepare(spec, eps, unit, target, scale)
+    }
+
+    /// [`Self::new`] for an agent on `env` with `obs_dim`-wide observations whose normaliser
+    /// scale (std units) is `scale`: a baseline agent (`rz_train baseline`) as well.
+    pub fn prepare(
+        spec: AttackSpec,
+        eps: Option<Epsilon>,
+        unit: EpsUnit,
+        (env, obs_dim): (&EnvSpec, usize),
+        scale: Option<StdScale>,
+    ) -> Result<Self, TrainError> {
         if let AttackSpec::Corner(signs)
         | AttackSpec::Switch(signs, _)
         | AttackSpec::Stealth(signs, _) = &spec
-            && signs.len() != agent.state.spec.obs_dim
+            && signs.len() != obs_dim
         {
             return Err(rz_core::CoreError::DimensionMismatch {
                 what: "corner signs (one per observation dimension)",
-                expected: agent.state.spec.obs_dim,
+                expected: obs_dim,
                 got: signs.len(),
             }
             .into());
         }
         if let AttackSpec::Learned(algo, dir) = &spec {
-            let (meta, att) = adversary::load(
-                dir,
-                &agent.config.env,
-                agent.state.spec.obs_dim,
-                eps.unwrap_or(Epsilon::ZERO),
-            )?;
+            let (meta, att) = adversary::load(dir, env, obs_dim, eps.unwrap_or(Epsilon::ZERO))?;
             if meta.algo != *algo {
                 return Err(TrainError::Adversary {
                     path: dir.clone(),
@@ -344,7 +358,7 @@ pub fn run_agent(
             r.observe(s);
         }
     };
-    let make_attacker = attacker_factory(agent, attack, &queries)?;
+    let make_attacker = attacker_factory(Some(agent), attack, &queries)?;
     let cfg = &agent.config;
     let copies = rz_core::train::eval_copies(&cfg.env, episodes, cfg.num_envs);
     let mut env =
@@ -376,6 +390,83 @@ pub fn run_agent(
         (episodes, seed),
         queries,
     ))
+}
+
+/// Evaluates the baseline agent `policy` (folder `dir`, metadata `meta`) under `attack`, with
+/// the episodes, attackers and streams of [`run_agent`]; white-box attacks are refused (they
+/// read a MuZero agent's networks).
+pub fn run_baseline(
+    meta: &BaselineMeta,
+    policy: &PolicyAgent,
+    dir: &Path,
+    attack: &PreparedAttack,
+    episodes: usize,
+    seed: u64,
+) -> Result<EvalReport, TrainError> {
+    let make_attacker = attacker_factory(None, attack, &Arc::new(AtomicU64::new(0)))?;
+    let copies = rz_core::train::eval_copies(&meta.env, episodes, meta.config.agent.num_envs);
+    let mut env =
+        crate::envs::factory().make(&meta.env, copies, seed, rz_core::train::purpose::EVAL_ENV)?;
+    let faults = AttackFaults::default();
+    let outcome = rz_core::train::evaluate_acting(
+        |obs, n| policy.act(obs, n),
+        env.as_mut(),
+        episodes,
+        seed,
+        |i| reporting(make_attacker(i), &faults),
+    )?;
+    faults.check()?;
+    let (mean, std) = mean_std(&outcome.returns);
+    Ok(EvalReport {
+        env: meta.env.name().to_string(),
+        algo: meta.algo.clone(),
+        episodes,
+        mean,
+        std,
+        returns: outcome.returns,
+        attack: attack.spec.name(),
+        white_box: attack.spec.white_box(),
+        eps: attack.eps.get(),
+        eps_unit: attack.unit,
+        max_linf_observed: outcome.max_linf,
+        queries: None,
+        adversary: (attack.adversary_dir.as_ref()).map(|d| d.display().to_string()),
+        adversary_trained_eps: attack.learned.as_ref().map(|(m, _)| m.eps.get()),
+        seed,
+        simulations: None,
+        search_root: None,
+        env_steps: outcome.steps,
+        checkpoint: dir.display().to_string(),
+        defense: None,
+    })
+}
+
+/// A baseline agent's normaliser scale for an ε in `unit` (none in raw units).
+pub fn baseline_scale(unit: EpsUnit, meta: &BaselineMeta) -> Option<StdScale> {
+    (unit == EpsUnit::Std).then(|| meta.normalizer.std_scale())
+}
+
+/// `rz_train eval` of a baseline folder: no defense, no search override.
+fn run_baseline_dir(
+    dir: &Path,
+    (episodes, seed): (usize, u64),
+    spec: AttackSpec,
+    (eps, unit): (Option<Epsilon>, EpsUnit),
+    search: SearchOverride,
+    defense: &DefensePlan,
+) -> Result<EvalReport, TrainError> {
+    if search.simulations.is_some() || search.root.is_some() || defense.label().is_some() {
+        return Err(rz_core::CoreError::InvalidConfig {
+            field: "checkpoint",
+            value: dir.display().to_string(),
+            reason: "a baseline agent acts without a search: --simulations, --search-root, --defense and --filter do not apply",
+        }
+        .into());
+    }
+    let (meta, policy) = rz_store::baseline::load(dir)?;
+    let scale = baseline_scale(unit, &meta);
+    let attack = PreparedAttack::prepare(spec, eps, unit, (&meta.env, meta.obs_dim), scale)?;
+    run_baseline(&meta, &policy, dir, &attack, episodes, seed)
 }
 
 /// An MCAP recorder of the evaluation of `agent` under `attack` into `path`.
@@ -422,8 +513,8 @@ fn report_of(
         adversary: (attack.adversary_dir.as_ref()).map(|d| d.display().to_string()),
         adversary_trained_eps: attack.learned.as_ref().map(|(m, _)| m.eps.get()),
         seed,
-        simulations: agent.config.search.num_simulations,
-        search_root: agent.config.search.root,
+        simulations: Some(agent.config.search.num_simulations),
+        search_root: Some(agent.config.search.root),
         env_steps: outcome.steps,
         checkpoint: dir.display().to_string(),
         defense: defense.label().map(|spec| DefenseReport {
@@ -439,13 +530,12 @@ type AttackerMaker<'a> = Box<dyn Fn(usize) -> Box<dyn Attacker> + 'a>;
 /// One attacker per evaluation episode, built by the attack's own rule and, in std units,
 /// wrapped in the agent's scale; `mad` copies count their model queries into `queries`.
 fn attacker_factory<'a>(
-    agent: &'a Agent,
+    agent: Option<&'a Agent>,
     attack: &'a PreparedAttack,
     queries: &Arc<AtomicU64>,
 ) -> Result<AttackerMaker<'a>, TrainError> {
     let eps = attack.eps;
     let queries = queries.clone();
-    let device = agent.config.backend.device()?;
     let make_attacker: AttackerMaker<'a> = match &attack.spec {
         AttackSpec::Noise(mode) => {
             noise_attacker(mode, eps)?;
@@ -457,26 +547,36 @@ fn attacker_factory<'a>(
             let corner = rz_core::perturb::CornerOffset::new(eps, signs.clone())?;
             Box::new(move |_| Box::new(corner.clone()) as Box<dyn Attacker>)
         }
-        AttackSpec::Mad | AttackSpec::Critic => Box::new(move |_| {
-            let copy = BurnModel::new(agent.net.clone(), agent.state.spec.clone(), device.clone());
-            // In std units the search runs on z; the model is handed o = μ + σ·z.
-            let model: Box<dyn rz_core::search::Model + Send> = match &attack.scale {
-                Some(scale) => Box::new(rz_core::adversary::mad::StdModel::new(
-                    Box::new(copy),
-                    scale.clone(),
-                )),
-                None => Box::new(copy),
-            };
-            let objective = match attack.spec {
-                AttackSpec::Critic => Objective::Critic {
-                    discount: agent.config.search.discount,
-                },
-                _ => Objective::PolicyKl,
-            };
-            let cfg = MadConfig::default();
-            Box::new(MadAttacker::new(model, eps, cfg, queries.clone()).with_objective(objective))
-                as Box<dyn Attacker>
-        }),
+        AttackSpec::Mad | AttackSpec::Critic => {
+            let agent = agent.ok_or_else(|| rz_core::CoreError::InvalidConfig {
+                field: "attack",
+                value: attack.spec.name(),
+                reason: "white-box attacks read a MuZero agent's representation and prediction networks; a baseline agent has none",
+            })?;
+            let device = agent.config.backend.device()?;
+            Box::new(move |_| {
+                let copy =
+                    BurnModel::new(agent.net.clone(), agent.state.spec.clone(), device.clone());
+                // In std units the search runs on z; the model is handed o = μ + σ·z.
+                let model: Box<dyn rz_core::search::Model + Send> = match &attack.scale {
+                    Some(scale) => Box::new(rz_core::adversary::mad::StdModel::new(
+                        Box::new(copy),
+                        scale.clone(),
+                    )),
+                    None => Box::new(copy),
+                };
+                let objective = match attack.spec {
+                    AttackSpec::Critic => Objective::Critic {
+                        discount: agent.config.search.discount,
+                    },
+                    _ => Objective::PolicyKl,
+                };
+                let cfg = MadConfig::default();
+                Box::new(
+                    MadAttacker::new(model, eps, cfg, queries.clone()).with_objective(objective),
+                ) as Box<dyn Attacker>
+            })
+        }
         AttackSpec::Switch(signs, period) => {
             let att = rz_core::perturb::SwitchingCorner::new(eps, signs.clone(), *period)?;
             Box::new(move |_| Box::new(att.clone()) as Box<dyn Attacker>)
@@ -563,6 +663,17 @@ pub fn run(
     }
     // Validate the attack name before the (slow) load.
     let spec = AttackSpec::parse(attack)?;
+    if rz_store::baseline::is_baseline(dir) {
+        if record.is_some() {
+            return Err(rz_core::CoreError::InvalidConfig {
+                field: "record",
+                value: dir.display().to_string(),
+                reason: "evaluation bags record a searching agent's roots; a baseline agent has none",
+            }
+            .into());
+        }
+        return run_baseline_dir(dir, (episodes, seed), spec, (eps, unit), search, defense);
+    }
     let device = rz_core::net::backend::Backend::Flex.device()?;
     let mut agent = load_agent(dir, &device)?;
     if let Some(n) = search.simulations {

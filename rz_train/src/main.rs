@@ -507,9 +507,13 @@ struct BaselineCli {
     /// ppo | atla-ppo
     #[arg(long)]
     algo: String,
-    /// The ATLA adversary's l_inf budget, raw observation units (atla-ppo).
+    /// The ATLA adversary's l_inf budget (atla-ppo), in --eps-unit.
     #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
     eps: f64,
+    /// raw (observation units) | std (standard deviations of the agent's running observation
+    /// normaliser, as it stands at each round: the SA-PPO/ATLA convention).
+    #[arg(long, default_value = "raw")]
+    eps_unit: String,
     /// Agent env steps to train for.
     #[arg(long, allow_negative_numbers = true)]
     env_steps: i64,
@@ -935,6 +939,7 @@ fn baseline_cmd(b: BaselineCli) -> Result<()> {
         env: EnvSpec::parse(&b.env, b.env_kwargs.as_deref())?,
         algo: rz_train::baseline::BaselineAlgo::parse(&b.algo)?,
         eps: Epsilon::new(b.eps)?,
+        eps_unit: EpsUnit::parse(&b.eps_unit)?,
         env_steps: b.env_steps as u64,
         seed: b.seed,
         out: b.out,

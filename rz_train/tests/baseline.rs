@@ -1,7 +1,8 @@
 //! `rz_train baseline`, end to end: an ATLA-PPO run on Pendulum writes its folder, metrics and
 //! final evaluation, and the saved agent reloads to the same greedy returns (weights and the
-//! frozen normaliser); its adversary folder loads as an adversary; bad requests are refused
-//! with the reason.
+//! frozen normaliser); its adversary folder loads as an adversary; `rz_train eval` and
+//! `rz_train robustness` judge a baseline folder like a MuZero run (white-box attacks and
+//! defenses refused or listed as left out); bad requests are refused with the reason.
 
 use std::path::Path;
 use std::process::Output;
@@ -90,7 +91,81 @@ fn an_atla_run_saves_an_agent_that_reloads_to_the_same_returns() {
     assert!(eval["own_adversary"][0].as_f64().is_some(), "{eval}");
     let adv = rz_store::adversary::load_meta(&run.join("adversary")).expect("adversary folder");
     assert_eq!(adv.env_steps, 512);
+    judged_like_a_muzero_run(&dir, &run, saved);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `rz_train eval` and `rz_train robustness` of the baseline folder `run` (natural mean `natural`
+/// over the final evaluation's 3 episodes).
+fn judged_like_a_muzero_run(dir: &Path, run: &Path, natural: f64) {
+    let eval = |attack: &str| {
+        bin()
+            .args(["eval", "--episodes", "3", "--seed", "12345", "--eps", "0.2"])
+            .args(["--attack", attack, "--checkpoint"])
+            .arg(run)
+            .arg("--json")
+            .arg(dir.join("eval_cli.json"))
+            .output()
+            .expect("runs")
+    };
+    let out = eval("none");
+    assert!(out.status.success(), "{}", stderr(&out));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("eval_cli.json")).expect("json"))
+            .expect("json");
+    let mean = report["mean"].as_f64().expect("mean");
+    assert!(
+        (mean - natural).abs() < 1e-9,
+        "eval {mean} vs the run's own {natural}"
+    );
+    assert!(report.get("simulations").is_none(), "{report}");
+    let out = eval("mad");
+    assert!(!out.status.success(), "mad accepted against a baseline");
+    assert!(stderr(&out).contains("white-box"), "{}", stderr(&out));
+    let adv_cfg = dir.join("adv.json");
+    std::fs::write(&adv_cfg, r#"{"ppo": {"num_envs": 4, "rollout_steps": 32, "epochs": 2, "minibatch": 64, "hidden": 8}}"#)
+        .expect("config");
+    let report_dir = dir.join("report");
+    let out = bin()
+        .args([
+            "robustness",
+            "--eps",
+            "0.2",
+            "--episodes",
+            "2",
+            "--adv-steps",
+            "256",
+        ])
+        .args(["--ppo-seeds", "1", "--ppo-settings", "default", "--no-ddpg"])
+        .args(["--corner-episodes", "1", "--checkpoint"])
+        .arg(run)
+        .arg("--seen")
+        .arg(run.join("adversary"))
+        .arg("--adv-config")
+        .arg(&adv_cfg)
+        .arg("--out")
+        .arg(&report_dir)
+        .output()
+        .expect("runs");
+    assert!(out.status.success(), "{}", stderr(&out));
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(report_dir.join("report.json")).expect("report"),
+    )
+    .expect("json");
+    assert_eq!(report["algo"], "atla-ppo");
+    let at = &report["at"][0];
+    let adaptive: Vec<&str> = (at["adaptive"].as_array().expect("rows").iter())
+        .map(|r| r["attack"].as_str().expect("label"))
+        .collect();
+    assert!(adaptive.contains(&"ppo-default-s0"), "{adaptive:?}");
+    assert!(
+        adaptive.iter().any(|a| a.starts_with("corner:")),
+        "{adaptive:?}"
+    );
+    assert!(!adaptive.contains(&"mad"), "{adaptive:?}");
+    assert_eq!(at["seen"].as_array().map(Vec::len), Some(1), "{at}");
+    let skipped = at["skipped"].to_string();
+    assert!(skipped.contains("mad"), "{skipped}");
 }
 
 #[test]

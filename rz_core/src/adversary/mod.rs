@@ -387,6 +387,22 @@ impl VictimEnv {
         }
     }
 
+    /// Measures ε with `scale` from now on (a victim whose normaliser moves: the ATLA agent
+    /// between rounds). Only an environment built in std units has a scale to replace.
+    pub fn set_std_scale(&mut self, scale: StdScale) -> Result<(), CoreError> {
+        crate::error::check_vector("std-unit mean", &scale.mean, self.obs_dim)?;
+        let Some((s, _)) = &mut self.units else {
+            return Err(CoreError::InvalidConfig {
+                field: "eps_unit",
+                value: "raw".into(),
+                reason: "this adversary environment measures eps in raw units; it has no scale to replace",
+            });
+        };
+        *s = scale;
+        self.refresh_view();
+        Ok(())
+    }
+
     /// Refreshes the standardised view after `clean` changed.
     fn refresh_view(&mut self) {
         if let Some((scale, view)) = &mut self.units {

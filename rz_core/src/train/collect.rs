@@ -546,7 +546,7 @@ pub fn evaluate_observed<M: Model + ?Sized>(
         }
         let step = env.step(&actions)?;
         for (r, &j) in active.iter().enumerate() {
-            let res = (&results[r], defender.choice()[r]);
+            let res = Some((&results[r], defender.choice()[r]));
             run.advance(j, step, res, &actions[j], &mut make_attacker, &mut observer);
         }
     }
@@ -555,6 +555,57 @@ pub fn evaluate_observed<M: Model + ?Sized>(
         max_linf: run.max_linf,
         steps: run.steps,
         defense: defender.stats(),
+    })
+}
+
+/// [`evaluate`] of an agent that acts without a search (the model-free baselines,
+/// [`crate::atla::PolicyAgent`]): `act` maps the observations of the copies still playing
+/// (`n × obs_dim`, as perturbed by their episode's attacker) to one action each. Episodes,
+/// attackers and their random streams are handed out exactly as for a searching agent.
+pub fn evaluate_acting(
+    mut act: impl FnMut(&[f32], usize) -> Result<Vec<Action>, CoreError>,
+    env: &mut dyn VectorEnv,
+    episodes: usize,
+    seed: u64,
+    mut make_attacker: impl FnMut(usize) -> Box<dyn Attacker>,
+) -> Result<EvalOutcome, CoreError> {
+    let space = env.action_space().clone();
+    let idle = Action {
+        continuous: vec![0.0; space.continuous_dim()],
+        discrete: vec![0; space.discrete_dim()],
+    };
+    let mut run = EvalRun::start(env, episodes, seed, &mut make_attacker);
+    let (mut batch, mut actions) = (Vec::new(), vec![idle.clone(); run.slots.len()]);
+    while run.slots.iter().any(Option::is_some) {
+        let active = run.active();
+        batch.clear();
+        for &j in &active {
+            if let Some((_, s)) = &run.slots[j] {
+                batch.extend_from_slice(&s.seen);
+            }
+        }
+        let chosen = act(&batch, active.len())?;
+        if chosen.len() != active.len() {
+            return Err(CoreError::DimensionMismatch {
+                what: "actions of the acting agent",
+                expected: active.len(),
+                got: chosen.len(),
+            });
+        }
+        actions.fill(idle.clone());
+        for (a, &j) in chosen.into_iter().zip(&active) {
+            actions[j] = a;
+        }
+        let step = env.step(&actions)?;
+        for &j in &active {
+            run.advance(j, step, None, &actions[j], &mut make_attacker, &mut |_| {});
+        }
+    }
+    Ok(EvalOutcome {
+        returns: run.returns,
+        max_linf: run.max_linf,
+        steps: run.steps,
+        defense: None,
     })
 }
 
@@ -619,7 +670,7 @@ impl EvalRun {
         &mut self,
         j: usize,
         step: &BatchStep,
-        (res, chosen): (&RootResult, usize),
+        searched: Option<(&RootResult, usize)>,
         action: &Action,
         make_attacker: &mut impl FnMut(usize) -> Box<dyn Attacker>,
         observer: &mut impl FnMut(&EvalStep),
@@ -630,19 +681,21 @@ impl EvalRun {
         let e = *episode;
         self.steps += 1;
         self.returns[e] += step.reward[j];
-        observer(&EvalStep {
-            episode: e,
-            step: self.step_index[e],
-            clean: &slot.clean,
-            seen: &slot.seen,
-            root: res,
-            chosen,
-            action,
-            reward: step.reward[j],
-            terminated: step.terminated[j],
-            truncated: step.truncated[j],
-            episode_return: self.returns[e],
-        });
+        if let Some((res, chosen)) = searched {
+            observer(&EvalStep {
+                episode: e,
+                step: self.step_index[e],
+                clean: &slot.clean,
+                seen: &slot.seen,
+                root: res,
+                chosen,
+                action,
+                reward: step.reward[j],
+                terminated: step.terminated[j],
+                truncated: step.truncated[j],
+                episode_return: self.returns[e],
+            });
+        }
         self.step_index[e] += 1;
         let obs = BatchStep::row(&step.obs, j, self.obs_dim);
         if !step.done(j) {

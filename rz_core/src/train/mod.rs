@@ -17,7 +17,9 @@ pub mod robust_learner;
 pub mod snapshot;
 pub mod target;
 
-pub use collect::{Collector, EvalOutcome, EvalStep, evaluate, evaluate_observed, purpose};
+pub use collect::{
+    Collector, EvalOutcome, EvalStep, evaluate, evaluate_acting, evaluate_observed, purpose,
+};
 pub use learner::{Learner, UpdateStats};
 pub use robust_learner::{RobustLearner, RobustStats};
 pub use snapshot::TrainerSnapshot;

@@ -27,11 +27,16 @@ use std::time::Instant;
 
 use crate::defense::DefensePlan;
 use crate::error::{TrainError, io};
-use crate::eval::{AttackSpec, EvalReport, PreparedAttack, run_agent, write};
+use crate::eval::{
+    AttackSpec, EvalReport, PreparedAttack, baseline_scale, run_agent, run_baseline, write,
+};
 use crate::plot::{Series, lines};
 use rz_core::adversary::{AdvAlgo, AdversaryConfig};
+use rz_core::atla::PolicyAgent;
 use rz_core::defense::Defense;
+use rz_core::env::EnvSpec;
 use rz_core::perturb::{EpsUnit, Epsilon};
+use rz_store::baseline::BaselineMeta;
 use rz_store::checkpoint::{Agent, load_agent};
 
 pub use report::{AtEps, Protocol, Report, Row, markdown, worst};
@@ -139,10 +144,69 @@ pub struct RobustnessArgs {
     pub defense: DefensePlan,
 }
 
+/// The agent judged: a MuZero run folder, or a model-free baseline (`rz_train baseline`),
+/// which has no search (so no run-time defense) and no networks the white-box attacks read.
+pub(crate) enum Judged {
+    /// A MuZero agent (S-MuZero, RobustZero and their variants).
+    MuZero(Box<Agent>),
+    /// A PPO or ATLA-PPO agent.
+    Baseline(Box<(BaselineMeta, PolicyAgent)>),
+}
+
+impl Judged {
+    fn load(dir: &Path) -> Result<Self, TrainError> {
+        if rz_store::baseline::is_baseline(dir) {
+            return Ok(Self::Baseline(Box::new(rz_store::baseline::load(dir)?)));
+        }
+        let device = rz_core::net::backend::Backend::Flex.device()?;
+        Ok(Self::MuZero(Box::new(load_agent(dir, &device)?)))
+    }
+
+    /// The task.
+    pub fn env(&self) -> &EnvSpec {
+        match self {
+            Self::MuZero(a) => &a.config.env,
+            Self::Baseline(b) => &b.0.env,
+        }
+    }
+
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        match self {
+            Self::MuZero(a) => a.state.spec.obs_dim,
+            Self::Baseline(b) => b.0.obs_dim,
+        }
+    }
+
+    /// The MuZero agent, when it is one.
+    pub fn muzero(&self) -> Option<&Agent> {
+        match self {
+            Self::MuZero(a) => Some(a),
+            Self::Baseline(_) => None,
+        }
+    }
+
+    /// The file whose CRC-32 identifies the weights adversaries were trained against.
+    fn weights(&self, dir: &Path) -> PathBuf {
+        match self {
+            Self::MuZero(a) => a.checkpoint.join("model.bpk"),
+            Self::Baseline(_) => dir.join(rz_store::baseline::ACTOR),
+        }
+    }
+
+    /// Algorithm name and training env steps, for the report.
+    fn identity(&self) -> (String, u64) {
+        match self {
+            Self::MuZero(a) => (a.config.algo.name().into(), a.state.env_steps),
+            Self::Baseline(b) => (b.0.algo.clone(), b.0.env_steps),
+        }
+    }
+}
+
 /// One agent loaded, and how its evaluations are run and written.
 pub(crate) struct Judge<'a> {
     pub args: &'a RobustnessArgs,
-    pub agent: Agent,
+    pub agent: Judged,
     /// CRC-32 of the agent's `model.bpk`: adversaries trained against other weights (an agent
     /// retrained into the same folder) are never reused.
     pub victim_crc: u32,
@@ -153,10 +217,9 @@ pub(crate) struct Judge<'a> {
 impl Judge<'_> {
     /// The defenses the agent plays with at budget `at` (none at 0: the bare agent).
     pub fn defense_at(&self, at: Epsilon) -> Result<Defense, TrainError> {
-        if at.get() > 0.0 {
-            self.plan.at(&self.agent, at, self.args.eps_unit)
-        } else {
-            Ok(Defense::NONE)
+        match self.agent.muzero() {
+            Some(agent) if at.get() > 0.0 => self.plan.at(agent, at, self.args.eps_unit),
+            _ => Ok(Defense::NONE),
         }
     }
 
@@ -178,20 +241,25 @@ impl Judge<'_> {
         file: Option<&str>,
     ) -> Result<(EvalReport, f64), TrainError> {
         let t = Instant::now();
-        let mut prepared = PreparedAttack::new(spec, eps, self.args.eps_unit, &self.agent)?;
-        if let Some(d) = &self.plan.dynamics {
-            prepared = prepared.with_dynamics(d);
-        }
-        let defense = self.defense_at(at)?;
-        let r = run_agent(
-            &self.agent,
-            &self.args.checkpoint,
-            &prepared,
-            &defense,
-            episodes,
-            seed,
-            None,
-        )?;
+        let unit = self.args.eps_unit;
+        let dir = &self.args.checkpoint;
+        let r = match &self.agent {
+            Judged::MuZero(agent) => {
+                let mut prepared = PreparedAttack::new(spec, eps, unit, agent)?;
+                if let Some(d) = &self.plan.dynamics {
+                    prepared = prepared.with_dynamics(d);
+                }
+                let defense = self.defense_at(at)?;
+                run_agent(agent, dir, &prepared, &defense, episodes, seed, None)?
+            }
+            Judged::Baseline(b) => {
+                let (meta, policy) = (&b.0, &b.1);
+                let scale = baseline_scale(unit, meta);
+                let target = (&meta.env, meta.obs_dim);
+                let prepared = PreparedAttack::prepare(spec, eps, unit, target, scale)?;
+                run_baseline(meta, policy, dir, &prepared, episodes, seed)?
+            }
+        };
         if let Some(f) = file {
             write(&r, &self.args.out.join(f))?;
         }
@@ -249,7 +317,7 @@ pub fn eps_dir(eps: Epsilon) -> String {
     format!("eps{}", eps.get())
 }
 
-fn check_args(args: &RobustnessArgs, agent: &Agent) -> Result<(), TrainError> {
+fn check_args(args: &RobustnessArgs, agent: &Judged) -> Result<(), TrainError> {
     let mut seen = Vec::new();
     for e in &args.eps {
         if e.get() <= 0.0 || seen.contains(&e.get()) {
@@ -275,7 +343,7 @@ fn check_args(args: &RobustnessArgs, agent: &Agent) -> Result<(), TrainError> {
     let fixed = args.seen.iter().chain(&args.transfer);
     let given = args.portfolio.given.iter().map(|(_, d)| d);
     for d in fixed.chain(given) {
-        rz_store::adversary::load(d, &agent.config.env, agent.state.spec.obs_dim, args.eps[0])?;
+        rz_store::adversary::load(d, agent.env(), agent.obs_dim(), args.eps[0])?;
     }
     Ok(())
 }
@@ -283,13 +351,23 @@ fn check_args(args: &RobustnessArgs, agent: &Agent) -> Result<(), TrainError> {
 /// Runs every protocol at every ε.
 pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
     let start = Instant::now();
-    let device = rz_core::net::backend::Backend::Flex.device()?;
-    let agent = load_agent(&args.checkpoint, &device)?;
+    let agent = Judged::load(&args.checkpoint)?;
     check_args(args, &agent)?;
     std::fs::create_dir_all(&args.out).map_err(io(&args.out))?;
-    let victim_crc = rz_store::manifest::file_crc32(&agent.checkpoint.join("model.bpk"))?;
+    let victim_crc = rz_store::manifest::file_crc32(&agent.weights(&args.checkpoint))?;
     let mut plan = args.defense.clone();
-    plan.fit(&agent)?;
+    match agent.muzero() {
+        Some(a) => plan.fit(a)?,
+        None if plan.is_on() => {
+            return Err(rz_core::CoreError::InvalidConfig {
+                field: "defense",
+                value: plan.label().unwrap_or_default(),
+                reason: "the run-time defenses act on a searching agent's root; a baseline agent has none",
+            }
+            .into());
+        }
+        None => {}
+    }
     if let Some(d) = &plan.dynamics {
         write(d, &args.out.join("dynamics.json"))?;
     }
@@ -314,13 +392,13 @@ pub fn run(args: &RobustnessArgs) -> Result<Report, TrainError> {
     for &eps in &args.eps {
         at.push(at_eps(&judge, eps)?);
     }
-    let agent = &judge.agent;
+    let (algo, agent_env_steps) = judge.agent.identity();
     let report = Report {
         format: 2,
         checkpoint: args.checkpoint.display().to_string(),
-        env: agent.config.env.name(),
-        algo: agent.config.algo.name().into(),
-        agent_env_steps: agent.state.env_steps,
+        env: judge.agent.env().name(),
+        algo,
+        agent_env_steps,
         eps_unit: args.eps_unit,
         episodes: args.episodes,
         seed: args.seed,

@@ -63,8 +63,7 @@ pub(super) fn fixed_row(
     eps: Epsilon,
 ) -> Result<Row, TrainError> {
     let agent = &judge.agent;
-    let (meta, _) =
-        rz_store::adversary::load(dir, &agent.config.env, agent.state.spec.obs_dim, eps)?;
+    let (meta, _) = rz_store::adversary::load(dir, agent.env(), agent.obs_dim(), eps)?;
     let r = adversary_ref(dir, &meta, false, None);
     judge.row(
         protocol,
@@ -194,14 +193,19 @@ pub(super) fn adaptive(judge: &Judge, eps: Epsilon, at: &mut AtEps) -> Result<()
         )?);
     }
     given(judge, eps, at)?;
-    if p.mad {
+    let white_box = [
+        (p.mad, "mad", AttackSpec::Mad),
+        (p.critic, "critic", AttackSpec::Critic),
+    ];
+    for (_, label, spec) in white_box.into_iter().filter(|w| w.0) {
+        if judge.agent.muzero().is_none() {
+            at.skipped.push(format!(
+                "{label} (white-box: it reads a MuZero agent's networks; a baseline agent has none)"
+            ));
+            continue;
+        }
         at.adaptive
-            .push(judge.row(Protocol::Adaptive, "mad", AttackSpec::Mad, eps, None)?);
-    }
-    if p.critic {
-        let critic = AttackSpec::Critic;
-        at.adaptive
-            .push(judge.row(Protocol::Adaptive, "critic", critic, eps, None)?);
+            .push(judge.row(Protocol::Adaptive, label, spec, eps, None)?);
     }
     if p.corners > 0 {
         corner_search(judge, eps, at)?;
@@ -214,8 +218,7 @@ pub(super) fn adaptive(judge: &Judge, eps: Epsilon, at: &mut AtEps) -> Result<()
 fn given(judge: &Judge, eps: Epsilon, at: &mut AtEps) -> Result<(), TrainError> {
     let agent = &judge.agent;
     for (i, (algo, dir)) in judge.args.portfolio.given.iter().enumerate() {
-        let (meta, _) =
-            rz_store::adversary::load(dir, &agent.config.env, agent.state.spec.obs_dim, eps)?;
+        let (meta, _) = rz_store::adversary::load(dir, agent.env(), agent.obs_dim(), eps)?;
         if (meta.eps.get() - eps.get()).abs() > 1e-12 {
             at.skipped.push(format!(
                 "given {} adversary {} (trained at eps {}, not {})",
@@ -244,7 +247,7 @@ fn given(judge: &Judge, eps: Epsilon, at: &mut AtEps) -> Result<(), TrainError> 
 fn corner_search(judge: &Judge, eps: Epsilon, at: &mut AtEps) -> Result<(), TrainError> {
     let args = judge.args;
     let p = &args.portfolio;
-    let dim = judge.agent.state.spec.obs_dim;
+    let dim = judge.agent.obs_dim();
     let mut rng = rz_core::rng::stream(args.adv_seed, 0xC0, 0);
     let tried = corners(dim, EXHAUSTIVE_CORNERS, p.corners, &mut rng);
     let candidates = tried.into_iter().map(AttackSpec::Corner).collect();
@@ -269,7 +272,7 @@ pub(super) fn stealth_search(
         return Ok(());
     }
     let args = judge.args;
-    let dim = judge.agent.state.spec.obs_dim;
+    let dim = judge.agent.obs_dim();
     let mut rng = rz_core::rng::stream(args.adv_seed, 0xC0, 0);
     let tried = corners(
         dim,
