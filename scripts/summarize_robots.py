@@ -12,8 +12,29 @@ import pathlib
 import statistics
 import sys
 
-# Natural-return targets of issue 27 at 300k env steps (median of 3 seeds).
+# Natural-return targets of issue 27 (median of 3 seeds): MuJoCo at 300k env steps; an IEEE
+# feeder above its hold-mid-taps baseline (results/ieee_baselines/, the mean over all its load
+# profiles), whatever the budget.
 TARGETS = {"gym:Hopper-v5": 2500.0, "gym:HalfCheetah-v5": 4000.0}
+IEEE_BASELINES = pathlib.Path("results/ieee_baselines/baselines.json")
+
+
+def targets() -> dict:
+    """TARGETS and each IEEE feeder's hold-mid-taps mean return."""
+    out = dict(TARGETS)
+    if IEEE_BASELINES.is_file():
+        for system in json.loads(IEEE_BASELINES.read_text())["systems"].values():
+            env = f"gym:{system['env_id']}"
+            out[env] = system["policies"]["hold-mid-taps"]["mean"]
+    return out
+
+
+def verdict(med: float, t: float, seeds: int) -> str:
+    """The median against its target: the share of it (positive targets) or the gap."""
+    if t > 0:
+        return f"{med:.0f} of {t:.0f} ({100 * med / t:.0f} %, {seeds} seed(s))"
+    gap = "met" if med >= t else f"missed by {t - med:.1f}"
+    return f"{med:.1f} vs {t:.1f}: {gap} ({seeds} seed(s))"
 
 
 def recipe_of(config: dict) -> str:
@@ -70,13 +91,17 @@ def main() -> None:
             "curve": [{"env_steps": s, "eval_return": e} for s, e, _ in pts],
         })
     (folder / "summary.json").write_text(json.dumps({"producer": producer, "runs": runs}, indent=1) + "\n")
-    out = [f"# Robots: S-MuZero on gymnasium environments (issue 27)\n",
+    out = [f"# Robots: S-MuZero and RobustZero on gymnasium environments (issue 27)\n",
            f"Produced by `{producer}` (figures read from the JSON files; `summary.json` holds them).",
            "Greedy evaluation: 10 episodes, seed 12345, the run's own 50 simulations.",
            "Each run's command: `CONFIG=scripts/configs/robots_<tag>.json TAG=_<tag> SEEDS=<seed> ENVS=<env>",
            "STEPS=<env steps> bash scripts/reproduce_robot_results.sh`, the tag being the part of its name between env",
-           "and seed (`targetnet100k`: `robots_targetnet.json`, STEPS=100000). The untagged run was made with",
-           "`robots.json` before the gymnasium default became the target-net bootstrap: `robots_search.json` reruns it.\n",
+           "and seed (`targetnet100k`: `robots_targetnet.json`, STEPS=100000; `IEEE34-v0`: ENVS=rz_voltvar:rz/IEEE34-v0).",
+           "A run whose name starts with `robustzero` adds `ALGO=robustzero ALGO_ARGS=\"--adversary ppo:DIR --eps E",
+           "--eps-unit U\"` (its config.json and worst_case.json say which). The untagged run was made with",
+           "`robots.json` before the gymnasium default became the target-net bootstrap: `robots_search.json` reruns it.",
+           "An IEEE feeder's target is its hold-mid-taps baseline (`results/ieee_baselines/`, the mean over all its load",
+           "profiles; the evaluation's 10 episodes draw profiles by their reset seeds).\n",
            "| run | env steps | train wall (min) | natural return (mean ± std) | target | median vs target "
            "| policy entropy, first → last update |",
            "|---|---|---|---|---|---|---|"]
@@ -85,13 +110,15 @@ def main() -> None:
     by_recipe = {}
     for r in runs:
         by_recipe.setdefault(recipe(r), []).append(r["mean"])
+    goals = targets()
     for r in runs:
-        t = TARGETS.get(r["env"])
+        t = goals.get(r["env"])
         seeds = by_recipe[recipe(r)]
         med = statistics.median(seeds)
-        verdict = "" if t is None else f"{med:.0f} of {t:.0f} ({100 * med / t:.0f} %, {len(seeds)} seed(s))"
+        said = "" if t is None else verdict(med, t, len(seeds))
+        goal = "" if t is None else (f"{t:.0f}" if t > 0 else f"{t:.2f} (hold-mid-taps)")
         out.append(f"| {r['run']} | {r['env_steps']} | {r['train_wall_min']:.0f} | {r['mean']:.1f} ± {r['std']:.1f} "
-                   f"| {'' if t is None else f'{t:.0f}'} | {verdict} | {r['entropy_first']:.2f} → {r['entropy_last']:.2f} |")
+                   f"| {goal} | {said} | {r['entropy_first']:.2f} → {r['entropy_last']:.2f} |")
     out.append("\nRecipes (from each run's config.json):\n")
     out.extend(f"- {r['run']}: {r['recipe']}" for r in runs)
     out.append("\nLearning curves (in-training greedy eval, 5 episodes, every 50,000 env steps):\n")
