@@ -3,7 +3,8 @@
 //! that perturbs the agent's observations inside the ε-ball — the model-free baseline of
 //! issue 29 — and plain PPO (the same agent with no adversary).
 //!
-//! - The **agent** is a policy network that acts directly: a = tanh(μ(ô)), ô the running-
+//! - The **agent** is a policy network that acts directly: a = tanh(μ(ô)) (or the most
+//!   probable choice on a discrete task), ô the running-
 //!   normalised observation it is shown ([`PolicyAgent`]); it learns with the project's PPO
 //!   ([`crate::adversary::ppo`]: clipped surrogate, GAE(λ), reward scaling by the running
 //!   return std, truncations bootstrapped) in `num_envs` copies of the task ([`AgentEnv`]),
@@ -15,14 +16,16 @@
 //!   With `adversary_iterations = 0` (or ε = 0) it is vanilla PPO.
 //!
 //! What is not the published method: the agent is an MLP (ATLA's best agents are LSTMs, with
-//! the SA regulariser on top), and continuous action spaces only (a discrete task such as
-//! CartPole is refused). No files here: `rz_train baseline` saves the agent.
+//! the SA regulariser on top), and hybrid or MultiDiscrete action spaces are refused (a
+//! continuous space gets a Gaussian policy, a single `Discrete(n)` a categorical one). No files
+//! here: `rz_train baseline` saves the agent.
 
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use crate::adversary::ppo::{PpoConfig, PpoEnv, PpoLearner, PpoTrainer};
+pub use crate::adversary::ppo::Head;
+use crate::adversary::ppo::{Init, PpoConfig, PpoEnv, PpoLearner, PpoTrainer};
 use crate::adversary::{
     LearnedAttacker, Mlp, Victim, VictimSearch, VictimSpec, VictimStep, matrix, readback,
 };
@@ -103,25 +106,44 @@ impl AtlaConfig {
     }
 }
 
-/// The number of continuous action dimensions of `space`, or the refusal of a space the
-/// agent's Gaussian policy cannot act in.
-pub fn action_dim(space: &ActionSpace) -> Result<usize, CoreError> {
-    if space.discrete_dim() > 0 || space.continuous_dim() == 0 {
-        return Err(CoreError::InvalidConfig {
+/// The width of the agent's actor on `space` and what it parametrises: one Gaussian mean per
+/// continuous dimension (a continuous space), or one logit per choice (a single `Discrete(n)`
+/// dimension); anything else (hybrid, MultiDiscrete) is refused with the reason.
+pub fn action_head(space: &ActionSpace) -> Result<(usize, Head), CoreError> {
+    match (space.continuous_dim(), space.discrete.as_slice()) {
+        (c, []) if c > 0 => Ok((c, Head::Gaussian)),
+        (0, &[n]) if n > 1 => Ok((n, Head::Categorical)),
+        (c, d) => Err(CoreError::InvalidConfig {
             field: "env",
-            value: format!(
-                "{} continuous and {} discrete action dimensions",
-                space.continuous_dim(),
-                space.discrete_dim()
-            ),
-            reason: "the PPO baseline agent has a Gaussian policy: continuous action spaces only (a categorical head for Discrete tasks such as CartPole is not built)",
-        });
+            value: format!("{c} continuous action dimensions and discrete ones {d:?}"),
+            reason: "the PPO baseline agent acts in a continuous space (Gaussian) or a single Discrete(n) one (categorical); hybrid and MultiDiscrete spaces are not built",
+        }),
     }
-    Ok(space.continuous_dim())
 }
 
-/// A policy network that acts directly, as deployed: a = tanh(μ(ô)), ô = clip((o − m)/s)
-/// with the normaliser frozen at the last rollout.
+/// The actor's width on `space` ([`action_head`]).
+pub fn action_dim(space: &ActionSpace) -> Result<usize, CoreError> {
+    action_head(space).map(|(w, _)| w)
+}
+
+/// The action an agent's stored value (a Gaussian's squashed sample row, or a categorical
+/// index as a float) stands for.
+fn to_action(head: Head, row: &[f32]) -> Action {
+    match head {
+        Head::Gaussian => Action {
+            continuous: row.to_vec(),
+            discrete: Vec::new(),
+        },
+        Head::Categorical => Action {
+            continuous: Vec::new(),
+            discrete: vec![row[0].max(0.0) as u32],
+        },
+    }
+}
+
+/// A policy network that acts directly, as deployed: a = tanh(μ(ô)) (continuous) or the
+/// most probable choice (discrete), ô = clip((o − m)/s) with the normaliser frozen at the last
+/// rollout.
 #[derive(Clone, Debug)]
 pub struct PolicyAgent {
     actor: Mlp,
@@ -131,8 +153,8 @@ pub struct PolicyAgent {
 }
 
 impl PolicyAgent {
-    /// An agent acting in `space` (continuous only) with `actor` (`obs_dim → act_dim`) and
-    /// its observation normaliser.
+    /// An agent acting in `space` (continuous, or one `Discrete(n)`: [`action_head`]) with
+    /// `actor` (`obs_dim →` its width) and its observation normaliser.
     pub fn new(
         actor: Mlp,
         norm: RunningNorm,
@@ -174,24 +196,36 @@ impl PolicyAgent {
             });
         }
         let x = matrix(self.norm.normalize(obs), n, d, &self.device);
-        let a = readback(self.actor.forward(x).tanh())?;
-        let w = self.space.continuous_dim();
-        if a.len() != n * w {
+        let out = readback(self.actor.forward(x))?;
+        let (w, head) = action_head(&self.space)?;
+        if out.len() != n * w {
             return Err(CoreError::DimensionMismatch {
-                what: "PPO agent's actions",
+                what: "PPO agent's actor outputs",
                 expected: n * w,
-                got: a.len(),
+                got: out.len(),
             });
         }
-        Ok(a.chunks_exact(w).map(continuous_action).collect())
+        Ok(out
+            .chunks_exact(w)
+            .map(|row| match head {
+                Head::Gaussian => {
+                    to_action(head, &row.iter().map(|m| m.tanh()).collect::<Vec<_>>())
+                }
+                Head::Categorical => to_action(head, &[argmax(row) as f32]),
+            })
+            .collect())
     }
 }
 
-fn continuous_action(row: &[f32]) -> Action {
-    Action {
-        continuous: row.to_vec(),
-        discrete: Vec::new(),
+/// The first index of the largest value.
+fn argmax(row: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, &v) in row.iter().enumerate() {
+        if v > row[best] {
+            best = i;
+        }
     }
+    best
 }
 
 impl Victim for PolicyAgent {
@@ -217,6 +251,7 @@ impl Victim for PolicyAgent {
 pub struct AgentEnv {
     env: Box<dyn VectorEnv>,
     act_dim: usize,
+    head: Head,
     clean: Vec<f32>,
     seen: Vec<f32>,
     returns: Vec<f64>,
@@ -230,11 +265,12 @@ pub struct AgentEnv {
 
 impl AgentEnv {
     fn new(env: Box<dyn VectorEnv>) -> Result<Self, CoreError> {
-        let act_dim = action_dim(env.action_space())?;
+        let (act_dim, head) = action_head(env.action_space())?;
         let clean = env.observations().to_vec();
         Ok(Self {
             returns: vec![0.0; env.num_envs()],
             act_dim,
+            head,
             seen: clean.clone(),
             clean,
             env,
@@ -272,6 +308,14 @@ impl AgentEnv {
     pub fn steps(&self) -> u64 {
         self.steps
     }
+
+    /// Width of one action as the learner hands it over (the index alone for a categorical).
+    fn head_width(&self) -> usize {
+        match self.head {
+            Head::Gaussian => self.act_dim,
+            Head::Categorical => 1,
+        }
+    }
 }
 
 impl PpoEnv for AgentEnv {
@@ -290,8 +334,8 @@ impl PpoEnv for AgentEnv {
     fn step(&mut self, actions: &[f32]) -> Result<VictimStep, CoreError> {
         let (n, d) = (self.num_envs(), self.obs_dim());
         let acts: Vec<Action> = actions
-            .chunks_exact(self.act_dim)
-            .map(continuous_action)
+            .chunks_exact(self.head_width())
+            .map(|row| to_action(self.head, row))
             .collect();
         let step: &BatchStep = self.env.step(&acts)?;
         let mut out = VictimStep::default();
@@ -366,7 +410,8 @@ impl AtlaTrainer {
         let agent = PpoLearner::new(
             cfg.agent.clone(),
             dims,
-            splitmix64(seed ^ purpose::AGENT_INIT),
+            env.head,
+            (splitmix64(seed ^ purpose::AGENT_INIT), Init::Eager),
             stream(seed, purpose::AGENT_EXPLORE, 0),
             stream(seed, purpose::AGENT_SAMPLE, 0),
         )?;
@@ -380,7 +425,7 @@ impl AtlaTrainer {
                     defense: Defense::NONE,
                 };
                 let adv_seed = splitmix64(seed ^ purpose::ADVERSARY);
-                PpoTrainer::new(cfg.adversary.clone(), victim, eps, adv_seed)
+                PpoTrainer::with_init(cfg.adversary.clone(), victim, eps, adv_seed, Init::Eager)
             })
             .transpose()?;
         Ok(Self {

@@ -1,4 +1,5 @@
-//! The model-free baseline (`rz_core::atla`): a discrete task is refused with the reason; the
+//! The model-free baseline (`rz_core::atla`): a discrete task gets a categorical policy and a
+//! hybrid space is refused with the reason; the
 //! learned attacker's offsets stay in the ball and are not zero; the same seed gives the same
 //! rounds; the ATLA adversary really perturbs what the agent is shown (its attacked returns
 //! differ from the natural ones of the same agent); vanilla PPO has no adversary.
@@ -8,10 +9,11 @@ use std::sync::Arc;
 use burn::tensor::Device;
 use rz_core::adversary::ppo::PpoConfig;
 use rz_core::adversary::{AdvAlgo, LearnedAttacker, Mlp};
-use rz_core::atla::{AtlaConfig, AtlaTrainer, evaluate, perturb_rows};
+use rz_core::atla::{AtlaConfig, AtlaTrainer, action_head, evaluate, perturb_rows};
 use rz_core::env::{EnvFactory, EnvKind, NativeEnvs};
 use rz_core::norm::RunningNorm;
 use rz_core::perturb::{EpsUnit, Epsilon, StdScale};
+use rz_core::space::{ActionSpace, Bound};
 
 fn tiny_ppo() -> PpoConfig {
     PpoConfig {
@@ -48,24 +50,48 @@ fn trainer(cfg: AtlaConfig, e: f64, seed: u64) -> AtlaTrainer {
 }
 
 #[test]
-fn a_discrete_task_is_refused_with_the_reason() {
-    let err = AtlaTrainer::new(
-        tiny(),
-        &EnvKind::Cartpole.into(),
-        Arc::new(NativeEnvs),
-        (eps(0.1), EpsUnit::Raw),
-        0,
-    )
-    .err()
-    .expect("CartPole refused")
-    .to_string();
-    assert!(err.contains("continuous action spaces only"), "{err}");
+fn a_discrete_task_gets_a_categorical_policy_and_a_hybrid_one_is_refused() {
+    let env = EnvKind::Cartpole.into();
+    let budget = (eps(0.1), EpsUnit::Raw);
+    let mut t = AtlaTrainer::new(tiny(), &env, Arc::new(NativeEnvs), budget, 0).expect("trainer");
+    let r = t.round().expect("round");
+    assert_eq!(r.agent_steps, 4 * 32);
+    assert!(
+        !r.agent_returns.is_empty(),
+        "CartPole episodes end within 32 steps"
+    );
+    let policy = t.policy().expect("policy");
+    let actions = policy
+        .act(&[0.0, 0.1, -0.1, 0.2, 0.3, 0.0, 0.0, -0.2], 2)
+        .expect("acts");
+    assert!(
+        actions
+            .iter()
+            .all(|a| a.continuous.is_empty() && a.discrete.len() == 1 && a.discrete[0] < 2)
+    );
+    let hybrid = ActionSpace {
+        continuous: vec![Bound {
+            low: -1.0,
+            high: 1.0,
+        }],
+        discrete: vec![2],
+    };
+    let err = action_head(&hybrid)
+        .expect_err("hybrid refused")
+        .to_string();
+    assert!(err.contains("hybrid and MultiDiscrete"), "{err}");
+    assert_eq!(
+        action_head(&ActionSpace::discrete(3)).expect("discrete").0,
+        3
+    );
 }
 
 #[test]
 fn learned_offsets_stay_in_the_ball_and_are_not_zero() {
     let device = Device::flex();
-    let actor = Mlp::new(3, 8, 3, &device);
+    // Drawn at once under the seeding lock: a lazily drawn network would take draws from the
+    // trainers the other tests initialise at the same time.
+    let actor = rz_core::net::backend::seeded_module(&device, 1, || Mlp::new(3, 8, 3, &device));
     let mut att = LearnedAttacker::new(AdvAlgo::Ppo, actor, RunningNorm::new(3), eps(0.1), device);
     let clean: Vec<f32> = (0..12).map(|i| (i as f32 * 0.37).sin()).collect();
     let mut seen = vec![0.0; 12];

@@ -182,19 +182,6 @@ fn bad_baseline_requests_are_refused_with_the_reason() {
     refused(
         &[
             "--env",
-            "cartpole",
-            "--algo",
-            "ppo",
-            "--env-steps",
-            "64",
-            "--out",
-            o,
-        ],
-        "continuous action spaces only",
-    );
-    refused(
-        &[
-            "--env",
             "pendulum",
             "--algo",
             "atla-ppo",

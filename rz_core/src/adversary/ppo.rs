@@ -10,7 +10,8 @@
 use burn::module::{Module, Param};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::store::ModuleRecord;
-use burn::tensor::{Bytes, Device, Tensor};
+use burn::tensor::activation::log_softmax;
+use burn::tensor::{Bytes, Device, Int, Tensor, TensorData};
 use rand::seq::SliceRandom;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
@@ -212,6 +213,44 @@ impl PpoNets {
 /// ½·ln(2π).
 const HALF_LN_2PI: f32 = 0.918_938_5;
 
+/// The distribution of a PPO policy's actions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Head {
+    /// u ~ N(μ(ô), σ) per dimension, a = tanh(u) in [-1, 1] (the actor's width is the
+    /// action's; the adversary's and a continuous-control agent's).
+    Gaussian,
+    /// One choice among the actor's width, a ~ softmax(logits(ô)) (an agent on a `Discrete(n)`
+    /// task). The action handed to the environment and stored is the index, as a float.
+    Categorical,
+}
+
+impl Head {
+    /// Width of one stored action: the actor's for a Gaussian, 1 (the index) for a categorical.
+    fn stored(self, act_dim: usize) -> usize {
+        match self {
+            Self::Gaussian => act_dim,
+            Self::Categorical => 1,
+        }
+    }
+}
+
+/// Draws an index from the distribution softmax(`logits`); returns it and its log-probability.
+fn sample_categorical(logits: &[f32], rng: &mut CoreRng) -> (usize, f32) {
+    let top = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let w: Vec<f32> = logits.iter().map(|l| (l - top).exp()).collect();
+    let total: f32 = w.iter().sum();
+    let mut u = rand::RngExt::random::<f32>(rng) * total;
+    let mut pick = w.len() - 1;
+    for (i, &wi) in w.iter().enumerate() {
+        if u < wi {
+            pick = i;
+            break;
+        }
+        u -= wi;
+    }
+    (pick, (w[pick] / total).ln())
+}
+
 /// A [`PpoTrainer`]'s whole state between two iterations: networks, optimiser, normalisers,
 /// random streams and its environments (a run that keeps training its adversary saves it in
 /// its checkpoints, so the adversary continues exactly).
@@ -251,11 +290,12 @@ pub(crate) trait PpoEnv {
     fn num_envs(&self) -> usize;
     /// Width of the learner's observations.
     fn obs_dim(&self) -> usize;
-    /// Width of its actions.
+    /// Width of the learner's actor (the actions' width, or the number of choices).
     fn action_dim(&self) -> usize;
     /// The learner's current observations, `num_envs × obs_dim`.
     fn obs(&self) -> &[f32];
-    /// One batched step (`actions`: `num_envs × action_dim`); rewards are the learner's.
+    /// One batched step (`actions`: `num_envs × action_dim`, or one index per copy for a
+    /// categorical policy); rewards are the learner's.
     fn step(&mut self, actions: &[f32]) -> Result<VictimStep, CoreError>;
     /// Undiscounted returns, in the task's reward, of the episodes finished since the last
     /// call (the victim's for an adversary, the agent's own for an agent).
@@ -296,6 +336,7 @@ pub(crate) struct PpoLearner {
     cfg: PpoConfig,
     obs_dim: usize,
     act_dim: usize,
+    head: Head,
     nets: Option<PpoNets>,
     optim: ModuleOptimizer,
     device: Device,
@@ -305,6 +346,18 @@ pub(crate) struct PpoLearner {
     explore_rng: CoreRng,
     sample_rng: CoreRng,
     updates: u64,
+}
+
+/// When a [`PpoLearner`]'s weights are drawn from the backend's (global) stream.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Init {
+    /// At their first use ([`crate::net::backend::seeded`]): the draw order every committed
+    /// adversary was trained with. Another initialisation in the same process between the
+    /// seeding and that use (parallel tests) changes them.
+    Lazy,
+    /// Under the seeding lock, at once ([`crate::net::backend::seeded_module`]): independent of
+    /// other threads (the ATLA agent and its adversary, which train side by side).
+    Eager,
 }
 
 /// One PPO iteration's figures (see [`PpoLearner::iterate`]).
@@ -333,13 +386,25 @@ impl PpoTrainer {
         eps: Epsilon,
         seed: u64,
     ) -> Result<Self, CoreError> {
+        Self::with_init(cfg, victim, eps, seed, Init::Lazy)
+    }
+
+    /// [`Self::new`] with its weights drawn as `init` says.
+    pub(crate) fn with_init(
+        cfg: PpoConfig,
+        victim: VictimSpec,
+        eps: Epsilon,
+        seed: u64,
+        init: Init,
+    ) -> Result<Self, CoreError> {
         cfg.validate()?;
         let env = VictimEnv::new(&victim, cfg.num_envs, eps, seed)?;
         let d = env.obs_dim();
         let learner = PpoLearner::new(
             cfg,
             (d, d, env.num_envs()),
-            splitmix64(seed ^ purpose::ADV_INIT),
+            Head::Gaussian,
+            (splitmix64(seed ^ purpose::ADV_INIT), init),
             stream(seed, purpose::ADV_EXPLORE, 0),
             stream(seed, purpose::ADV_SAMPLE, 0),
         )?;
@@ -432,27 +497,32 @@ impl PpoTrainer {
 }
 
 impl PpoLearner {
-    /// A fresh learner for `obs_dim`-wide observations and `act_dim`-wide actions in
-    /// `num_envs` copies; the networks are initialised from `init_seed`.
+    /// A fresh learner for `obs_dim`-wide observations and an actor of width `act_dim`
+    /// (`head` says what it parametrises) in `num_envs` copies; the networks are initialised
+    /// from `init_seed`.
     pub(crate) fn new(
         cfg: PpoConfig,
         (obs_dim, act_dim, num_envs): (usize, usize, usize),
-        init_seed: u64,
+        head: Head,
+        (init_seed, init): (u64, Init),
         explore_rng: CoreRng,
         sample_rng: CoreRng,
     ) -> Result<Self, CoreError> {
         cfg.validate()?;
         let device = Device::flex();
         let ad_device = device.clone().autodiff();
-        let nets = crate::net::backend::seeded(&device, init_seed, || {
-            PpoNets::new(obs_dim, act_dim, &cfg, &ad_device)
-        });
+        let make = || PpoNets::new(obs_dim, act_dim, &cfg, &ad_device);
+        let nets = match init {
+            Init::Lazy => crate::net::backend::seeded(&device, init_seed, make),
+            Init::Eager => crate::net::backend::seeded_module(&device, init_seed, make),
+        };
         Ok(Self {
             optim: AdamConfig::new().init(),
             scaler: ReturnScaler::new(num_envs, cfg.gamma),
             norm: RunningNorm::new(obs_dim),
             obs_dim,
             act_dim,
+            head,
             nets: Some(nets),
             device,
             ad_device,
@@ -590,7 +660,7 @@ impl PpoLearner {
         let valid = self.nets().valid();
         let log_std: Vec<f32> = readback(valid.log_std.val().clamp(-5.0, 2.0))?;
         let std: Vec<f32> = log_std.iter().map(|l| l.exp()).collect();
-        let mut ro = Rollout::with_capacity(n * t_max, d, a);
+        let mut ro = Rollout::with_capacity(n * t_max, d, self.head.stored(a));
         for _ in 0..t_max {
             let clean = env.obs().to_vec();
             let on = self.norm.normalize(&clean);
@@ -599,14 +669,26 @@ impl PpoLearner {
             let v = readback(valid.critic.forward(x))?;
             let mut actions = Vec::with_capacity(n * a);
             for i in 0..n {
-                let mut lp = 0.0;
-                for j in 0..a {
-                    let z: f32 = StandardNormal.sample(&mut self.explore_rng);
-                    let u = mu[i * a + j] + std[j] * z;
-                    ro.us.push(u);
-                    actions.push(u.tanh());
-                    lp += -0.5 * z * z - log_std[j] - HALF_LN_2PI;
-                }
+                let row = &mu[i * a..(i + 1) * a];
+                let lp = match self.head {
+                    Head::Gaussian => {
+                        let mut lp = 0.0;
+                        for (j, m) in row.iter().enumerate() {
+                            let z: f32 = StandardNormal.sample(&mut self.explore_rng);
+                            let u = m + std[j] * z;
+                            ro.us.push(u);
+                            actions.push(u.tanh());
+                            lp += -0.5 * z * z - log_std[j] - HALF_LN_2PI;
+                        }
+                        lp
+                    }
+                    Head::Categorical => {
+                        let (k, lp) = sample_categorical(row, &mut self.explore_rng);
+                        ro.us.push(k as f32);
+                        actions.push(k as f32);
+                        lp
+                    }
+                };
                 ro.logps.push(lp);
             }
             let step = env.step(&actions)?;
@@ -693,7 +775,7 @@ impl PpoLearner {
         rets: &[f32],
         chunk: &[usize],
     ) -> Result<Vec<f32>, CoreError> {
-        let (m, d, a) = (chunk.len(), self.obs_dim, self.act_dim);
+        let (m, d, a) = (chunk.len(), self.obs_dim, self.head.stored(self.act_dim));
         let gather = |src: &[f32], w: usize| -> Vec<f32> {
             let mut out = Vec::with_capacity(m * w);
             for &k in chunk {
@@ -714,18 +796,26 @@ impl PpoLearner {
         let adv_t = matrix(a_mb, m, 1, dev);
         let ret_t = matrix(gather(rets, 1), m, 1, dev);
         let nets = self.nets.take().expect("networks present between updates");
-        let logp = nets.log_prob(obs_t.clone(), u_t);
+        let (logp, entropy) = match self.head {
+            Head::Gaussian => {
+                let entropy = (nets.log_std.val().clamp(-5.0, 2.0))
+                    .add_scalar(HALF_LN_2PI + 0.5)
+                    .sum();
+                (nets.log_prob(obs_t.clone(), u_t), entropy)
+            }
+            Head::Categorical => {
+                let ls = log_softmax(nets.actor.forward(obs_t.clone()), 1);
+                let idx: Vec<i64> = gather(&ro.us, 1).iter().map(|&k| k as i64).collect();
+                let idx = Tensor::<2, Int>::from_data(TensorData::new(idx, [m, 1]), dev);
+                let entropy = (ls.clone().exp() * ls.clone()).sum_dim(1).mean().neg();
+                (ls.gather(1, idx), entropy)
+            }
+        };
         let ratio = (logp.clone() - old_t.clone()).exp();
         let s1 = ratio.clone() * adv_t.clone();
         let s2 = ratio.clamp(1.0 - self.cfg.clip, 1.0 + self.cfg.clip) * adv_t;
         let policy_loss = s1.min_pair(s2).mean().neg();
         let value_loss = (nets.critic.forward(obs_t) - ret_t).square().mean();
-        let entropy = nets
-            .log_std
-            .val()
-            .clamp(-5.0, 2.0)
-            .add_scalar(HALF_LN_2PI + 0.5)
-            .sum();
         let approx_kl = (old_t - logp).mean();
         let loss = policy_loss.clone() + value_loss.clone().mul_scalar(self.cfg.value_coef)
             - entropy.mul_scalar(self.cfg.entropy_coef);
