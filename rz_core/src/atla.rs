@@ -13,7 +13,10 @@
 //!   current agent frozen inside its environment, rewarded −r.
 //! - A **round** is `agent_iterations` PPO iterations of the agent, then
 //!   `adversary_iterations` of the adversary (each iteration one rollout and its update).
-//!   With `adversary_iterations = 0` (or ε = 0) it is vanilla PPO.
+//!   With `adversary_iterations = 0` (or ε = 0) it is vanilla PPO. With `eps_ramp_steps`
+//!   the budget grows linearly from 0 to ε over that many agent steps (SA-PPO's schedule): an
+//!   adversary at full strength from the first step can keep the agent from learning the task
+//!   at all (results/baselines/, Pendulum at ε 0.2).
 //!
 //! What is not the published method: the agent is an MLP (ATLA's best agents are LSTMs, with
 //! the SA regulariser on top), and hybrid or MultiDiscrete action spaces are refused (a
@@ -77,6 +80,10 @@ pub struct AtlaConfig {
     /// Adversary iterations per round (default 1; 0: vanilla PPO).
     #[serde(default = "d_adversary_iterations")]
     pub adversary_iterations: usize,
+    /// Agent env steps over which the budget grows linearly from 0 to ε (SA-PPO's schedule),
+    /// for the agent's and the adversary's rollouts alike; 0 (the default): ε from the start.
+    #[serde(default)]
+    pub eps_ramp_steps: u64,
 }
 
 impl Default for AtlaConfig {
@@ -86,6 +93,7 @@ impl Default for AtlaConfig {
             adversary: PpoConfig::default(),
             agent_iterations: d_agent_iterations(),
             adversary_iterations: d_adversary_iterations(),
+            eps_ramp_steps: 0,
         }
     }
 }
@@ -366,6 +374,8 @@ impl PpoEnv for AgentEnv {
 pub struct AtlaRound {
     /// Agent steps so far.
     pub agent_steps: u64,
+    /// The budget the round was played with (below ε while it ramps up).
+    pub eps: f64,
     /// Adversary steps so far.
     pub adversary_steps: u64,
     /// The agent's returns (under the adversary of the round) of the episodes it finished.
@@ -474,9 +484,19 @@ impl AtlaTrainer {
         )
     }
 
-    /// The adversary's current mean policy, when the run has one.
+    /// The adversary's current mean policy at the full budget, when the run has one.
     pub fn attacker(&self) -> Option<LearnedAttacker> {
         self.adversary.as_ref().map(|a| a.attacker(self.eps))
+    }
+
+    /// The budget of the round starting now: ε, or its share of the ramp so far.
+    pub fn round_eps(&self) -> Epsilon {
+        let ramp = self.cfg.eps_ramp_steps;
+        if ramp == 0 || self.agent_steps() >= ramp {
+            return self.eps;
+        }
+        let share = self.agent_steps() as f64 / ramp as f64;
+        Epsilon::new(self.eps.get() * share).unwrap_or(Epsilon::ZERO)
     }
 
     /// One round: the agent's iterations under the adversary's current mean policy, then the
@@ -484,7 +504,10 @@ impl AtlaTrainer {
     pub fn round(&mut self) -> Result<AtlaRound, CoreError> {
         let mut out = AtlaRound::default();
         let scale = self.scale();
-        self.env.set_attacker(self.attacker(), scale.clone())?;
+        let eps = self.round_eps();
+        let attacker = self.adversary.as_ref().map(|a| a.attacker(eps));
+        self.env.set_attacker(attacker, scale.clone())?;
+        out.eps = eps.get();
         for _ in 0..self.cfg.agent_iterations {
             let it = self.agent.iterate(&mut self.env)?;
             out.agent_returns.extend(it.returns);
@@ -496,6 +519,7 @@ impl AtlaTrainer {
             if let Some(sc) = scale {
                 adv.env_mut().set_std_scale(sc)?;
             }
+            adv.env_mut().set_eps(eps);
             let mut victim = PolicyAgent::new(
                 self.agent.actor(),
                 self.agent.normalizer().clone(),

@@ -183,6 +183,20 @@ fn an_atla_run_in_std_units_trains_its_adversary_on_the_agents_scale() {
 }
 
 #[test]
+fn the_budget_ramps_up_linearly_over_the_ramp_steps() {
+    let cfg = AtlaConfig {
+        eps_ramp_steps: 256,
+        ..tiny()
+    };
+    let mut t = trainer(cfg, 0.2, 0);
+    let eps: Vec<f64> = (0..4).map(|_| t.round().expect("round").eps).collect();
+    // Rounds of 128 agent steps: 0, 128 and 256+ steps done when each starts.
+    assert_eq!(eps[0], 0.0);
+    assert!((eps[1] - 0.1).abs() < 1e-12, "{eps:?}");
+    assert_eq!(&eps[2..], &[0.2, 0.2]);
+}
+
+#[test]
 fn vanilla_ppo_has_no_adversary() {
     let cfg = AtlaConfig {
         adversary_iterations: 0,

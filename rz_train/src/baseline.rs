@@ -107,6 +107,8 @@ pub struct FinalEval {
 struct Line {
     env_steps: u64,
     adversary_env_steps: u64,
+    /// The budget of the last round (below ε while it ramps up).
+    eps: f64,
     wall_s: f64,
     /// Mean agent return of the training episodes since the last line (under the adversary).
     train_return: Option<f64>,
@@ -176,6 +178,7 @@ pub fn run(args: &BaselineArgs) -> Result<(), TrainError> {
             let line = Line {
                 env_steps: r.agent_steps,
                 adversary_env_steps: adv_steps,
+                eps: r.eps,
                 wall_s: start.elapsed().as_secs_f64(),
                 train_return: mean(&std::mem::take(&mut train)),
                 attacked_return: mean(&std::mem::take(&mut attacked)),

@@ -387,6 +387,11 @@ impl VictimEnv {
         }
     }
 
+    /// Plays with budget `eps` from now on (the ATLA agent's ε ramp).
+    pub fn set_eps(&mut self, eps: Epsilon) {
+        self.eps = eps;
+    }
+
     /// Measures ε with `scale` from now on (a victim whose normaliser moves: the ATLA agent
     /// between rounds). Only an environment built in std units has a scale to replace.
     pub fn set_std_scale(&mut self, scale: StdScale) -> Result<(), CoreError> {
