@@ -4,8 +4,8 @@
 //! issue 29 — and plain PPO (the same agent with no adversary).
 //!
 //! - The **agent** is a policy network that acts directly: a = tanh(μ(ô)) (or the most
-//!   probable choice on a discrete task), ô the running-
-//!   normalised observation it is shown ([`PolicyAgent`]); it learns with the project's PPO
+//!   probable choice on a discrete task), ô the running-normalised observation it is shown
+//!   ([`PolicyAgent`]); it learns with the project's PPO
 //!   ([`crate::adversary::ppo`]: clipped surrogate, GAE(λ), reward scaling by the running
 //!   return std, truncations bootstrapped) in `num_envs` copies of the task ([`AgentEnv`]),
 //!   every observation it sees perturbed by the adversary's current mean policy.

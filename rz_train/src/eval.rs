@@ -382,7 +382,7 @@ pub fn run_agent(
     let model_queries = matches!(attack.spec, AttackSpec::Mad | AttackSpec::Critic);
     let queries = model_queries.then(|| queries.load(Ordering::Relaxed));
     Ok(report_of(
-        agent,
+        Evaluated::agent(agent),
         dir,
         attack,
         defense,
@@ -416,29 +416,21 @@ pub fn run_baseline(
         |i| reporting(make_attacker(i), &faults),
     )?;
     faults.check()?;
-    let (mean, std) = mean_std(&outcome.returns);
-    Ok(EvalReport {
+    let who = Evaluated {
         env: meta.env.name().to_string(),
         algo: meta.algo.clone(),
-        episodes,
-        mean,
-        std,
-        returns: outcome.returns,
-        attack: attack.spec.name(),
-        white_box: attack.spec.white_box(),
-        eps: attack.eps.get(),
-        eps_unit: attack.unit,
-        max_linf_observed: outcome.max_linf,
-        queries: None,
-        adversary: (attack.adversary_dir.as_ref()).map(|d| d.display().to_string()),
-        adversary_trained_eps: attack.learned.as_ref().map(|(m, _)| m.eps.get()),
-        seed,
-        simulations: None,
-        search_root: None,
-        env_steps: outcome.steps,
-        checkpoint: dir.display().to_string(),
-        defense: None,
-    })
+        search: None,
+    };
+    let setting = (episodes, seed);
+    Ok(report_of(
+        who,
+        dir,
+        attack,
+        &Defense::NONE,
+        outcome,
+        setting,
+        None,
+    ))
 }
 
 /// A baseline agent's normaliser scale for an ε in `unit` (none in raw units).
@@ -486,9 +478,27 @@ fn recorder_for(
     .with_std_scale(attack.scale.clone()))
 }
 
+/// Who was evaluated, for its report: the environment and algorithm names, and the search it
+/// played with (`None`: a baseline agent, which does not search).
+struct Evaluated<'a> {
+    env: String,
+    algo: String,
+    search: Option<&'a rz_core::search::SearchConfig>,
+}
+
+impl<'a> Evaluated<'a> {
+    fn agent(agent: &'a Agent) -> Self {
+        Self {
+            env: agent.config.env.name().to_string(),
+            algo: agent.config.algo.name().into(),
+            search: Some(&agent.config.search),
+        }
+    }
+}
+
 /// The JSON of an evaluation's `outcome` (`episodes` episodes at `seed`).
 fn report_of(
-    agent: &Agent,
+    who: Evaluated,
     dir: &Path,
     attack: &PreparedAttack,
     defense: &Defense,
@@ -498,8 +508,8 @@ fn report_of(
 ) -> EvalReport {
     let (mean, std) = mean_std(&outcome.returns);
     EvalReport {
-        env: agent.config.env.name().to_string(),
-        algo: agent.config.algo.name().into(),
+        env: who.env,
+        algo: who.algo,
         episodes,
         mean,
         std,
@@ -513,8 +523,8 @@ fn report_of(
         adversary: (attack.adversary_dir.as_ref()).map(|d| d.display().to_string()),
         adversary_trained_eps: attack.learned.as_ref().map(|(m, _)| m.eps.get()),
         seed,
-        simulations: Some(agent.config.search.num_simulations),
-        search_root: Some(agent.config.search.root),
+        simulations: who.search.map(|s| s.num_simulations),
+        search_root: who.search.map(|s| s.root),
         env_steps: outcome.steps,
         checkpoint: dir.display().to_string(),
         defense: defense.label().map(|spec| DefenseReport {
