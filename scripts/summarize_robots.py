@@ -61,6 +61,13 @@ def entropies(metrics: pathlib.Path) -> tuple:
     return (seen[0], seen[-1]) if seen else (None, None)
 
 
+def entropy_span(run: dict) -> str:
+    """`first → last` policy entropy, or n/a where the metrics lines do not log it (a RobustZero
+    run logs its losses under `robust`)."""
+    first, last = run["entropy_first"], run["entropy_last"]
+    return "n/a" if first is None else f"{first:.2f} → {last:.2f}"
+
+
 def curve(metrics: pathlib.Path) -> list:
     points = []
     for line in metrics.read_text().splitlines():
@@ -118,7 +125,7 @@ def main() -> None:
         said = "" if t is None else verdict(med, t, len(seeds))
         goal = "" if t is None else (f"{t:.0f}" if t > 0 else f"{t:.2f} (hold-mid-taps)")
         out.append(f"| {r['run']} | {r['env_steps']} | {r['train_wall_min']:.0f} | {r['mean']:.1f} ± {r['std']:.1f} "
-                   f"| {goal} | {said} | {r['entropy_first']:.2f} → {r['entropy_last']:.2f} |")
+                   f"| {goal} | {said} | {entropy_span(r)} |")
     out.append("\nRecipes (from each run's config.json):\n")
     out.extend(f"- {r['run']}: {r['recipe']}" for r in runs)
     out.append("\nLearning curves (in-training greedy eval, 5 episodes, every 50,000 env steps):\n")

@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# CI suite: the committed Hopper policy (assets/hopper_smuzero, trained through rz_gym workers)
-# on the bridge's MuJoCo Hopper-v5 over ROS 2, end to end:
-#  1. launch_scripts/drill --env Hopper-v5 --checkpoint assets/hopper_smuzero, lockstep,
+# CI suite: the committed Hopper policy (assets/hopper_robustzero: RobustZero, trained through
+# rz_gym workers) on the bridge's MuJoCo Hopper-v5 over ROS 2, end to end:
+#  1. launch_scripts/drill --env Hopper-v5 --checkpoint assets/hopper_robustzero, lockstep,
 #     rz_attacker uniform ε 0.05 (raw) throughout, 2 episodes, recording a bag; the agent
 #     answers every observation by search (the observation normaliser loaded with the weights).
-#  2. `rz_train train --from-bags BAG --init assets/hopper_smuzero` (a gymnasium env offline:
+#  2. `rz_train train --from-bags BAG --init assets/hopper_robustzero` (a gymnasium env offline:
 #     the spaces from a worker, the normaliser from the recorded observations) succeeds with
 #     every recorded episode read.
 # Hard timeouts on every step; unique ROS_DOMAIN_ID; LOCALHOST discovery.
@@ -16,7 +16,7 @@ rz_setup
 export ROS_DOMAIN_ID="${RZ_TEST_DOMAIN_ID:-$(( 150 + $$ % 50 ))}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 RZ_LOG="$(mktemp -d "${TMPDIR:-/tmp}/rz-drill-hopper.XXXXXX")"
-CKPT=assets/hopper_smuzero
+CKPT=assets/hopper_robustzero
 fail() { echo "43-drill-hopper: FAILED: $*" >&2; for f in "$RZ_LOG"/drill/*.err "$RZ_LOG"/*.err; do [ -e "$f" ] || continue; echo "--- $f" >&2; tail -n 15 "$f" >&2; done; exit 1; }
 echo "-- 43-drill-hopper: domain $ROS_DOMAIN_ID, logs $RZ_LOG"
 [ -f "$CKPT/checkpoint/obs_norm.json" ] || fail "no committed Hopper checkpoint at $CKPT"
