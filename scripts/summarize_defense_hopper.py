@@ -3,7 +3,8 @@
 
     python3 scripts/summarize_defense_hopper.py results/defenses_hopper > results/defenses_hopper/README.md
 
-Each folder smuzero_hopper_seed<k>_<tag>/ (tag: bare, filter) holds one `rz_train robustness`
+Each folder <agent>_hopper_seed<k>_<tag>/ (agent: smuzero, robustzero; tag: bare, filter) holds
+one `rz_train robustness`
 report (format 2) at one budget in std units. The table gives, per report, the natural return of
 the agent as judged (defense on, no attack), the adaptive worst case (the minimum over the
 portfolio trained or searched against that very pipeline) and the worse random noise, then each
@@ -20,7 +21,7 @@ import re
 import statistics
 import sys
 
-RUN = re.compile(r"^smuzero_hopper_seed(?P<seed>\d+)_(?P<tag>[a-z_-]+)$")
+RUN = re.compile(r"^(?P<algo>smuzero|robustzero)_hopper_seed(?P<seed>\d+)_(?P<tag>[a-z_-]+)$")
 BAR_ADAPTIVE = 1772.0
 BAR_NATURAL = 3000.0
 ATLA = "ATLA-PPO (LSTM + SA), median of 21 agents: natural 3,291, strongest attack 1,772"
@@ -37,7 +38,7 @@ def member(attack: str) -> str:
 
 def load(folder: pathlib.Path) -> list[dict]:
     rows = []
-    for p in sorted(folder.glob("smuzero_hopper_seed*/report.json")):
+    for p in sorted(folder.glob("*_hopper_seed*/report.json")):
         m = RUN.match(p.parent.name)
         if not m:
             continue
@@ -47,6 +48,8 @@ def load(folder: pathlib.Path) -> list[dict]:
         at = r["at"][0]
         rows.append(
             {
+                "algo": m["algo"],
+                "seen": at["seen"][0]["mean"] if at["seen"] else None,
                 "seed": int(m["seed"]),
                 "tag": m["tag"],
                 "defense": r.get("defense") or "none",
@@ -65,19 +68,30 @@ def load(folder: pathlib.Path) -> list[dict]:
     return rows
 
 
+def order(r: dict) -> tuple:
+    """S-MuZero's reports first, then by seed and defense."""
+    return (r["algo"] != "smuzero", r["seed"], r["tag"])
+
+
+def label(r: dict) -> str:
+    name = "" if r["algo"] == "smuzero" else f"{r['algo']} "
+    return f"{name}seed {r['seed']} {r['tag']}"
+
+
 def fmt(x: float | None) -> str:
     return "–" if x is None else f"{x:,.1f}"
 
 
 def medians(rows: list[dict]) -> list[dict]:
     out = []
-    for tag in sorted({r["tag"] for r in rows}):
-        rs = [r for r in rows if r["tag"] == tag]
+    for algo, tag in sorted({(r["algo"], r["tag"]) for r in rows}, key=lambda k: (k[0] != "smuzero", k)):
+        rs = [r for r in rows if (r["algo"], r["tag"]) == (algo, tag)]
         nat = statistics.median(r["natural"] for r in rs)
         portfolio = statistics.median(r["adaptive"]["mean"] for r in rs)
         adv = statistics.median(r.get("adaptive_with_extra", r["adaptive"]["mean"]) for r in rs)
         out.append(
             {
+                "algo": algo,
                 "tag": tag,
                 "defense": rs[0]["defense"],
                 "seeds": sorted(r["seed"] for r in rs),
@@ -105,33 +119,36 @@ def readme(rows: list[dict]) -> str:
         "corners, and with the filter the stealth search) was trained or searched against the agent "
         "*with its defense on*. Greedy evaluation, 10 episodes per row, seed 12345.",
         "",
-        "| seed | defense | natural (bare) | natural (as judged) | adaptive worst | random worst |",
-        "|---|---|---|---|---|---|",
+        "RobustZero (`robustzero_hopper_seed0_bare`, `assets/hopper_robustzero`) was trained against the "
+        "seed-1 S-MuZero's strongest PPO of this portfolio (`ppo-default-s1`): its seen row.",
+        "",
+        "| agent | seed | defense | natural (bare) | natural (as judged) | seen | adaptive worst | random worst |",
+        "|---|---|---|---|---|---|---|---|",
     ]
-    for r in sorted(rows, key=lambda r: (r["seed"], r["tag"])):
+    for r in sorted(rows, key=order):
         a, n = r["adaptive"], r["random"]
         lines.append(
-            f"| {r['seed']} | `{r['defense']}` | {fmt(r['natural_bare'])} | {fmt(r['natural'])} | "
-            f"{fmt(a['mean'])} ({a['attack']}) | {fmt(n['mean'])} ({n['attack']}) |"
+            f"| {r['algo']} | {r['seed']} | `{r['defense']}` | {fmt(r['natural_bare'])} | {fmt(r['natural'])} | "
+            f"{fmt(r['seen'])} | {fmt(a['mean'])} ({a['attack']}) | {fmt(n['mean'])} ({n['attack']}) |"
         )
     lines += ["", "Medians over seeds (adaptive worst, all attacks: the portfolio's and those of `extra/` below):", "",
-              "| defense | seeds | natural | adaptive worst, portfolio | adaptive worst, all attacks | kept | random worst "
-              f"| issue 29's bar (adaptive ≥ {BAR_ADAPTIVE:,.0f}, natural ≥ {BAR_NATURAL:,.0f}) |",
-              "|---|---|---|---|---|---|---|---|"]
+              "| agent | defense | seeds | natural | adaptive worst, portfolio | adaptive worst, all attacks | kept "
+              f"| random worst | issue 29's bar (adaptive ≥ {BAR_ADAPTIVE:,.0f}, natural ≥ {BAR_NATURAL:,.0f}) |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for m in medians(rows):
         kept = "–" if m["kept"] is None else f"{100 * m['kept']:.0f} %"
         lines.append(
-            f"| `{m['defense']}` | {m['seeds']} | {fmt(m['natural'])} | {fmt(m['adaptive_portfolio'])} | "
+            f"| {m['algo']} | `{m['defense']}` | {m['seeds']} | {fmt(m['natural'])} | {fmt(m['adaptive_portfolio'])} | "
             f"{fmt(m['adaptive'])} | {kept} | {fmt(m['random'])} | {'met' if m['meets_bar'] else 'not met'} |"
         )
     lines += ["", f"Reference: {ATLA}.", "", "Every member, per report:", ""]
     names = sorted({k for r in rows for k in r["members"]})
-    keys = sorted(rows, key=lambda r: (r["seed"], r["tag"]))
-    lines.append("| attack | " + " | ".join(f"seed {r['seed']} {r['tag']}" for r in keys) + " |")
+    keys = sorted(rows, key=order)
+    lines.append("| attack | " + " | ".join(label(r) for r in keys) + " |")
     lines.append("|---|" + "---|" * len(keys))
     for name in names:
         lines.append(f"| {name} | " + " | ".join(fmt(r["members"].get(name)) for r in keys) + " |")
-    improving = [f"seed {r['seed']} {r['tag']}: {', '.join(r['still_improving'])}" for r in keys if r["still_improving"]]
+    improving = [f"{label(r)}: {', '.join(r['still_improving'])}" for r in keys if r["still_improving"]]
     if improving:
         lines += ["", "Adversaries still improving at the end of their training: " + "; ".join(improving) + "."]
     extras = [r for r in keys if r["extra"]]
@@ -177,7 +194,8 @@ def main() -> None:
             "case and the worse random noise (eps 0.075 std)")
     extra = load_extra(folder)
     for r in rows:
-        r["extra"] = extra.get((r["seed"], r["tag"]), {})
+        # extra/ holds attacks on the S-MuZero agents only.
+        r["extra"] = extra.get((r["seed"], r["tag"]), {}) if r["algo"] == "smuzero" else {}
         worst = min([r["adaptive"]["mean"]] + [x["mean"] for x in r["extra"].values()])
         r["adaptive_with_extra"] = worst
     summary = {"what": what, "table": medians(rows), "reports": rows}
