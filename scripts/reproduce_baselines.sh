@@ -18,7 +18,9 @@
 #   50k steps each; 10 episodes). About 15 min per ATLA agent and 15 min per report.
 # ALGOS: ppo, atla-ppo (the adversary at the full eps from the first step) and atla-ppo-ramp
 # (eps grows linearly from 0 over the first half of the budget, SA-PPO's schedule: the config key
-# eps_ramp_steps, merged into the task's config). A rerun skips what is done.
+# eps_ramp_steps, merged into the task's config). TRAIN_EPS=E trains the ATLA agents at E instead
+# of the task's eps (their names get -epsE; the judge's budgets stay the task's). A rerun skips
+# what is done.
 #   bash scripts/reproduce_baselines.sh
 #   TASK=hopper SEEDS="0" ALGOS="atla-ppo" bash scripts/reproduce_baselines.sh
 set -euo pipefail
@@ -49,11 +51,13 @@ esac
 mkdir -p "$OUT" "$RUNS"
 for algo in $ALGOS; do
   for seed in $SEEDS; do
-    name="${algo}_${NAME}_seed${seed}"
+    train_eps="$EPS" tag=""
+    if [ -n "${TRAIN_EPS:-}" ] && [ "$algo" != ppo ]; then train_eps="$TRAIN_EPS" tag="-eps$TRAIN_EPS"; fi
+    name="${algo}${tag}_${NAME}_seed${seed}"
     run="$RUNS/$name" dest="$OUT/$name"
     if [ ! -f "$run/eval.json" ]; then
       rm -rf "$run"
-      eps_flag=(); [ "$algo" = ppo ] || eps_flag=(--eps "$EPS" --eps-unit "$UNIT")
+      eps_flag=(); [ "$algo" = ppo ] || eps_flag=(--eps "$train_eps" --eps-unit "$UNIT")
       config=("${CONFIG[@]}")
       if [ "$algo" = atla-ppo-ramp ]; then
         mkdir -p "$RUNS/configs"
