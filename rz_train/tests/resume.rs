@@ -244,27 +244,31 @@ const TINY_ROBUST: &str = r#"{"num_envs": 4, "batch_size": 32, "min_replay_steps
   "net": {"latent_dim": 32, "hidden": 32, "head_hidden": 32}, "reanalyse_steps_per_iteration": 32,
   "robust": {"adversary_refresh_every": 200, "adversary_refresh_steps": 64}}"#;
 
+/// A 900-step CartPole RobustZero run into `run` under `--adversary spec` with config `cfg`,
+/// stopped at `stop_at` when given.
+fn robustzero(spec: &str, cfg: &Path, seed: &str, run: &Path, stop_at: Option<&str>) -> Output {
+    let mut c = bin();
+    c.args(["train", "--env", "cartpole", "--algo", "robustzero"])
+        .args(["--eps", "0.1", "--env-steps", "900", "--seed", seed])
+        .args(["--adversary", spec])
+        .arg("--out")
+        .arg(run)
+        .arg("--config")
+        .arg(cfg);
+    if let Some(s) = stop_at {
+        c.args(["--stop-at", s]);
+    }
+    run_ok(c)
+}
+
 #[test]
 fn robustzero_with_a_refreshing_adversary_resumes_exactly() {
     let dir = tmp("robust");
     let adv = adversary(&dir);
     let cfg = dir.join("robust.json");
     std::fs::write(&cfg, TINY_ROBUST).expect("write config");
-    let train = |run: &Path, stop_at: Option<&str>| {
-        let mut c = bin();
-        c.args(["train", "--env", "cartpole", "--algo", "robustzero"])
-            .args(["--eps", "0.1", "--env-steps", "900", "--seed", "6"])
-            .arg("--adversary")
-            .arg(format!("ppo:{}", adv.display()))
-            .arg("--out")
-            .arg(run)
-            .arg("--config")
-            .arg(&cfg);
-        if let Some(s) = stop_at {
-            c.args(["--stop-at", s]);
-        }
-        run_ok(c)
-    };
+    let spec = format!("ppo:{}", adv.display());
+    let train = |run: &Path, stop_at: Option<&str>| robustzero(&spec, &cfg, "6", run, stop_at);
     let (a, b) = (dir.join("a"), dir.join("b"));
     train(&a, None);
     train(&b, Some("300"));
@@ -298,20 +302,7 @@ fn a_worst_case_run_resumes_under_its_recorded_adversary() {
     let cfg = dir.join("tiny.json");
     std::fs::write(&cfg, TINY).expect("write config");
     let spec = format!("ppo:{}", adv.display());
-    let train = |run: &Path, stop_at: Option<&str>| {
-        let mut c = bin();
-        c.args(["train", "--env", "cartpole", "--algo", "robustzero"])
-            .args(["--eps", "0.1", "--env-steps", "900", "--seed", "7"])
-            .args(["--adversary", &spec])
-            .arg("--out")
-            .arg(run)
-            .arg("--config")
-            .arg(&cfg);
-        if let Some(s) = stop_at {
-            c.args(["--stop-at", s]);
-        }
-        run_ok(c)
-    };
+    let train = |run: &Path, stop_at: Option<&str>| robustzero(&spec, &cfg, "7", run, stop_at);
     let (a, b) = (dir.join("a"), dir.join("b"));
     train(&a, None);
     train(&b, Some("300"));
