@@ -316,14 +316,6 @@ impl AgentEnv {
     pub fn steps(&self) -> u64 {
         self.steps
     }
-
-    /// Width of one action as the learner hands it over (the index alone for a categorical).
-    fn head_width(&self) -> usize {
-        match self.head {
-            Head::Gaussian => self.act_dim,
-            Head::Categorical => 1,
-        }
-    }
 }
 
 impl PpoEnv for AgentEnv {
@@ -342,7 +334,7 @@ impl PpoEnv for AgentEnv {
     fn step(&mut self, actions: &[f32]) -> Result<VictimStep, CoreError> {
         let (n, d) = (self.num_envs(), self.obs_dim());
         let acts: Vec<Action> = actions
-            .chunks_exact(self.head_width())
+            .chunks_exact(self.head.stored(self.act_dim))
             .map(|row| to_action(self.head, row))
             .collect();
         let step: &BatchStep = self.env.step(&acts)?;

@@ -226,7 +226,7 @@ pub enum Head {
 
 impl Head {
     /// Width of one stored action: the actor's for a Gaussian, 1 (the index) for a categorical.
-    fn stored(self, act_dim: usize) -> usize {
+    pub(crate) fn stored(self, act_dim: usize) -> usize {
         match self {
             Self::Gaussian => act_dim,
             Self::Categorical => 1,
