@@ -12,28 +12,33 @@ import pathlib
 import statistics
 import sys
 
-# Natural-return targets of issue 27 (median of 3 seeds): MuJoCo at 300k env steps; an IEEE
-# feeder above its hold-mid-taps baseline (results/ieee_baselines/, the mean over all its load
-# profiles), whatever the budget.
-TARGETS = {"gym:Hopper-v5": 2500.0, "gym:HalfCheetah-v5": 4000.0}
+# Natural-return targets of issue 27 (median of 3 seeds): MuJoCo at 300k env steps (a share of
+# the target is reported); a floor to beat, whatever the budget: an IEEE feeder's hold-mid-taps
+# baseline (results/ieee_baselines/, the mean over all its load profiles) and highway-env's
+# constant "idle" action (results/highway_baselines/, the mean over its 100 episodes).
+TARGETS = {"gym:Hopper-v5": (2500.0, None), "gym:HalfCheetah-v5": (4000.0, None)}
 IEEE_BASELINES = pathlib.Path("results/ieee_baselines/baselines.json")
+HIGHWAY_BASELINES = pathlib.Path("results/highway_baselines/baselines.json")
 
 
 def targets() -> dict:
-    """TARGETS and each IEEE feeder's hold-mid-taps mean return."""
+    """env -> (target, None) for a share target, or (floor, the floor policy's name)."""
     out = dict(TARGETS)
     if IEEE_BASELINES.is_file():
         for system in json.loads(IEEE_BASELINES.read_text())["systems"].values():
             env = f"gym:{system['env_id']}"
-            out[env] = system["policies"]["hold-mid-taps"]["mean"]
+            out[env] = (system["policies"]["hold-mid-taps"]["mean"], "hold-mid-taps")
+    if HIGHWAY_BASELINES.is_file():
+        for env_id, policies in json.loads(HIGHWAY_BASELINES.read_text())["results"].items():
+            out[f"gym:{env_id}"] = (policies["idle"]["mean"], "idle")
     return out
 
 
-def verdict(med: float, t: float, seeds: int) -> str:
-    """The median against its target: the share of it (positive targets) or the gap."""
-    if t > 0:
+def verdict(med: float, t: float, floor: str | None, seeds: int) -> str:
+    """The median against its target: the share of it (a share target) or the gap to a floor."""
+    if floor is None:
         return f"{med:.0f} of {t:.0f} ({100 * med / t:.0f} %, {seeds} seed(s))"
-    gap = "met" if med >= t else f"missed by {t - med:.1f}"
+    gap = f"met by {med - t:.1f}" if med >= t else f"missed by {t - med:.1f}"
     return f"{med:.1f} vs {t:.1f}: {gap} ({seeds} seed(s))"
 
 
@@ -44,6 +49,8 @@ def recipe_of(config: dict) -> str:
     uniform = search.get("root_uniform_samples", 0)
     parts.append(f"{uniform} uniform root children" + (" (target corrected)" if search.get("root_uniform_correction")
                                                        else "") if uniform else "no uniform root children")
+    if search.get("root_mode_child"):
+        parts.append("the policy's mode as first root child")
     if loss.get("temporal_weight"):
         parts.append(f"temporal consistency λ {loss['temporal_weight']:g} (width {net.get('temporal_dim')})")
     parts.append(f"{config.get('updates_per_env_step')} updates/step")
@@ -108,7 +115,8 @@ def main() -> None:
            "--eps-unit U\"` (its config.json and worst_case.json say which). The untagged run was made with",
            "`robots.json` before the gymnasium default became the target-net bootstrap: `robots_search.json` reruns it.",
            "An IEEE feeder's target is its hold-mid-taps baseline (`results/ieee_baselines/`, the mean over all its load",
-           "profiles; the evaluation's 10 episodes draw profiles by their reset seeds).\n",
+           "profiles; the evaluation's 10 episodes draw profiles by their reset seeds). A highway-env task's target is its",
+           "constant `idle` action (`results/highway_baselines/`, 100 episodes; `slower` is the strongest constant there).\n",
            "| run | env steps | train wall (min) | natural return (mean ± std) | target | median vs target "
            "| policy entropy, first → last update |",
            "|---|---|---|---|---|---|---|"]
@@ -119,11 +127,11 @@ def main() -> None:
         by_recipe.setdefault(recipe(r), []).append(r["mean"])
     goals = targets()
     for r in runs:
-        t = goals.get(r["env"])
+        t, floor = goals.get(r["env"], (None, None))
         seeds = by_recipe[recipe(r)]
         med = statistics.median(seeds)
-        said = "" if t is None else verdict(med, t, len(seeds))
-        goal = "" if t is None else (f"{t:.0f}" if t > 0 else f"{t:.2f} (hold-mid-taps)")
+        said = "" if t is None else verdict(med, t, floor, len(seeds))
+        goal = "" if t is None else (f"{t:.0f}" if floor is None else f"{t:.2f} ({floor})")
         out.append(f"| {r['run']} | {r['env_steps']} | {r['train_wall_min']:.0f} | {r['mean']:.1f} ± {r['std']:.1f} "
                    f"| {goal} | {said} | {entropy_span(r)} |")
     out.append("\nRecipes (from each run's config.json):\n")

@@ -1,5 +1,6 @@
 //! `root_uniform_samples`: exploring searches draw that many root children uniformly from the
-//! action box; evaluation searches and non-root nodes never do.
+//! action box; evaluation searches and non-root nodes never do. `root_mode_child`: every root's
+//! first child is the policy's mode, the others are drawn as without it.
 
 use rz_core::error::CoreError;
 use rz_core::rng::stream;
@@ -199,4 +200,155 @@ fn the_uniform_correction_refuses_a_pure_discrete_space() {
         }
         other => panic!("expected InvalidConfig, got {other:?}"),
     }
+}
+
+/// One continuous dimension in [−1, 1], a wide policy (σ ≈ 1.5) whose mean is `mean`.
+fn wide(mean: f32) -> (ActionSpace, Vec<f32>) {
+    let space = ActionSpace::boxed(vec![Bound {
+        low: -1.0,
+        high: 1.0,
+    }]);
+    (space, vec![mean, 1.3])
+}
+
+fn mode_config(on: bool) -> SearchConfig {
+    SearchConfig {
+        root_mode_child: on,
+        ..config(0)
+    }
+}
+
+#[test]
+fn the_mode_child_replaces_the_first_sample_and_nothing_else() {
+    let (space, policy) = wide(0.4);
+    for explore in [false, true] {
+        let with = run_fixed(space.clone(), policy.clone(), &mode_config(true), explore)
+            .expect("search runs");
+        let without =
+            run_fixed(space.clone(), policy.clone(), &mode_config(false), explore).expect("runs");
+        for (w, o) in with.iter().zip(&without) {
+            assert_eq!(w.continuous[0], 0.4f32.tanh(), "explore {explore}");
+            assert_ne!(o.continuous[0], 0.4f32.tanh());
+            // The other children are the same draws: the random stream is unchanged.
+            assert_eq!(w.continuous[1..], o.continuous[1..]);
+        }
+    }
+}
+
+/// A one-step bandit: the reward of a root child is −a², everything below it is worth 0, so a
+/// root child's Q is exactly −a² however often it is visited. The latent counts the depth.
+struct Bandit {
+    space: ActionSpace,
+    policy: Vec<f32>,
+}
+
+impl Model for Bandit {
+    fn latent_dim(&self) -> usize {
+        1
+    }
+    fn action_space(&self) -> &ActionSpace {
+        &self.space
+    }
+    fn initial(&mut self, _: &[f32], batch: usize, out: &mut Inference) -> Result<(), CoreError> {
+        out.latent = vec![0.0; batch];
+        out.reward = vec![0.0; batch];
+        out.value = vec![0.0; batch];
+        out.policy = self.policy.repeat(batch);
+        Ok(())
+    }
+    fn recurrent(
+        &mut self,
+        latent: &[f32],
+        actions: &[f32],
+        batch: usize,
+        out: &mut Inference,
+    ) -> Result<(), CoreError> {
+        out.reward = latent
+            .iter()
+            .zip(actions)
+            .map(|(&depth, a)| if depth == 0.0 { -a * a } else { 0.0 })
+            .collect();
+        out.latent = latent.iter().map(|d| d + 1.0).collect();
+        out.value = vec![0.0; batch];
+        out.policy = self.policy.repeat(batch);
+        Ok(())
+    }
+}
+
+#[test]
+fn the_search_finds_the_mode_when_the_samples_miss_it() {
+    // The best action is a = 0, the mode of a wide policy centred there; no sample hits it.
+    let (space, policy) = wide(0.0);
+    let mut run = |on: bool| {
+        let mut out = Vec::new();
+        search(
+            &mut Bandit {
+                space: space.clone(),
+                policy: policy.clone(),
+            },
+            &[0.0; 2],
+            2,
+            &mode_config(on),
+            SearchOptions {
+                add_exploration_noise: false,
+            },
+            &mut stream(11, 0, 0),
+            &mut SearchArena::default(),
+            &mut out,
+        )
+        .expect("search runs");
+        out
+    };
+    let (with, without) = (run(true), run(false));
+    for (w, o) in with.iter().zip(&without) {
+        assert_eq!(w.continuous[0], 0.0);
+        assert_eq!(
+            w.most_visited(),
+            0,
+            "visits {:?} of {:?}",
+            w.visits,
+            w.continuous
+        );
+        assert_eq!(w.q[0], 0.0, "the mode's Q: {:?}", w.q);
+        let best = o.most_visited();
+        assert!(
+            o.continuous[best].abs() > 0.05,
+            "a sample hit the mode: {:?}",
+            o.continuous
+        );
+        assert!(o.q[best] < 0.0);
+    }
+}
+
+#[test]
+fn the_mode_child_is_refused_where_it_is_undefined() {
+    let refused = |space: ActionSpace, policy: Vec<f32>, cfg: SearchConfig| match run_fixed(
+        space, policy, &cfg, true,
+    ) {
+        Err(CoreError::InvalidConfig { field, reason, .. }) => {
+            assert_eq!(field, "search.root_mode_child");
+            reason
+        }
+        other => panic!("expected InvalidConfig, got {other:?}"),
+    };
+    let discrete = SearchConfig {
+        num_sampled_actions: 3,
+        ..mode_config(true)
+    };
+    let r = refused(ActionSpace::discrete(3), vec![0.0; 3], discrete);
+    assert!(r.contains("pure discrete"), "{r}");
+    let (space, policy) = wide(0.0);
+    let corrected = SearchConfig {
+        root_uniform_samples: 2,
+        root_uniform_correction: true,
+        ..mode_config(true)
+    };
+    let r = refused(space.clone(), policy.clone(), corrected);
+    assert!(r.contains("root_uniform_correction"), "{r}");
+    let density = SearchConfig {
+        prior: rz_core::policy::PriorMode::Density,
+        ..mode_config(true)
+    };
+    let r = refused(space, policy, density);
+    assert!(r.contains("density"), "{r}");
 }

@@ -5,7 +5,9 @@ use super::gumbel::{self, GumbelScratch};
 use super::tree::{Forest, UNEXPANDED};
 use super::{Inference, Model, RootResult, RootRule, SearchConfig, SearchOptions, UnvisitedValue};
 use crate::error::CoreError;
-use crate::policy::{SampledChildren, dirichlet, log_proposal_ratios, sample_children};
+use crate::policy::{
+    PriorMode, SampledChildren, dirichlet, log_proposal_ratios, mode_action, sample_children,
+};
 use crate::rng::CoreRng;
 use crate::space::ActionSpace;
 
@@ -88,6 +90,7 @@ pub fn search_anytime<M: Model + ?Sized>(
             reason: "a pure discrete space samples its root children without replacement; the correction describes a mixture sample",
         });
     }
+    check_mode_child(config, &space)?;
     let shape = Shape::new(model.latent_dim(), &space, config);
     arena.prepare(batch, &shape);
     model.initial(obs, batch, &mut arena.inference)?;
@@ -104,6 +107,28 @@ pub fn search_anytime<M: Model + ?Sized>(
     }
     write_results(arena, &shape, config, out);
     Ok(done)
+}
+
+/// Refuses [`SearchConfig::root_mode_child`] where it is not defined: a pure discrete space, or
+/// beside the uniform-children correction.
+fn check_mode_child(config: &SearchConfig, space: &ActionSpace) -> Result<(), CoreError> {
+    if !config.root_mode_child {
+        return Ok(());
+    }
+    let reason = if space.continuous_dim() == 0 && space.discrete_dim() == 1 {
+        "a pure discrete space samples distinct root children; the mode child needs a continuous part"
+    } else if config.root_uniform_correction {
+        "search.root_uniform_correction's π/β describes sampled children; the mode child is not one"
+    } else if config.prior == PriorMode::Density {
+        "density priors are formed from the sampled children before the mode replaces one"
+    } else {
+        return Ok(());
+    };
+    Err(CoreError::InvalidConfig {
+        field: "search.root_mode_child",
+        value: "true".into(),
+        reason,
+    })
 }
 
 /// Sizes of one search call.
@@ -171,11 +196,15 @@ fn expand_roots(
             &a.inference.latent[b * s.latent..(b + 1) * s.latent],
         );
         let params = &a.inference.policy[b * s.pdim..(b + 1) * s.pdim];
+        let draw = ChildDraw {
+            uniform: root_uniform,
+            mode_first: config.root_mode_child,
+        };
         expand(
             &mut a.forest,
             space,
             config,
-            root_uniform,
+            draw,
             rng,
             &mut a.children,
             b,
@@ -242,7 +271,7 @@ fn simulate<M: Model + ?Sized>(
             &mut a.forest,
             space,
             config,
-            0,
+            ChildDraw::POLICY,
             rng,
             &mut a.children,
             b,
@@ -327,12 +356,28 @@ fn check_inference(
     Ok(())
 }
 
+/// How a node's K children are drawn: all from the policy at an inner node; at a root,
+/// `uniform` of them from the action box ([`SearchConfig::root_uniform_samples`]) and the first
+/// one replaced by the policy's mode ([`SearchConfig::root_mode_child`]).
+#[derive(Clone, Copy)]
+struct ChildDraw {
+    uniform: usize,
+    mode_first: bool,
+}
+
+impl ChildDraw {
+    const POLICY: Self = Self {
+        uniform: 0,
+        mode_first: false,
+    };
+}
+
 #[allow(clippy::too_many_arguments)]
 fn expand(
     forest: &mut Forest,
     space: &ActionSpace,
     config: &SearchConfig,
-    uniform: usize,
+    draw: ChildDraw,
     rng: &mut CoreRng,
     children: &mut SampledChildren,
     b: usize,
@@ -343,11 +388,17 @@ fn expand(
         space,
         params,
         config.num_sampled_actions as usize,
-        uniform,
+        draw.uniform,
         config.prior,
         rng,
         children,
     );
+    if draw.mode_first && children.count > 0 {
+        // The draws above are made as without the setting, so the random stream is unchanged.
+        let (c, d) = mode_action(space, params);
+        children.continuous[..c.len()].copy_from_slice(&c);
+        children.discrete[..d.len()].copy_from_slice(&d);
+    }
     let (dc, dd) = (forest.dc, forest.dd);
     let first = b * forest.node_cap + forest.used[b];
     forest.used[b] += children.count;

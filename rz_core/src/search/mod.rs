@@ -205,6 +205,20 @@ pub struct SearchConfig {
     /// false.
     #[serde(default, skip_serializing_if = "crate::skip::is_default")]
     pub root_uniform_correction: bool,
+    /// Whether the first of the K children of every root (exploring or not) is the policy's
+    /// mode instead of a sample: tanh of the Gaussian's mean, the most likely value of each
+    /// categorical ([`crate::policy::mode_action`]); default false. A wide policy over many
+    /// continuous dimensions rarely samples the action its mean describes: on the IEEE feeders
+    /// every regulator's tap is a continuous dimension quantised to 33 levels, K = 20 samples of
+    /// an 8-dimensional Gaussian almost never hold all taps, and each tap step costs reward.
+    /// The mode child gets the prior 1/K like every other child, and the search's visits to it
+    /// train the policy like any child's. Needs a space with a continuous part (a pure discrete
+    /// space samples distinct children, usually all of them) and excludes
+    /// `root_uniform_correction` (whose π/β describes sampled children only) and the `density`
+    /// prior (formed from the samples). Omitted from
+    /// config files while false.
+    #[serde(default, skip_serializing_if = "crate::skip::is_default")]
+    pub root_mode_child: bool,
     /// The root rule: `puct` (default, and when absent) or `gumbel` (see [`RootRule`]).
     #[serde(default)]
     pub root: RootRule,
@@ -227,6 +241,7 @@ impl Default for SearchConfig {
             unvisited_value: UnvisitedValue::ParentMean,
             root_uniform_samples: 0,
             root_uniform_correction: false,
+            root_mode_child: false,
             root: RootRule::Puct,
             gumbel: GumbelConfig::default(),
         }
