@@ -279,7 +279,7 @@ impl Model for Bandit {
 fn the_search_finds_the_mode_when_the_samples_miss_it() {
     // The best action is a = 0, the mode of a wide policy centred there; no sample hits it.
     let (space, policy) = wide(0.0);
-    let mut run = |on: bool| {
+    let run = |on: bool| {
         let mut out = Vec::new();
         search(
             &mut Bandit {
