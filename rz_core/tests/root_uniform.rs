@@ -352,3 +352,14 @@ fn the_mode_child_is_refused_where_it_is_undefined() {
     let r = refused(space, policy, density);
     assert!(r.contains("density"), "{r}");
 }
+
+#[test]
+fn a_trainer_refuses_the_mode_child_on_a_pure_discrete_task_before_it_starts() {
+    let mut cfg = rz_core::config::TrainConfig::for_env(rz_core::env::EnvKind::Cartpole, 0, 600);
+    cfg.search.root_mode_child = true;
+    match rz_core::train::Trainer::new(cfg, None) {
+        Err(CoreError::InvalidConfig { field, .. }) => assert_eq!(field, "search.root_mode_child"),
+        Err(other) => panic!("expected InvalidConfig, got {other:?}"),
+        Ok(_) => panic!("a CartPole trainer accepted the mode child"),
+    }
+}

@@ -6,7 +6,7 @@ use super::tree::{Forest, UNEXPANDED};
 use super::{Inference, Model, RootResult, RootRule, SearchConfig, SearchOptions, UnvisitedValue};
 use crate::error::CoreError;
 use crate::policy::{
-    PriorMode, SampledChildren, dirichlet, log_proposal_ratios, mode_action, sample_children,
+    SampledChildren, dirichlet, log_proposal_ratios, mode_action, sample_children,
 };
 use crate::rng::CoreRng;
 use crate::space::ActionSpace;
@@ -77,20 +77,12 @@ pub fn search_anytime<M: Model + ?Sized>(
     out: &mut Vec<RootResult>,
     stop: &mut dyn FnMut(u32) -> bool,
 ) -> Result<u32, CoreError> {
-    config.validate()?;
+    config.validate_for(model.action_space())?;
     if batch == 0 {
         out.clear();
         return Ok(0);
     }
     let space = model.action_space().clone();
-    if config.root_uniform_correction && space.continuous_dim() == 0 && space.discrete_dim() == 1 {
-        return Err(CoreError::InvalidConfig {
-            field: "search.root_uniform_correction",
-            value: "true".into(),
-            reason: "a pure discrete space samples its root children without replacement; the correction describes a mixture sample",
-        });
-    }
-    check_mode_child(config, &space)?;
     let shape = Shape::new(model.latent_dim(), &space, config);
     arena.prepare(batch, &shape);
     model.initial(obs, batch, &mut arena.inference)?;
@@ -107,28 +99,6 @@ pub fn search_anytime<M: Model + ?Sized>(
     }
     write_results(arena, &shape, config, out);
     Ok(done)
-}
-
-/// Refuses [`SearchConfig::root_mode_child`] where it is not defined: a pure discrete space, or
-/// beside the uniform-children correction.
-fn check_mode_child(config: &SearchConfig, space: &ActionSpace) -> Result<(), CoreError> {
-    if !config.root_mode_child {
-        return Ok(());
-    }
-    let reason = if space.continuous_dim() == 0 && space.discrete_dim() == 1 {
-        "a pure discrete space samples distinct root children; the mode child needs a continuous part"
-    } else if config.root_uniform_correction {
-        "search.root_uniform_correction's π/β describes sampled children; the mode child is not one"
-    } else if config.prior == PriorMode::Density {
-        "density priors are formed from the sampled children before the mode replaces one"
-    } else {
-        return Ok(());
-    };
-    Err(CoreError::InvalidConfig {
-        field: "search.root_mode_child",
-        value: "true".into(),
-        reason,
-    })
 }
 
 /// Sizes of one search call.

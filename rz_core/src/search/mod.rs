@@ -302,6 +302,41 @@ impl SearchConfig {
     }
 }
 
+impl SearchConfig {
+    /// [`Self::validate`], and the settings a space does not support: the uniform-children
+    /// correction and the mode child on a pure discrete space, the mode child beside the
+    /// correction or the `density` prior. A trainer checks this before it writes its run folder;
+    /// every search checks it again.
+    pub fn validate_for(&self, space: &ActionSpace) -> Result<(), CoreError> {
+        self.validate()?;
+        let pure_discrete = space.continuous_dim() == 0 && space.discrete_dim() == 1;
+        if self.root_uniform_correction && pure_discrete {
+            return Err(CoreError::InvalidConfig {
+                field: "search.root_uniform_correction",
+                value: "true".into(),
+                reason: "a pure discrete space samples its root children without replacement; the correction describes a mixture sample",
+            });
+        }
+        if !self.root_mode_child {
+            return Ok(());
+        }
+        let reason = if pure_discrete {
+            "a pure discrete space samples distinct root children; the mode child needs a continuous part"
+        } else if self.root_uniform_correction {
+            "search.root_uniform_correction's π/β describes sampled children; the mode child is not one"
+        } else if self.prior == PriorMode::Density {
+            "density priors are formed from the sampled children before the mode replaces one"
+        } else {
+            return Ok(());
+        };
+        Err(CoreError::InvalidConfig {
+            field: "search.root_mode_child",
+            value: "true".into(),
+            reason,
+        })
+    }
+}
+
 /// Per-call options that are not part of the stored configuration.
 #[derive(Clone, Copy, Debug)]
 pub struct SearchOptions {

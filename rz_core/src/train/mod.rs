@@ -284,6 +284,7 @@ impl Trainer {
         let faults = AttackFaults::default();
         let first = make_env(0)?;
         let spec = net_spec_of(&cfg, first.as_ref());
+        cfg.search.validate_for(&spec.action_space)?;
         let (actor, learner) = fresh_networks(&cfg, &spec)?;
         let mut first = Some(first);
         let mut make = |attacker: AttackerFactory, offset: u64| -> Result<Stream, CoreError> {
@@ -373,6 +374,7 @@ impl Trainer {
                 reason: "an offline run needs its offline settings (updates budget)",
             });
         }
+        cfg.search.validate_for(&spec.action_space)?;
         let (mut actor, mut learner) = fresh_networks(&cfg, &spec)?;
         // A normalising run takes its statistics from the recorded observations (clean ones
         // where the recording kept them).
