@@ -6,7 +6,8 @@
 # 16 random corners of the box, and with the filter the white-box stealth search on its
 # dynamics) is trained or searched against the agent *as judged* (defense in the loop).
 # Agents: the committed assets/hopper_smuzero (S-MuZero seed 1, 300k steps), RobustZero
-# (assets/hopper_robustzero, seed 0, judged bare with its training attacker as seen) and, when present,
+# (assets/hopper_robustzero, seed 0, and seeds 1-2 when their runs are done; judged bare with
+# their training attacker as seen) and, when present,
 # the other seeds' run folders of results/robots (runs/robots/smuzero_Hopper-v5_targetnet_seed<k>,
 # made by CONFIG=scripts/configs/robots_targetnet.json TAG=_targetnet SEEDS=<k> ENVS=Hopper-v5
 # bash scripts/reproduce_robot_results.sh). Two jobs at a time; a rerun skips finished reports
@@ -50,18 +51,27 @@ for seed in 1 0 2; do
 --ppo-settings default,entropy --corners 16 --corner-episodes 2 > $LOGS/$run.log 2>&1" >> "$jobs_file"
   done
 done
-# RobustZero (assets/hopper_robustzero, seed 0), bare, with the same portfolio and its training
-# attacker (the seed-1 S-MuZero's ppo-default-s1 above) as its seen row: after the jobs above,
-# which train that attacker.
+# RobustZero, bare, with the same portfolio and its training attacker (the seed-1 S-MuZero's
+# ppo-default-s1 above) as its seen row: seed 0 is assets/hopper_robustzero, seeds 1 and 2 their
+# finished runs of results/robots (ALGO=robustzero ... SEEDS=<k>, see results/robots/README.md).
+# After the jobs above, which train that attacker.
 RZ_SEEN="$OUT/smuzero_hopper_seed1_bare/eps0.075/adversaries/ppo-default-s1"
-rz_run=robustzero_seed0_bare rz_out="$OUT/robustzero_hopper_seed0_bare"
-rz_job=""
-if { [ -z "${RZ_ONLY:-}" ] || [ "$RZ_ONLY" = "$rz_run" ]; } \
-  && { [ -n "${RZ_FORCE:-}" ] || [ ! -f "$rz_out/report.json" ]; }; then
-  rz_job="$B robustness --checkpoint assets/hopper_robustzero --eps 0.075 --eps-unit std \
+rz_jobs="$(mktemp)"
+robustzero_of() {
+  if [ "$1" = 0 ]; then echo assets/hopper_robustzero; return; fi
+  [ -f "results/robots/robustzero_Hopper-v5_targetnet_seed${1}_eval.json" ] || return 1
+  echo "runs/robots/robustzero_Hopper-v5_targetnet_seed${1}"
+}
+for seed in 0 1 2; do
+  agent="$(robustzero_of $seed)" && [ -f "$agent/checkpoint/state.json" ] \
+    || { echo "skip RobustZero seed $seed: no finished run"; continue; }
+  rz_run="robustzero_seed${seed}_bare" rz_out="$OUT/robustzero_hopper_seed${seed}_bare"
+  [ -z "${RZ_ONLY:-}" ] || [ "$RZ_ONLY" = "$rz_run" ] || continue
+  [ -n "${RZ_FORCE:-}" ] || [ ! -f "$rz_out/report.json" ] || continue
+  echo "$B robustness --checkpoint $agent --eps 0.075 --eps-unit std \
 --out $rz_out --seen $RZ_SEEN --episodes 10 --seed 12345 --adv-steps 50000 --adv-seed 0 \
---ppo-seeds 2 --ppo-settings default,entropy --corners 16 --corner-episodes 2"
-fi
+--ppo-seeds 2 --ppo-settings default,entropy --corners 16 --corner-episodes 2 > $LOGS/$rz_run.log 2>&1" >> "$rz_jobs"
+done
 # Beside each report's portfolio: the white-box critic attack (`--attack critic`, written after
 # these reports were made; `rz_train robustness --critic` puts it in the portfolio) and longer
 # attackers: a 50k-step PPO sees only ~50 Hopper episodes, so PPO is trained 4x longer (200k
@@ -87,5 +97,6 @@ done
 mkdir -p "$EXTRA"
 xargs -P "${RZ_JOBS:-2}" -I{} bash -c {} < "$jobs_file"
 rm -f "$jobs_file"
-[ -z "$rz_job" ] || bash -c "$rz_job > $LOGS/$rz_run.log 2>&1"
+xargs -P "${RZ_JOBS:-2}" -I{} bash -c {} < "$rz_jobs"
+rm -f "$rz_jobs"
 python3 scripts/summarize_defense_hopper.py "$OUT"

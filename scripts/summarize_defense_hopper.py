@@ -119,8 +119,8 @@ def readme(rows: list[dict]) -> str:
         "corners, and with the filter the stealth search) was trained or searched against the agent "
         "*with its defense on*. Greedy evaluation, 10 episodes per row, seed 12345.",
         "",
-        "RobustZero (`robustzero_hopper_seed0_bare`, `assets/hopper_robustzero`) was trained against the "
-        "seed-1 S-MuZero's strongest PPO of this portfolio (`ppo-default-s1`): its seen row.",
+        "RobustZero (seed 0: `assets/hopper_robustzero`; seeds 1-2: their runs of `results/robots/`) was trained "
+        "against the seed-1 S-MuZero's strongest PPO of this portfolio (`ppo-default-s1`): its seen row.",
         "",
         "| agent | seed | defense | natural (bare) | natural (as judged) | seen | adaptive worst | random worst |",
         "|---|---|---|---|---|---|---|---|",
