@@ -49,6 +49,9 @@ def recipe_of(config: dict) -> str:
     uniform = search.get("root_uniform_samples", 0)
     parts.append(f"{uniform} uniform root children" + (" (target corrected)" if search.get("root_uniform_correction")
                                                        else "") if uniform else "no uniform root children")
+    if config.get("lr_schedule"):
+        lr = config["lr_schedule"]
+        parts.append(f"{lr['kind']} learning rate to {lr['final_fraction']:g}×")
     if search.get("root_mode_child"):
         parts.append("the policy's mode as first root child")
     if loss.get("temporal_weight"):

@@ -48,6 +48,57 @@ pub enum ValueBootstrap {
     TargetNet,
 }
 
+/// How the learning rate moves over a run (`lr_schedule`; default `constant`). The schedule
+/// runs over the run's planned updates, U = `updates_per_env_step` × (`env_steps` −
+/// `min_replay_steps`) online or `offline.updates` offline, and holds its final rate after
+/// them. A run resumed with a larger budget stretches its schedule from where it stands.
+/// Config files spell it `{"kind": "cosine", "final_fraction": 0.1}`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum LrSchedule {
+    /// `learning_rate` throughout.
+    #[default]
+    Constant,
+    /// From `learning_rate` down to `final_fraction` × `learning_rate` in a straight line.
+    Linear {
+        /// The last rate as a fraction of the first, in [0, 1].
+        final_fraction: f64,
+    },
+    /// Half a cosine from `learning_rate` down to `final_fraction` × `learning_rate`
+    /// (Loshchilov & Hutter's schedule without restarts).
+    Cosine {
+        /// The last rate as a fraction of the first, in [0, 1].
+        final_fraction: f64,
+    },
+}
+
+impl LrSchedule {
+    /// The factor on the base rate after `done` of `planned` updates (1 at the start).
+    pub fn factor(self, done: u64, planned: u64) -> f64 {
+        let progress = if planned == 0 {
+            1.0
+        } else {
+            (done as f64 / planned as f64).min(1.0)
+        };
+        match self {
+            Self::Constant => 1.0,
+            Self::Linear { final_fraction: f } => 1.0 - (1.0 - f) * progress,
+            Self::Cosine { final_fraction: f } => {
+                f + (1.0 - f) * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos())
+            }
+        }
+    }
+
+    fn final_fraction(self) -> Option<f64> {
+        match self {
+            Self::Constant => None,
+            Self::Linear { final_fraction } | Self::Cosine { final_fraction } => {
+                Some(final_fraction)
+            }
+        }
+    }
+}
+
 /// Updates between copies of θ into the value target network (default of
 /// `target_net_interval`; LightZero's `target_update_freq`).
 fn target_net_interval() -> u64 {
@@ -140,8 +191,12 @@ pub struct TrainConfig {
     /// one with 1. RobustZero's learner always uses 1.
     #[serde(default = "one")]
     pub learner_threads: usize,
-    /// Adam learning rate (default 3e-3).
+    /// Adam learning rate (default 3e-3): the rate of the first update, see `lr_schedule`.
     pub learning_rate: f64,
+    /// How the learning rate moves over the run (default `constant`, and when absent; omitted
+    /// from config files while constant). The decoupled decay, ς·w, follows the scheduled ς.
+    #[serde(default, skip_serializing_if = "crate::skip::is_default")]
+    pub lr_schedule: LrSchedule,
     /// Decoupled (AdamW-style) weight decay coefficient w of the S-MuZero learners (`smuzero`,
     /// `smuzero-worst`, `smuzero-random`): after every clipped Adam step θ ← (1 − ς·w)·θ with
     /// ς = `learning_rate`, so the decay per step is exactly ς·w (logged as `decay_per_step`;
@@ -418,6 +473,7 @@ impl TrainConfig {
             batch_size: 256,
             learner_threads: 1,
             learning_rate: 3e-3,
+            lr_schedule: LrSchedule::Constant,
             weight_decay: DEFAULT_WEIGHT_DECAY,
             grad_clip_norm: 0.5,
             unroll_steps: 5,
@@ -539,6 +595,15 @@ impl TrainConfig {
                 self.reward_scale.to_string(),
             ),
         ];
+        if let Some(f) = self.lr_schedule.final_fraction()
+            && !(f.is_finite() && (0.0..=1.0).contains(&f))
+        {
+            return Err(CoreError::InvalidConfig {
+                field: "lr_schedule.final_fraction",
+                value: f.to_string(),
+                reason: "must be in [0, 1]",
+            });
+        }
         for (field, v, zero_ok, text) in rates {
             if !(v.is_finite() && (v > 0.0 || (zero_ok && v == 0.0))) {
                 return Err(CoreError::InvalidConfig {
@@ -553,6 +618,24 @@ impl TrainConfig {
             }
         }
         Ok(())
+    }
+
+    /// The learner updates the run plans: `offline.updates` offline, else
+    /// `updates_per_env_step` × (`env_steps` − `min_replay_steps`).
+    pub fn planned_updates(&self) -> u64 {
+        match &self.offline {
+            Some(o) => o.updates,
+            None => {
+                let learnable = self.env_steps.saturating_sub(self.min_replay_steps as u64);
+                (f64::from(self.updates_per_env_step) * learnable as f64) as u64
+            }
+        }
+    }
+
+    /// The learning rate of the update after `done` updates (`learning_rate` under the
+    /// schedule).
+    pub fn learning_rate_at(&self, done: u64) -> f64 {
+        self.learning_rate * self.lr_schedule.factor(done, self.planned_updates())
     }
 
     /// Whether this algorithm collects D_WC under a worst-case attacker.
@@ -585,6 +668,65 @@ mod tests {
             Err(CoreError::InvalidConfig { field, .. }) => Some(field),
             _ => None,
         }
+    }
+
+    #[test]
+    fn the_schedules_factors_by_hand() {
+        let near = |a: f64, b: f64| assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+        let cos = LrSchedule::Cosine {
+            final_fraction: 0.1,
+        };
+        near(cos.factor(0, 100), 1.0);
+        near(cos.factor(50, 100), 0.55); // 0.1 + 0.9 · (1 + cos π/2) / 2
+        near(cos.factor(100, 100), 0.1);
+        near(cos.factor(400, 100), 0.1); // held after the plan
+        let lin = LrSchedule::Linear {
+            final_fraction: 0.0,
+        };
+        near(lin.factor(25, 100), 0.75);
+        near(lin.factor(100, 100), 0.0);
+        near(LrSchedule::Constant.factor(99, 100), 1.0);
+    }
+
+    #[test]
+    fn the_schedule_runs_over_the_planned_updates() {
+        let mut cfg = TrainConfig::for_env(EnvKind::Cartpole, 0, 10_000);
+        cfg.min_replay_steps = 2_000;
+        cfg.updates_per_env_step = 0.25;
+        assert_eq!(cfg.planned_updates(), 2_000);
+        cfg.lr_schedule = LrSchedule::Linear {
+            final_fraction: 0.5,
+        };
+        assert!((cfg.learning_rate_at(1_000) - 0.75 * cfg.learning_rate).abs() < 1e-15);
+        cfg.offline =
+            Some(serde_json::from_value(serde_json::json!({"updates": 4_000})).expect("offline"));
+        assert_eq!(cfg.planned_updates(), 4_000);
+    }
+
+    #[test]
+    fn schedules_are_validated_and_constant_stays_out_of_files() {
+        let mut cfg = TrainConfig::for_env(EnvKind::Cartpole, 0, 1_000);
+        let text = serde_json::to_string(&cfg).expect("serialises");
+        assert!(!text.contains("lr_schedule"), "{text}");
+        cfg.lr_schedule = LrSchedule::Cosine {
+            final_fraction: 1.5,
+        };
+        assert_eq!(field_of(&cfg), Some("lr_schedule.final_fraction"));
+        let mut value = serde_json::to_value(TrainConfig::for_env(EnvKind::Cartpole, 0, 1_000))
+            .expect("serialises");
+        value["lr_schedule"] = serde_json::json!({"kind": "cosine", "final_fraction": 0.1});
+        let read: TrainConfig = serde_json::from_value(value.clone()).expect("a cosine schedule");
+        assert_eq!(
+            read.lr_schedule,
+            LrSchedule::Cosine {
+                final_fraction: 0.1
+            }
+        );
+        value["lr_schedule"] = serde_json::json!({"kind": "cosine", "final": 0.1});
+        assert!(
+            serde_json::from_value::<TrainConfig>(value).is_err(),
+            "unknown key accepted"
+        );
     }
 
     #[test]

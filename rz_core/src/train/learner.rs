@@ -369,8 +369,9 @@ impl Learner {
         };
         let grad_norm = clip_global_norm(&net, &mut grads, cfg.grad_clip_norm);
         let param_norm = param_norm(&net);
-        let (net, decay_per_step) = decay_decoupled(net, cfg.learning_rate, cfg.weight_decay);
-        self.net = Some(self.optim.step(cfg.learning_rate, net, grads));
+        let lr = cfg.learning_rate_at(self.updates);
+        let (net, decay_per_step) = decay_decoupled(net, lr, cfg.weight_decay);
+        self.net = Some(self.optim.step(lr, net, grads));
         self.updates += 1;
         Ok(Some(UpdateStats {
             total: v[0],

@@ -419,10 +419,11 @@ impl RobustLearner {
         clip_global_norm(&net, &mut grads, cfg.grad_clip_norm);
         // The decoupled decay, on θ only (φ is never decayed), then Adam on θ and φ.
         let RobustNet { mu, ctr } = net;
-        let (mu, decay_per_step) = decay_decoupled(mu, cfg.learning_rate, stats.w2);
+        let lr = cfg.learning_rate_at(self.updates);
+        let (mu, decay_per_step) = decay_decoupled(mu, lr, stats.w2);
         stats.decay_per_step = decay_per_step;
         let net = RobustNet { mu, ctr };
-        self.net = Some(self.optim.step(cfg.learning_rate, net, grads));
+        self.net = Some(self.optim.step(lr, net, grads));
         self.updates += 1;
         Ok(Some(stats))
     }
@@ -615,6 +616,42 @@ mod tests {
             max_change(&phi0, &values(&l.net().ctr)) > 1e-4,
             "with c3 > 0 the consistency term trains φ"
         );
+    }
+
+    #[test]
+    fn the_step_and_the_decay_follow_the_scheduled_rate() {
+        let d = device();
+        let (wc, rc) = (buffer(SEEN_WC, Some(O_WC)), buffer(SEEN_RC, Some(O_RC)));
+        let mut c = cfg();
+        c.robust.ablation = Some(Ablation::W2);
+        c.robust.w2_fixed = 10.0;
+        c.lr_schedule = crate::config::LrSchedule::Linear {
+            final_fraction: 0.0,
+        };
+        // Two planned updates: rates 1e-2, 5e-3, then 0 held.
+        c.updates_per_env_step = 1.0;
+        c.env_steps = c.min_replay_steps as u64 + 2;
+        let mut l = learner(fresh_net(&d), &d);
+        let mut decays = Vec::new();
+        for _ in 0..2 {
+            decays.push(
+                l.update(&wc, &rc, &c)
+                    .expect("update")
+                    .expect("stats")
+                    .decay_per_step,
+            );
+        }
+        let before = values(&l.net().mu);
+        decays.push(
+            l.update(&wc, &rc, &c)
+                .expect("update")
+                .expect("stats")
+                .decay_per_step,
+        );
+        near(decays[0], 0.1, "ς0·w2 = 1e-2 · 10");
+        near(decays[1], 0.05, "halfway: ς = 5e-3");
+        assert_eq!(decays[2], 0.0, "after the plan: ς = 0");
+        assert_eq!(values(&l.net().mu), before, "a zero rate moves nothing");
     }
 
     #[test]
