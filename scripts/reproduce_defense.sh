@@ -8,6 +8,7 @@
 # defense).
 #   bash scripts/reproduce_defense.sh            # all of them
 #   RZ_ONLY=smuzero_cartpole_seed0 bash ...      # one agent (both defenses)
+#   RZ_ONLY=smuzero-sa1000_cartpole_seed0 bash ... # one SA-trained agent: trained, then judged
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/lib.sh
@@ -18,14 +19,16 @@ OUT=results/defenses
 LOGS=runs/defenses_logs
 mkdir -p "$LOGS"
 jobs_file="$(mktemp)"
-# agent:flag spec (--defense: the eps-ball max-min; --filter: the bias filter; both: filter first).
+# agent:seeds:flag spec (--defense: the eps-ball max-min; --filter: the bias filter; both: filter
+# first). The filter, the defense that helps, is judged on every seed robust_protocols has for
+# S-MuZero (0-4) and S-MuZero-random (0-3), so issue 29's bar compares like with like.
 PLAN=(
-  "smuzero:--filter bias" "robustzero:--filter bias" "smuzero-random:--filter bias"
-  "smuzero:--filter bias --defense ball" "smuzero:--defense ball" "smuzero:--defense ball,agg=mean"
+  "smuzero:0 1 2 3 4:--filter bias" "robustzero:0 1:--filter bias" "smuzero-random:0 1 2 3:--filter bias"
+  "smuzero:0 1:--filter bias --defense ball" "smuzero:0 1:--defense ball" "smuzero:0 1:--defense ball,agg=mean"
 )
 for entry in "${PLAN[@]}"; do
-  agent="${entry%%:*}"; flags="${entry#*:}"
-  for seed in 0 1; do
+  agent="${entry%%:*}"; rest="${entry#*:}"; seeds="${rest%%:*}"; flags="${rest#*:}"
+  for seed in $seeds; do
     run="${agent}_cartpole_seed${seed}"
     [ -z "${RZ_ONLY:-}" ] || [ "$RZ_ONLY" = "$run" ] || continue
     seen=()
@@ -42,6 +45,38 @@ for entry in "${PLAN[@]}"; do
 > $LOGS/${run}_${tag}.log 2>&1" >> "$jobs_file"
   done
 done
+# Agents trained with a defense: S-MuZero with the SA-style smoothness regulariser on h
+# (results/defenses/configs/sa1000_eps0.05.json: kappa 1000 inside the eps-0.05 box), seeds 0-1,
+# 50k env steps, trained here into runs/defenses/ (not committed: a probe's agents), then judged
+# bare and with the bias filter like the agents above (no seen attacker: S-MuZero trains clean).
+TRAINED=runs/defenses
+train_file="$(mktemp)"
+for seed in 0 1; do
+  run="smuzero-sa1000_cartpole_seed${seed}"
+  [ -z "${RZ_ONLY:-}" ] || [ "$RZ_ONLY" = "$run" ] || continue
+  agent="$TRAINED/$run"
+  todo=""
+  for entry in "bare:" "filter:--filter bias"; do
+    tag="${entry%%:*}"; flags="${entry#*:}"
+    out="$OUT/${run}_${tag}"
+    [ -n "${RZ_FORCE:-}" ] || [ ! -f "$out/report.json" ] || continue
+    todo=1
+    echo "$B robustness --checkpoint $agent --eps 0.05 --out $out $flags \
+--episodes 50 --seed 12345 --adv-steps 50000 --adv-seed $seed \
+--ppo-seeds 3 --ppo-settings default,entropy --corners 64 --corner-episodes 5 \
+> $LOGS/${run}_${tag}.log 2>&1" >> "$jobs_file"
+  done
+  [ -n "$todo" ] || continue
+  if [ -f "$agent/checkpoint/state.json" ]; then
+    echo "$B train --resume $agent > $LOGS/train_$run.log 2>&1" >> "$train_file"
+  else
+    echo "$B train --env cartpole --algo smuzero --env-steps 50000 --seed $seed \
+--config $OUT/configs/sa1000_eps0.05.json --out $agent > $LOGS/train_$run.log 2>&1" >> "$train_file"
+  fi
+done
+mkdir -p "$TRAINED"
+xargs -P "${RZ_JOBS:-2}" -I{} bash -c {} < "$train_file"
+rm -f "$train_file"
 # Longer attackers: several 50k-step PPO members were still improving against the filtered
 # agent, so PPO is trained 4x longer (200k steps, seed 100) against S-MuZero with the filter and
 # without it, each evaluated on the report's episodes.

@@ -6,7 +6,8 @@
 Each folder <agent>_cartpole_seed<k>_<defense>/ (defense: filter, ball, ball_agg-mean, filter_ball)
 holds `rz_train robustness --filter/--defense`'s report
 (format 2) for the committed agent results/robust_protocols/<agent>_cartpole_seed<k>/agent at one
-budget: the bare agent's natural return, the defended agent's natural return at that budget's
+budget (an agent trained with a defense, such as smuzero-sa1000, is trained by the script and
+also judged bare: its <defense> is `bare` and its undefended figures come from that report): the bare agent's natural return, the defended agent's natural return at that budget's
 radius, and the seen, adaptive (every member trained or searched against the defended agent) and
 random protocols. Beside each defended figure sits the same agent's undefended one at the same
 budget, from results/robust_protocols/<agent>_cartpole_seed<k>/report.json (same evaluation
@@ -25,8 +26,9 @@ import statistics
 import sys
 import textwrap
 
-RUN = re.compile(r"^(?P<agent>[a-z0-9-]+)_(?P<env>cartpole)_seed(?P<seed>\d+)_(?P<defense>(ball|filter).*)$")
-LABEL = {"robustzero": "RobustZero", "smuzero": "S-MuZero", "smuzero-random": "S-MuZero-random"}
+RUN = re.compile(r"^(?P<agent>[a-z0-9-]+)_(?P<env>cartpole)_seed(?P<seed>\d+)_(?P<defense>(ball|filter|bare).*)$")
+LABEL = {"robustzero": "RobustZero", "smuzero": "S-MuZero", "smuzero-random": "S-MuZero-random",
+         "smuzero-sa1000": "S-MuZero + SA κ 1000"}
 SOURCE = pathlib.Path("results/robust_protocols")
 
 
@@ -48,6 +50,9 @@ def entry(folder: pathlib.Path, m: re.Match, source: pathlib.Path) -> dict:
     at = report["at"][0]
     eps = at["eps"]
     base_path = source / f"{m['agent']}_{m['env']}_seed{m['seed']}" / "report.json"
+    if not base_path.is_file():
+        # An agent trained here (not in results/robust_protocols): its own bare report.
+        base_path = folder.parent / f"{m['agent']}_{m['env']}_seed{m['seed']}_bare" / "report.json"
     base = json.loads(base_path.read_text()) if base_path.is_file() else None
     base_at = at_eps(base, eps) if base else None
     worst = next((r for r in at["adaptive"] if r["attack"] == at["adaptive_worst"]["attack"]), {})
@@ -65,6 +70,19 @@ def entry(folder: pathlib.Path, m: re.Match, source: pathlib.Path) -> dict:
         "long_ppo": long or None,
         "adaptive_all": min([protocols(at)["adaptive"]] + ([long["defended"]] if "defended" in long else [])),
     }
+
+
+def bar_of(rand: dict, smz: dict, floor: float, eps: float, seeds: list) -> dict | None:
+    """Issue 29's bar from undefended S-MuZero-random's adaptive worst case and S-MuZero's natural
+    return ({seed: figure}) on `seeds` (those of them each has), or None when either has none."""
+    r = [rand[k] for k in seeds if k in rand]
+    n = [smz[k] for k in seeds if k in smz]
+    if not r or not n:
+        return None
+    rand_adv, smz_nat = median(r), median(n)
+    return {"eps": eps, "floor": floor, "seeds": sorted(seeds), "smuzero_random_seeds": [k for k in sorted(seeds) if k in rand],
+            "smuzero_random_adaptive": rand_adv, "smuzero_natural": smz_nat,
+            "adaptive_needed": round(floor + 2 * (rand_adv - floor), 2), "natural_needed": round(0.95 * smz_nat, 2)}
 
 
 def median(xs: list) -> float | None:
@@ -98,24 +116,24 @@ def summarise(folder: pathlib.Path, source: pathlib.Path = SOURCE) -> dict:
     bar = None
     eps = sorted({r["eps"] for r in rows})
     if len(eps) == 1:
-        rand, smz = [], []
+        rand, smz = {}, {}
         for p in sorted(source.glob("*_cartpole_seed*/report.json")):
-            m = re.match(r"^(?P<agent>[a-z0-9-]+)_cartpole_seed\d+$", p.parent.name)
+            m = re.match(r"^(?P<agent>[a-z0-9-]+)_cartpole_seed(?P<seed>\d+)$", p.parent.name)
             rep = json.loads(p.read_text())
             at = at_eps(rep, eps[0])
             if m and m["agent"] == "smuzero-random" and at:
-                rand.append(at["adaptive_worst"]["mean"])
+                rand[int(m["seed"])] = at["adaptive_worst"]["mean"]
             if m and m["agent"] == "smuzero":
-                smz.append(rep["natural"]["mean"])
+                smz[int(m["seed"])] = rep["natural"]["mean"]
         if rand and smz:
-            rand_adv, smz_nat = median(rand), median(smz)
-            bar = {"eps": eps[0], "floor": floor, "smuzero_random_adaptive": rand_adv, "smuzero_natural": smz_nat,
-                   "adaptive_needed": round(floor + 2 * (rand_adv - floor), 2),
-                   "natural_needed": round(0.95 * smz_nat, 2)}
+            bar = bar_of(rand, smz, floor, eps[0], sorted(set(rand) | set(smz)))
             for t in table:
-                t["meets_bar"] = (t["adaptive_defended_all"] is not None
-                                  and t["adaptive_defended_all"] >= bar["adaptive_needed"]
-                                  and t["natural_defended"] >= bar["natural_needed"])
+                # Like with like: the undefended references on this row's seeds only.
+                own = bar_of(rand, smz, floor, eps[0], t["seeds"])
+                t["bar_on_its_seeds"] = own
+                t["meets_bar"] = (own is not None and t["adaptive_defended_all"] is not None
+                                  and t["adaptive_defended_all"] >= own["adaptive_needed"]
+                                  and t["natural_defended"] >= own["natural_needed"])
     switch = {}
     for p in sorted((folder / "switch").glob("*.json")) if (folder / "switch").is_dir() else []:
         m = re.match(r"^(?P<run>[a-z0-9-]+_cartpole_seed\d+)_switch(?P<attack>.+)_(?P<side>bare|filter)$", p.stem)
@@ -176,12 +194,23 @@ def readme(s: dict) -> str:
             lines.append(f"| {run} | {cells[0]} | {cells[1]} |")
     b = s["bar"]
     if b:
-        met = [t for t in s["table"] if t.get("meets_bar")]
-        lines += ["", textwrap.fill(f"Issue 29's bar (on the adaptive worst case including the longer attackers): adaptive worst case ≥ {b['adaptive_needed']:.1f} (floor {b['floor']:.1f} "
-                      f"+ 2 × (S-MuZero-random's {b['smuzero_random_adaptive']:.1f} − floor)) with natural ≥ "
-                      f"{b['natural_needed']:.1f} (95 % of S-MuZero's {b['smuzero_natural']:.1f}): "
-                      + ("met by " + ", ".join(f"{LABEL.get(t['agent'], t['agent'])} `{t['defense']}`" for t in met)
-                         if met else "**not met** by any defended agent."), 100, break_on_hyphens=False)]
+        lines += ["", textwrap.fill(
+            "Issue 29's bar (on the adaptive worst case including the longer attackers): adaptive worst case at least "
+            "twice as far above the floor as undefended S-MuZero-random's, natural at least 95 % of S-MuZero's, both "
+            "taken on the defended row's own seeds (medians). Over every seed of `results/robust_protocols` it reads "
+            f"adaptive ≥ {b['adaptive_needed']:.1f} (floor {b['floor']:.1f} + 2 × ({b['smuzero_random_adaptive']:.1f} "
+            f"− floor), seeds {b['smuzero_random_seeds']}) and natural ≥ {b['natural_needed']:.1f} "
+            f"(95 % of {b['smuzero_natural']:.1f}).", 100, break_on_hyphens=False), "",
+            "| agent | defense | seeds | adaptive defended, all attacks | needed on those seeds | natural defended "
+            "| needed | met |", "|---|---|---|---|---|---|---|---|"]
+        for t in s["table"]:
+            own = t.get("bar_on_its_seeds")
+            if own is None:
+                continue
+            lines.append(f"| {LABEL.get(t['agent'], t['agent'])} | `{t['defense']}` | {t['seeds']} | "
+                         f"{fmt(t['adaptive_defended_all'])} | {fmt(own['adaptive_needed'])} | "
+                         f"{fmt(t['natural_defended'])} | {fmt(own['natural_needed'])} | "
+                         f"{'**yes**' if t['meets_bar'] else 'no'} |")
     return "\n".join(lines) + "\n"
 
 

@@ -148,7 +148,7 @@ class DefenseSummaryTest(unittest.TestCase):
                 protocol_report(src, "smuzero", seed, 300.0 + seed, {0.05: (None, {"ppo-default-s0": 100.0}, 290.0)})
                 protocol_report(src, "smuzero-random", seed, 350.0, {0.05: (50.0, {"corner:+---": 110.0}, 300.0)})
                 # The defended S-MuZero: its own report format, with the defended natural row.
-                protocol_report(out, "smuzero", seed, 300.0 + seed, {0.05: (None, {"stealth:+---@1": 215.0 + seed,
+                protocol_report(out, "smuzero", seed, 300.0 + seed, {0.05: (None, {"stealth:+---@1": 150.0 + seed,
                                                                                     "ppo-default-s0": 230.0}, 295.0)})
                 d = out / f"smuzero_cartpole_seed{seed}"
                 r = json.loads((d / "report.json").read_text())
@@ -156,16 +156,30 @@ class DefenseSummaryTest(unittest.TestCase):
                 r["at"][0]["natural"] = {"attack": "none", "mean": 298.0, "overridden": None}
                 d.rename(out / f"smuzero_cartpole_seed{seed}_filter")
                 (out / f"smuzero_cartpole_seed{seed}_filter" / "report.json").write_text(json.dumps(r))
+            # Two more undefended S-MuZero-random seeds, weak ones: they lower the bar over every seed
+            # but not on the defended row's seeds 0-1.
+            for seed in (2, 3):
+                protocol_report(src, "smuzero-random", seed, 350.0, {0.05: (50.0, {"corner:+---": 20.0}, 300.0)})
             s = sd.summarise(out, src)
             (t,) = s["table"]
             self.assertEqual((t["agent"], t["seeds"]), ("smuzero", [0, 1]))
-            self.assertEqual(t["adaptive_defended"], 215.5, "the stealth rows are the worst case")
+            self.assertEqual(t["adaptive_defended"], 150.5, "the stealth rows are the worst case")
             self.assertEqual(t["adaptive_undefended"], 100.0)
             self.assertEqual((t["natural_bare"], t["natural_defended"]), (300.5, 298.0))
-            # The bar: floor 10 + 2 x (S-MuZero-random's 110 - 10) = 210, natural >= 0.95 x 300.5.
-            self.assertEqual(s["bar"]["adaptive_needed"], 210.0)
+            # Over every seed: floor 10 + 2 x (median(110, 110, 20, 20) = 65 - 10) = 120, which 150.5
+            # passes. On seeds 0-1: 10 + 2 x (110 - 10) = 210, which it does not: like with like.
+            self.assertEqual(s["bar"]["adaptive_needed"], 120.0)
+            self.assertEqual(t["bar_on_its_seeds"]["adaptive_needed"], 210.0)
+            self.assertFalse(t["meets_bar"])
+            self.assertIn("| 150.5 | 210.0 | 298.0 | 285.5 | no |", sd.readme(s))
+            # A row above its own seeds' bar meets it.
+            for seed in (0, 1):
+                f = out / f"smuzero_cartpole_seed{seed}_filter" / "report.json"
+                f.write_text(f.read_text().replace(f'"stealth:+---@1", "mean": {150.0 + seed}',
+                                                   f'"stealth:+---@1", "mean": {215.0 + seed}'))
+            (t,) = sd.summarise(out, src)["table"]
+            self.assertEqual(t["adaptive_defended"], 215.5)
             self.assertTrue(t["meets_bar"])
-            self.assertIn("met by S-MuZero", sd.readme(s))
 
 
 def train_run(out: pathlib.Path, name: str, evals: list, wall_per_line: float = 10.0) -> None:
