@@ -20,11 +20,11 @@ LOGS=runs/defenses_logs
 mkdir -p "$LOGS"
 jobs_file="$(mktemp)"
 # agent:seeds:flag spec (--defense: the eps-ball max-min; --filter: the bias filter; both: filter
-# first). The filter, the defense that helps, is judged on every seed robust_protocols has for
+# first). The filter, the defense that helps (alone and with the ball), is judged on every seed robust_protocols has for
 # S-MuZero (0-4) and S-MuZero-random (0-3), so issue 29's bar compares like with like.
 PLAN=(
   "smuzero:0 1 2 3 4:--filter bias" "robustzero:0 1:--filter bias" "smuzero-random:0 1 2 3:--filter bias"
-  "smuzero:0 1:--filter bias --defense ball" "smuzero:0 1:--defense ball" "smuzero:0 1:--defense ball,agg=mean"
+  "smuzero:0 1 2 3 4:--filter bias --defense ball" "smuzero:0 1:--defense ball" "smuzero:0 1:--defense ball,agg=mean"
 )
 for entry in "${PLAN[@]}"; do
   agent="${entry%%:*}"; rest="${entry#*:}"; seeds="${rest%%:*}"; flags="${rest#*:}"
