@@ -51,12 +51,27 @@ pub struct FilterSpec {
     pub rho: f64,
     /// Measurement noise standard deviation as a fraction of r (default 0.05).
     pub noise: f64,
+    /// Pin at 0 the offset of every dimension the fitted dynamics cannot reveal (`pin=on`;
+    /// default off). A dimension is blind when its column of A − I is below [`BLIND_TOL`]:
+    /// nothing, itself included, depends on it, as a cart's position on CartPole. Its offset
+    /// then has no signature, and with drift allowed the filter explains *other* dimensions'
+    /// offsets by letting it wander: on CartPole a cart-velocity offset, whose signature is
+    /// the position's changes, went into a drifting position offset instead (traced by
+    /// `rz_train/tests/filter_trace.rs`). Pinned, its bias has no process noise and stays 0.
+    /// Measured there, pinning finds the velocity offset but the pole's angular velocity takes
+    /// the confusion over, and the returns under constant corners do not rise
+    /// (`results/defenses/NOTES.md`); an option to study, not a default.
+    pub pin: bool,
 }
+
+/// A dimension whose column of A − I has no entry above this is blind to the filter (see
+/// [`FilterSpec::pin`]): its offset moves the one-step prediction by less than 0.1 % of itself.
+pub const BLIND_TOL: f64 = 1e-3;
 
 impl FilterSpec {
     /// Parses a spec; `none` is `Ok(None)`.
     pub fn parse(s: &str) -> Result<Option<Self>, CoreError> {
-        let usage = "expected none or bias[,radius=R][,unit=raw|std][,drift=D][,rho=P][,noise=N]";
+        let usage = "expected none or bias[,radius=R][,unit=raw|std][,drift=D][,rho=P][,noise=N][,pin=on|off]";
         let Some(options) = spec_options(s, "bias", "filter", usage)? else {
             return Ok(None);
         };
@@ -66,6 +81,7 @@ impl FilterSpec {
             drift: 0.1,
             rho: 0.99,
             noise: 0.05,
+            pin: false,
         };
         for (key, value) in options {
             let number = || -> Result<f64, CoreError> {
@@ -79,7 +95,19 @@ impl FilterSpec {
                 "drift" => spec.drift = number()?,
                 "noise" => spec.noise = number()?,
                 "rho" => spec.rho = number()?,
-                _ => return Err(bad(s, "unknown option (radius, unit, drift, rho, noise)")),
+                "pin" => {
+                    spec.pin = match value {
+                        "on" => true,
+                        "off" => false,
+                        _ => return Err(bad(s, "pin is on or off")),
+                    }
+                }
+                _ => {
+                    return Err(bad(
+                        s,
+                        "unknown option (radius, unit, drift, rho, noise, pin)",
+                    ));
+                }
             }
         }
         if !(spec.rho > 0.0 && spec.rho < 1.0) || spec.drift <= 0.0 || spec.noise <= 0.0 {
@@ -91,8 +119,9 @@ impl FilterSpec {
     /// The canonical spec string.
     pub fn label(&self) -> String {
         let b = box_label(self.radius, self.unit);
+        let pin = if self.pin { ",pin=on" } else { "" };
         format!(
-            "bias{b},drift={},rho={},noise={}",
+            "bias{b},drift={},rho={},noise={}{pin}",
             self.drift, self.rho, self.noise
         )
     }
@@ -299,6 +328,14 @@ fn invert(a: &[f64], n: usize) -> Option<Vec<f64>> {
     Some(inv)
 }
 
+/// The dimensions whose offset the dynamics `a` (`d × d`, row-major) cannot reveal: every
+/// entry of their column of A − I is below [`BLIND_TOL`].
+pub fn blind_dims(a: &[f64], d: usize) -> Vec<bool> {
+    (0..d)
+        .map(|k| (0..d).all(|i| (a[i * d + k] - f64::from(u8::from(i == k))).abs() < BLIND_TOL))
+        .collect()
+}
+
 /// The prepared filter: the model, the box, and the steady-state gain.
 #[derive(Clone, Debug)]
 pub struct BiasFilter {
@@ -334,7 +371,20 @@ impl BiasFilter {
         }
         let (a, b, c) = model.split();
         let q_x: Vec<f64> = model.residual_var.iter().map(|v| v.max(1e-10)).collect();
-        let q_b: Vec<f64> = radius.iter().map(|r| (spec.drift * r).powi(2)).collect();
+        let blind = if spec.pin {
+            blind_dims(&a, d)
+        } else {
+            vec![false; d]
+        };
+        let q_b: Vec<f64> = (radius.iter().zip(&blind))
+            .map(|(r, &pinned)| {
+                if pinned {
+                    0.0
+                } else {
+                    (spec.drift * r).powi(2)
+                }
+            })
+            .collect();
         let r_y: Vec<f64> = radius.iter().map(|r| (spec.noise * r).powi(2)).collect();
         let gain = steady_gain(&a, spec.rho, &q_x, &q_b, &r_y, d)
             .ok_or_else(|| bad(&spec.label(), "the Kalman gain does not converge"))?;

@@ -1,7 +1,8 @@
 //! The bias-estimating filter on linear systems whose answers are known: the fit recovers the
-//! system exactly, and the filter removes a constant offset that the dynamics reveal.
+//! system exactly, and the filter removes a constant offset that the dynamics reveal; with
+//! `pin=on` also on a cart whose position the dynamics cannot reveal.
 
-use rz_core::filter::{BiasFilter, FilterSpec, LinearDynamics, Transition};
+use rz_core::filter::{BiasFilter, FilterSpec, LinearDynamics, Transition, blind_dims};
 use rz_core::perturb::{EpsUnit, Epsilon};
 use rz_core::rng::stream;
 
@@ -42,6 +43,17 @@ fn oscillator() -> System {
         a: vec![0.95, 0.1, -0.1, 0.9],
         b: vec![0.05, -0.05, 0.1, -0.1],
         c: vec![0.01, 0.0],
+        d: 2,
+    }
+}
+
+/// A cart: position p' = p + 0.1·v, velocity v' = 0.9·v ± 0.1. Nothing depends on p, so an
+/// offset on p has no signature (p is blind); one on v shows in p's changes.
+fn cart() -> System {
+    System {
+        a: vec![1.0, 0.1, 0.0, 0.9],
+        b: vec![0.0, 0.0, 0.1, -0.1],
+        c: vec![0.0, 0.0],
         d: 2,
     }
 }
@@ -91,9 +103,15 @@ fn the_fit_recovers_a_linear_system() {
 
 /// Mean |x̂ − x| and |õ − x| over the last half of 400 steps under a constant offset.
 fn track(offset: f32) -> (f64, f64) {
-    let sys = oscillator();
-    let model = LinearDynamics::fit(&data(&sys, 400), 1e-9).expect("fits");
-    let spec = FilterSpec::parse("bias").expect("parses").expect("on");
+    let e = track_on(&oscillator(), "bias", [offset; 2]);
+    (e.iter().sum::<f64>() / 2.0, f64::from(offset.abs()))
+}
+
+/// Mean |x̂_k − x_k| per dimension over the last half of 400 steps of `sys` under the constant
+/// `offset`, filtered by `spec`.
+fn track_on(sys: &System, spec: &str, offset: [f32; 2]) -> [f64; 2] {
+    let model = LinearDynamics::fit(&data(sys, 400), 1e-9).expect("fits");
+    let spec = FilterSpec::parse(spec).expect("parses").expect("on");
     let r = 0.1;
     let f = BiasFilter::new(
         &spec,
@@ -105,10 +123,10 @@ fn track(offset: f32) -> (f64, f64) {
     .expect("filter");
     let mut rng = stream(9, 0, 0);
     let mut x = vec![0.4f32, 0.0];
-    let seen = |x: &[f32]| x.iter().map(|v| v + offset).collect::<Vec<f32>>();
+    let seen = |x: &[f32]| [x[0] + offset[0], x[1] + offset[1]];
     let mut state = f.start(&seen(&x));
     let mut out = vec![0.0f32; 2];
-    let (mut err, mut raw, mut n) = (0.0, 0.0, 0);
+    let mut err = [0.0f64; 2];
     for t in 0..400 {
         let u = usize::from(rng.random::<bool>());
         x = sys.next(&x, u);
@@ -116,16 +134,12 @@ fn track(offset: f32) -> (f64, f64) {
         f.step(&mut state, &code(u), &o, &mut out);
         for k in 0..2 {
             assert!((out[k] - o[k]).abs() <= r as f32 + 1e-6, "x̂ left the box");
-        }
-        if t >= 200 {
-            err += (0..2)
-                .map(|k| f64::from((out[k] - x[k]).abs()))
-                .sum::<f64>();
-            raw += (0..2).map(|k| f64::from((o[k] - x[k]).abs())).sum::<f64>();
-            n += 2;
+            if t >= 200 {
+                err[k] += f64::from((out[k] - x[k]).abs()) / 200.0;
+            }
         }
     }
-    (err / f64::from(n), raw / f64::from(n))
+    err
 }
 
 #[test]
@@ -142,12 +156,57 @@ fn without_an_offset_the_filter_tracks_the_truth() {
 }
 
 #[test]
+fn pinning_the_blind_position_lets_a_velocity_offset_be_found() {
+    let sys = cart();
+    let model = LinearDynamics::fit(&data(&sys, 400), 1e-9).expect("fits");
+    let (a, d) = (&model.weights, model.obs_dim);
+    // A − I from the fit (W's state columns): the position's column is zero, the velocity's not.
+    let m = d + 2 + 1;
+    let a_minus_i: Vec<f64> = (0..d * d).map(|i| a[(i / d) * m + i % d]).collect();
+    let with_i: Vec<f64> = (0..d * d)
+        .map(|i| a_minus_i[i] + f64::from(u8::from(i / d == i % d)))
+        .collect();
+    assert_eq!(
+        blind_dims(&with_i, d),
+        [true, false],
+        "A − I = {a_minus_i:?}"
+    );
+    // An offset on the velocity alone: both find it, but free the filter also invents a
+    // position offset of about its size (the position is blind, so nothing holds it at 0).
+    let free = track_on(&sys, "bias", [0.0, 0.08]);
+    let pinned = track_on(&sys, "bias,pin=on", [0.0, 0.08]);
+    assert!(
+        pinned[1] < 0.2 * 0.08,
+        "pinned: velocity error {} of 0.08",
+        pinned[1]
+    );
+    assert!(free[0] > 0.5 * 0.08, "free: position error {free:?}");
+    assert!(
+        pinned[0] < 0.5 * free[0],
+        "free {free:?} vs pinned {pinned:?}"
+    );
+    // Where the dynamics reveal every offset the pin changes nothing.
+    assert_eq!(
+        track_on(&oscillator(), "bias", [0.08; 2]),
+        track_on(&oscillator(), "bias,pin=on", [0.08; 2])
+    );
+}
+
+#[test]
 fn specs_parse() {
     assert_eq!(FilterSpec::parse("none").expect("none"), None);
     let s = FilterSpec::parse("bias,radius=0.05,unit=std,drift=0.2,rho=0.9,noise=0.1")
         .expect("parses")
         .expect("on");
     assert_eq!(FilterSpec::parse(&s.label()).expect("parses"), Some(s));
+    let pinned = FilterSpec::parse("bias,pin=on")
+        .expect("parses")
+        .expect("on");
+    assert!(pinned.pin && pinned.label().ends_with(",pin=on"));
+    assert_eq!(
+        FilterSpec::parse(&pinned.label()).expect("parses"),
+        Some(pinned)
+    );
     for bad in [
         "bias,rho=1",
         "bias,rho=0",
@@ -156,6 +215,7 @@ fn specs_parse() {
         "bias,radius=-1",
         "kalman",
         "bias,noise",
+        "bias,pin=yes",
     ] {
         assert!(FilterSpec::parse(bad).is_err(), "{bad} parsed");
     }
