@@ -116,7 +116,7 @@ pub struct AgentParams {
     /// checkpoint's observation normaliser).
     pub defense: String,
     /// History-aware observation filter, before the search: none |
-    /// bias,radius=R[,unit=raw|std][,drift=D][,rho=P][,noise=N] (`rz_core::filter`).
+    /// bias,radius=R[,unit=raw|std][,drift=D][,rho=P][,noise=N][,pin=on|off] (`rz_core::filter`).
     pub filter: String,
     /// The filter's fitted dynamics (`rz_train dynamics --checkpoint RUN --out FILE`; "":
     /// `<checkpoint>/dynamics.json`).

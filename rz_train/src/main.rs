@@ -449,7 +449,7 @@ struct EvalCli {
     #[arg(long)]
     defense: Option<String>,
     /// History-aware observation filter, before the search and any --defense:
-    /// none | bias[,radius=R][,unit=raw|std][,drift=D][,rho=P][,noise=N] (a Kalman filter that
+    /// none | bias[,radius=R][,unit=raw|std][,drift=D][,rho=P][,noise=N][,pin=on|off] (a Kalman filter that
     /// estimates the attacker's offset against linear dynamics fitted on the agent's own clean
     /// episodes; radius: --eps).
     #[arg(long)]
@@ -488,7 +488,7 @@ struct AdversaryCli {
     #[arg(long)]
     defense: Option<String>,
     /// History-aware observation filter, before the search and any --defense:
-    /// none | bias[,radius=R][,unit=raw|std][,drift=D][,rho=P][,noise=N] (a Kalman filter that
+    /// none | bias[,radius=R][,unit=raw|std][,drift=D][,rho=P][,noise=N][,pin=on|off] (a Kalman filter that
     /// estimates the attacker's offset against linear dynamics fitted on the agent's own clean
     /// episodes; radius: --eps).
     #[arg(long)]
@@ -546,7 +546,7 @@ struct RobustnessCli {
     #[arg(long)]
     defense: Option<String>,
     /// History-aware observation filter, before the search and any --defense:
-    /// none | bias[,radius=R][,unit=raw|std][,drift=D][,rho=P][,noise=N] (a Kalman filter that
+    /// none | bias[,radius=R][,unit=raw|std][,drift=D][,rho=P][,noise=N][,pin=on|off] (a Kalman filter that
     /// estimates the attacker's offset against linear dynamics fitted on the agent's own clean
     /// episodes; radius: --eps).
     #[arg(long)]
