@@ -59,6 +59,10 @@ RZ_SEEN="$OUT/smuzero_hopper_seed1_bare/eps0.075/adversaries/ppo-default-s1"
 rz_jobs="$(mktemp)"
 robustzero_of() {
   if [ "$1" = 0 ]; then echo assets/hopper_robustzero; return; fi
+  # Its weights, committed beside its report once judged (scripts/export_asset.sh's files).
+  if [ -f "$OUT/robustzero_hopper_seed${1}_bare/agent/checkpoint/state.json" ]; then
+    echo "$OUT/robustzero_hopper_seed${1}_bare/agent"; return
+  fi
   [ -f "results/robots/robustzero_Hopper-v5_targetnet_seed${1}_eval.json" ] || return 1
   echo "runs/robots/robustzero_Hopper-v5_targetnet_seed${1}"
 }
