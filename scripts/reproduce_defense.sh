@@ -9,6 +9,7 @@
 #   bash scripts/reproduce_defense.sh            # all of them
 #   RZ_ONLY=smuzero_cartpole_seed0 bash ...      # one agent (both defenses)
 #   RZ_ONLY=smuzero-sa1000_cartpole_seed0 bash ... # one SA-trained agent: trained, then judged
+#   RZ_ONLY=long_smuzero_cartpole_seed0 bash ...  # only that seed's longer attackers
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/lib.sh
@@ -78,14 +79,17 @@ mkdir -p "$TRAINED"
 xargs -P "${RZ_JOBS:-2}" -I{} bash -c {} < "$train_file"
 rm -f "$train_file"
 # Longer attackers: several 50k-step PPO members were still improving against the filtered
-# agent, so PPO is trained 4x longer (200k steps, seed 100) against S-MuZero with the filter and
-# without it, each evaluated on the report's episodes.
+# agent, so PPO is trained 4x longer (200k steps, seed 100) against S-MuZero bare and with the
+# filter (seeds 0-1), and with filter + ball (every seed: the row that meets issue 29's bar),
+# each evaluated on the report's episodes. seeds:flags entries; the tag as the reports' folders.
 LONG="$OUT/long_ppo"
-for seed in 0 1; do
-  run="smuzero_cartpole_seed${seed}"
-  [ -z "${RZ_ONLY:-}" ] || [ "$RZ_ONLY" = "$run" ] || continue
-  for flags in "--filter bias" ""; do
-    tag="${run}_$([ -n "$flags" ] && echo filter || echo bare)"
+for entry in "0 1:--filter bias" "0 1:" "0 1 2 3 4:--filter bias --defense ball"; do
+  seeds="${entry%%:*}"; flags="${entry#*:}"
+  kind="$(echo "${flags:-bare}" | sed -e 's/--filter bias/filter/' -e 's/ --defense ball/_ball/')"
+  for seed in $seeds; do
+    run="smuzero_cartpole_seed${seed}"
+    [ -z "${RZ_ONLY:-}" ] || [ "$RZ_ONLY" = "$run" ] || [ "$RZ_ONLY" = "long_$run" ] || continue
+    tag="${run}_${kind}"
     [ -n "${RZ_FORCE:-}" ] || [ ! -f "$LONG/$tag.json" ] || continue
     echo "$B adversary --victim $SRC/$run/agent --eps 0.05 --env-steps 200000 --seed 100 $flags \
 --out $LONG/$tag > $LOGS/long_$tag.log 2>&1 && $B eval --checkpoint $SRC/$run/agent --attack ppo:$LONG/$tag \

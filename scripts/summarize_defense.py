@@ -57,9 +57,9 @@ def entry(folder: pathlib.Path, m: re.Match, source: pathlib.Path) -> dict:
     base_at = at_eps(base, eps) if base else None
     worst = next((r for r in at["adaptive"] if r["attack"] == at["adaptive_worst"]["attack"]), {})
     long = {}
-    for side, tag in (("defended", "filter"), ("undefended", "bare")):
+    for side, tag in (("defended", m["defense"]), ("undefended", "bare")):
         p = folder.parent / "long_ppo" / f"{m['agent']}_{m['env']}_seed{m['seed']}_{tag}.json"
-        if m["defense"] == "filter" and p.is_file():
+        if m["defense"] != "bare" and p.is_file():
             long[side] = json.loads(p.read_text())["mean"]
     return {
         "agent": m["agent"], "seed": int(m["seed"]), "defense": report["defense"], "eps": eps,
