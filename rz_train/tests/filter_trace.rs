@@ -12,8 +12,7 @@
 use std::path::{Path, PathBuf};
 
 use rz_core::filter::FilterState;
-use rz_core::perturb::{AttackFaults, Attacker, EpsUnit, Epsilon};
-use rz_core::rng::CoreRng;
+use rz_core::perturb::{CornerOffset, EpsUnit, Epsilon};
 use rz_core::train::{EvalStep, evaluate_observed, inference_model, purpose};
 use rz_store::checkpoint::load_agent;
 use rz_train::defense::DefensePlan;
@@ -24,24 +23,6 @@ const EPS: f64 = 0.05;
 /// action's code.
 type Step = (Vec<f32>, Vec<f32>, Vec<f32>);
 const EPISODES: usize = 20;
-
-/// The constant offset `signs` × ε on every observation.
-struct Corner(Vec<f32>, Epsilon);
-
-impl Attacker for Corner {
-    fn name(&self) -> &str {
-        "corner"
-    }
-    fn eps(&self) -> Epsilon {
-        self.1
-    }
-    fn perturb(&mut self, clean: &[f32], out: &mut [f32], _: &mut CoreRng) {
-        for ((o, c), d) in out.iter_mut().zip(clean).zip(&self.0) {
-            *o = c + d;
-        }
-    }
-    fn report_to(&mut self, _: &AttackFaults) {}
-}
 
 fn agent_dir() -> PathBuf {
     std::env::var_os("RZ_TRACE_AGENT").map_or_else(
@@ -67,10 +48,11 @@ fn the_filters_error_over_an_episode_under_constant_corners() {
     let space = agent.state.spec.action_space.clone();
     let d = agent.state.spec.obs_dim;
     for signs in ["++++", "----", "++-+", "--+-"] {
-        let offset: Vec<f32> = signs
+        let signs_of: Vec<i8> = signs
             .chars()
-            .map(|c| if c == '+' { EPS as f32 } else { -EPS as f32 })
+            .map(|c| if c == '+' { 1 } else { -1 })
             .collect();
+        let corner = CornerOffset::new(eps, signs_of).expect("a corner");
         let mut model = inference_model(
             agent.net.clone(),
             agent.state.spec.clone(),
@@ -91,7 +73,7 @@ fn the_filters_error_over_an_episode_under_constant_corners() {
             12345,
             &agent.config.search,
             &defense,
-            |_| Box::new(Corner(offset.clone(), eps)),
+            |_| Box::new(corner.clone()),
             |s: &EvalStep| {
                 space.encode_into(&s.action.continuous, &s.action.discrete, &mut code);
                 steps[s.episode].push((s.seen.to_vec(), s.clean.to_vec(), code.clone()));
